@@ -1,0 +1,40 @@
+# quatanim developer entry points. Everything installs into the project folder:
+# Python packages into .venv/, npm tools (Khronos glTF-Validator, gltf-transform, gltfpack)
+# into node_modules/. Nothing is installed system-wide.
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+PY := $(BIN)/python
+STAMP_PY := $(VENV)/.installed
+STAMP_NPM := node_modules/.installed
+
+.PHONY: install demo test bench lint clean
+
+install: $(STAMP_PY) $(STAMP_NPM)
+
+$(STAMP_PY): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test,plot,fast]'
+	touch $@
+
+$(STAMP_NPM): package.json package-lock.json
+	npm ci --no-audit --no-fund --loglevel=error
+	touch $@
+
+demo: install
+	$(MAKE) -C samples QUATANIM=$(abspath $(BIN))/quatanim
+
+test: install
+	$(PY) -m pytest -q
+
+bench: install
+	$(PY) bench/bench_core.py
+
+lint: install
+	$(BIN)/ruff check quatanim tests bench
+	$(BIN)/mypy
+
+clean:
+	rm -rf $(VENV) node_modules samples/out tests/out bench/out

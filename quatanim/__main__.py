@@ -1,0 +1,5 @@
+"""`python -m quatanim` is the same as the `quatanim` command."""
+
+from quatanim.cli import main
+
+main()

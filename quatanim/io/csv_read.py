@@ -1,0 +1,741 @@
+"""CSV keyframes → `Clip`s.
+
+Format: one header row, comma-separated, ``#`` comment lines and blank lines allowed.
+
+- time: ``time`` (seconds) or ``frame`` (then ``fps`` is required).
+- where keys go: an optional ``animation`` column (several clips in one file); a ``target``
+  column (long format: many nodes, rows per key) or a ``Name.`` prefix on every channel
+  column (wide format: ``Hips.rx``), or neither (one target, named after the file).
+- rotation, one group per target:
+
+  =======================  ===============================================================
+  ``rx,ry,rz``             Euler angles about x, y, z; the sequence comes from ``order``
+  ``e1,e2,e3``             Euler angles in the order of the sequence's letters (any of 24)
+  ``heading,pitch,roll``   the lecture's E(h,p,r) = Rz(h)·Rx(p)·Ry(r) (intrinsic ZXY)
+  ``qx,qy,qz,qw``          quaternion (normalized on reading)
+  ``m00..m22``             3×3 rotation matrix, row r column c (column vectors: v' = M v)
+  ``m00..m33``             4×4 affine matrix; m03, m13, m23 become the translation channel
+  ``ax,ay,az,angle``       axis and angle
+  =======================  ===============================================================
+
+- ``tx,ty,tz`` translation, ``sx,sy,sz`` scale, ``w0,w1,...`` morph target weights.
+- interpolation: an ``interpolation`` column (LINEAR, STEP or CUBICSPLINE, the same on every
+  key of a channel), or, for wide files, comment lines
+  ``# interpolation: Hips.rotation=STEP, Tail.scale=CUBICSPLINE``.
+  CUBICSPLINE channels carry their tangents in ``in_<col>`` / ``out_<col>`` columns
+  (``in_qx``.. ``out_qw``), in units per second, as glTF stores them.
+
+A row either fills every cell of a group (a key for that channel) or leaves all of them empty
+(no key there), so channels can be keyed at different times. Angles are degrees unless
+``radians``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quatanim import convert, quat
+from quatanim.errors import InputError
+from quatanim.model import Clip, Track
+
+# Rotation groups: kind -> member columns, in the order they are read.
+ROTATION_GROUPS: dict[str, tuple[str, ...]] = {
+    "euler": ("rx", "ry", "rz"),
+    "euler-seq": ("e1", "e2", "e3"),
+    "hpr": ("heading", "pitch", "roll"),
+    "quaternion": ("qx", "qy", "qz", "qw"),
+    "matrix3": tuple(f"m{r}{c}" for r in range(3) for c in range(3)),
+    "matrix4": tuple(f"m{r}{c}" for r in range(4) for c in range(4)),
+    "axis-angle": ("ax", "ay", "az", "angle"),
+}
+OTHER_GROUPS: dict[str, tuple[str, ...]] = {
+    "translation": ("tx", "ty", "tz"),
+    "scale": ("sx", "sy", "sz"),
+}
+#: Groups whose raw values are the glTF values, so CUBICSPLINE tangents can be given.
+CUBIC_GROUPS = ("quaternion", "translation", "scale", "weights")
+META_COLUMNS = ("time", "frame", "target", "animation", "interpolation")
+INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+
+#: Default largest ‖MᵀM − I‖_F accepted before a matrix is called "not a rotation".
+DEFAULT_MATRIX_TOLERANCE = 1e-2
+#: Consecutive angle keys whose angle-space path (sum of |Δangle|) is at least this long ...
+DENSIFY_THRESHOLD_DEG = 180.0
+#: ... are split into pieces no longer than this, so slerp between them keeps the direction.
+DENSIFY_PIECE_DEG = 90.0
+
+_CHANNEL_COLUMNS = {c for g in (*ROTATION_GROUPS.values(), *OTHER_GROUPS.values()) for c in g}
+_WEIGHT_RE = re.compile(r"w(0|[1-9][0-9]*)")
+_PATH_OF_KIND = {"translation": "translation", "scale": "scale", "weights": "weights"}
+EXPECTED_COLUMNS = (
+    "time/frame, animation, target, interpolation, rx,ry,rz | e1,e2,e3 | heading,pitch,roll | "
+    "qx,qy,qz,qw | m00..m22 | m00..m33 | ax,ay,az,angle, tx,ty,tz, sx,sy,sz, w0.., "
+    "in_/out_ tangents (optionally prefixed 'Name.')"
+)
+
+
+@dataclass(frozen=True)
+class CsvOptions:
+    """How to interpret a keyframe CSV (see the module docstring for the format)."""
+
+    order: str = "xyz"
+    radians: bool = False
+    fps: float | None = None
+    target: str | None = None
+    matrix_tolerance: float = DEFAULT_MATRIX_TOLERANCE
+    densify: bool = True
+
+
+@dataclass
+class _Table:
+    path: str
+    header: list[str]
+    rows: list[list[str]]
+    lines: list[int]  # physical 1-based line number of each row
+    header_line: int
+    directives: dict[str, tuple[str, int]]  # "Target.path" -> (interpolation, line)
+
+
+@dataclass
+class _Group:
+    """One channel group of one target: its kind and the header index of each member."""
+
+    kind: str
+    members: tuple[str, ...]
+    columns: list[int]
+    in_columns: list[int] | None = None
+    out_columns: list[int] | None = None
+
+
+@dataclass
+class _Target:
+    name: str
+    prefix: str  # "Hips." in wide files, "" otherwise
+    columns: dict[str, int] = field(default_factory=dict)
+    groups: list[_Group] = field(default_factory=list)
+
+
+def read_csv(path: str | os.PathLike[str], options: CsvOptions | None = None) -> list[Clip]:
+    """Read keyframes from a CSV file: one `Clip` per animation (one, named after the file,
+    when there is no ``animation`` column).
+
+    Raises `InputError` naming the file and line for anything malformed.
+    """
+    spath = os.fspath(path)
+    try:
+        with open(spath, "rb") as f:
+            raw = f.read()
+    except OSError as exc:
+        raise InputError(spath, None, f"cannot read file: {exc.strerror}") from exc
+    return parse_csv(raw, spath, options or CsvOptions())
+
+
+def parse_csv(raw: bytes, path: str, options: CsvOptions) -> list[Clip]:
+    """Parse CSV bytes (the body of `read_csv`); `path` names the file in messages."""
+    table = _tokenize(raw, path)
+    return _Builder(table, options).clips()
+
+
+# -- tokenizing ---------------------------------------------------------------------------
+_DIRECTIVE_RE = re.compile(r"#\s*interpolation\s*:(.*)$", re.IGNORECASE)
+
+
+def _tokenize(raw: bytes, path: str) -> _Table:
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputError(
+            path, line, f"not valid UTF-8 (byte {exc.start}); expected a UTF-8 text file"
+        ) from None
+    if "\x00" in text:
+        line = text[: text.index("\x00")].count("\n") + 1
+        raise InputError(path, line, "contains a NUL byte; expected a UTF-8 text file")
+    header: list[str] | None = None
+    header_line = 0
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    directives: dict[str, tuple[str, int]] = {}
+    reader = csv.reader(io.StringIO(text, newline=""))
+    for cells in reader:
+        line_no = reader.line_num  # last physical line of this record
+        if not cells or all(not c.strip() for c in cells):
+            continue
+        first = cells[0].lstrip()
+        if first.startswith("#"):
+            match = _DIRECTIVE_RE.match(",".join(cells).strip())
+            if match:
+                _parse_directive(match.group(1), path, line_no, directives)
+            continue
+        if header is None:
+            header = [c.strip() for c in cells]
+            header_line = line_no
+            continue
+        rows.append([c.strip() for c in cells])
+        lines.append(line_no)
+    if header is None:
+        raise InputError(path, None, "empty file; expected a header row such as 'time,qx,qy,qz,qw'")
+    if not rows:
+        raise InputError(path, header_line, "no keyframe rows after the header")
+    for cells, line in zip(rows, lines, strict=True):
+        if len(cells) != len(header):
+            raise InputError(
+                path, line, f"row has {len(cells)} cells, expected {len(header)} like the header"
+            )
+    return _Table(path, header, rows, lines, header_line, directives)
+
+
+def _parse_directive(body: str, path: str, line: int, out: dict[str, tuple[str, int]]) -> None:
+    for item in body.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        key, sep, value = item.partition("=")
+        value = value.strip().upper()
+        if not sep or value not in INTERPOLATIONS or "." not in key:
+            raise InputError(
+                path,
+                line,
+                f"interpolation comment item {item!r}; "
+                "expected Target.path=LINEAR|STEP|CUBICSPLINE",
+            )
+        out[key.strip()] = (value, line)
+
+
+def _parse_number(cell: str, path: str, line: int, column: str) -> float:
+    try:
+        value = float(cell)
+    except ValueError:
+        raise InputError(
+            path, line, f"column '{column}': expected a number, got {cell!r}"
+        ) from None
+    if "_" in cell or not math.isfinite(value):
+        raise InputError(path, line, f"column '{column}': expected a finite number, got {cell!r}")
+    return value
+
+
+# -- building -----------------------------------------------------------------------------
+class _Builder:
+    def __init__(self, table: _Table, options: CsvOptions) -> None:
+        self.t = table
+        self.path = table.path
+        self.options = options
+        self.notes_by_clip: dict[str, list[str]] = {}
+        try:
+            self.seq = convert.resolve_euler_seq(options.order)
+        except ValueError as exc:
+            raise InputError(self.path, None, f"--order {options.order!r}: {exc}") from None
+        self._layout()
+
+    def _fail(self, line: int | None, message: str) -> InputError:
+        return InputError(self.path, line if line is not None else self.t.header_line, message)
+
+    def _layout(self) -> None:
+        header = self.t.header
+        seen: dict[str, int] = {}
+        for i, name in enumerate(header):
+            if not name:
+                raise self._fail(None, f"column {i + 1} has an empty name")
+            if name in seen:
+                raise self._fail(None, f"column '{name}' appears twice")
+            seen[name] = i
+        if "time" in seen and "frame" in seen:
+            raise self._fail(None, "both 'time' and 'frame' columns; expected only one")
+        if "time" in seen:
+            self.time_kind = "time"
+        elif "frame" in seen:
+            self.time_kind = "frame"
+            if self.options.fps is None:
+                raise self._fail(None, "column 'frame' needs --fps to give seconds")
+        else:
+            raise self._fail(None, "no 'time' or 'frame' column; expected one of them")
+        self.time_col = seen[self.time_kind]
+        self.target_col = seen.get("target")
+        self.anim_col = seen.get("animation")
+        self.interp_col = seen.get("interpolation")
+        default = self.options.target or os.path.splitext(os.path.basename(self.path))[0] or "node"
+        targets: dict[str, _Target] = {}
+        for i, name in enumerate(header):
+            if name in META_COLUMNS:
+                continue
+            prefix, _, base = name.rpartition(".")
+            plain = base.removeprefix("in_").removeprefix("out_")
+            if plain not in _CHANNEL_COLUMNS and not _WEIGHT_RE.fullmatch(plain):
+                raise self._fail(None, f"unknown column '{name}'; expected {EXPECTED_COLUMNS}")
+            if prefix and self.target_col is not None:
+                raise self._fail(
+                    None,
+                    f"column '{name}' has a target prefix but the file also "
+                    "has a 'target' column; expected one or the other",
+                )
+            key = prefix or default
+            entry = targets.setdefault(key, _Target(key, f"{prefix}." if prefix else ""))
+            entry.columns[base] = i
+        if not targets:
+            raise self._fail(
+                None, "no channel columns; expected rotation, tx,ty,tz, sx,sy,sz or w0.."
+            )
+        for target in targets.values():
+            target.groups = self._groups_of(target)
+        self.targets = list(targets.values())
+
+    def _groups_of(self, target: _Target) -> list[_Group]:
+        cols = target.columns
+        label = f"target '{target.name}': "
+        groups: list[_Group] = []
+        rotation_kind: str | None = None
+        plain = {c for c in cols if not c.startswith(("in_", "out_"))}
+        m3 = set(ROTATION_GROUPS["matrix3"])
+        for kind, members in ROTATION_GROUPS.items():
+            present = plain.intersection(members)
+            if not present:
+                continue
+            if (
+                kind == "matrix3"
+                and present - m3 == set()
+                and plain & (set(ROTATION_GROUPS["matrix4"]) - m3)
+            ):
+                continue  # it is a 4x4; handled below
+            if kind == "matrix4" and not present - m3:
+                continue  # only m00..m22: a 3x3
+            self._check_complete(label, members, plain)
+            if rotation_kind is not None:
+                raise self._fail(
+                    None,
+                    f"{label}two rotation representations ({rotation_kind} "
+                    f"and {kind}); expected one",
+                )
+            rotation_kind = kind
+            groups.append(_Group(kind, members, [cols[m] for m in members]))
+        for kind, members in OTHER_GROUPS.items():
+            if plain.intersection(members):
+                self._check_complete(label, members, plain)
+                groups.append(_Group(kind, members, [cols[m] for m in members]))
+        weights = sorted((c for c in plain if _WEIGHT_RE.fullmatch(c)), key=lambda c: int(c[1:]))
+        if weights:
+            expected = tuple(f"w{i}" for i in range(len(weights)))
+            if tuple(weights) != expected:
+                missing = sorted(set(expected) - set(weights), key=lambda c: int(c[1:]))
+                raise self._fail(
+                    None,
+                    f"{label}weight columns must be w0..w{len(weights) - 1}: "
+                    f"missing '{missing[0] if missing else weights[-1]}'",
+                )
+            groups.append(_Group("weights", expected, [cols[m] for m in expected]))
+        claimed = {m for g in groups for m in g.members}
+        for group in groups:
+            tangent_cols = [f"{side}_{m}" for side in ("in", "out") for m in group.members]
+            present = [c for c in tangent_cols if c in cols]
+            if not present:
+                continue
+            if group.kind not in CUBIC_GROUPS:
+                raise self._fail(
+                    None,
+                    f"{label}tangent column '{target.prefix}{present[0]}': "
+                    "CUBICSPLINE tangents need quaternion, translation, scale or "
+                    "weight columns",
+                )
+            self._check_complete(label, tuple(tangent_cols), set(cols))
+            group.in_columns = [cols[f"in_{m}"] for m in group.members]
+            group.out_columns = [cols[f"out_{m}"] for m in group.members]
+            claimed.update(tangent_cols)
+        for c in cols:
+            if c not in claimed and c.removeprefix("in_").removeprefix("out_") not in claimed:
+                raise self._fail(
+                    None,
+                    f"{label}tangent column '{target.prefix}{c}' has no matching value columns",
+                )
+        return groups
+
+    def _check_complete(self, label: str, members: tuple[str, ...], present: set[str]) -> None:
+        missing = [m for m in members if m not in present]
+        if missing:
+            shown = ",".join(members) if len(members) <= 9 else f"{members[0]}..{members[-1]}"
+            raise self._fail(
+                None,
+                f"{label}columns {shown} incomplete: missing {', '.join(repr(m) for m in missing)}",
+            )
+
+    # -- rows → tracks ----------------------------------------------------------------------
+    def clips(self) -> list[Clip]:
+        t = self.t
+        order: dict[str, None] = {}
+        keys: dict[tuple[str, str], list[int]] = {}  # (animation, target) -> row indices
+        stem = os.path.splitext(os.path.basename(self.path))[0]
+        for i, cells in enumerate(t.rows):
+            anim = cells[self.anim_col] if self.anim_col is not None else stem
+            if self.anim_col is not None and not anim:
+                raise self._fail(t.lines[i], "column 'animation': empty; expected a name")
+            order.setdefault(anim, None)
+            if self.target_col is not None:
+                name = cells[self.target_col]
+                if not name:
+                    raise self._fail(t.lines[i], "column 'target': empty; expected a node name")
+                keys.setdefault((anim, name), []).append(i)
+            else:
+                for target in self.targets:
+                    keys.setdefault((anim, target.name), []).append(i)
+        template = self.targets[0]
+        by_name = {tg.name: tg for tg in self.targets}
+        clips = []
+        for anim in order:
+            notes: list[str] = []
+            tracks: list[Track] = []
+            for (a, name), row_ids in keys.items():
+                if a != anim:
+                    continue
+                target = by_name.get(name) or _Target(name, "", template.columns, template.groups)
+                for group in target.groups:
+                    tracks.extend(self._tracks(anim, target, group, row_ids, notes))
+            if not tracks:
+                continue
+            clips.append(Clip(name=anim, tracks=tracks, notes=notes))
+        if not clips:
+            raise self._fail(None, "no keys in any channel")
+        return clips
+
+    def _interpolation(self, target: _Target, group: _Group, row_ids: list[int]) -> str:
+        path = "rotation" if group.kind in ROTATION_GROUPS else _PATH_OF_KIND[group.kind]
+        found: str | None = None
+        if self.interp_col is not None:
+            for i in row_ids:
+                value = self.t.rows[i][self.interp_col].upper() or "LINEAR"
+                if value not in INTERPOLATIONS:
+                    raise self._fail(
+                        self.t.lines[i],
+                        "column 'interpolation': expected LINEAR, "
+                        f"STEP or CUBICSPLINE, got {self.t.rows[i][self.interp_col]!r}",
+                    )
+                if found is not None and value != found:
+                    raise self._fail(
+                        self.t.lines[i],
+                        f"target '{target.name}' {path}: "
+                        f"interpolation changes from {found} to {value}; expected "
+                        "one interpolation per channel",
+                    )
+                found = value
+        directive = self.t.directives.get(f"{target.name}.{path}")
+        if directive is not None:
+            if found is not None and found != directive[0]:
+                raise self._fail(
+                    directive[1],
+                    f"{target.name}.{path}: comment says "
+                    f"{directive[0]} but the interpolation column says {found}",
+                )
+            found = directive[0]
+        found = found or "LINEAR"
+        if found == "CUBICSPLINE" and group.in_columns is None:
+            raise self._fail(
+                None,
+                f"target '{target.name}' {path} is CUBICSPLINE; expected "
+                f"tangent columns in_{group.members[0]}.. and out_{group.members[0]}..",
+            )
+        return found
+
+    def _tracks(
+        self, anim: str, target: _Target, group: _Group, row_ids: list[int], notes: list[str]
+    ) -> list[Track]:
+        t = self.t
+        rows = []
+        if group.kind == "weights":
+            group = self._weights_width(target, group, row_ids)
+        for i in row_ids:
+            cells = t.rows[i]
+            filled = [bool(cells[c]) for c in group.columns]
+            if any(filled):
+                if not all(filled):
+                    name = target.prefix + group.members[filled.index(False)]
+                    shown = (
+                        ",".join(group.members)
+                        if len(group.members) <= 9
+                        else (f"{group.members[0]}..{group.members[-1]}")
+                    )
+                    raise self._fail(
+                        t.lines[i],
+                        f"column {name!r} is empty while others of "
+                        f"{target.prefix}{shown} are set; expected all or none",
+                    )
+                rows.append(i)
+        if not rows:
+            return []
+        interpolation = self._interpolation(target, group, rows)
+        lines = [t.lines[i] for i in rows]
+        times = self._times(rows, target.name)
+        values = self._numbers(rows, group.columns, group.members, target.prefix)
+        label = target.name
+        if interpolation == "CUBICSPLINE":
+            assert group.in_columns is not None and group.out_columns is not None
+            a = self._numbers(
+                rows, group.in_columns, [f"in_{m}" for m in group.members], target.prefix
+            )
+            b = self._numbers(
+                rows, group.out_columns, [f"out_{m}" for m in group.members], target.prefix
+            )
+            cubic = np.stack([a, values, b], axis=1)
+            if group.kind == "quaternion":
+                self._check_nonzero(values, lines, target.prefix)
+            path_name = "rotation" if group.kind == "quaternion" else _PATH_OF_KIND[group.kind]
+            return [Track(target.name, path_name, times, cubic, interpolation)]
+        if group.kind in _PATH_OF_KIND:
+            return [Track(target.name, _PATH_OF_KIND[group.kind], times, values, interpolation)]
+        if group.kind == "matrix4":
+            quats, trans = self._matrices(values, lines, four=True, label=label, notes=notes)
+            tracks = [self._rotation(target.name, times, quats, interpolation, label, notes)]
+            if not any(g.kind == "translation" for g in target.groups):
+                # The 4x4's translation is the channel unless tx,ty,tz are given too.
+                tracks.append(Track(target.name, "translation", times, trans, interpolation))
+            return tracks
+        if group.kind == "matrix3":
+            quats, _ = self._matrices(values, lines, four=False, label=label, notes=notes)
+            return [self._rotation(target.name, times, quats, interpolation, label, notes)]
+        if group.kind == "quaternion":
+            norms = self._check_nonzero(values, lines, target.prefix)
+            worst = float(np.max(np.abs(norms - 1.0)))
+            if worst > 1e-3:
+                notes.append(f"{label}: normalized quaternions (largest | |q| - 1 | = {worst:.3g})")
+            return [
+                self._rotation(
+                    target.name, times, values / norms[:, None], interpolation, label, notes
+                )
+            ]
+        return [self._angles(target, group.kind, times, values, lines, interpolation, notes)]
+
+    def _weights_width(self, target: _Target, group: _Group, row_ids: list[int]) -> _Group:
+        """Weights columns are shared by targets with different morph target counts: a
+        target's keys fill w0..w(k-1) and leave the rest empty, with one k per channel."""
+        width = 0
+        for i in row_ids:
+            cells = self.t.rows[i]
+            filled = [bool(cells[c]) for c in group.columns]
+            k = len(filled) - filled[::-1].index(True) if any(filled) else 0
+            if k and width and k != width:
+                raise self._fail(
+                    self.t.lines[i],
+                    f"target '{target.name}' has {k} weights here "
+                    f"but {width} before; expected the same count on every key",
+                )
+            width = width or k
+        if not width or width == len(group.members):
+            return group
+        return _Group(
+            "weights",
+            group.members[:width],
+            group.columns[:width],
+            group.in_columns[:width] if group.in_columns else None,
+            group.out_columns[:width] if group.out_columns else None,
+        )
+
+    def _times(self, rows: list[int], target: str) -> np.ndarray:
+        t = self.t
+        out = np.empty(len(rows))
+        for k, i in enumerate(rows):
+            cell = t.rows[i][self.time_col]
+            value = _parse_number(cell, self.path, t.lines[i], self.time_kind)
+            if self.time_kind == "frame":
+                assert self.options.fps is not None
+                value /= self.options.fps
+            if value < 0:
+                raise self._fail(
+                    t.lines[i], f"column '{self.time_kind}': negative time {cell}; expected >= 0"
+                )
+            if k and value <= out[k - 1]:
+                raise self._fail(
+                    t.lines[i],
+                    f"time {value:g} s is not after the previous key's "
+                    f"{out[k - 1]:g} s (target '{target}'); expected strictly "
+                    "increasing times",
+                )
+            out[k] = value
+        t32 = out.astype(np.float32)
+        dup = np.flatnonzero(np.diff(t32) <= 0)
+        if dup.size:
+            k = int(dup[0]) + 1
+            raise self._fail(
+                t.lines[rows[k]],
+                f"time {float(out[k])!r} s is the same as the "
+                f"previous key's {float(out[k - 1])!r} s once rounded to float32 as glTF stores it "
+                f"(target '{target}'); expected keys further apart",
+            )
+        return out
+
+    def _numbers(
+        self, rows: list[int], columns: list[int], names: list[str] | tuple[str, ...], prefix: str
+    ) -> np.ndarray:
+        t = self.t
+        out = np.empty((len(rows), len(columns)))
+        for k, i in enumerate(rows):
+            cells = t.rows[i]
+            for j, (c, name) in enumerate(zip(columns, names, strict=True)):
+                out[k, j] = _parse_number(cells[c], self.path, t.lines[i], prefix + name)
+        return out
+
+    def _check_nonzero(self, values: np.ndarray, lines: list[int], prefix: str) -> np.ndarray:
+        norms = np.linalg.norm(values, axis=1)
+        bad = np.flatnonzero(norms < 1e-12)
+        if bad.size:
+            raise self._fail(
+                lines[int(bad[0])],
+                f"{prefix}qx,qy,qz,qw is the zero quaternion; expected a rotation (nonzero)",
+            )
+        return norms
+
+    @staticmethod
+    def _rotation(
+        target: str,
+        times: np.ndarray,
+        quats: np.ndarray,
+        interpolation: str,
+        label: str,
+        notes: list[str],
+    ) -> Track:
+        fixed, flipped = quat.fix_signs(quats)
+        if flipped:
+            notes.append(f"{label}: fixed {flipped} sign flips (shortest arc between keys)")
+        return Track(target, "rotation", times, fixed, interpolation)
+
+    def _angles(
+        self,
+        target: _Target,
+        kind: str,
+        times: np.ndarray,
+        values: np.ndarray,
+        lines: list[int],
+        interpolation: str,
+        notes: list[str],
+    ) -> Track:
+        """Euler, heading-pitch-roll and axis-angle keys → quaternions (densified first)."""
+        radians = self.options.radians
+        if kind == "axis-angle":
+            axes = values[:, :3]
+            axis_norm = np.linalg.norm(axes, axis=1)
+            angles = values[:, 3] if radians else np.radians(values[:, 3])
+            bad = np.flatnonzero((axis_norm < 1e-12) & (angles != 0))
+            if bad.size:
+                raise self._fail(
+                    lines[int(bad[0])],
+                    f"{target.prefix}ax,ay,az is the zero vector "
+                    "with a nonzero angle; expected an axis",
+                )
+            safe = np.where(axis_norm[:, None] < 1e-12, [[1.0, 0.0, 0.0]], axes)
+            # Rotation vectors: linear interpolation between them keeps a fixed axis.
+            params = safe / np.linalg.norm(safe, axis=1)[:, None] * angles[:, None]
+            seq = ""
+        elif kind == "hpr":
+            params = values if radians else np.radians(values)
+            seq = "ZXY"
+        else:
+            params = values if radians else np.radians(values)
+            seq = self.seq
+            if kind == "euler":
+                if len(set(seq.lower())) != 3:
+                    raise self._fail(
+                        None,
+                        f"--order {self.options.order!r} repeats an axis; "
+                        "rx,ry,rz need three different axes (use e1,e2,e3 columns "
+                        "for proper Euler sequences)",
+                    )
+                # rx,ry,rz are angles about x, y, z: reorder them into the sequence's order.
+                params = params[:, ["xyz".index(a) for a in seq.lower()]]
+        added = 0
+        if self.options.densify and interpolation == "LINEAR" and len(times) > 1:
+            times, params, added = densify_angles(times, params)
+        quats = (
+            convert.quat_from_rotvec(params)
+            if kind == "axis-angle"
+            else (convert.quat_from_euler(params, seq))
+        )
+        if added:
+            notes.append(
+                f"{target.name}: added {added} keys where consecutive keys were 180° or "
+                "more apart (densified in angle space so the keyed spin is kept)"
+            )
+        return self._rotation(target.name, times, quats, interpolation, target.name, notes)
+
+    def _matrices(
+        self, flat: np.ndarray, lines: list[int], *, four: bool, label: str, notes: list[str]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        n = flat.shape[0]
+        if four:
+            m4 = flat.reshape(n, 4, 4)
+            bottom = m4[:, 3, :]
+            bad = np.flatnonzero(np.max(np.abs(bottom - [0.0, 0.0, 0.0, 1.0]), axis=1) > 1e-6)
+            if bad.size:
+                row = ",".join(f"{v:g}" for v in bottom[bad[0]])
+                raise self._fail(
+                    lines[int(bad[0])], f"m30..m33 is {row}; expected 0,0,0,1 (an affine transform)"
+                )
+            m3, trans = m4[:, :3, :3], m4[:, :3, 3].copy()
+        else:
+            m3, trans = flat.reshape(n, 3, 3), np.zeros((n, 3))
+        try:
+            nearest = convert.nearest_rotation(m3)
+        except convert.MatrixError as exc:
+            row = lines[int(exc.index[0])] if exc.index else lines[0]
+            raise self._fail(row, f"{exc}; expected a rotation matrix") from None
+        residual = np.asarray(nearest.residual).reshape(-1)
+        worst = int(np.argmax(residual))
+        tol = self.options.matrix_tolerance
+        if residual[worst] > tol:
+            raise self._fail(
+                lines[worst],
+                f"matrix is not orthonormal (‖MᵀM − I‖ = "
+                f"{residual[worst]:.3g} > {tol:g}); expected a rotation matrix "
+                "(raise --matrix-tolerance to project it)",
+            )
+        if residual[worst] > 1e-9:
+            angle = float(np.degrees(np.max(nearest.correction_angle)))
+            notes.append(
+                f"{label}: projected matrices to the nearest rotation (largest residual "
+                f"{residual[worst]:.3g} at line {lines[worst]}, largest correction "
+                f"{angle:.3g}°)"
+            )
+        return convert.quat_from_matrix(nearest.matrix), trans
+
+
+def densify_angles(times: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Subdivide key intervals whose angle-space path is 180° or longer.
+
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        Key times, seconds.
+    params : ndarray, shape (n, 3)
+        Euler angles or rotation vectors, radians.
+
+    Returns
+    -------
+    times, params, added
+        The densified keys (original keys kept bit-exact) and how many were added.
+
+    Notes
+    -----
+    The linear path between two keys in angle space turns at most sum |Δangle|, so pieces
+    of at most DENSIFY_PIECE_DEG (90°) each turn less than 180°: slerp between consecutive
+    keys then follows the direction the author keyed (0 → 270 → 540 stays one way round).
+    """
+    steps = np.abs(np.diff(params, axis=0)).sum(axis=1)
+    pieces = np.where(
+        steps >= math.radians(DENSIFY_THRESHOLD_DEG),
+        np.ceil(steps / math.radians(DENSIFY_PIECE_DEG)).astype(int),
+        1,
+    )
+    if np.all(pieces == 1):
+        return times, params, 0
+    out_t = [times[:1]]
+    out_p = [params[:1]]
+    for i, m in enumerate(pieces):
+        u = np.arange(1, m + 1, dtype=np.float64) / m
+        seg_t = times[i] + u * (times[i + 1] - times[i])
+        seg_p = params[i] + u[:, None] * (params[i + 1] - params[i])
+        seg_t[-1], seg_p[-1] = times[i + 1], params[i + 1]
+        out_t.append(seg_t)
+        out_p.append(seg_p)
+    new_t = np.concatenate(out_t)
+    return new_t, np.concatenate(out_p), int(new_t.shape[0] - times.shape[0])

@@ -1,0 +1,240 @@
+"""`Clip`s → keyframe CSV, in the format `quatanim.io.csv_read` reads back.
+
+Long format (default): ``time,animation,target,interpolation`` then the channel columns; one
+row per animation, target, interpolation and key time, each channel's cells filled where it
+has a key. Wide format (``wide=True``): one row per animation and key time, every channel
+column prefixed with its target (``Hips.qx``), interpolations other than LINEAR declared in
+``# interpolation:`` comment lines. CUBICSPLINE channels add ``in_``/``out_`` tangent
+columns. Numbers are written as the shortest decimal that reads back to the same float32
+(glTF data) or float64 (other sources).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from quatanim import convert
+from quatanim.io.atomic import write_files_atomically
+from quatanim.model import Clip, Track
+
+QUAT = ("qx", "qy", "qz", "qw")
+COLUMNS_OF_PATH = {"translation": ("tx", "ty", "tz"), "scale": ("sx", "sy", "sz")}
+
+
+@dataclass(frozen=True)
+class CsvWriteOptions:
+    """`rotation` "quaternion" (default) or "euler" (degrees, sequence `order`); `wide`."""
+
+    wide: bool = False
+    rotation: str = "quaternion"
+    order: str = "xyz"
+
+
+def _fmt32(v: float) -> str:
+    s = str(np.float32(v))
+    return s[:-2] if s.endswith(".0") else s
+
+
+def _fmt64(v: float) -> str:
+    s = repr(float(v))
+    return s[:-2] if s.endswith(".0") else s
+
+
+def _channel_columns(track: Track, euler_seq: str | None) -> tuple[str, ...]:
+    if track.path == "rotation":
+        if euler_seq is not None and track.interpolation != "CUBICSPLINE":
+            return ("rx", "ry", "rz") if len(set(euler_seq.lower())) == 3 else ("e1", "e2", "e3")
+        return QUAT
+    if track.path == "weights":
+        return tuple(f"w{i}" for i in range(track.width))
+    return COLUMNS_OF_PATH[track.path]
+
+
+def _channel_values(track: Track, euler_seq: str | None) -> tuple[np.ndarray, Any]:
+    """Key values as written (n, k) and tangents (in, out) or None."""
+    if track.interpolation == "CUBICSPLINE":
+        return track.values[:, 1, :], (track.values[:, 0, :], track.values[:, 2, :])
+    if track.path == "rotation" and euler_seq is not None:
+        angles = np.degrees(continuous_euler(track.values, euler_seq))
+        if len(set(euler_seq.lower())) == 3:
+            # rx,ry,rz are the angles about x, y, z whatever the sequence order.
+            order = [euler_seq.lower().index(a) for a in "xyz"]
+            angles = angles[:, order]
+        return angles, None
+    return track.values, None
+
+
+def continuous_euler(quats: np.ndarray, seq: str) -> np.ndarray:
+    """Euler angles (radians, seq order) for a track, kept continuous from key to key.
+
+    Each rotation has two Euler solutions, (a, b, c) and (a + π, π − b, c + π) for
+    Tait-Bryan sequences ((a + π, −b, c + π) for proper ones), each up to 2π per angle.
+    Per key, the one nearest the previous key's angles is chosen, so linear interpolation of
+    the written angles follows the motion instead of jumping at ±180°.
+    """
+    angles = convert.euler_from_quat(quats, seq).angles
+    proper = seq[0].lower() == seq[2].lower()
+    alt = angles + np.array([np.pi, 0.0, np.pi])
+    alt[:, 1] = -angles[:, 1] if proper else np.pi - angles[:, 1]
+    out = np.empty_like(angles)
+    prev: np.ndarray | None = None
+    for i in range(len(angles)):
+        best = angles[i]
+        if prev is not None:
+            candidates = [
+                c + 2 * np.pi * np.round((prev - c) / (2 * np.pi)) for c in (angles[i], alt[i])
+            ]
+            best = min(candidates, key=lambda c: float(np.abs(c - prev).sum()))
+        out[i] = best
+        prev = best
+    return out
+
+
+def clips_to_csv(clips: list[Clip], options: CsvWriteOptions, *, float32: bool) -> str:
+    """The CSV text for `clips` (see the module docstring)."""
+    fmt = _fmt32 if float32 else _fmt64
+    euler_seq = convert.resolve_euler_seq(options.order) if options.rotation == "euler" else None
+    # Column set: union over tracks, in a fixed order.
+    has: dict[str, None] = {}
+    for clip in clips:
+        for track in clip.tracks:
+            for col in _channel_columns(track, euler_seq):
+                has.setdefault(col, None)
+    canonical = ["rx", "ry", "rz", "e1", "e2", "e3", *QUAT, "tx", "ty", "tz", "sx", "sy", "sz"]
+    weights = sorted((c for c in has if c.startswith("w")), key=lambda c: int(c[1:]))
+    value_cols = [c for c in canonical if c in has] + weights
+    cubic_cols = {
+        c
+        for clip in clips
+        for t in clip.tracks
+        if t.interpolation == "CUBICSPLINE"
+        for c in _channel_columns(t, euler_seq)
+    }
+    tangent_cols = [f"in_{c}" for c in value_cols if c in cubic_cols] + [
+        f"out_{c}" for c in value_cols if c in cubic_cols
+    ]
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    out.write(
+        "# quatanim keyframes: times in seconds; "
+        + (
+            "rotations as quaternions x,y,z,w\n"
+            if euler_seq is None
+            else f"rotations as Euler degrees, order {options.order} (read back with "
+            f"--order {options.order} --no-densify)\n"
+        )
+    )
+    if options.wide:
+        _write_wide(writer, out, clips, value_cols, tangent_cols, euler_seq, fmt)
+    else:
+        _write_long(writer, clips, value_cols, tangent_cols, euler_seq, fmt)
+    return out.getvalue()
+
+
+def _write_long(
+    writer: Any,
+    clips: list[Clip],
+    value_cols: list[str],
+    tangent_cols: list[str],
+    euler_seq: str | None,
+    fmt: Any,
+) -> None:
+    header = ["time", "animation", "target", "interpolation", *value_cols, *tangent_cols]
+    index = {c: i for i, c in enumerate(header)}
+    writer.writerow(header)
+    for clip in clips:
+        rows: dict[tuple[str, str, float], list[str]] = {}
+        targets = clip.targets
+        for track in clip.tracks:
+            cols = _channel_columns(track, euler_seq)
+            values, tangents = _channel_values(track, euler_seq)
+            for k, t in enumerate(track.times):
+                key = (track.target, track.interpolation, float(t))
+                row = rows.get(key)
+                if row is None:
+                    row = [""] * len(header)
+                    row[0], row[1], row[2], row[3] = (
+                        fmt(t),
+                        clip.name or "",
+                        track.target,
+                        track.interpolation,
+                    )
+                    rows[key] = row
+                for j, c in enumerate(cols):
+                    row[index[c]] = fmt(values[k, j])
+                    if tangents is not None:
+                        row[index[f"in_{c}"]] = fmt(tangents[0][k, j])
+                        row[index[f"out_{c}"]] = fmt(tangents[1][k, j])
+        order = {name: i for i, name in enumerate(targets)}
+        for key in sorted(rows, key=lambda k: (order[k[0]], k[2], k[1])):
+            writer.writerow(rows[key])
+
+
+def _write_wide(
+    writer: Any,
+    out: io.StringIO,
+    clips: list[Clip],
+    value_cols: list[str],
+    tangent_cols: list[str],
+    euler_seq: str | None,
+    fmt: Any,
+) -> None:
+    targets: dict[str, None] = {}
+    for clip in clips:
+        for name in clip.targets:
+            targets.setdefault(name, None)
+    per_target: dict[str, list[str]] = {name: [] for name in targets}
+    special: dict[str, str] = {}
+    for clip in clips:
+        for track in clip.tracks:
+            cols = _channel_columns(track, euler_seq)
+            extra = (
+                [f"{side}_{c}" for side in ("in", "out") for c in cols]
+                if (track.interpolation == "CUBICSPLINE")
+                else []
+            )
+            for c in (*cols, *extra):
+                if c not in per_target[track.target]:
+                    per_target[track.target].append(c)
+            if track.interpolation != "LINEAR":
+                special[f"{track.target}.{track.path}"] = track.interpolation
+    order = {c: i for i, c in enumerate([*value_cols, *tangent_cols])}
+    header = ["time", "animation"]
+    for name, cols in per_target.items():
+        header += [f"{name}.{c}" for c in sorted(cols, key=order.__getitem__)]
+    if special:
+        out.write("# interpolation: " + ", ".join(f"{k}={v}" for k, v in special.items()) + "\n")
+    index = {c: i for i, c in enumerate(header)}
+    writer.writerow(header)
+    for clip in clips:
+        rows: dict[float, list[str]] = {}
+        for track in clip.tracks:
+            cols = _channel_columns(track, euler_seq)
+            values, tangents = _channel_values(track, euler_seq)
+            for k, t in enumerate(track.times):
+                row = rows.get(float(t))
+                if row is None:
+                    row = [""] * len(header)
+                    row[0], row[1] = fmt(t), clip.name or ""
+                    rows[float(t)] = row
+                for j, c in enumerate(cols):
+                    row[index[f"{track.target}.{c}"]] = fmt(values[k, j])
+                    if tangents is not None:
+                        row[index[f"{track.target}.in_{c}"]] = fmt(tangents[0][k, j])
+                        row[index[f"{track.target}.out_{c}"]] = fmt(tangents[1][k, j])
+        for t in sorted(rows):
+            writer.writerow(rows[t])
+
+
+def write_csv(
+    clips: list[Clip], path: str, doc: object, options: CsvWriteOptions | None
+) -> list[str]:
+    """Write `clips` to `path` atomically; `doc` is the glTF they came from (or None)."""
+    text = clips_to_csv(clips, options or CsvWriteOptions(), float32=doc is not None)
+    write_files_atomically([(path, text.encode("utf-8"))])
+    return [path]

@@ -1,0 +1,284 @@
+"""Put clips back into the glTF they came from, changing nothing else.
+
+`replace_animations` rebuilds only the animations it is given: a track still `pristine`
+keeps its original sampler and accessors; a changed track gets new accessors in its original
+channel (the channel's extras and extensions kept); channels quatanim does not model
+(KHR_animation_pointer, ...) stay as they were. Then `compact` removes the animation
+accessors and buffer views nothing references any more and packs the buffers, leaving the
+bytes of every other buffer view identical.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import Any
+
+from quatanim.io.gltf_doc import GltfDocument
+from quatanim.io.gltf_write import BinaryWriter, encode_clips
+from quatanim.model import Clip, Track
+
+#: Extensions known not to hold accessor or buffer-view indices outside the places
+#: `_reference_sites` visits; with any other extension in use, compaction keeps indices
+#: stable (unused animation accessors stay, which is valid glTF).
+COMPACTION_SAFE_EXTENSIONS = frozenset(
+    {
+        "KHR_animation_pointer",
+        "KHR_draco_mesh_compression",
+        "KHR_lights_punctual",
+        "KHR_materials_anisotropy",
+        "KHR_materials_clearcoat",
+        "KHR_materials_diffuse_transmission",
+        "KHR_materials_dispersion",
+        "KHR_materials_emissive_strength",
+        "KHR_materials_ior",
+        "KHR_materials_iridescence",
+        "KHR_materials_pbrSpecularGlossiness",
+        "KHR_materials_sheen",
+        "KHR_materials_specular",
+        "KHR_materials_transmission",
+        "KHR_materials_unlit",
+        "KHR_materials_variants",
+        "KHR_materials_volume",
+        "KHR_mesh_quantization",
+        "KHR_node_visibility",
+        "KHR_texture_basisu",
+        "KHR_texture_transform",
+        "KHR_xmp_json_ld",
+        "EXT_mesh_gpu_instancing",
+        "EXT_texture_webp",
+        "EXT_texture_avif",
+        "EXT_lights_image_based",
+    }
+)
+
+
+def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument:
+    """A new document where each clip replaces the animation it was read from.
+
+    Clips with ``source_index`` None are appended as new animations; animations of `doc`
+    with no clip are removed. The input document is not modified.
+    """
+    out = GltfDocument(
+        copy.deepcopy(doc.json),
+        list(doc.buffers),
+        path=doc.path,
+        base_dir=doc.base_dir,
+        is_glb=doc.is_glb,
+    )
+    old_animations = doc.items("animations")
+    writer = BinaryWriter(out)
+    new_animations: list[dict[str, Any]] = []
+    for clip in clips:
+        if clip.source_index is None:
+            nodes = {t.target: t.node for t in clip.tracks if t.node is not None}
+            new_animations.extend(encode_clips(out, [clip], nodes, writer))  # type: ignore[arg-type]
+        else:
+            new_animations.append(_rebuild(out, old_animations[clip.source_index], clip, writer))
+    writer.finish()
+    if new_animations:
+        out.json["animations"] = new_animations
+    else:
+        out.json.pop("animations", None)
+    compact(out, old_accessors=_sampler_accessors(old_animations))
+    return out
+
+
+def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryWriter) -> dict:
+    """One animation: original channel order, unmodeled channels kept, new tracks appended."""
+    old_samplers = old.get("samplers", [])
+    by_channel: dict[int, Track] = {}
+    extra_tracks: list[Track] = []
+    for track in clip.tracks:
+        if track.source is not None and track.source.animation == clip.source_index:
+            by_channel[track.source.channel] = track
+        else:
+            extra_tracks.append(track)
+    modeled = _modeled_channels(old)
+    samplers: list[dict[str, Any]] = []
+    kept_sampler: dict[int, int] = {}  # old sampler index -> new, for shared pristine samplers
+    channels: list[dict[str, Any]] = []
+    for ci, channel in enumerate(old.get("channels", [])):
+        if ci in modeled and ci not in by_channel:
+            continue  # the operation dropped this track
+        track = by_channel.get(ci)
+        new_channel = copy.deepcopy(channel)
+        if track is None or track.pristine:
+            si = channel["sampler"]
+            if si not in kept_sampler:
+                samplers.append(copy.deepcopy(old_samplers[si]))
+                kept_sampler[si] = len(samplers) - 1
+            new_channel["sampler"] = kept_sampler[si]
+        else:
+            (encoded,) = encode_clips(out, [Clip(clip.name, [track])], {}, writer)
+            sampler = copy.deepcopy(old_samplers[channel["sampler"]])
+            sampler.update(encoded["samplers"][0])
+            samplers.append(sampler)
+            new_channel["sampler"] = len(samplers) - 1
+            new_channel["target"]["path"] = track.path
+        channels.append(new_channel)
+    for track in extra_tracks:
+        (encoded,) = encode_clips(out, [Clip(clip.name, [track])], {}, writer)
+        samplers.append(encoded["samplers"][0])
+        channels.append({"sampler": len(samplers) - 1, "target": encoded["channels"][0]["target"]})
+    animation = copy.deepcopy({k: v for k, v in old.items() if k not in ("channels", "samplers")})
+    if clip.name is not None:
+        animation["name"] = clip.name
+    result = {}
+    # Keep the original key order (channels/samplers where they were).
+    for key in old:
+        if key == "channels":
+            result["channels"] = channels
+        elif key == "samplers":
+            result["samplers"] = samplers
+        elif key in animation:
+            result[key] = animation[key]
+    for key, value in animation.items():
+        result.setdefault(key, value)
+    result.setdefault("channels", channels)
+    result.setdefault("samplers", samplers)
+    return result
+
+
+def _modeled_channels(animation: dict[str, Any]) -> set[int]:
+    from quatanim.model import PATHS
+
+    return {
+        i
+        for i, ch in enumerate(animation.get("channels", []))
+        if ch.get("target", {}).get("path") in PATHS
+        and ch.get("target", {}).get("node") is not None
+    }
+
+
+def _sampler_accessors(animations: list[dict[str, Any]]) -> set[int]:
+    out = set()
+    for anim in animations:
+        for sampler in anim.get("samplers", []):
+            for key in ("input", "output"):
+                if isinstance(sampler.get(key), int):
+                    out.add(sampler[key])
+    return out
+
+
+# -- compaction ---------------------------------------------------------------------------
+def _reference_sites(doc: dict[str, Any]) -> tuple[list[tuple[dict, str]], list[tuple[dict, str]]]:
+    """Every (object, key) holding an accessor index, and every one holding a buffer-view index."""
+    acc: list[tuple[dict, str]] = []
+    views: list[tuple[dict, str]] = []
+    for mesh in doc.get("meshes", []):
+        for prim in mesh.get("primitives", []):
+            attrs = prim.get("attributes", {})
+            acc.extend((attrs, k) for k in attrs)
+            if "indices" in prim:
+                acc.append((prim, "indices"))
+            for target in prim.get("targets", []):
+                acc.extend((target, k) for k in target)
+            draco = prim.get("extensions", {}).get("KHR_draco_mesh_compression")
+            if isinstance(draco, dict) and "bufferView" in draco:
+                views.append((draco, "bufferView"))
+    for skin in doc.get("skins", []):
+        if "inverseBindMatrices" in skin:
+            acc.append((skin, "inverseBindMatrices"))
+    for anim in doc.get("animations", []):
+        for sampler in anim.get("samplers", []):
+            acc.extend((sampler, k) for k in ("input", "output") if k in sampler)
+    for node in doc.get("nodes", []):
+        inst = node.get("extensions", {}).get("EXT_mesh_gpu_instancing")
+        if isinstance(inst, dict):
+            attrs = inst.get("attributes", {})
+            acc.extend((attrs, k) for k in attrs)
+    for accessor in doc.get("accessors", []):
+        if "bufferView" in accessor:
+            views.append((accessor, "bufferView"))
+        sparse = accessor.get("sparse")
+        if isinstance(sparse, dict):
+            for part in ("indices", "values"):
+                if isinstance(sparse.get(part), dict) and "bufferView" in sparse[part]:
+                    views.append((sparse[part], "bufferView"))
+    for image in doc.get("images", []):
+        if "bufferView" in image:
+            views.append((image, "bufferView"))
+    return acc, views
+
+
+def compact(doc: GltfDocument, *, old_accessors: set[int]) -> None:
+    """Drop the accessors in `old_accessors` nothing references now, then the buffer views
+    only they used, then pack the buffers. Other data keeps its bytes (and its alignment
+    modulo 16). Skipped when an extension in use might hold indices quatanim cannot see."""
+    used = set(doc.json.get("extensionsUsed", []))
+    if used - COMPACTION_SAFE_EXTENSIONS:
+        return
+    if any(v.get("extensions") for v in doc.json.get("bufferViews", [])):
+        return  # e.g. EXT_meshopt_compression: views point into other buffers
+    accessors = doc.json.get("accessors", [])
+    acc_sites, _ = _reference_sites(doc.json)
+    referenced = {obj[key] for obj, key in acc_sites}
+    dead = {i for i in old_accessors if i not in referenced and i < len(accessors)}
+    if not dead:
+        return
+    candidate_views = set()
+    for i in dead:
+        candidate_views.add(accessors[i].get("bufferView"))
+        sparse = accessors[i].get("sparse") or {}
+        for part in ("indices", "values"):
+            candidate_views.add((sparse.get(part) or {}).get("bufferView"))
+    remap = _renumber(len(accessors), dead)
+    for obj, key in acc_sites:
+        obj[key] = remap[obj[key]]
+    doc.json["accessors"] = [a for i, a in enumerate(accessors) if i not in dead]
+    if not doc.json["accessors"]:
+        del doc.json["accessors"]
+    _, view_sites = _reference_sites(doc.json)
+    views = doc.json.get("bufferViews", [])
+    still_used = {obj[key] for obj, key in view_sites}
+    dead_views = {v for v in candidate_views if isinstance(v, int) and v not in still_used}
+    if dead_views:
+        remap = _renumber(len(views), dead_views)
+        for obj, key in view_sites:
+            obj[key] = remap[obj[key]]
+        doc.json["bufferViews"] = [v for i, v in enumerate(views) if i not in dead_views]
+        if not doc.json["bufferViews"]:
+            del doc.json["bufferViews"]
+        _pack_buffers(doc)
+    doc._cache.clear()
+
+
+def _renumber(n: int, dead: set[int]) -> dict[int, int]:
+    remap = {}
+    j = 0
+    for i in range(n):
+        if i not in dead:
+            remap[i] = j
+            j += 1
+    return remap
+
+
+def _pack_buffers(doc: GltfDocument) -> None:
+    """Rebuild each buffer from the views that remain, in their original byte order.
+
+    A view's new offset keeps its old offset modulo 16, so every accessor stays aligned.
+    A buffer no view uses any more is dropped.
+    """
+    views = doc.json.get("bufferViews", [])
+    buffers = doc.json.get("buffers", [])
+    new_data: list[bytearray] = [bytearray() for _ in buffers]
+    for view in sorted(views, key=lambda v: (v.get("buffer", 0), v.get("byteOffset", 0))):
+        b = view.get("buffer", 0)
+        start = view.get("byteOffset", 0)
+        chunk = doc.buffers[b][start : start + view["byteLength"]]
+        out = new_data[b]
+        out.extend(b"\0" * ((start - len(out)) % 16))
+        if len(out) or "byteOffset" in view:
+            view["byteOffset"] = len(out)
+        out.extend(chunk)
+    keep = [i for i, data in enumerate(new_data) if data]
+    remap = {old: new for new, old in enumerate(keep)}
+    for view in views:
+        view["buffer"] = remap[view.get("buffer", 0)]
+    doc.buffers = [bytes(new_data[i]) for i in keep]
+    new_buffers = [dict(buffers[i], byteLength=len(new_data[i])) for i in keep]
+    if new_buffers:
+        doc.json["buffers"] = new_buffers
+    else:
+        doc.json.pop("buffers", None)

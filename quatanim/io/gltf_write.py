@@ -1,0 +1,182 @@
+"""Clips → glTF animation JSON and binary data.
+
+`encode_clips` appends animations to a `GltfDocument`: key times and values as float32
+accessors (inputs with float32-exact ``min``/``max``), LINEAR/STEP/CUBICSPLINE samplers, one
+channel per track. Identical time arrays share one input accessor. New binary data goes into
+one new buffer, which `GltfDocument.to_bytes` merges with the others on save.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from quatanim.errors import QuatanimError
+from quatanim.io.gltf_doc import FLOAT, GltfDocument
+from quatanim.model import Clip, Track
+
+_TYPE_OF_WIDTH = {1: "SCALAR", 3: "VEC3", 4: "VEC4"}
+
+
+class BinaryWriter:
+    """Accumulates new accessors in one new buffer of a document (one buffer view each)."""
+
+    def __init__(self, doc: GltfDocument) -> None:
+        self.doc = doc
+        self.buffer_index = len(doc.items("buffers"))
+        self.data = bytearray()
+        self._views: list[dict[str, Any]] = []
+        self._dedup: dict[bytes, int] = {}
+
+    def add_view(self, payload: bytes, *, target: int | None = None) -> int:
+        """Append bytes as a new buffer view (4-byte aligned); returns its index."""
+        self.data.extend(b"\0" * (-len(self.data) % 4))
+        view: dict[str, Any] = {
+            "buffer": self.buffer_index,
+            "byteOffset": len(self.data),
+            "byteLength": len(payload),
+        }
+        if target is not None:
+            view["target"] = target
+        self.data.extend(payload)
+        views = self.doc.json.setdefault("bufferViews", [])
+        views.append(view)
+        self._views.append(view)
+        return len(views) - 1
+
+    def add_accessor(
+        self,
+        array: np.ndarray,
+        accessor_type: str,
+        *,
+        component_type: int = FLOAT,
+        with_bounds: bool = False,
+        target: int | None = None,
+        dedup: bool = False,
+    ) -> int:
+        """Store `array` (already in its final dtype, C order) as an accessor; returns its index.
+
+        ``with_bounds`` writes ``min``/``max`` computed on the stored values (float32-exact,
+        as the spec requires for animation inputs). ``dedup`` reuses an identical earlier
+        accessor from this writer (shared key times).
+        """
+        payload = np.ascontiguousarray(array).tobytes()
+        key = payload + accessor_type.encode() + bytes([with_bounds])
+        if dedup and key in self._dedup:
+            return self._dedup[key]
+        width = 1 if array.ndim == 1 else int(array.shape[-1])
+        count = int(array.shape[0])
+        accessor: dict[str, Any] = {
+            "bufferView": self.add_view(payload, target=target),
+            "componentType": component_type,
+            "count": count,
+            "type": accessor_type,
+        }
+        if with_bounds:
+            flat = array.reshape(count, width)
+            accessor["min"] = [_json_number(v) for v in flat.min(axis=0)]
+            accessor["max"] = [_json_number(v) for v in flat.max(axis=0)]
+        accessors = self.doc.json.setdefault("accessors", [])
+        accessors.append(accessor)
+        index = len(accessors) - 1
+        if dedup:
+            self._dedup[key] = index
+        return index
+
+    def finish(self) -> None:
+        """Register the new buffer with the document (if anything was written)."""
+        if not self.data:
+            return
+        self.data.extend(b"\0" * (-len(self.data) % 4))
+        self.doc.json.setdefault("buffers", []).append({"byteLength": len(self.data)})
+        self.doc.buffers.append(bytes(self.data))
+
+
+def _json_number(v: Any) -> float | int:
+    """A float32 value as the shortest JSON number that reads back to the same float32."""
+    f = float(np.float32(v))
+    if f.is_integer() and abs(f) < 2**53:
+        return int(f)
+    # repr of the float32 via numpy gives the shortest round-tripping decimal.
+    return float(repr(np.float32(v)).removeprefix("np.float32(").removesuffix(")"))
+
+
+def float32_times(track: Track, where: str) -> np.ndarray:
+    """Key times as float32, checked strictly increasing after rounding and >= 0."""
+    t32 = track.times.astype(np.float32)
+    if t32.size and t32[0] < 0:
+        raise QuatanimError(f"{where}: first key time {track.times[0]!r} s is negative")
+    collapsed = np.flatnonzero(np.diff(t32) <= 0)
+    if collapsed.size:
+        i = int(collapsed[0]) + 1
+        raise QuatanimError(
+            f"{where}: key times {track.times[i - 1]!r} s and {track.times[i]!r} s are equal "
+            "once rounded to float32 as glTF stores them; expected keys further apart"
+        )
+    return t32
+
+
+def track_output_array(track: Track) -> tuple[np.ndarray, str]:
+    """The sampler output data for `track` as float32 and its accessor type."""
+    values = np.asarray(track.values, dtype=np.float64)
+    if track.path == "rotation":
+        # Store unit quaternions: normalize in float64, then round (error ~6e-8 in norm).
+        values = values / np.linalg.norm(values, axis=-1, keepdims=True)
+        if track.interpolation == "CUBICSPLINE":
+            values = np.asarray(track.values, dtype=np.float64).copy()
+            values[:, 1, :] /= np.linalg.norm(values[:, 1, :], axis=-1, keepdims=True)
+    if track.path == "weights":
+        return values.astype(np.float32).reshape(-1), "SCALAR"
+    width = values.shape[-1]
+    return values.astype(np.float32).reshape(-1, width), _TYPE_OF_WIDTH[width]
+
+
+def encode_clips(
+    doc: GltfDocument,
+    clips: Sequence[Clip],
+    node_of_target: dict[str, int],
+    writer: BinaryWriter | None = None,
+) -> list[dict[str, Any]]:
+    """Encode `clips` as glTF animation objects, writing their data through `writer`.
+
+    `node_of_target` maps each track's target name to a node index (tracks whose `node` is
+    set use that index). Returns the animation objects; the caller places them in the
+    document (appending, or replacing the ones they came from).
+    """
+    own_writer = writer is None
+    writer = writer or BinaryWriter(doc)
+    animations = []
+    for clip in clips:
+        samplers: list[dict[str, Any]] = []
+        channels: list[dict[str, Any]] = []
+        for track in clip.tracks:
+            where = f"animation {clip.name!r}: {track.target} {track.path}"
+            node = track.node if track.node is not None else node_of_target[track.target]
+            times = float32_times(track, where)
+            input_index = writer.add_accessor(times, "SCALAR", with_bounds=True, dedup=True)
+            output, out_type = track_output_array(track)
+            output_index = writer.add_accessor(output, out_type)
+            samplers.append(
+                {
+                    "input": input_index,
+                    "interpolation": track.interpolation,
+                    "output": output_index,
+                }
+            )
+            channels.append(
+                {
+                    "sampler": len(samplers) - 1,
+                    "target": {"node": node, "path": track.path},
+                }
+            )
+        animation: dict[str, Any] = {}
+        if clip.name:
+            animation["name"] = clip.name
+        animation["channels"] = channels
+        animation["samplers"] = samplers
+        animations.append(animation)
+    if own_writer:
+        writer.finish()
+    return animations

@@ -1,0 +1,89 @@
+"""Meshes for the nodes of a new scene: any file trimesh loads, or a built-in axis triad.
+
+trimesh is imported here only, and only when a scene is built (it costs ~0.5 s to import).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from quatanim.errors import InputError
+
+
+@dataclass(frozen=True)
+class MeshData:
+    """Triangle mesh arrays ready for glTF.
+
+    positions (n, 3) float32, normals (n, 3) float32 unit, colors (n, 4) uint8 RGBA,
+    indices (m * 3,) uint32, name.
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    colors: np.ndarray
+    indices: np.ndarray
+    name: str
+
+    @property
+    def radius(self) -> float:
+        """Largest distance of a vertex from the origin (the node's pivot)."""
+        return float(np.max(np.linalg.norm(self.positions, axis=1))) if len(self.positions) else 1.0
+
+
+def axis_triad(length: float = 1.0) -> MeshData:
+    """An axis triad showing orientation: red +X, green +Y, blue +Z arrows, grey origin."""
+    import trimesh
+
+    mesh = trimesh.creation.axis(origin_size=0.08 * length, axis_length=length)
+    return _from_trimesh(mesh, "axes")
+
+
+def load_mesh(path: str) -> MeshData:
+    """Load any mesh file trimesh understands (scenes are flattened into one mesh)."""
+    import trimesh
+
+    if not os.path.isfile(path):
+        raise InputError(path, None, "mesh file not found")
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types; all mean "could not load".
+        raise InputError(path, None, f"cannot load mesh: {exc}") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise InputError(path, None, "mesh has no triangles; expected a triangle mesh")
+    return _from_trimesh(loaded, os.path.splitext(os.path.basename(path))[0])
+
+
+def _from_trimesh(mesh: object, name: str) -> MeshData:
+    import trimesh
+
+    assert isinstance(mesh, trimesh.Trimesh)
+    # Per-face colors become per-vertex by splitting vertices: glTF colors are per vertex.
+    if mesh.visual.kind == "face":
+        face_colors = np.asarray(mesh.visual.face_colors, dtype=np.uint8)
+        positions = mesh.vertices[mesh.faces].reshape(-1, 3)
+        normals = np.repeat(mesh.face_normals, 3, axis=0)
+        colors = np.repeat(face_colors, 3, axis=0)
+        indices = np.arange(len(positions), dtype=np.uint32)
+    else:
+        positions = np.asarray(mesh.vertices)
+        normals = np.asarray(mesh.vertex_normals)
+        if mesh.visual.kind == "vertex":
+            colors = np.asarray(mesh.visual.vertex_colors, dtype=np.uint8)
+        elif mesh.visual.kind == "texture":
+            colors = np.asarray(mesh.visual.to_color().vertex_colors, dtype=np.uint8)
+        else:
+            colors = np.full((len(positions), 4), 200, dtype=np.uint8)
+            colors[:, 3] = 255
+        indices = np.asarray(mesh.faces, dtype=np.uint32).reshape(-1)
+    lengths = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(lengths > 1e-12, normals / np.maximum(lengths, 1e-12), [[0.0, 0.0, 1.0]])
+    return MeshData(
+        positions=np.ascontiguousarray(positions, dtype=np.float32),
+        normals=np.ascontiguousarray(normals, dtype=np.float32),
+        colors=np.ascontiguousarray(colors[:, :4], dtype=np.uint8),
+        indices=np.ascontiguousarray(indices, dtype=np.uint32),
+        name=name,
+    )

@@ -1,0 +1,43 @@
+"""Operations on the model: each takes tracks or clips and returns new ones (no I/O)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from quatanim import quat
+from quatanim.model import Clip, Track
+
+
+def fix_track_signs(track: Track) -> tuple[Track, int]:
+    """Shortest-arc sign fixing of a rotation track: negate key i when its dot with the
+    already-fixed key i-1 is negative. The first key keeps its sign (w is never forced
+    positive). CUBICSPLINE keys negate their tangents with them.
+
+    Returns the track (the same object when nothing flipped) and the number of keys negated.
+    Other paths are returned unchanged.
+    """
+    if track.path != "rotation" or track.key_count < 2:
+        return track, 0
+    fixed, flipped = quat.fix_signs(track.key_values)
+    if not flipped:
+        return track, 0
+    if track.interpolation == "CUBICSPLINE":
+        sign = np.sign(np.sum(fixed * track.key_values, axis=-1))  # +1 kept, -1 negated
+        values = track.values * sign[:, None, None]
+    else:
+        values = fixed
+    return track.with_keys(track.times, values), flipped
+
+
+def fix_clip_signs(clip: Clip) -> Clip:
+    """`fix_track_signs` on every rotation track; notes how many keys were negated."""
+    tracks = []
+    notes = list(clip.notes)
+    for track in clip.tracks:
+        fixed, flipped = fix_track_signs(track)
+        if flipped:
+            notes.append(
+                f"{clip.name or 'animation'}: {track.target} rotation: fixed {flipped} sign flips"
+            )
+        tracks.append(fixed)
+    return Clip(clip.name, tracks, clip.source_index, notes)

@@ -1,0 +1,193 @@
+"""Whole jobs, one call each: what the CLI commands run (read → operate → write).
+
+Each function takes paths and options, raises `QuatanimError` subclasses for anything a user
+can fix, and returns a `JobResult` describing what it did (for the CLI's summary lines).
+Heavy modules (trimesh) are imported only by the jobs that need them.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from quatanim.errors import InputError, OutputError
+from quatanim.io.atomic import same_file
+from quatanim.model import Clip
+
+if TYPE_CHECKING:
+    from quatanim.io.csv_read import CsvOptions
+    from quatanim.io.csv_write import CsvWriteOptions
+    from quatanim.io.gltf_doc import GltfDocument
+
+
+@dataclass
+class JobResult:
+    """What a job did: files written, counts, and notes worth telling the user."""
+
+    outputs: list[str] = field(default_factory=list)
+    animations: int = 0
+    tracks: int = 0
+    keys: int = 0
+    notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def count(self, clips: list[Clip]) -> None:
+        self.animations = len(clips)
+        self.tracks = sum(len(c.tracks) for c in clips)
+        self.keys = sum(t.key_count for c in clips for t in c.tracks)
+
+
+def file_kind(path: str) -> str:
+    """ "gltf" for .glb/.gltf, "csv" for .csv, else the extension (or "(none)")."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext in (".glb", ".gltf"):
+        return "gltf"
+    if ext == ".csv":
+        return "csv"
+    return ext or "(none)"
+
+
+def check_output(inputs: list[str], output: str, *, in_place: bool = False) -> None:
+    """Refuse to overwrite an input unless asked (`in_place`)."""
+    for path in inputs:
+        if not in_place and same_file(path, output):
+            raise OutputError(
+                f"{output}: is an input file; refusing to overwrite it (use --in-place)"
+            )
+
+
+def read_clips(path: str, csv_options: CsvOptions | None = None) -> tuple[list[Clip], object]:
+    """Read any supported input: (clips, the glTF document or None for CSV)."""
+    kind = file_kind(path)
+    if kind == "csv":
+        from quatanim.io.csv_read import read_csv
+
+        return read_csv(path, csv_options), None
+    if kind == "gltf":
+        from quatanim.io.gltf_doc import load_gltf
+        from quatanim.io.gltf_read import read_clips as read_gltf_clips
+
+        doc = load_gltf(path)
+        return read_gltf_clips(doc), doc
+    raise InputError(path, None, f"unsupported input type {kind}; expected .csv, .glb or .gltf")
+
+
+def convert(
+    input_path: str,
+    output_path: str,
+    *,
+    csv_options: CsvOptions | None = None,
+    csv_write: CsvWriteOptions | None = None,
+    mesh_path: str | None = None,
+    onto: str | None = None,
+    embed: bool = False,
+    in_place: bool = False,
+) -> JobResult:
+    """Convert keyframes between CSV and glTF (and glTF to glTF).
+
+    - CSV → glTF: a new scene, one node per target carrying `mesh_path` (any format trimesh
+      loads; default an axis triad), or with `onto` the animations are added to that model,
+      matching targets to node names (an animation of the same name is replaced).
+    - glTF → glTF: every animation re-encoded with rotations sign-fixed (shortest arc); all
+      else kept byte for byte.
+    - glTF → CSV: every channel's keys (see `quatanim.io.csv_write`).
+    """
+    in_kind, out_kind = file_kind(input_path), file_kind(output_path)
+    if in_kind not in ("csv", "gltf"):
+        raise InputError(
+            input_path, None, f"unsupported input type {in_kind}; expected .csv, .glb or .gltf"
+        )
+    if out_kind not in ("csv", "gltf"):
+        raise OutputError(
+            f"{output_path}: unsupported output type {out_kind}; expected .glb, .gltf or .csv"
+        )
+    check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
+    if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
+        raise OutputError(f"{output_path}: --onto needs a CSV input and a glTF output")
+    clips, doc = read_clips(input_path, csv_options)
+    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    if out_kind == "csv":
+        from quatanim.io.csv_write import write_csv
+
+        result.outputs = write_csv(clips, output_path, doc, csv_write)
+    elif in_kind == "gltf":
+        from quatanim.io.gltf_rewrite import replace_animations
+        from quatanim.ops import fix_clip_signs
+
+        fixed = [fix_clip_signs(c) for c in clips]
+        result.notes = [f"{input_path}: {n}" for c in fixed for n in c.notes]
+        out_doc = replace_animations(doc, fixed)  # type: ignore[arg-type]
+        result.outputs = out_doc.save(output_path, embed=embed)
+    elif onto is not None:
+        out_doc, warnings = add_onto(clips, onto)
+        result.warnings.extend(warnings)
+        result.outputs = out_doc.save(output_path, embed=embed)
+    else:
+        from quatanim.io.mesh import axis_triad, load_mesh
+        from quatanim.io.scene import build_scene
+
+        mesh = load_mesh(mesh_path) if mesh_path else axis_triad()
+        result.outputs = build_scene(clips, mesh).save(output_path, embed=embed)
+    result.count(clips)
+    return result
+
+
+def add_onto(clips: list[Clip], base_path: str) -> tuple[GltfDocument, list[str]]:
+    """Add `clips` to the model in `base_path`, matching targets to node names.
+
+    Returns the new document and warnings (targets with no node, animations replaced).
+    """
+    from quatanim.io.gltf_doc import load_gltf
+    from quatanim.io.gltf_read import read_clips as read_gltf_clips
+    from quatanim.io.gltf_rewrite import replace_animations
+
+    doc = load_gltf(base_path)
+    node_of_target = node_names(doc.items("nodes"))
+    warnings: list[str] = []
+    all_targets = {t for c in clips for t in c.targets}
+    missing = sorted(t for t in all_targets if t not in node_of_target)
+    if missing and len(missing) == len(all_targets):
+        raise InputError(
+            base_path,
+            "/nodes",
+            f"no node matches any target of the animation ({', '.join(missing)}); "
+            "expected node names equal to the CSV targets",
+        )
+    if missing:
+        warnings.append(
+            f"{base_path}: no node named {', '.join(repr(m) for m in missing)}; "
+            "those tracks were left out"
+        )
+    import dataclasses
+
+    placed = []
+    for clip in clips:
+        tracks = [
+            dataclasses.replace(t, node=node_of_target[t.target])
+            for t in clip.tracks
+            if t.target in node_of_target
+        ]
+        placed.append(Clip(clip.name, tracks, None, clip.notes))
+    existing = read_gltf_clips(doc)
+    names = {c.name for c in placed}
+    kept = [c for c in existing if c.name not in names]
+    for c in existing:
+        if c.name in names:
+            warnings.append(f"{base_path}: replaced the existing animation {c.name!r}")
+    # Animations with a clip's name are replaced: dropped, and the new ones appended.
+    return replace_animations(doc, kept + placed), warnings
+
+
+def node_names(nodes: list[dict]) -> dict[str, int]:
+    """Map target names to node indices: each node's name and ``#<index>`` for every node.
+
+    When several nodes share a name, the name maps to the first (``#<index>`` still reaches
+    the others).
+    """
+    names: dict[str, int] = {f"#{i}": i for i in range(len(nodes))}
+    for i, node in enumerate(nodes):
+        name = node.get("name")
+        if isinstance(name, str) and name and name not in names:
+            names[name] = i
+    return names

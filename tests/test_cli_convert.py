@@ -1,0 +1,313 @@
+"""`quatanim convert` CSV → glTF through click's CliRunner: exact messages and exit codes."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from scipy.spatial.transform import Rotation
+
+from quatanim import __version__
+from quatanim.cli import main
+from quatanim.io.gltf_doc import load_gltf
+
+from .conftest import SAMPLES
+
+
+def run(*args: str):
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+def write(tmp_path: Path, name: str, text: str | bytes) -> str:
+    path = tmp_path / name
+    if isinstance(text, bytes):
+        path.write_bytes(text)
+    else:
+        path.write_text(text)
+    return str(path)
+
+
+def test_version():
+    result = run("--version")
+    assert result.exit_code == 0
+    assert result.output == f"quatanim, version {__version__}\n"
+
+
+def test_convert_help_lists_every_option():
+    result = run("convert", "--help")
+    assert result.exit_code == 0
+    for option in (
+        "--output",
+        "--order",
+        "--radians",
+        "--fps",
+        "--target",
+        "--mesh",
+        "--onto",
+        "--matrix-tolerance",
+        "--no-densify",
+        "--embed",
+        "--in-place",
+    ):
+        assert option in result.output
+
+
+# -- bad input: exact one-line errors, exit 1, nothing written ------------------------------
+BAD_INPUTS = [
+    ("empty", b"", "{f}: empty file; expected a header row such as 'time,qx,qy,qz,qw'"),
+    (
+        "comments only",
+        b"# nothing\n\n",
+        "{f}: empty file; expected a header row such as 'time,qx,qy,qz,qw'",
+    ),
+    ("header only", b"time,qx,qy,qz,qw\n", "{f}:1: no keyframe rows after the header"),
+    (
+        "unknown column",
+        b"time,qx,qy,qz,qw,foo\n0,0,0,0,1,2\n",
+        "{f}:1: unknown column 'foo'; expected time/frame, animation, target, interpolation, "
+        "rx,ry,rz | e1,e2,e3 | heading,pitch,roll | qx,qy,qz,qw | m00..m22 | m00..m33 | "
+        "ax,ay,az,angle, tx,ty,tz, sx,sy,sz, w0.., in_/out_ tangents (optionally prefixed "
+        "'Name.')",
+    ),
+    (
+        "ragged row",
+        b"time,qx,qy,qz,qw\n0,0,0,0,1\n1,0,0,1\n",
+        "{f}:3: row has 4 cells, expected 5 like the header",
+    ),
+    (
+        "text in number",
+        b"time,qx,qy,qz,qw\n0,0,0,0,1\n1,0,abc,0,1\n",
+        "{f}:3: column 'qy': expected a number, got 'abc'",
+    ),
+    (
+        "nan",
+        b"time,qx,qy,qz,qw\n0,0,0,0,nan\n",
+        "{f}:2: column 'qw': expected a finite number, got 'nan'",
+    ),
+    (
+        "inf",
+        b"time,rx,ry,rz\n0,inf,0,0\n",
+        "{f}:2: column 'rx': expected a finite number, got 'inf'",
+    ),
+    (
+        "time not increasing",
+        b"time,qx,qy,qz,qw\n0,0,0,0,1\n0.5,0,0,0,1\n0.5,0,0,0,1\n",
+        "{f}:4: time 0.5 s is not after the previous key's 0.5 s (target '{stem}'); "
+        "expected strictly increasing times",
+    ),
+    (
+        "negative time",
+        b"time,qx,qy,qz,qw\n-1,0,0,0,1\n",
+        "{f}:2: column 'time': negative time -1; expected >= 0",
+    ),
+    (
+        "zero quaternion",
+        b"time,qx,qy,qz,qw\n0,0,0,0,1\n1,0,0,0,0\n",
+        "{f}:3: qx,qy,qz,qw is the zero quaternion; expected a rotation (nonzero)",
+    ),
+    (
+        "reflection",
+        b"time,m00,m01,m02,m10,m11,m12,m20,m21,m22\n0,1,0,0,0,1,0,0,0,-1\n",
+        "{f}:2: determinant is -1: not a rotation (reflection); expected a rotation matrix",
+    ),
+    (
+        "singular",
+        b"time,m00,m01,m02,m10,m11,m12,m20,m21,m22\n0,1,0,0,0,1,0,0,0,0\n",
+        "{f}:2: matrix is singular (determinant 0); expected a rotation matrix",
+    ),
+    (
+        "not utf-8",
+        b"time,qx,qy,qz,qw\n0,0,0,0,1\n# caf\xe9\n",
+        "{f}:3: not valid UTF-8 (byte 32); expected a UTF-8 text file",
+    ),
+    (
+        "frame without fps",
+        b"frame,qx,qy,qz,qw\n0,0,0,0,1\n",
+        "{f}:1: column 'frame' needs --fps to give seconds",
+    ),
+    (
+        "incomplete group",
+        b"time,qx,qy,qz\n0,0,0,0\n",
+        "{f}:1: target '{stem}': columns qx,qy,qz,qw incomplete: missing 'qw'",
+    ),
+    (
+        "two representations",
+        b"time,qx,qy,qz,qw,rx,ry,rz\n0,0,0,0,1,0,0,0\n",
+        "{f}:1: target '{stem}': two rotation representations (euler and quaternion); expected one",
+    ),
+    (
+        "float32 collapse",
+        b"time,qx,qy,qz,qw\n1,0,0,0,1\n1.00000001,0,0,0,1\n",
+        "{f}:3: time 1.00000001 s is the same as the previous key's 1.0 s once rounded to "
+        "float32 as glTF stores it (target '{stem}'); expected keys further apart",
+    ),
+    (
+        "partial group",
+        b"time,Hips.qx,Hips.qy,Hips.qz,Hips.qw\n0,0,0,0,1\n1,0,,0,1\n",
+        "{f}:3: column 'Hips.qy' is empty while others of Hips.qx,qy,qz,qw are set; expected "
+        "all or none",
+    ),
+    (
+        "no time column",
+        b"qx,qy,qz,qw\n0,0,0,1\n",
+        "{f}:1: no 'time' or 'frame' column; expected one of them",
+    ),
+    (
+        "not orthonormal",
+        b"time,m00,m01,m02,m10,m11,m12,m20,m21,m22\n0,2,0,0,0,1,0,0,0,1\n",
+        "{f}:2: matrix is not orthonormal (‖MᵀM − I‖ = 3 > 0.01); expected a rotation matrix "
+        "(raise --matrix-tolerance to project it)",
+    ),
+]
+
+
+@pytest.mark.parametrize(("case", "data", "expected"), BAD_INPUTS, ids=[c[0] for c in BAD_INPUTS])
+def test_bad_csv_input(tmp_path: Path, case: str, data: bytes, expected: str):
+    src = write(tmp_path, "keys.csv", data)
+    out = tmp_path / "out.glb"
+    result = run("convert", src, "-o", str(out))
+    assert result.exit_code == 1
+    assert result.output == "Error: " + expected.format(f=src, stem="keys") + "\n"
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keys.csv"]  # no temp files left
+
+
+def test_missing_file(tmp_path: Path):
+    result = run("convert", str(tmp_path / "nope.csv"), "-o", str(tmp_path / "o.glb"))
+    assert result.exit_code == 1
+    assert (
+        result.output == f"Error: {tmp_path / 'nope.csv'}: cannot read file: "
+        "No such file or directory\n"
+    )
+
+
+def test_debug_shows_traceback(tmp_path: Path):
+    src = write(tmp_path, "keys.csv", "time,qx\n0,1\n")
+    with pytest.raises(Exception, match="incomplete"):
+        CliRunner().invoke(
+            main, ["--debug", "convert", src, "-o", str(tmp_path / "o.glb")], catch_exceptions=False
+        )
+
+
+def test_usage_error_exit_2(tmp_path: Path):
+    result = run("convert", "x.csv")
+    assert result.exit_code == 2
+    assert "Missing option '-o' / '--output'" in result.output
+
+
+def test_refuses_to_overwrite_input(tmp_path: Path):
+    src = write(tmp_path, "keys.csv", "time,qx,qy,qz,qw\n0,0,0,0,1\n")
+    result = run("convert", src, "-o", src)
+    assert result.exit_code == 1
+    assert (
+        result.output == f"Error: {src}: is an input file; refusing to overwrite it "
+        "(use --in-place)\n"
+    )
+    assert (tmp_path / "keys.csv").read_text() == "time,qx,qy,qz,qw\n0,0,0,0,1\n"
+
+
+# -- happy paths ----------------------------------------------------------------------------
+def decode_track(doc, animation: int, channel: int) -> tuple[np.ndarray, np.ndarray, str]:
+    anim = doc.json["animations"][animation]
+    ch = anim["channels"][channel]
+    sampler = anim["samplers"][ch["sampler"]]
+    times = doc.read_accessor(sampler["input"])[:, 0]
+    values = doc.read_accessor(sampler["output"])
+    node = doc.json["nodes"][ch["target"]["node"]]["name"]
+    return times, values, f"{node}.{ch['target']['path']}"
+
+
+def test_euler_sample_to_glb(tmp_path: Path):
+    out = tmp_path / "walk.glb"
+    result = run("convert", str(SAMPLES / "walk.csv"), "-o", str(out), "--order", "zxy")
+    assert result.exit_code == 0, result.output
+    assert "Head: added" in result.output  # the 0/270/540 turn was densified
+    doc = load_gltf(out)
+    names = [n["name"] for n in doc.json["nodes"]]
+    assert names == ["Hips", "LeftLeg", "RightLeg", "LeftArm", "RightArm", "Head"]
+    channels = {
+        decode_track(doc, 0, i)[2]: decode_track(doc, 0, i)
+        for i in range(len(doc.json["animations"][0]["channels"]))
+    }
+    # Independent check of one key against scipy: LeftArm at frame 0 is (rx, ry, rz) =
+    # (-0, 5, 60) degrees, extrinsic zxy: angles applied about z, then x, then y.
+    _, values, _ = channels["LeftArm.rotation"]
+    expected = Rotation.from_euler("zxy", [60, -0.0, 5], degrees=True).as_quat()
+    assert min(np.abs(values[0] - expected).max(), np.abs(values[0] + expected).max()) < 1e-6
+    # The Head turn keeps going one way: consecutive keys never more than 90° apart and the
+    # accumulated angle is 540°.
+    times, head, _ = channels["Head.rotation"]
+    steps = 2 * np.arccos(np.clip(np.abs(np.sum(head[1:] * head[:-1], axis=1)), 0, 1))
+    assert np.degrees(steps).max() <= 90 + 1e-3
+    assert np.degrees(steps).sum() == pytest.approx(540, abs=1e-3)
+    assert set(channels) >= {"Hips.translation"}
+
+
+def test_matrix_sample_to_gltf_and_bin(tmp_path: Path):
+    out = tmp_path / "arm.gltf"
+    result = run("convert", str(SAMPLES / "arm.csv"), "-o", str(out))
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "arm.bin").is_file()
+    doc = load_gltf(out)
+    times, values, name = decode_track(doc, 0, 0)
+    assert name == "UpperArm.rotation"
+    # Key 4 is 180° about (1,2,3): compare as rotations with scipy.
+    axis = np.array([1, 2, 3]) / math.sqrt(14)
+    expected = Rotation.from_rotvec(axis * math.pi).as_quat()
+    assert min(np.abs(values[4] - expected).max(), np.abs(values[4] + expected).max()) < 2e-6
+
+
+def test_quaternion_frames_with_fps(tmp_path: Path):
+    out = tmp_path / "spin.glb"
+    result = run("convert", str(SAMPLES / "spin.csv"), "-o", str(out), "--fps", "24")
+    assert result.exit_code == 0, result.output
+    doc = load_gltf(out)
+    times, values, _ = decode_track(doc, 0, 0)
+    assert times[-1] == pytest.approx(2.0)
+    assert np.all(np.sum(values[1:] * values[:-1], axis=1) >= 0)  # sign-fixed
+    acc = doc.json["accessors"][doc.json["animations"][0]["samplers"][0]["input"]]
+    assert acc["min"] == [0] and acc["max"] == [2]
+
+
+def test_byte_identical_rerun(tmp_path: Path):
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    for out in (a, b):
+        assert run("convert", str(SAMPLES / "walk.csv"), "-o", str(out)).exit_code == 0
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_mesh_option(tmp_path: Path):
+    import trimesh
+
+    mesh_path = tmp_path / "box.obj"
+    trimesh.creation.box().export(mesh_path)
+    out = tmp_path / "walk.glb"
+    result = run("convert", str(SAMPLES / "walk.csv"), "-o", str(out), "--mesh", str(mesh_path))
+    assert result.exit_code == 0, result.output
+    doc = load_gltf(out)
+    positions = doc.read_accessor(doc.json["meshes"][0]["primitives"][0]["attributes"]["POSITION"])
+    assert positions.shape[0] == 8  # the box's corners, shared by its 12 triangles
+    assert np.allclose(np.abs(positions).max(axis=0), 0.5)
+
+
+def test_onto_existing_model(tmp_path: Path):
+    base = tmp_path / "base.glb"
+    assert run("convert", str(SAMPLES / "walk.csv"), "-o", str(base)).exit_code == 0
+    csv = write(
+        tmp_path,
+        "wave.csv",
+        "time,LeftArm.qx,LeftArm.qy,LeftArm.qz,LeftArm.qw,"
+        "Tail.qx,Tail.qy,Tail.qz,Tail.qw\n0,0,0,0,1,0,0,0,1\n1,0,0,1,0,0,0,1,0\n",
+    )
+    out = tmp_path / "both.glb"
+    result = run("convert", csv, "-o", str(out), "--onto", str(base))
+    assert result.exit_code == 0, result.output
+    assert f"warning: {base}: no node named 'Tail'; those tracks were left out" in result.output
+    doc = load_gltf(out)
+    assert [a.get("name") for a in doc.json["animations"]] == ["walk", "wave"]
+    base_doc = load_gltf(base)
+    assert doc.json["nodes"] == base_doc.json["nodes"]
+    assert doc.json["meshes"] == base_doc.json["meshes"]
