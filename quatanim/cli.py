@@ -243,5 +243,369 @@ def info(input_path: str, as_json: bool, order: str, radians: bool, fps: float |
     click.echo(text, nl=False)
 
 
+def _csv_input_options(func: F) -> F:
+    """Options that say how to read a CSV input."""
+    func = click.option(
+        "--order",
+        default="xyz",
+        show_default=True,
+        help="CSV input: Euler sequence (xyz, ZXY, ... or a preset: hpr, "
+        "blender, maya, unity, three).",
+    )(func)
+    func = click.option("--radians", is_flag=True, help="CSV input: angles are radians.")(func)
+    func = click.option(
+        "--input-fps",
+        type=click.FloatRange(min=0, min_open=True),
+        help="CSV input: frames per second of a 'frame' column.",
+    )(func)
+    return func
+
+
+def _resample_options(func: F) -> F:
+    """Options that choose the source curve and where the output keys go."""
+    options = [
+        click.option(
+            "--method",
+            type=click.Choice(["slerp", "squad"]),
+            default="slerp",
+            show_default=True,
+            help="Source curve: 'slerp' = the input as a glTF player shows it; "
+            "'squad' = Shoemake's C1 spherical curve through the keys.",
+        ),
+        click.option(
+            "--tolerance",
+            "tolerance_deg",
+            type=click.FloatRange(min=0, min_open=True),
+            help="Adaptive keys: certified max rotation error in degrees at every "
+            "instant [default: 0.1 unless --fps].",
+        ),
+        click.option(
+            "--fps",
+            type=click.FloatRange(min=0, min_open=True),
+            help="Uniform keys at this rate from the first to the last key.",
+        ),
+        click.option(
+            "--max-keys",
+            type=click.IntRange(min=1),
+            help="At most this many keys per channel, placed for the smallest error.",
+        ),
+        click.option(
+            "--translation-tolerance",
+            type=click.FloatRange(min=0, min_open=True),
+            default=1e-4,
+            show_default=True,
+            help="Max translation error, scene units.",
+        ),
+        click.option(
+            "--scale-tolerance",
+            type=click.FloatRange(min=0, min_open=True),
+            default=1e-4,
+            show_default=True,
+            help="Max scale error, relative per component.",
+        ),
+        click.option(
+            "--weights-tolerance",
+            type=click.FloatRange(min=0, min_open=True),
+            default=1e-4,
+            show_default=True,
+            help="Max morph weight error.",
+        ),
+        click.option(
+            "--player",
+            type=click.Choice(["slerp", "nlerp"]),
+            default="slerp",
+            show_default=True,
+            help="Rotation interpolation to certify against. With slerp (the spec) "
+            "each step is also capped so an nlerp player deviates from it by at "
+            "most the tolerance.",
+        ),
+        click.option(
+            "--max-step",
+            "max_step_deg",
+            type=click.FloatRange(min=1, max=179),
+            default=179.0,
+            show_default=True,
+            help="Largest rotation between consecutive output keys, degrees.",
+        ),
+        click.option(
+            "--report",
+            "report_path",
+            type=click.Path(dir_okay=False),
+            help="Write a JSON report: per channel keys before/after, max error and "
+            "where, sign flips fixed, constant tracks collapsed.",
+        ),
+    ]
+    for option in reversed(options):
+        func = option(func)
+    return func
+
+
+def _build_resample_options(
+    method: str,
+    tolerance_deg: float | None,
+    fps: float | None,
+    max_keys: int | None,
+    translation_tolerance: float,
+    scale_tolerance: float,
+    weights_tolerance: float,
+    player: str,
+    max_step_deg: float,
+) -> Any:
+    from quatanim.resample import ResampleOptions
+
+    if tolerance_deg is not None and fps is not None:
+        raise click.UsageError("--tolerance and --fps are exclusive: adaptive or uniform keys")
+    if max_keys is not None and fps is not None:
+        raise click.UsageError("--max-keys and --fps are exclusive")
+    return ResampleOptions(
+        method=method,
+        tolerance_deg=tolerance_deg,
+        fps=fps,
+        translation_tolerance=translation_tolerance,
+        scale_tolerance=scale_tolerance,
+        weights_tolerance=weights_tolerance,
+        max_keys=max_keys,
+        player=player,
+        max_step_deg=max_step_deg,
+    )
+
+
+def _summary(input_path: str, result: Any) -> None:
+    rows = result.reports
+    rot = [r for r in rows if r.path == "rotation"]
+    parts = [f"{input_path} -> {', '.join(result.outputs)}: keys {result.keys_in} -> {result.keys}"]
+    if rot:
+        parts.append(
+            f"rotation keys {sum(r.keys_before for r in rot)} -> "
+            f"{sum(r.keys_after for r in rot)}, max error "
+            f"{max(r.max_error for r in rot):.4g}°"
+        )
+    for path, unit in (("translation", ""), ("scale", " (relative)"), ("weights", "")):
+        errs = [r.max_error for r in rows if r.path == path]
+        if errs:
+            parts.append(f"{path} {max(errs):.3g}{unit}")
+    parts.append(f"{result.seconds:.2f} s")
+    _log(", ".join(parts))
+
+
+@main.command(context_settings=CONTEXT_SETTINGS)
+@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    "output_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Output file: .glb, .gltf (+ .bin) or .csv.",
+)
+@_resample_options
+@_csv_input_options
+@click.option(
+    "--mesh",
+    "mesh_path",
+    type=click.Path(dir_okay=False),
+    help="CSV input: mesh for the new scene's nodes (default: an axis triad).",
+)
+@click.option("--embed", is_flag=True, help="With .gltf output: embed the buffer as a data URI.")
+@click.option("--in-place", is_flag=True, help="Allow the output to overwrite the input.")
+@handle_errors
+def resample(
+    input_path: str,
+    output_path: str,
+    method: str,
+    tolerance_deg: float | None,
+    fps: float | None,
+    max_keys: int | None,
+    translation_tolerance: float,
+    scale_tolerance: float,
+    weights_tolerance: float,
+    player: str,
+    max_step_deg: float,
+    report_path: str | None,
+    order: str,
+    radians: bool,
+    input_fps: float | None,
+    mesh_path: str | None,
+    embed: bool,
+    in_place: bool,
+) -> None:
+    """Resample every channel: fewest keys within a certified error, or a uniform rate.
+
+    The source is the input as a glTF player shows it (--method slerp) or a C1 squad curve
+    through its keys (--method squad). With --tolerance (default 0.1°) keys go at arbitrary
+    times, dense where angular velocity changes fast, so that the output as a player
+    interpolates it stays within the tolerance of the source at every instant. STEP
+    channels stay STEP. Prints one summary line (keys in -> out, max certified error).
+
+    \b
+    Examples:
+      quatanim resample in.glb -o out.glb --tolerance 0.1
+      quatanim resample in.glb -o out.glb --method squad --fps 60
+      quatanim resample keys.csv -o out.glb --method squad --tolerance 0.05
+      quatanim resample in.glb -o out.glb --tolerance 0.1 --report report.json
+    """
+    from quatanim import pipeline
+    from quatanim.io.csv_read import CsvOptions
+
+    options = _build_resample_options(
+        method,
+        tolerance_deg,
+        fps,
+        max_keys,
+        translation_tolerance,
+        scale_tolerance,
+        weights_tolerance,
+        player,
+        max_step_deg,
+    )
+    result = pipeline.resample(
+        input_path,
+        output_path,
+        options,
+        csv_options=CsvOptions(order=order, radians=radians, fps=input_fps),
+        report_path=report_path,
+        mesh_path=mesh_path,
+        embed=embed,
+        in_place=in_place,
+    )
+    for note in result.notes:
+        _log(f"note: {note}", 2)
+    _summary(input_path, result)
+
+
+@main.command(context_settings=CONTEXT_SETTINGS)
+@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    "output_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Output file: .glb, .gltf (+ .bin) or .csv.",
+)
+@click.option(
+    "--speed",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Play this many times faster (2 = half the duration).",
+)
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Scale each animation to last this many seconds.",
+)
+@click.option(
+    "--offset",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Shift all times by this many seconds (after scaling).",
+)
+@click.option(
+    "--start",
+    type=click.FloatRange(min=0),
+    help="Trim: keep from this source time (s), with an exact key there.",
+)
+@click.option(
+    "--end",
+    type=click.FloatRange(min=0),
+    help="Trim: keep up to this source time (s), with an exact key there.",
+)
+@_resample_options
+@_csv_input_options
+@click.option(
+    "--mesh",
+    "mesh_path",
+    type=click.Path(dir_okay=False),
+    help="CSV input: mesh for the new scene's nodes (default: an axis triad).",
+)
+@click.option("--embed", is_flag=True, help="With .gltf output: embed the buffer as a data URI.")
+@click.option("--in-place", is_flag=True, help="Allow the output to overwrite the input.")
+@handle_errors
+def retime(
+    input_path: str,
+    output_path: str,
+    speed: float | None,
+    duration: float | None,
+    offset: float,
+    start: float | None,
+    end: float | None,
+    method: str,
+    tolerance_deg: float | None,
+    fps: float | None,
+    max_keys: int | None,
+    translation_tolerance: float,
+    scale_tolerance: float,
+    weights_tolerance: float,
+    player: str,
+    max_step_deg: float,
+    report_path: str | None,
+    order: str,
+    radians: bool,
+    input_fps: float | None,
+    mesh_path: str | None,
+    embed: bool,
+    in_place: bool,
+) -> None:
+    """Retime animations: scale (--speed or --duration), shift (--offset), trim
+    (--start/--end, inserting exact boundary keys). Every channel of an animation is retimed
+    together; times stay >= 0. With --fps, --tolerance or --max-keys the result is also
+    resampled (as `quatanim resample`).
+
+    \b
+    Examples:
+      quatanim retime in.glb -o out.glb --speed 1.25
+      quatanim retime in.glb -o out.glb --duration 2.4
+      quatanim retime in.glb -o out.glb --start 0.5 --end 1.5 --fps 30
+    """
+    from quatanim import pipeline
+    from quatanim.io.csv_read import CsvOptions
+    from quatanim.retime import RetimeOptions
+
+    if speed is not None and duration is not None:
+        raise click.UsageError("--speed and --duration are exclusive")
+    if start is not None and end is not None and end < start:
+        raise click.UsageError("--end must not be before --start")
+    timing = RetimeOptions(speed=speed, duration=duration, offset=offset, start=start, end=end)
+    wants_resample = tolerance_deg is not None or fps is not None or max_keys is not None
+    options = (
+        _build_resample_options(
+            method,
+            tolerance_deg,
+            fps,
+            max_keys,
+            translation_tolerance,
+            scale_tolerance,
+            weights_tolerance,
+            player,
+            max_step_deg,
+        )
+        if wants_resample
+        else None
+    )
+    if report_path is not None and options is None:
+        raise click.UsageError("--report needs --fps, --tolerance or --max-keys (a resample)")
+    result = pipeline.retime(
+        input_path,
+        output_path,
+        timing,
+        resample_options=options,
+        csv_options=CsvOptions(order=order, radians=radians, fps=input_fps),
+        report_path=report_path,
+        mesh_path=mesh_path,
+        embed=embed,
+        in_place=in_place,
+    )
+    for note in result.notes:
+        _log(f"note: {note}", 2)
+    if options is not None:
+        _summary(input_path, result)
+    else:
+        _log(
+            f"{input_path} -> {', '.join(result.outputs)}: {result.animations} animation"
+            f"{'' if result.animations == 1 else 's'} retimed, {result.keys} keys, "
+            f"{result.seconds:.2f} s"
+        )
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

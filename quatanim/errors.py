@@ -30,10 +30,14 @@ class InputError(QuatanimError):
         What is wrong, and what was expected.
     """
 
-    def __init__(self, path: str, where: str | int | None, message: str) -> None:
+    def __init__(
+        self, path: str, where: str | int | None, message: str, *, code: str | None = None
+    ) -> None:
         self.path = str(path)
         self.where = where
         self.message = message
+        #: The `quatanim.validate` code this problem is, when it is one (else None).
+        self.code = code
         super().__init__(self._format())
 
     def _format(self) -> str:

@@ -19,6 +19,8 @@ if TYPE_CHECKING:
     from quatanim.io.csv_read import CsvOptions
     from quatanim.io.csv_write import CsvWriteOptions
     from quatanim.io.gltf_doc import GltfDocument
+    from quatanim.resample import ChannelReport, ResampleOptions
+    from quatanim.retime import RetimeOptions
 
 
 @dataclass
@@ -31,6 +33,10 @@ class JobResult:
     keys: int = 0
     notes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+
+    keys_in: int = 0
+    seconds: float = 0.0
+    reports: list[ChannelReport] = field(default_factory=list)
 
     def count(self, clips: list[Clip]) -> None:
         self.animations = len(clips)
@@ -93,6 +99,145 @@ def convert(
       else kept byte for byte.
     - glTF → CSV: every channel's keys (see `quatanim.io.csv_write`).
     """
+    _check_kinds(input_path, output_path)
+    in_kind, out_kind = file_kind(input_path), file_kind(output_path)
+    check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
+    if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
+        raise OutputError(f"{output_path}: --onto needs a CSV input and a glTF output")
+    clips, doc = read_clips(input_path, csv_options)
+    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    if in_kind == "gltf":
+        from quatanim.ops import fix_clip_signs
+
+        clips = [fix_clip_signs(c) for c in clips]
+        result.notes = [f"{input_path}: {n}" for c in clips for n in c.notes]
+    if onto is not None:
+        out_doc, warnings = add_onto(clips, onto)
+        result.warnings.extend(warnings)
+        result.outputs = out_doc.save(output_path, embed=embed)
+    else:
+        result.outputs = write_clips(
+            clips, doc, output_path, csv_write=csv_write, mesh_path=mesh_path, embed=embed
+        )
+    result.count(clips)
+    return result
+
+
+def write_clips(
+    clips: list[Clip],
+    doc: object,
+    output_path: str,
+    *,
+    csv_write: CsvWriteOptions | None = None,
+    mesh_path: str | None = None,
+    embed: bool = False,
+) -> list[str]:
+    """Write clips by the output's extension: CSV; the glTF they came from (`doc`) with its
+    animations replaced; or, for clips from CSV, a new scene. Returns the files written."""
+    if file_kind(output_path) == "csv":
+        from quatanim.io.csv_write import write_csv
+
+        return write_csv(clips, output_path, doc, csv_write)
+    if doc is not None:
+        from quatanim.io.gltf_rewrite import replace_animations
+
+        return replace_animations(doc, clips).save(output_path, embed=embed)  # type: ignore[arg-type]
+    from quatanim.io.mesh import axis_triad, load_mesh
+    from quatanim.io.scene import build_scene
+
+    mesh = load_mesh(mesh_path) if mesh_path else axis_triad()
+    return build_scene(clips, mesh).save(output_path, embed=embed)
+
+
+def resample(
+    input_path: str,
+    output_path: str,
+    options: ResampleOptions,
+    *,
+    retime: RetimeOptions | None = None,
+    csv_options: CsvOptions | None = None,
+    report_path: str | None = None,
+    mesh_path: str | None = None,
+    embed: bool = False,
+    in_place: bool = False,
+) -> JobResult:
+    """Resample (and optionally first retime) every animation of a file; see
+    `quatanim.resample` for the curves and the certified error. Writes `report_path`
+    (JSON, one row per channel) when given."""
+    import time
+
+    from quatanim.resample import resample_clip
+    from quatanim.retime import retime_clip
+
+    started = time.perf_counter()
+    _check_kinds(input_path, output_path)
+    check_output([input_path], output_path, in_place=in_place)
+    if report_path is not None:
+        check_output([input_path], report_path, in_place=False)
+    clips, doc = read_clips(input_path, csv_options)
+    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    keys_in = sum(t.key_count for c in clips for t in c.tracks)
+    if retime is not None:
+        clips = [retime_clip(c, retime) for c in clips]
+    out_clips = []
+    for clip in clips:
+        new, rows = resample_clip(clip, options)
+        out_clips.append(new)
+        result.reports.extend(rows)
+    result.outputs = write_clips(out_clips, doc, output_path, mesh_path=mesh_path, embed=embed)
+    if report_path is not None:
+        result.outputs.append(
+            write_report(report_path, input_path, output_path, options, result.reports)
+        )
+    result.count(out_clips)
+    result.keys_in = keys_in
+    result.seconds = time.perf_counter() - started
+    return result
+
+
+def retime(
+    input_path: str,
+    output_path: str,
+    options: RetimeOptions,
+    *,
+    resample_options: ResampleOptions | None = None,
+    csv_options: CsvOptions | None = None,
+    report_path: str | None = None,
+    mesh_path: str | None = None,
+    embed: bool = False,
+    in_place: bool = False,
+) -> JobResult:
+    """Retime every animation together; resample too when `resample_options` is given."""
+    if resample_options is not None:
+        return resample(
+            input_path,
+            output_path,
+            resample_options,
+            retime=options,
+            csv_options=csv_options,
+            report_path=report_path,
+            mesh_path=mesh_path,
+            embed=embed,
+            in_place=in_place,
+        )
+    import time
+
+    from quatanim.retime import retime_clip
+
+    started = time.perf_counter()
+    _check_kinds(input_path, output_path)
+    check_output([input_path], output_path, in_place=in_place)
+    clips, doc = read_clips(input_path, csv_options)
+    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
+    out_clips = [retime_clip(c, options) for c in clips]
+    result.outputs = write_clips(out_clips, doc, output_path, mesh_path=mesh_path, embed=embed)
+    result.count(out_clips)
+    result.seconds = time.perf_counter() - started
+    return result
+
+
+def _check_kinds(input_path: str, output_path: str) -> None:
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
     if in_kind not in ("csv", "gltf"):
         raise InputError(
@@ -102,35 +247,38 @@ def convert(
         raise OutputError(
             f"{output_path}: unsupported output type {out_kind}; expected .glb, .gltf or .csv"
         )
-    check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
-    if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
-        raise OutputError(f"{output_path}: --onto needs a CSV input and a glTF output")
-    clips, doc = read_clips(input_path, csv_options)
-    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
-    if out_kind == "csv":
-        from quatanim.io.csv_write import write_csv
 
-        result.outputs = write_csv(clips, output_path, doc, csv_write)
-    elif in_kind == "gltf":
-        from quatanim.io.gltf_rewrite import replace_animations
-        from quatanim.ops import fix_clip_signs
 
-        fixed = [fix_clip_signs(c) for c in clips]
-        result.notes = [f"{input_path}: {n}" for c in fixed for n in c.notes]
-        out_doc = replace_animations(doc, fixed)  # type: ignore[arg-type]
-        result.outputs = out_doc.save(output_path, embed=embed)
-    elif onto is not None:
-        out_doc, warnings = add_onto(clips, onto)
-        result.warnings.extend(warnings)
-        result.outputs = out_doc.save(output_path, embed=embed)
-    else:
-        from quatanim.io.mesh import axis_triad, load_mesh
-        from quatanim.io.scene import build_scene
+def write_report(
+    path: str,
+    input_path: str,
+    output_path: str,
+    options: ResampleOptions,
+    rows: list[ChannelReport],
+) -> str:
+    """The ``--report`` JSON: options used and one row per channel (stable key order)."""
+    import json
 
-        mesh = load_mesh(mesh_path) if mesh_path else axis_triad()
-        result.outputs = build_scene(clips, mesh).save(output_path, embed=embed)
-    result.count(clips)
-    return result
+    from quatanim.io.atomic import write_files_atomically
+
+    document = {
+        "input": input_path,
+        "output": output_path,
+        "options": {
+            "method": options.method,
+            "tolerance_deg": options.tolerance_deg,
+            "fps": options.fps,
+            "translation_tolerance": options.translation_tolerance,
+            "scale_tolerance": options.scale_tolerance,
+            "weights_tolerance": options.weights_tolerance,
+            "max_keys": options.max_keys,
+            "player": options.player,
+        },
+        "channels": [r.as_dict() for r in rows],
+    }
+    text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
+    write_files_atomically([(path, text.encode("utf-8"))])
+    return path
 
 
 def add_onto(clips: list[Clip], base_path: str) -> tuple[GltfDocument, list[str]]:

@@ -143,6 +143,27 @@ def parse_csv(raw: bytes, path: str, options: CsvOptions) -> list[Clip]:
     return _Builder(table, options).clips()
 
 
+@dataclass
+class CsvDetails:
+    """What `quatanim validate` needs beyond the clips: the line of every key and the
+    distance of every Euler key from gimbal lock."""
+
+    key_lines: dict[tuple[str, str, str], list[int]]
+    gimbal: list[tuple[str, int, float]]
+
+
+def read_csv_with_details(path: str, options: CsvOptions) -> tuple[list[Clip], CsvDetails]:
+    """`read_csv`, plus key lines and gimbal distances (see `CsvDetails`)."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as exc:
+        raise InputError(path, None, f"cannot read file: {exc.strerror}") from exc
+    builder = _Builder(_tokenize(raw, path), options)
+    clips = builder.clips()
+    return clips, CsvDetails(builder.key_lines, builder.gimbal)
+
+
 # -- tokenizing ---------------------------------------------------------------------------
 _DIRECTIVE_RE = re.compile(r"#\s*interpolation\s*:(.*)$", re.IGNORECASE)
 
@@ -217,7 +238,10 @@ def _parse_number(cell: str, path: str, line: int, column: str) -> float:
             path, line, f"column '{column}': expected a number, got {cell!r}"
         ) from None
     if "_" in cell or not math.isfinite(value):
-        raise InputError(path, line, f"column '{column}': expected a finite number, got {cell!r}")
+        code = None if "_" in cell else "VALUE_NOT_FINITE"
+        raise InputError(
+            path, line, f"column '{column}': expected a finite number, got {cell!r}", code=code
+        )
     return value
 
 
@@ -227,15 +251,19 @@ class _Builder:
         self.t = table
         self.path = table.path
         self.options = options
-        self.notes_by_clip: dict[str, list[str]] = {}
+        #: (animation, target, path) -> CSV line of each key (before densification).
+        self.key_lines: dict[tuple[str, str, str], list[int]] = {}
+        #: (target, line, degrees from gimbal lock) for every Euler key.
+        self.gimbal: list[tuple[str, int, float]] = []
         try:
             self.seq = convert.resolve_euler_seq(options.order)
         except ValueError as exc:
             raise InputError(self.path, None, f"--order {options.order!r}: {exc}") from None
         self._layout()
 
-    def _fail(self, line: int | None, message: str) -> InputError:
-        return InputError(self.path, line if line is not None else self.t.header_line, message)
+    def _fail(self, line: int | None, message: str, code: str | None = None) -> InputError:
+        where = line if line is not None else self.t.header_line
+        return InputError(self.path, where, message, code=code)
 
     def _layout(self) -> None:
         header = self.t.header
@@ -467,6 +495,8 @@ class _Builder:
             return []
         interpolation = self._interpolation(target, group, rows)
         lines = [t.lines[i] for i in rows]
+        path_name = "rotation" if group.kind in ROTATION_GROUPS else _PATH_OF_KIND[group.kind]
+        self.key_lines[(anim, target.name, path_name)] = lines
         times = self._times(rows, target.name)
         values = self._numbers(rows, group.columns, group.members, target.prefix)
         label = target.name
@@ -481,7 +511,6 @@ class _Builder:
             cubic = np.stack([a, values, b], axis=1)
             if group.kind == "quaternion":
                 self._check_nonzero(values, lines, target.prefix)
-            path_name = "rotation" if group.kind == "quaternion" else _PATH_OF_KIND[group.kind]
             return [Track(target.name, path_name, times, cubic, interpolation)]
         if group.kind in _PATH_OF_KIND:
             return [Track(target.name, _PATH_OF_KIND[group.kind], times, values, interpolation)]
@@ -543,7 +572,9 @@ class _Builder:
                 value /= self.options.fps
             if value < 0:
                 raise self._fail(
-                    t.lines[i], f"column '{self.time_kind}': negative time {cell}; expected >= 0"
+                    t.lines[i],
+                    f"column '{self.time_kind}': negative time {cell}; expected >= 0",
+                    "TIME_NEGATIVE",
                 )
             if k and value <= out[k - 1]:
                 raise self._fail(
@@ -551,6 +582,7 @@ class _Builder:
                     f"time {value:g} s is not after the previous key's "
                     f"{out[k - 1]:g} s (target '{target}'); expected strictly "
                     "increasing times",
+                    "TIME_NOT_INCREASING",
                 )
             out[k] = value
         t32 = out.astype(np.float32)
@@ -562,6 +594,7 @@ class _Builder:
                 f"time {float(out[k])!r} s is the same as the "
                 f"previous key's {float(out[k - 1])!r} s once rounded to float32 as glTF stores it "
                 f"(target '{target}'); expected keys further apart",
+                "TIME_DUPLICATE_FLOAT32",
             )
         return out
 
@@ -583,6 +616,7 @@ class _Builder:
             raise self._fail(
                 lines[int(bad[0])],
                 f"{prefix}qx,qy,qz,qw is the zero quaternion; expected a rotation (nonzero)",
+                "QUAT_ZERO",
             )
         return norms
 
@@ -643,6 +677,8 @@ class _Builder:
                     )
                 # rx,ry,rz are angles about x, y, z: reorder them into the sequence's order.
                 params = params[:, ["xyz".index(a) for a in seq.lower()]]
+        if kind != "axis-angle":
+            self._record_gimbal(target.name, seq, params, lines)
         added = 0
         if self.options.densify and interpolation == "LINEAR" and len(times) > 1:
             times, params, added = densify_angles(times, params)
@@ -657,6 +693,17 @@ class _Builder:
                 "more apart (densified in angle space so the keyed spin is kept)"
             )
         return self._rotation(target.name, times, quats, interpolation, target.name, notes)
+
+    def _record_gimbal(self, target: str, seq: str, params: np.ndarray, lines: list[int]) -> None:
+        """Distance (degrees) of each key's middle angle from the sequence's gimbal lock:
+        ±90° for Tait-Bryan sequences (xyz...), 0° and 180° for proper ones (zxz...)."""
+        middle = np.degrees(np.abs(np.asarray(params)[:, 1])) % 360.0
+        middle = np.minimum(middle, 360.0 - middle)  # fold into [0, 180]
+        if seq[0].lower() == seq[2].lower():
+            distance = np.minimum(middle, 180.0 - middle)
+        else:
+            distance = np.abs(90.0 - middle)
+        self.gimbal.extend(zip([target] * len(lines), lines, distance.tolist(), strict=True))
 
     def _matrices(
         self, flat: np.ndarray, lines: list[int], *, four: bool, label: str, notes: list[str]

@@ -264,7 +264,10 @@ class GltfDocument:
             uri = image.get("uri")
             if not isinstance(uri, str) or uri.startswith("data:"):
                 continue
-            data = read_local_file(uri, self.path, self.base_dir, f"/images/{i}/uri")
+            try:
+                data = read_local_file(uri, self.path, self.base_dir, f"/images/{i}/uri")
+            except InputError:
+                continue  # missing or unsafe in the input already: keep the URI as it was
             if ext == ".glb" or embed:
                 mime = image.get("mimeType") or _mime_of(uri)
                 buffers_data.append(data)

@@ -1,0 +1,753 @@
+"""Compiled kernels for error-bounded key placement (numba when available, else Python).
+
+The source curve of a track is given as a piecewise geodesic ("proxy"): breakpoints
+``s[k]``, unit quaternions ``p[k]`` (x, y, z, w; consecutive dots >= 0) and per segment
+the constant *spatial* angular velocity ``w[k] = rotvec(p[k+1] ⊗ p[k]⁻¹) / (s[k+1] − s[k])``
+(rad/s, world frame), so ``q_ref(t) = exp(½ (t − s[k]) w[k]) ⊗ p[k]`` on segment k. That is
+exactly glTF's LINEAR slerp between sign-fixed keys.
+
+An output segment [Ta, Tb] with stored keys Qa, Qb is played by slerp as
+``q_out(t) = exp(½ (t − Ta) Ω) ⊗ Qa``, Ω = rotvec(Qb ⊗ Qa⁻¹) / (Tb − Ta).
+
+Certificate. For rotations P(t), Q(t) with spatial angular velocities ω_P, ω_Q, the
+relative rotation Pᵀ Q turns with angular speed ‖ω_Q − ω_P‖, so the error angle
+e(t) = ∠(q_ref(t), q_out(t)) is Lipschitz with constant D = ‖w[k] − Ω‖ on every piece
+[τ_i, τ_{i+1}] between consecutive breakpoints (both velocities are constant there). Hence
+on that piece
+
+    max e ≤ (e(τ_i) + e(τ_{i+1}) + D · (τ_{i+1} − τ_i)) / 2,
+
+and the segment's certified error is the max over its pieces. The bound is rigorous for a
+piecewise-slerp source and uses the *difference* of angular velocities, so it is tight
+where the output follows the motion well (D small) without any sub-sampling.
+A player using nlerp adds at most ``nlerp_deviation(angle(Qa, Qb))``.
+
+Vector channels (translation, scale, weights) are piecewise linear in and out, so their
+error is piecewise linear between breakpoints and its maximum is at a breakpoint: exact.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+try:  # numba compiles the kernels; without it they run as (slow) Python.
+    from numba import njit as _njit
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only without numba
+    HAVE_NUMBA = False
+
+
+def _jit(func: Callable[..., Any]) -> Callable[..., Any]:
+    if HAVE_NUMBA:
+        return _njit(cache=True, nogil=True, fastmath=False)(func)
+    return func
+
+
+# -- nlerp deviation table ----------------------------------------------------------------
+def nlerp_deviation_table(steps: int = 181) -> np.ndarray:
+    """Max angle (rad) between slerp and nlerp over u in [0, 1], for segment angles
+    0°, 1°, ..., 180° (index = degrees). Monotone in the angle, so looking up the next
+    whole degree above a segment's angle gives an upper bound."""
+    theta = np.radians(np.arange(steps, dtype=np.float64))
+    half = theta / 2
+    u = np.linspace(0.0, 1.0, 4001)[:, None]
+    beta = np.arctan2(u * np.sin(half), (1 - u) + u * np.cos(half))
+    dev = 2 * np.max(np.abs(beta - u * half), axis=0)
+    return dev * (1 + 1e-6) + 1e-12  # grid-sampling margin
+
+
+NLERP_TABLE = nlerp_deviation_table()
+#: Fraction of the on-curve chord's largest miss by which a fitted key moves off the curve.
+FIT_SHIFT = 0.5
+
+
+def max_step_for_nlerp(tolerance_rad: float) -> float:
+    """The largest segment angle (rad) whose nlerp deviation stays within the tolerance."""
+    ok = np.flatnonzero(tolerance_rad >= NLERP_TABLE)
+    return math.radians(float(ok[-1])) if ok.size else math.radians(1.0)
+
+
+# -- quaternion scalars ---------------------------------------------------------------------
+@_jit
+def _qmul(
+    ax: float, ay: float, az: float, aw: float, bx: float, by: float, bz: float, bw: float
+) -> tuple[float, float, float, float]:
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+@_jit
+def _exp_apply(
+    vx: float, vy: float, vz: float, dt: float, q: np.ndarray
+) -> tuple[float, float, float, float]:
+    """exp(½ dt v) ⊗ q for a rotation-vector rate v (rad/s)."""
+    hx, hy, hz = 0.5 * dt * vx, 0.5 * dt * vy, 0.5 * dt * vz
+    half = math.sqrt(hx * hx + hy * hy + hz * hz)
+    c = math.cos(half)
+    s = math.sin(half) / half if half > 1e-8 else 1.0 - half * half / 6.0
+    return _qmul(s * hx, s * hy, s * hz, c, q[0], q[1], q[2], q[3])
+
+
+@_jit
+def _angle(
+    ax: float, ay: float, az: float, aw: float, bx: float, by: float, bz: float, bw: float
+) -> float:
+    """Rotation angle between two unit quaternions: 2 atan2(‖vec(a* b)‖, |w(a* b)|)."""
+    rx, ry, rz, rw = _qmul(-ax, -ay, -az, aw, bx, by, bz, bw)
+    return 2.0 * math.atan2(math.sqrt(rx * rx + ry * ry + rz * rz), abs(rw))
+
+
+@_jit
+def _rotvec_rate(qa: np.ndarray, qb: np.ndarray, dt: float) -> tuple[float, float, float, float]:
+    """(Ω, angle): spatial angular velocity taking qa to qb in dt (shortest arc), and the angle."""
+    rx, ry, rz, rw = _qmul(qb[0], qb[1], qb[2], qb[3], -qa[0], -qa[1], -qa[2], qa[3])
+    if rw < 0:
+        rx, ry, rz, rw = -rx, -ry, -rz, -rw
+    vn = math.sqrt(rx * rx + ry * ry + rz * rz)
+    angle = 2.0 * math.atan2(vn, rw)
+    scale = angle / vn / dt if vn > 1e-12 else 2.0 / dt
+    return rx * scale, ry * scale, rz * scale, angle
+
+
+@_jit
+def source_rates(s: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """w[k]: spatial angular velocity (rad/s) of each source segment, shape (n-1, 3)."""
+    n = s.shape[0]
+    w = np.zeros((max(n - 1, 0), 3))
+    for k in range(n - 1):
+        wx, wy, wz, _ = _rotvec_rate(p[k], p[k + 1], s[k + 1] - s[k])
+        w[k, 0], w[k, 1], w[k, 2] = wx, wy, wz
+    return w
+
+
+@_jit
+def _seg_of(s: np.ndarray, t: float, hint: int) -> int:
+    """Index k with s[k] <= t < s[k+1] (clamped to [0, n-2]), searching forward from hint."""
+    n = s.shape[0]
+    k = hint
+    if k < 0:
+        k = 0
+    while k > 0 and s[k] > t:
+        k -= 1
+    while k < n - 2 and s[k + 1] <= t:
+        k += 1
+    return k
+
+
+@_jit
+def _ref_at(
+    s: np.ndarray, p: np.ndarray, w: np.ndarray, t: float, k: int
+) -> tuple[float, float, float, float]:
+    if s.shape[0] == 1:
+        return p[0, 0], p[0, 1], p[0, 2], p[0, 3]
+    return _exp_apply(w[k, 0], w[k, 1], w[k, 2], t - s[k], p[k])
+
+
+@_jit
+def _stored(x: float, y: float, z: float, w: float, ref: np.ndarray, out: np.ndarray) -> None:
+    """Round to float32 as glTF stores it, renormalize, and put on ref's hemisphere."""
+    x32, y32, z32, w32 = np.float32(x), np.float32(y), np.float32(z), np.float32(w)
+    fx, fy, fz, fw = float(x32), float(y32), float(z32), float(w32)
+    nrm = math.sqrt(fx * fx + fy * fy + fz * fz + fw * fw)
+    fx, fy, fz, fw = fx / nrm, fy / nrm, fz / nrm, fw / nrm
+    if fx * ref[0] + fy * ref[1] + fz * ref[2] + fw * ref[3] < 0:
+        fx, fy, fz, fw = -fx, -fy, -fz, -fw
+    out[0], out[1], out[2], out[3] = fx, fy, fz, fw
+
+
+@_jit
+def _piece_bound(
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    k: int,
+    ta: float,
+    qa: np.ndarray,
+    ox: float,
+    oy: float,
+    oz: float,
+    t0: float,
+    e0: float,
+    t1: float,
+    e1: float,
+    d: float,
+    limit: float,
+    slack: float,
+    stack: np.ndarray,
+) -> tuple[float, float]:
+    """Certified max error on one piece [t0, t1] (one source segment k, one output segment),
+    by branch and bound: the Lipschitz bound (e0 + e1 + d·h)/2 is accepted when it is within
+    `limit` and within `slack` of the larger endpoint error; otherwise the piece is split at
+    its midpoint (the error there is evaluated exactly). Returns (bound, where), or a value
+    above `limit` as soon as one is proven or the bound cannot be brought under it."""
+    top = 0
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = t0, e0, t1, e1
+    worst = max(e0, e1)
+    where = t0 if e0 >= e1 else t1
+    depth_cap = stack.shape[0] - 2
+    while top >= 0:
+        a, ea, b, eb = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3]
+        top -= 1
+        bound = max(0.5 * (ea + eb + d * (b - a)), ea, eb)
+        hi = max(ea, eb)
+        if bound <= limit and (
+            bound - hi <= slack or top >= depth_cap - 1 or b - a <= 1e-12 * max(1.0, abs(b))
+        ):
+            if bound > worst:
+                worst, where = bound, 0.5 * (a + b)
+            continue
+        if hi > limit or top >= depth_cap - 1 or b - a <= 1e-12 * max(1.0, abs(b)):
+            return max(bound, hi), 0.5 * (a + b)
+        m = 0.5 * (a + b)
+        rx, ry, rz, rw = _ref_at(s, p, w, m, k)
+        qx, qy, qz, qw = _exp_apply(ox, oy, oz, m - ta, qa)
+        em = _angle(rx, ry, rz, rw, qx, qy, qz, qw)
+        top += 1
+        stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3] = a, ea, m, em
+        top += 1
+        stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3] = m, em, b, eb
+    return worst, where
+
+
+@_jit
+def certify_rotation(
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    ta: float,
+    qa: np.ndarray,
+    tb: float,
+    qb: np.ndarray,
+    ka: int,
+    limit: float,
+    nlerp: bool,
+    max_step: float,
+    slack: float,
+) -> tuple[float, float]:
+    """Certified max error (rad) of the output segment (ta, qa)–(tb, qb) against the source,
+    and where the bound peaks. Stops early (returning a value > limit) once the error is
+    proven above `limit`; a step longer than `max_step` returns +inf. `slack` (rad) is how
+    far above the largest evaluated error a piece's bound may stay (smaller = tighter
+    reported bound, more evaluations)."""
+    dt = tb - ta
+    ox, oy, oz, seg_angle = _rotvec_rate(qa, qb, dt)
+    if seg_angle > max_step:
+        return math.inf, ta
+    extra = 0.0
+    if nlerp:
+        deg = min(int(math.ceil(math.degrees(seg_angle))), 180)
+        extra = NLERP_TABLE[deg]
+    inner = limit - extra
+    stack = np.empty((50, 4))
+    n = s.shape[0]
+    k = _seg_of(s, ta, ka)
+    rx, ry, rz, rw = _ref_at(s, p, w, ta, k)
+    e_prev = _angle(rx, ry, rz, rw, qa[0], qa[1], qa[2], qa[3])
+    worst = e_prev
+    worst_t = ta
+    tau_prev = ta
+    while tau_prev < tb:
+        # The next breakpoint: the end of source segment k, or tb.
+        if k + 1 < n and s[k + 1] < tb:
+            tau = s[k + 1]
+            rx, ry, rz, rw = p[k + 1, 0], p[k + 1, 1], p[k + 1, 2], p[k + 1, 3]
+        else:
+            tau = tb
+            rx, ry, rz, rw = _ref_at(s, p, w, tb, k)
+        qx, qy, qz, qw = _exp_apply(ox, oy, oz, tau - ta, qa)
+        e = _angle(rx, ry, rz, rw, qx, qy, qz, qw)
+        if n > 1:
+            dx, dy, dz = w[k, 0] - ox, w[k, 1] - oy, w[k, 2] - oz
+        else:
+            dx, dy, dz = -ox, -oy, -oz
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        bound, where = _piece_bound(
+            s, p, w, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner, slack, stack
+        )
+        if bound > worst:
+            worst, worst_t = bound, where
+            if worst > inner:
+                return worst + extra, worst_t
+        e_prev = e
+        tau_prev = tau
+        if tau < tb and k < n - 2:
+            k += 1
+    return worst + extra, worst_t
+
+
+@_jit
+def _next_time(ta: float, tb: float) -> float:
+    """tb rounded to float32 (glTF stores times as float32), strictly after ta."""
+    t = float(np.float32(tb))
+    if t <= ta:
+        t = float(np.nextafter(np.float32(ta), np.float32(np.inf)))
+    return t
+
+
+@_jit
+def _candidate(
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    ta: float,
+    tb: float,
+    fit: bool,
+    hint: int,
+    qa: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The stored key value proposed at tb for a segment starting at ta.
+
+    On the curve (``fit`` False), or shifted towards the side the source bulges to between
+    ta and tb by half the chord's midpoint miss: consecutive chords then use the error band
+    on both sides of the curve (for steady curvature the chord error halves, so segments
+    can be about √2 longer). The certificate still checks the actual stored keys.
+    """
+    kb = _seg_of(s, tb, hint)
+    x, y, z, ww = _ref_at(s, p, w, tb, kb)
+    if fit:
+        ka = _seg_of(s, ta, hint)
+        ax, ay, az, aw = _ref_at(s, p, w, ta, ka)
+        qa_ref = np.empty(4)
+        qa_ref[0], qa_ref[1], qa_ref[2], qa_ref[3] = ax, ay, az, aw
+        qb_ref = np.empty(4)
+        qb_ref[0], qb_ref[1], qb_ref[2], qb_ref[3] = x, y, z, ww
+        dt = tb - ta
+        ox, oy, oz, _ = _rotvec_rate(qa_ref, qb_ref, dt)
+        # Where the on-curve chord misses the source most: a source key (corner) inside,
+        # or the midpoint when there is none.
+        best = -1.0
+        bx = by = bz = 0.0
+        k = ka
+        tm = 0.5 * (ta + tb)
+        cand = np.empty(4)
+        ref = np.empty(4)
+        while True:
+            if k + 1 < s.shape[0] - 1 and s[k + 1] < tb:
+                tau = s[k + 1]
+                ref[:] = p[k + 1]
+            else:
+                tau = tm
+                rx, ry, rz, rw = _ref_at(s, p, w, tm, _seg_of(s, tm, ka))
+                ref[0], ref[1], ref[2], ref[3] = rx, ry, rz, rw
+                if best >= 0:
+                    break
+            cx, cy, cz, cw = _exp_apply(ox, oy, oz, tau - ta, qa_ref)
+            cand[0], cand[1], cand[2], cand[3] = cx, cy, cz, cw
+            vx, vy, vz, ang = _rotvec_rate(cand, ref, 1.0)
+            if ang > best:
+                best = ang
+                bx, by, bz = vx, vy, vz
+            if tau == tm:
+                break
+            k += 1
+        x, y, z, ww = _exp_apply(bx, by, bz, FIT_SHIFT, qb_ref)
+    _stored(x, y, z, ww, qa, out)
+
+
+@_jit
+def greedy_rotation(
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    tol: float,
+    nlerp: bool,
+    max_step: float,
+    bisect_steps: int,
+    fit: bool,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Fewest-keys greedy placement of output keys in continuous time.
+
+    From each placed key, the next one goes as far as the certificate allows: an
+    exponential then binary search over source breakpoints, then bisection in continuous
+    time inside the next source segment. Returns (times, quats, max bound, where).
+    """
+    n = s.shape[0]
+    times = np.empty(2 * n + 2)
+    quats = np.empty((2 * n + 2, 4))
+    qa = np.empty(4)
+    qb = np.empty(4)
+    qt = np.empty(4)
+    x, y, z, ww = _ref_at(s, p, w, s[0], 0)
+    _stored(x, y, z, ww, p[0], qa)
+    ta = s[0]
+    times[0] = ta
+    quats[0] = qa
+    m = 1
+    worst = 0.0
+    worst_t = ta
+    end = s[n - 1]
+    if n == 1:
+        return times[:1].copy(), quats[:1].copy(), 0.0, ta
+    # A constant track collapses to one key if the first key certifies the whole range.
+    e0, t0 = _certify_constant(s, p, qa)
+    if e0 <= tol:
+        return times[:1].copy(), quats[:1].copy(), e0, t0
+    ka = 0
+    while ta < end:
+        ka = _seg_of(s, ta, ka)
+        # First breakpoint strictly after ta.
+        j0 = ka + 1
+        while j0 < n - 1 and s[j0] <= ta:
+            j0 += 1
+        good_t = -1.0
+        good_e = 0.0
+        good_where = ta
+        j_ok = -1
+        step = 1
+        j = j0
+        j_fail = n
+        while j <= n - 1:
+            tb = _next_time(ta, s[j])
+            _candidate(s, p, w, ta, tb, fit, j - 1, qa, qb)
+            e, where = certify_rotation(s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, math.inf)
+            if e <= tol:
+                j_ok = j
+                good_t, good_e, good_where = tb, e, where
+                qt[:] = qb
+                if j == n - 1:
+                    break
+                j = min(j + step, n - 1)
+                step *= 2
+            else:
+                j_fail = j
+                break
+        if j_ok >= 0 and j_fail < n:
+            lo, hi = j_ok, j_fail
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                tb = _next_time(ta, s[mid])
+                _candidate(s, p, w, ta, tb, fit, mid - 1, qa, qb)
+                e, where = certify_rotation(
+                    s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, math.inf
+                )
+                if e <= tol:
+                    lo = mid
+                    good_t, good_e, good_where = tb, e, where
+                    qt[:] = qb
+                else:
+                    hi = mid
+            j_ok = lo
+        if j_ok < n - 1:
+            # Continuous time between the last good breakpoint (or ta) and the next one.
+            lo_t = good_t if j_ok >= 0 else ta
+            hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
+            for _ in range(bisect_steps):
+                mid_t = _next_time(ta, 0.5 * (lo_t + hi_t))
+                if mid_t >= hi_t or mid_t <= lo_t:
+                    break
+                _candidate(s, p, w, ta, mid_t, fit, ka, qa, qb)
+                e, where = certify_rotation(
+                    s, p, w, ta, qa, mid_t, qb, ka, tol, nlerp, max_step, math.inf
+                )
+                if e <= tol:
+                    lo_t = mid_t
+                    good_t, good_e, good_where = mid_t, e, where
+                    qt[:] = qb
+                else:
+                    hi_t = mid_t
+            if good_t <= ta:
+                # Nothing certified (tolerance below float32 noise): take the next float32
+                # time step, which is as close as glTF can store.
+                good_t = _next_time(ta, ta + 0.5 * (hi_t - ta))
+                if good_t >= hi_t:
+                    good_t = hi_t
+                x, y, z, ww = _ref_at(s, p, w, good_t, _seg_of(s, good_t, ka))
+                _stored(x, y, z, ww, qa, qt)
+                good_e, good_where = certify_rotation(
+                    s, p, w, ta, qa, good_t, qt, ka, math.inf, nlerp, math.inf, 1e-9
+                )
+        times[m] = good_t
+        quats[m] = qt
+        m += 1
+        if m >= times.shape[0]:
+            times = np.concatenate((times, np.empty(times.shape[0])))
+            quats = np.concatenate((quats, np.empty((quats.shape[0], 4))))
+        if good_e > worst:
+            worst, worst_t = good_e, good_where
+        ta = good_t
+        qa[:] = qt
+    return times[:m].copy(), quats[:m].copy(), worst, worst_t
+
+
+@_jit
+def _certify_constant(s: np.ndarray, p: np.ndarray, q: np.ndarray) -> tuple[float, float]:
+    """Largest angle between the piecewise-slerp source and the constant q: on each source
+    segment the error is Lipschitz with the segment's angular speed."""
+    n = s.shape[0]
+    worst = 0.0
+    where = s[0]
+    e_prev = _angle(p[0, 0], p[0, 1], p[0, 2], p[0, 3], q[0], q[1], q[2], q[3])
+    for k in range(n - 1):
+        e = _angle(p[k + 1, 0], p[k + 1, 1], p[k + 1, 2], p[k + 1, 3], q[0], q[1], q[2], q[3])
+        seg = _angle(
+            p[k, 0], p[k, 1], p[k, 2], p[k, 3], p[k + 1, 0], p[k + 1, 1], p[k + 1, 2], p[k + 1, 3]
+        )
+        bound = 0.5 * (e_prev + e + seg)
+        bound = max(bound, e)
+        if bound > worst:
+            worst = bound
+            where = 0.5 * (s[k] + s[k + 1])
+        e_prev = e
+    return worst, where
+
+
+@_jit
+def certify_output_rotation(
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    times: np.ndarray,
+    quats: np.ndarray,
+    nlerp: bool,
+    slack: float,
+) -> tuple[float, float]:
+    """Certified max error (rad) of a whole output track (keys `times`, `quats`, already as
+    stored) against the source: the max over its segments. A single key is a constant."""
+    if times.shape[0] == 1:
+        return _certify_constant(s, p, quats[0])
+    worst = 0.0
+    where = times[0]
+    ka = 0
+    for i in range(times.shape[0] - 1):
+        ka = _seg_of(s, times[i], ka)
+        e, t = certify_rotation(
+            s,
+            p,
+            w,
+            times[i],
+            quats[i],
+            times[i + 1],
+            quats[i + 1],
+            ka,
+            math.inf,
+            nlerp,
+            math.inf,
+            slack,
+        )
+        if e > worst:
+            worst, where = e, t
+    return worst, where
+
+
+# -- vector channels ----------------------------------------------------------------------
+@_jit
+def _vec_ref(s: np.ndarray, v: np.ndarray, t: float, k: int, out: np.ndarray) -> None:
+    if s.shape[0] == 1:
+        out[:] = v[0]
+        return
+    u = (t - s[k]) / (s[k + 1] - s[k])
+    if u < 0.0:
+        u = 0.0
+    elif u > 1.0:
+        u = 1.0
+    for c in range(v.shape[1]):
+        out[c] = v[k, c] + u * (v[k + 1, c] - v[k, c])
+
+
+@_jit
+def _vec_err(a: np.ndarray, b: np.ndarray, mode: int) -> float:
+    """0: Euclidean distance; 1: max relative per component; 2: max absolute per component."""
+    if mode == 0:
+        acc = 0.0
+        for c in range(a.shape[0]):
+            acc += (a[c] - b[c]) ** 2
+        return math.sqrt(acc)
+    worst = 0.0
+    for c in range(a.shape[0]):
+        d = abs(a[c] - b[c])
+        if mode == 1:
+            d /= max(abs(a[c]), 1e-6)
+        worst = max(worst, d)
+    return worst
+
+
+@_jit
+def certify_vector(
+    s: np.ndarray,
+    v: np.ndarray,
+    ta: float,
+    va: np.ndarray,
+    tb: float,
+    vb: np.ndarray,
+    ka: int,
+    mode: int,
+    limit: float,
+) -> tuple[float, float]:
+    """Exact max error of the linear output segment against the piecewise-linear source:
+    both are linear between breakpoints, so the error peaks at a breakpoint."""
+    n = s.shape[0]
+    ref = np.empty(v.shape[1])
+    out = np.empty(v.shape[1])
+    k = _seg_of(s, ta, ka)
+    worst = 0.0
+    where = ta
+    tau = ta
+    while True:
+        _vec_ref(s, v, tau, k, ref)
+        u = (tau - ta) / (tb - ta)
+        for c in range(v.shape[1]):
+            out[c] = va[c] + u * (vb[c] - va[c])
+        e = _vec_err(ref, out, mode)
+        if e > worst:
+            worst, where = e, tau
+            if worst > limit:
+                return worst, where
+        if tau >= tb:
+            break
+        nxt = s[k + 1] if k + 1 < n else tb
+        tau = tb if nxt >= tb else nxt
+        if tau < tb and k < n - 2:
+            k += 1
+    return worst, where
+
+
+@_jit
+def _stored_vec(src: np.ndarray, out: np.ndarray) -> None:
+    for c in range(src.shape[0]):
+        out[c] = float(np.float32(src[c]))
+
+
+@_jit
+def greedy_vector(
+    s: np.ndarray, v: np.ndarray, tol: float, mode: int, bisect_steps: int
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Greedy continuous-time placement for a linear vector channel (see greedy_rotation)."""
+    n, width = s.shape[0], v.shape[1]
+    times = np.empty(2 * n + 2)
+    vals = np.empty((2 * n + 2, width))
+    va = np.empty(width)
+    vb = np.empty(width)
+    vt = np.empty(width)
+    tmp = np.empty(width)
+    _stored_vec(v[0], va)
+    ta = s[0]
+    times[0] = ta
+    vals[0] = va
+    if n == 1:
+        return times[:1].copy(), vals[:1].copy(), 0.0, ta
+    worst0 = 0.0
+    where0 = ta
+    for k in range(n):
+        e = _vec_err(v[k], va, mode)
+        if e > worst0:
+            worst0, where0 = e, s[k]
+    if worst0 <= tol:
+        return times[:1].copy(), vals[:1].copy(), worst0, where0
+    m = 1
+    worst = 0.0
+    worst_t = ta
+    end = s[n - 1]
+    ka = 0
+    while ta < end:
+        ka = _seg_of(s, ta, ka)
+        j0 = ka + 1
+        while j0 < n - 1 and s[j0] <= ta:
+            j0 += 1
+        good_t = -1.0
+        good_e = 0.0
+        good_where = ta
+        j_ok = -1
+        j_fail = n
+        step = 1
+        j = j0
+        while j <= n - 1:
+            tb = _next_time(ta, s[j])
+            _vec_ref(s, v, tb, _seg_of(s, tb, j - 1), tmp)
+            _stored_vec(tmp, vb)
+            e, where = certify_vector(s, v, ta, va, tb, vb, ka, mode, tol)
+            if e <= tol:
+                j_ok = j
+                good_t, good_e, good_where = tb, e, where
+                vt[:] = vb
+                if j == n - 1:
+                    break
+                j = min(j + step, n - 1)
+                step *= 2
+            else:
+                j_fail = j
+                break
+        if j_ok >= 0 and j_fail < n:
+            lo, hi = j_ok, j_fail
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                tb = _next_time(ta, s[mid])
+                _vec_ref(s, v, tb, _seg_of(s, tb, mid - 1), tmp)
+                _stored_vec(tmp, vb)
+                e, where = certify_vector(s, v, ta, va, tb, vb, ka, mode, tol)
+                if e <= tol:
+                    lo = mid
+                    good_t, good_e, good_where = tb, e, where
+                    vt[:] = vb
+                else:
+                    hi = mid
+            j_ok = lo
+        if j_ok < n - 1:
+            lo_t = good_t if j_ok >= 0 else ta
+            hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
+            for _ in range(bisect_steps):
+                mid_t = _next_time(ta, 0.5 * (lo_t + hi_t))
+                if mid_t >= hi_t or mid_t <= lo_t:
+                    break
+                _vec_ref(s, v, mid_t, _seg_of(s, mid_t, ka), tmp)
+                _stored_vec(tmp, vb)
+                e, where = certify_vector(s, v, ta, va, mid_t, vb, ka, mode, tol)
+                if e <= tol:
+                    lo_t = mid_t
+                    good_t, good_e, good_where = mid_t, e, where
+                    vt[:] = vb
+                else:
+                    hi_t = mid_t
+            if good_t <= ta:
+                good_t = _next_time(ta, ta + 0.5 * (hi_t - ta))
+                if good_t >= hi_t:
+                    good_t = hi_t
+                _vec_ref(s, v, good_t, _seg_of(s, good_t, ka), tmp)
+                _stored_vec(tmp, vt)
+                good_e, good_where = certify_vector(s, v, ta, va, good_t, vt, ka, mode, math.inf)
+        times[m] = good_t
+        vals[m] = vt
+        m += 1
+        if m >= times.shape[0]:
+            times = np.concatenate((times, np.empty(times.shape[0])))
+            vals = np.concatenate((vals, np.empty((vals.shape[0], width))))
+        if good_e > worst:
+            worst, worst_t = good_e, good_where
+        ta = good_t
+        va[:] = vt
+    return times[:m].copy(), vals[:m].copy(), worst, worst_t
+
+
+@_jit
+def certify_output_vector(
+    s: np.ndarray, v: np.ndarray, times: np.ndarray, vals: np.ndarray, mode: int
+) -> tuple[float, float]:
+    """Exact max error of a whole linear output vector track against the source."""
+    if times.shape[0] == 1:
+        worst = 0.0
+        where = s[0]
+        for k in range(s.shape[0]):
+            e = _vec_err(v[k], vals[0], mode)
+            if e > worst:
+                worst, where = e, s[k]
+        return worst, where
+    worst = 0.0
+    where = times[0]
+    ka = 0
+    for i in range(times.shape[0] - 1):
+        ka = _seg_of(s, times[i], ka)
+        e, t = certify_vector(
+            s, v, times[i], vals[i], times[i + 1], vals[i + 1], ka, mode, math.inf
+        )
+        if e > worst:
+            worst, where = e, t
+    return worst, where

@@ -1,0 +1,369 @@
+"""Resampling: new keys for every channel, uniform (``fps``) or error-bounded (``tolerance``).
+
+The *source curve* is what a glTF player shows for the input (``method="slerp"``: spec
+slerp for LINEAR, steps for STEP, normalized Hermite for CUBICSPLINE) or Shoemake's squad
+through the keys (``method="squad"``, C1; translation and scale get a matching C1 Hermite
+with tangents from uneven three-point differences; weights stay linear).
+
+Output keys are LINEAR (STEP channels stay STEP, keeping only the keys where the value
+changes). With a tolerance, keys go at arbitrary float32 times so that the output *as a
+player interpolates it* stays within the tolerance of the source at every instant: see
+`quatanim._certify` for the certificate (rigorous for piecewise-slerp / piecewise-linear
+sources; for CUBICSPLINE and squad sources the source is first replaced by a dense
+piecewise-geodesic proxy whose own deviation, estimated at piece midpoints, is added).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quatanim import interp, quat
+from quatanim.model import Clip, Track
+
+#: Default rotation tolerance (degrees) when neither fps nor tolerance is given.
+DEFAULT_TOLERANCE_DEG = 0.1
+#: Default translation tolerance (scene units; 0.1 mm for metres).
+DEFAULT_TRANSLATION_TOLERANCE = 1e-4
+#: Default scale tolerance (relative, per component).
+DEFAULT_SCALE_TOLERANCE = 1e-4
+#: Default morph-weight tolerance (absolute).
+DEFAULT_WEIGHTS_TOLERANCE = 1e-4
+#: Share of the tolerance given to a dense proxy of a curved source (cubic, squad).
+PROXY_SHARE = 0.05
+#: Margin for float32 storage effects not modelled exactly (renormalization), radians.
+FLOAT32_MARGIN_RAD = math.radians(1e-5)
+#: How far above the largest evaluated error a reported --fps bound may stay, radians.
+REPORT_SLACK_RAD = math.radians(1e-4)
+#: Bisection steps when extending an output segment in continuous time.
+BISECT_STEPS = 14
+
+VECTOR_MODE = {"translation": 0, "scale": 1, "weights": 2}
+UNITS = {"rotation": "deg", "translation": "units", "scale": "relative", "weights": "weight"}
+
+
+@dataclass(frozen=True)
+class ResampleOptions:
+    """How to resample (see the module docstring).
+
+    `tolerance_deg` and `fps` are exclusive; with neither, tolerance 0.1°. `player` is the
+    interpolation the certificate assumes for rotations: "slerp" (spec) also caps every step
+    so an nlerp player deviates from it by at most the tolerance; "nlerp" certifies nlerp.
+    `max_keys` places at most that many keys per channel with the smallest tolerance that
+    allows it.
+    """
+
+    method: str = "slerp"
+    tolerance_deg: float | None = None
+    fps: float | None = None
+    translation_tolerance: float = DEFAULT_TRANSLATION_TOLERANCE
+    scale_tolerance: float = DEFAULT_SCALE_TOLERANCE
+    weights_tolerance: float = DEFAULT_WEIGHTS_TOLERANCE
+    max_keys: int | None = None
+    player: str = "slerp"
+    max_step_deg: float = 179.0
+
+    def tolerance_for(self, path: str) -> float:
+        """Tolerance in kernel units: radians for rotations, else the path's own unit."""
+        if path == "rotation":
+            deg = self.tolerance_deg if self.tolerance_deg is not None else DEFAULT_TOLERANCE_DEG
+            return math.radians(deg)
+        return {
+            "translation": self.translation_tolerance,
+            "scale": self.scale_tolerance,
+            "weights": self.weights_tolerance,
+        }[path]
+
+
+@dataclass
+class ChannelReport:
+    """What resampling did to one channel (one row of ``--report``)."""
+
+    animation: str | None
+    target: str
+    path: str
+    interpolation_in: str
+    interpolation_out: str
+    keys_before: int
+    keys_after: int
+    max_error: float
+    unit: str
+    max_error_time: float
+    sign_flips_fixed: int = 0
+    collapsed: bool = False
+    bound: str = "rigorous"
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "animation": self.animation,
+            "target": self.target,
+            "path": self.path,
+            "interpolation_in": self.interpolation_in,
+            "interpolation_out": self.interpolation_out,
+            "keys_before": self.keys_before,
+            "keys_after": self.keys_after,
+            "max_error": self.max_error,
+            "unit": self.unit,
+            "max_error_time": self.max_error_time,
+            "sign_flips_fixed": self.sign_flips_fixed,
+            "collapsed": self.collapsed,
+            "bound": self.bound,
+        }
+
+
+@dataclass
+class Proxy:
+    """A source curve as a piecewise geodesic (rotation) or piecewise line (vectors)."""
+
+    times: np.ndarray  # (n,) float32-exact float64
+    values: np.ndarray  # (n, k); rotations sign-continuous unit quaternions
+    rates: np.ndarray | None = None  # rotations: (n-1, 3) spatial angular velocity
+    error: float = 0.0  # deviation of the proxy from the true source (kernel units)
+    flips: int = 0
+    exact: bool = True
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+# -- source curves ------------------------------------------------------------------------
+def source_sampler(track: Track, method: str):
+    """A function t -> values (m, k) evaluating the source curve of `track`."""
+    if method == "squad" and track.interpolation != "STEP" and track.key_count > 1:
+        if track.path == "rotation":
+            keys = quat.normalize(track.key_values)
+            return lambda t: interp.sample_squad(track.times, keys, t)
+        if track.path in ("translation", "scale"):
+            cubic = hermite_values(track.times, track.key_values)
+            return lambda t: interp.sample_cubic(track.times, cubic, t)
+    return lambda t: interp.sample_track(
+        track.times, track.values, track.interpolation, t, path=track.path
+    )
+
+
+def hermite_values(times: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """CUBICSPLINE (n, 3, k) data of the C1 cubic through `values` at uneven `times`.
+
+    Tangents: the uneven-spacing three-point derivative
+    m_k = (Δ_{k-1} d_k + Δ_k d_{k-1}) / (Δ_{k-1} + Δ_k), d_k = (v_{k+1} - v_k)/Δ_k,
+    one-sided at the ends (units per second, as glTF stores tangents).
+    """
+    dt = np.diff(times)[:, None]
+    slopes = np.diff(values, axis=0) / dt
+    tangents = np.empty_like(values)
+    tangents[0], tangents[-1] = slopes[0], slopes[-1]
+    if len(values) > 2:
+        tangents[1:-1] = (dt[:-1] * slopes[1:] + dt[1:] * slopes[:-1]) / (dt[:-1] + dt[1:])
+    return np.stack([tangents, values, tangents], axis=1)
+
+
+def _f32(t: np.ndarray) -> np.ndarray:
+    return np.asarray(t, dtype=np.float32).astype(np.float64)
+
+
+def build_proxy(track: Track, method: str, tolerance: float) -> Proxy:
+    """The piecewise-geodesic (rotation) or piecewise-linear (vector) source curve."""
+    from quatanim import _certify
+
+    times = _f32(track.times)
+    exact = (
+        track.interpolation == "LINEAR"
+        and method == "slerp"
+        or (track.path == "weights" and track.interpolation == "LINEAR")
+        or track.key_count == 1
+    )
+    if exact:
+        values = track.key_values
+        flips = 0
+        if track.path == "rotation":
+            values, flips = quat.fix_signs(quat.normalize(values))
+        proxy = Proxy(times, np.ascontiguousarray(values, dtype=np.float64), flips=flips)
+    else:
+        proxy = _dense_proxy(track, method, times, tolerance * PROXY_SHARE)
+    if track.path == "rotation":
+        proxy.rates = _certify.source_rates(proxy.times, proxy.values)
+    return proxy
+
+
+def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Proxy:
+    """Sample a curved source per key interval, doubling the pieces until each piece's chord
+    is within `eps` of the curve at the piece midpoints."""
+    sample = source_sampler(track, method)
+    rotation = track.path == "rotation"
+    pieces = np.full(len(times) - 1, 4, dtype=np.int64)
+    for _ in range(12):
+        grid, owner = _grid(times, pieces)
+        mids = 0.5 * (grid[1:] + grid[:-1])
+        v_grid, v_mid = sample(grid), sample(mids)
+        if rotation:
+            v_grid = quat.fix_signs(v_grid)[0]
+            chord = quat.slerp(v_grid[:-1], v_grid[1:], 0.5)
+            dev = quat.angle_between(chord, v_mid)
+        else:
+            dev = np.linalg.norm(0.5 * (v_grid[:-1] + v_grid[1:]) - v_mid, axis=1)
+        bad_seg = np.unique(owner[:-1][dev > 0.5 * eps])
+        if bad_seg.size == 0 or pieces.max() >= 4096:
+            break
+        pieces[bad_seg] = np.minimum(pieces[bad_seg] * 2, 4096)
+    keep = np.concatenate([[True], np.diff(_f32(grid)) > 0])
+    grid, v_grid = _f32(grid)[keep], v_grid[keep]
+    if rotation:
+        v_grid, _ = quat.fix_signs(quat.normalize(v_grid))
+    return Proxy(grid, np.ascontiguousarray(v_grid), error=float(2 * dev.max()), exact=False)
+
+
+def _grid(times: np.ndarray, pieces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform subdivision of each key interval into pieces[k]; and each point's interval."""
+    parts = [times[:1]]
+    owners = [np.zeros(1, dtype=np.int64)]
+    for k, m in enumerate(pieces):
+        u = np.arange(1, m + 1) / m
+        seg = times[k] + u * (times[k + 1] - times[k])
+        seg[-1] = times[k + 1]
+        parts.append(seg)
+        owners.append(np.full(m, k, dtype=np.int64))
+    return np.concatenate(parts), np.concatenate(owners)
+
+
+# -- placement ----------------------------------------------------------------------------
+def uniform_times(start: float, end: float, fps: float) -> np.ndarray:
+    """A grid start, start + 1/fps, ... with the last key exactly at `end` (float32)."""
+    n = max(int(math.ceil((end - start) * fps - 1e-9)), 0)
+    grid = start + np.arange(n + 1) / fps
+    grid[-1] = end
+    out = _f32(grid)
+    keep = np.concatenate([[True], np.diff(out) > 0])
+    return out[keep]
+
+
+def resample_track(
+    track: Track, options: ResampleOptions, animation: str | None
+) -> tuple[Track, ChannelReport]:
+    """Resample one track; returns the new track and its report row."""
+    from quatanim import _certify
+
+    report = ChannelReport(
+        animation,
+        track.target,
+        track.path,
+        track.interpolation,
+        "LINEAR",
+        track.key_count,
+        track.key_count,
+        0.0,
+        UNITS[track.path],
+        float(track.times[0]),
+    )
+    if track.interpolation == "STEP":
+        return _resample_step(track, report)
+    tol = options.tolerance_for(track.path)
+    proxy = build_proxy(track, options.method, tol)
+    report.sign_flips_fixed = proxy.flips
+    report.bound = "rigorous" if proxy.exact else "proxy"
+    rotation = track.path == "rotation"
+    nlerp = options.player == "nlerp"
+    max_step = math.radians(min(options.max_step_deg, 179.0))
+    if rotation and not nlerp:
+        max_step = min(max_step, _certify.max_step_for_nlerp(tol))
+    budget = tol - proxy.error - (FLOAT32_MARGIN_RAD if rotation else 0.0)
+    if options.fps is not None:
+        times = uniform_times(proxy.times[0], proxy.times[-1], options.fps)
+        values = _stored_values(source_sampler(track, options.method)(times), rotation)
+        err, where = _certify_output(proxy, times, values, track.path, nlerp)
+    elif options.max_keys is not None:
+        times, values, err, where = _best_under_key_budget(
+            proxy, track.path, options.max_keys, nlerp, max_step
+        )
+    else:
+        times, values, err, where = _greedy(proxy, track.path, max(budget, 0.0), nlerp, max_step)
+    err += proxy.error + (FLOAT32_MARGIN_RAD if rotation else 0.0)
+    report.keys_after = int(times.shape[0])
+    report.collapsed = times.shape[0] == 1 and track.key_count > 1
+    report.max_error = float(math.degrees(err)) if rotation else float(err)
+    report.max_error_time = float(where)
+    out = track.with_keys(times, values, interpolation="LINEAR")
+    return out, report
+
+
+def _stored_values(values: np.ndarray, rotation: bool) -> np.ndarray:
+    """Values as glTF stores them (float32), rotations unit and sign-continuous."""
+    if rotation:
+        values, _ = quat.fix_signs(quat.normalize(values))
+    return np.asarray(values, dtype=np.float32).astype(np.float64)
+
+
+def _greedy(
+    proxy: Proxy, path: str, tol: float, nlerp: bool, max_step: float
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    from quatanim import _certify
+
+    if path == "rotation":
+        return _certify.greedy_rotation(
+            proxy.times, proxy.values, proxy.rates, tol, nlerp, max_step, BISECT_STEPS, True
+        )
+    return _certify.greedy_vector(proxy.times, proxy.values, tol, VECTOR_MODE[path], BISECT_STEPS)
+
+
+def _certify_output(
+    proxy: Proxy, times: np.ndarray, values: np.ndarray, path: str, nlerp: bool
+) -> tuple[float, float]:
+    from quatanim import _certify
+
+    if path == "rotation":
+        stored = quat.normalize(values)
+        return _certify.certify_output_rotation(
+            proxy.times,
+            proxy.values,
+            proxy.rates,
+            times,
+            np.ascontiguousarray(stored),
+            nlerp,
+            REPORT_SLACK_RAD,
+        )
+    return _certify.certify_output_vector(
+        proxy.times, proxy.values, times, np.ascontiguousarray(values), VECTOR_MODE[path]
+    )
+
+
+def _best_under_key_budget(
+    proxy: Proxy, path: str, max_keys: int, nlerp: bool, max_step: float
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Smallest tolerance whose greedy placement needs at most `max_keys` keys (bisection)."""
+    best = _greedy(proxy, path, math.inf if path != "rotation" else math.pi, nlerp, max_step)
+    if best[0].shape[0] > max_keys:
+        return best  # even the loosest placement needs more (e.g. the step cap)
+    lo, hi = 0.0, max(best[2], 1e-12)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        trial = _greedy(proxy, path, mid, nlerp, max_step)
+        if trial[0].shape[0] <= max_keys:
+            best, hi = trial, mid
+        else:
+            lo = mid
+        if hi - lo <= 1e-4 * hi:
+            break
+    return best
+
+
+def _resample_step(track: Track, report: ChannelReport) -> tuple[Track, ChannelReport]:
+    """STEP stays STEP: drop keys that repeat the previous value (the last key stays, it
+    sets the channel's end time). The result plays identically: error 0."""
+    values = track.values
+    change = np.concatenate([[True], np.any(values[1:] != values[:-1], axis=1)])
+    change[-1] = True
+    report.interpolation_out = "STEP"
+    report.keys_after = int(np.count_nonzero(change))
+    if report.keys_after == track.key_count:
+        return track, report
+    return track.with_keys(track.times[change], values[change]), report
+
+
+def resample_clip(clip: Clip, options: ResampleOptions) -> tuple[Clip, list[ChannelReport]]:
+    """Resample every track of `clip`."""
+    tracks = []
+    reports = []
+    for track in clip.tracks:
+        new, report = resample_track(track, options, clip.name)
+        tracks.append(new)
+        reports.append(report)
+    return Clip(clip.name, tracks, clip.source_index, list(clip.notes)), reports

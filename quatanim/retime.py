@@ -1,0 +1,107 @@
+"""Retiming: scale, shift and trim a clip's time line, every channel together.
+
+Source time t maps to ``offset + (t - origin) * factor`` where ``factor = 1 / speed`` (or
+``duration / clip duration``) and ``origin`` is the trim start when trimming, else 0 (so
+plain scaling keeps time 0 at 0). Trimming to [start, end] inserts exact boundary keys
+evaluated on the source curve: LINEAR and STEP values, and for CUBICSPLINE the value and
+derivative of the Hermite at the cut, so the kept part plays exactly as before. Tangents
+(units per second) are divided by ``factor``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from quatanim import interp
+from quatanim.errors import QuatanimError
+from quatanim.model import Clip, Track
+
+
+@dataclass(frozen=True)
+class RetimeOptions:
+    """`speed` and `duration` are exclusive; `start`/`end` trim (source seconds)."""
+
+    speed: float | None = None
+    duration: float | None = None
+    offset: float = 0.0
+    start: float | None = None
+    end: float | None = None
+
+
+def _cubic_derivative(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """d/dt of the glTF CUBICSPLINE Hermite (before any normalization), shape (m, k)."""
+    i, u = interp.segment_index(times, t)
+    td = (times[i + 1] - times[i])[:, None]
+    u = u[:, None]
+    vk, bk = values[i, 1], values[i, 2]
+    vk1, ak1 = values[i + 1, 1], values[i + 1, 0]
+    d = (
+        (6 * u**2 - 6 * u) * vk
+        + td * (3 * u**2 - 4 * u + 1) * bk
+        + (-6 * u**2 + 6 * u) * vk1
+        + td * (3 * u**2 - 2 * u) * ak1
+    )
+    return d / td
+
+
+def trim_track(track: Track, start: float, end: float) -> Track:
+    """Keys inside (start, end) plus exact boundary keys at start and end."""
+    times = track.times
+    inside = (times > start) & (times < end)
+    cut = np.array([start, end]) if end > start else np.array([start])
+    boundary = interp.sample_track(times, track.values, track.interpolation, cut, path=track.path)
+    if track.interpolation == "CUBICSPLINE":
+        # Raw (unnormalized) Hermite value at the cut, so the pieces join exactly.
+        raw = interp.sample_track(times, track.values, "CUBICSPLINE", cut, path="translation")
+        slope = _cubic_derivative(times, track.values, cut)
+        edge = np.stack([slope, raw, slope], axis=1)
+        edge[0, 0] = 0.0  # the first in-tangent and the last out-tangent are unused: zero
+        edge[-1, 2] = 0.0
+        values = np.concatenate([edge[:1], track.values[inside], edge[1:]])
+    else:
+        values = np.concatenate([boundary[:1], track.values[inside], boundary[1:]])
+    new_times = np.concatenate([cut[:1], times[inside], cut[1:]])
+    return track.with_keys(new_times, values)
+
+
+def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
+    """Retime every track of `clip` together (see the module docstring)."""
+    if not clip.tracks:
+        return clip
+    first = min(float(t.times[0]) for t in clip.tracks)
+    last = max(float(t.times[-1]) for t in clip.tracks)
+    start = first if options.start is None else options.start
+    end = last if options.end is None else options.end
+    if end < start:
+        raise QuatanimError(f"animation {clip.name!r}: --end {end:g} is before --start {start:g}")
+    trimming = options.start is not None or options.end is not None
+    tracks = [trim_track(t, start, end) for t in clip.tracks] if trimming else list(clip.tracks)
+    span = end - start if trimming else last - first
+    if options.duration is not None:
+        if span <= 0:
+            raise QuatanimError(
+                f"animation {clip.name!r} has no duration to scale to {options.duration:g} s"
+            )
+        factor = options.duration / span
+    elif options.speed is not None:
+        factor = 1.0 / options.speed
+    else:
+        factor = 1.0
+    origin = start if options.start is not None else 0.0
+    out = []
+    for track in tracks:
+        times = options.offset + (track.times - origin) * factor
+        if times[0] < 0:
+            raise QuatanimError(
+                f"animation {clip.name!r}: {track.target} {track.path} would "
+                f"start at {times[0]:g} s; expected times >= 0 (use --offset)"
+            )
+        values = track.values
+        if track.interpolation == "CUBICSPLINE" and factor != 1.0:
+            values = values.copy()
+            values[:, 0] /= factor
+            values[:, 2] /= factor
+        out.append(track.with_keys(times, values))
+    return Clip(clip.name, out, clip.source_index, list(clip.notes))

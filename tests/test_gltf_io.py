@@ -1,0 +1,318 @@
+"""glTF in and out on the real Khronos assets: nothing lost, animations kept exactly."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from quatanim import interp, quat
+from quatanim.cli import main
+from quatanim.io.gltf_doc import load_gltf
+from quatanim.io.gltf_read import read_clips
+from quatanim.io.gltf_rewrite import replace_animations
+
+from .conftest import ASSETS
+
+ASSET_FILES = sorted(p for p in ASSETS.rglob("*") if p.suffix in (".gltf", ".glb"))
+ANIMATED = [p for p in ASSET_FILES if "MorphPrimitivesTest" not in p.parts]
+
+
+def asset_param(path: Path):
+    return pytest.param(path, id=path.stem, marks=pytest.mark.gltf_baseline(path))
+
+
+def run(*args: str):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def dense_times(tracks) -> np.ndarray:
+    """Every key time, the midpoints, and 20 points per key interval, plus outside the range."""
+    keys = np.unique(np.concatenate([t.times for t in tracks]))
+    parts = [keys, [keys[0] - 0.5, keys[-1] + 0.5]]
+    if keys.size > 1:
+        u = np.linspace(0, 1, 21)[1:-1]
+        parts.append((keys[:-1, None] + np.diff(keys)[:, None] * u).reshape(-1))
+    return np.sort(np.concatenate(parts))
+
+
+def sample(track, t):
+    return interp.sample_track(track.times, track.values, track.interpolation, t, path=track.path)
+
+
+def assert_same_animation(a_clips, b_clips, *, rotation_deg=1e-4, rel=1e-6):
+    """Two clip lists play the same (sampled densely with quatanim's spec evaluator)."""
+    assert [c.name for c in a_clips] == [c.name for c in b_clips]
+    for ca, cb in zip(a_clips, b_clips, strict=True):
+        key = lambda tr: (tr.node, tr.path)  # noqa: E731
+        ta = {key(t): t for t in ca.tracks}
+        tb = {key(t): t for t in cb.tracks}
+        assert ta.keys() == tb.keys(), ca.name
+        for k, a in ta.items():
+            b = tb[k]
+            assert a.interpolation == b.interpolation, (ca.name, k)
+            t = dense_times([a, b])
+            va, vb = sample(a, t), sample(b, t)
+            if a.path == "rotation":
+                err = np.degrees(quat.angle_between(va, vb)).max()
+                assert err <= rotation_deg, (ca.name, k, err)
+            else:
+                scale = max(1.0, float(np.abs(va).max()))
+                assert np.abs(va - vb).max() <= rel * scale, (ca.name, k)
+
+
+NON_ANIMATION_KEYS = (
+    "asset",
+    "scene",
+    "scenes",
+    "nodes",
+    "meshes",
+    "materials",
+    "textures",
+    "samplers",
+    "cameras",
+    "skins",
+    "extensionsUsed",
+    "extensionsRequired",
+    "extensions",
+    "extras",
+)
+
+
+def accessor_payloads(doc, indices):
+    return {
+        i: (
+            doc.read_accessor(i).tobytes(),
+            {
+                k: v
+                for k, v in doc.json["accessors"][i].items()
+                if k not in ("bufferView", "byteOffset")
+            },
+        )
+        for i in indices
+    }
+
+
+def non_animation_accessors(doc) -> list[int]:
+    used = {
+        s[k]
+        for a in doc.json.get("animations", [])
+        for s in a["samplers"]
+        for k in ("input", "output")
+    }
+    return [i for i in range(len(doc.json.get("accessors", []))) if i not in used]
+
+
+@pytest.mark.parametrize("path", [asset_param(p) for p in ASSET_FILES])
+def test_pass_through_keeps_everything(tmp_path: Path, path: Path):
+    """load → write (same format) → load: JSON outside animations identical, every
+    non-animation accessor decodes to the same bytes, every animation samples the same."""
+    doc = load_gltf(path)
+    clips = read_clips(doc)
+    out = tmp_path / f"out{path.suffix}"
+    replace_animations(doc, clips).save(str(out))
+    back = load_gltf(out)
+    for key in NON_ANIMATION_KEYS:
+        if key == "images" or key == "buffers":
+            continue
+        assert back.json.get(key) == doc.json.get(key), key
+    assert [
+        dict((k, v) for k, v in im.items() if k != "bufferView")
+        for im in back.json.get("images", [])
+    ] == [
+        dict((k, v) for k, v in im.items() if k != "bufferView")
+        for im in doc.json.get("images", [])
+    ]
+    before = accessor_payloads(doc, non_animation_accessors(doc))
+    after = accessor_payloads(back, non_animation_accessors(back))
+    assert list(before.values()) == list(after.values())
+    # Animation JSON: the pristine pass-through keeps samplers and channels as they were.
+    assert back.json.get("animations") == doc.json.get("animations")
+    assert_same_animation(clips, read_clips(back), rotation_deg=0.0, rel=0.0)
+
+
+def _image_bytes(doc) -> list[bytes]:
+    out = []
+    for image in doc.json.get("images", []):
+        if "bufferView" in image:
+            out.append(bytes(doc.buffer_view_bytes(image["bufferView"])))
+        else:
+            out.append(image["uri"].encode())
+    return out
+
+
+@pytest.mark.parametrize("path", [asset_param(p) for p in ANIMATED])
+def test_convert_command_sign_fixes_and_keeps_the_rest(tmp_path: Path, path: Path):
+    out = tmp_path / "out.glb"
+    result = run("convert", path, "-o", out)
+    assert result.exit_code == 0, result.output
+    src, back = load_gltf(path), load_gltf(out)
+    for key in ("nodes", "meshes", "materials", "skins", "scenes", "textures", "cameras"):
+        assert back.json.get(key) == src.json.get(key), key
+    a, b = read_clips(src), read_clips(back)
+    assert_same_animation(a, b, rotation_deg=1e-4)
+    for clip in b:
+        for track in clip.tracks:
+            if track.path == "rotation" and track.key_count > 1:
+                keys = track.key_values
+                assert np.all(quat.dot(keys[1:], keys[:-1]) >= 0), (clip.name, track.target)
+
+
+@pytest.mark.parametrize("path", [asset_param(p) for p in ANIMATED])
+def test_csv_round_trip_onto_the_model(tmp_path: Path, path: Path):
+    """glTF → CSV → back onto the same model reproduces every animation (float32)."""
+    csv_path = tmp_path / "keys.csv"
+    result = run("convert", path, "-o", csv_path)
+    assert result.exit_code == 0, result.output
+    out = tmp_path / "back.glb"
+    result = run("convert", csv_path, "--onto", path, "-o", out)
+    assert result.exit_code == 0, result.output
+    a, b = read_clips(load_gltf(path)), read_clips(load_gltf(out))
+    assert_same_animation(a, b, rotation_deg=2e-4, rel=1e-6)
+
+
+@pytest.mark.parametrize("wide", [False, True])
+def test_csv_round_trip_keeps_step_and_cubicspline(tmp_path: Path, wide: bool):
+    path = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
+    csv_path = tmp_path / "keys.csv"
+    assert run("convert", path, "-o", csv_path, *(["--wide"] if wide else [])).exit_code == 0
+    text = csv_path.read_text()
+    assert "CUBICSPLINE" in text and "STEP" in text
+    out = tmp_path / "back.gltf"
+    result = run("convert", csv_path, "--onto", path, "-o", out)
+    assert result.exit_code == 0, result.output
+    a, b = read_clips(load_gltf(path)), read_clips(load_gltf(out))
+    interps = sorted(t.interpolation for c in b for t in c.tracks)
+    assert interps == sorted(t.interpolation for c in a for t in c.tracks)
+    assert_same_animation(a, b, rotation_deg=2e-4)
+
+
+def test_csv_euler_output_reads_back(tmp_path: Path):
+    path = ASSETS / "Fox" / "Fox.glb"
+    csv_path = tmp_path / "fox.csv"
+    assert (
+        run("convert", path, "-o", csv_path, "--rotation", "euler", "--order", "ZXY").exit_code == 0
+    )
+    assert "rx" in csv_path.read_text().splitlines()[1]
+    out = tmp_path / "fox.glb"
+    result = run("convert", csv_path, "--onto", path, "-o", out, "--order", "ZXY", "--no-densify")
+    assert result.exit_code == 0, result.output
+    assert_same_animation(
+        read_clips(load_gltf(path)), read_clips(load_gltf(out)), rotation_deg=5e-3
+    )
+
+
+# -- the evaluator against an independent implementation -----------------------------------
+def reference_sample(times, values, interpolation, t, rotation):
+    """Scalar-loop glTF sampler written from the spec text (Appendix C), independently."""
+    n = len(times)
+    if t <= times[0]:
+        return values[0][1] if interpolation == "CUBICSPLINE" else values[0]
+    if t >= times[-1]:
+        return values[-1][1] if interpolation == "CUBICSPLINE" else values[-1]
+    k = max(i for i in range(n - 1) if times[i] <= t)
+    td = times[k + 1] - times[k]
+    s = (t - times[k]) / td
+    if interpolation == "STEP":
+        return values[k]
+    if interpolation == "CUBICSPLINE":
+        vk, bk = values[k][1], values[k][2]
+        vk1, ak1 = values[k + 1][1], values[k + 1][0]
+        v = [
+            (2 * s**3 - 3 * s**2 + 1) * vk[i]
+            + td * (s**3 - 2 * s**2 + s) * bk[i]
+            + (-2 * s**3 + 3 * s**2) * vk1[i]
+            + td * (s**3 - s**2) * ak1[i]
+            for i in range(len(vk))
+        ]
+        if rotation:
+            norm = math.sqrt(sum(x * x for x in v))
+            v = [x / norm for x in v]
+        return v
+    a, b = values[k], values[k + 1]
+    if not rotation:
+        return [a[i] + s * (b[i] - a[i]) for i in range(len(a))]
+    d = sum(a[i] * b[i] for i in range(4))
+    sign = -1.0 if d < 0 else 1.0
+    ang = math.acos(min(1.0, abs(d)))
+    if ang < 1e-9:
+        return a
+    wa = math.sin(ang * (1 - s)) / math.sin(ang)
+    wb = sign * math.sin(ang * s) / math.sin(ang)
+    return [wa * a[i] + wb * b[i] for i in range(4)]
+
+
+def test_evaluator_matches_independent_reference_on_interpolation_test():
+    doc = load_gltf(ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf")
+    clips = read_clips(doc)
+    seen = set()
+    for clip in clips:
+        for track in clip.tracks:
+            seen.add((track.path, track.interpolation))
+            t = dense_times([track])
+            ours = sample(track, t)
+            ref = np.array(
+                [
+                    reference_sample(
+                        track.times.tolist(),
+                        track.values.tolist(),
+                        track.interpolation,
+                        float(x),
+                        track.path == "rotation",
+                    )
+                    for x in t
+                ]
+            )
+            if track.path == "rotation":
+                ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+                assert np.degrees(quat.angle_between(ours, ref)).max() < 1e-6, clip.name
+            else:
+                assert np.abs(ours - ref).max() < 1e-9, clip.name
+    assert {i for _, i in seen} == {"STEP", "LINEAR", "CUBICSPLINE"}
+
+
+# -- info ---------------------------------------------------------------------------------
+def test_info_json_on_fox():
+    result = run("info", ASSETS / "Fox" / "Fox.glb", "--json")
+    assert result.exit_code == 0
+    info = json.loads(result.output)
+    assert [a["name"] for a in info["animations"]] == ["Survey", "Walk", "Run"]
+    walk = info["animations"][1]
+    assert len(walk["channels"]) == 21
+    rot = [c for c in walk["channels"] if c["path"] == "rotation"]
+    assert all(c["keys"] == 18 for c in rot)
+    assert list(rot[0]) == [
+        "channel",
+        "target",
+        "node",
+        "path",
+        "interpolation",
+        "keys",
+        "start",
+        "end",
+        "key_rate",
+        "max_angular_speed",
+        "sign_flips",
+        "max_unit_deviation",
+        "steps_180",
+    ]
+    # Independent figure: the largest segment angle over its duration, recomputed here.
+    doc = load_gltf(ASSETS / "Fox" / "Fox.glb")
+    clip = read_clips(doc)[1]
+    track = next(t for t in clip.tracks if t.path == "rotation")
+    q = track.values / np.linalg.norm(track.values, axis=1, keepdims=True)
+    angles = 2 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), -1, 1))
+    expected = np.degrees(angles / np.diff(track.times)).max()
+    assert rot[0]["max_angular_speed"] == pytest.approx(expected, rel=1e-5)
+
+
+def test_info_reports_180_degree_steps_and_flips():
+    result = run("info", ASSETS / "AnimatedCube" / "AnimatedCube.gltf", "--json")
+    ch = json.loads(result.output)["animations"][0]["channels"][0]
+    assert ch["steps_180"] == 2 and ch["sign_flips"] == 2
+    text = run("info", ASSETS / "AnimatedCube" / "AnimatedCube.gltf").output
+    assert "step(s) of 180°" in text
