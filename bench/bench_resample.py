@@ -175,10 +175,8 @@ def main() -> None:
         make_large_clip(large)
         files.append(large)
     print(f"# bench_resample: {' '.join(sys.argv)}  (outputs in {out_dir})")
-    print(
-        f"# node {subprocess.run(['node', '--version'], capture_output=True, text=True).stdout.strip()}, "
-        f"numpy {np.__version__}, tolerance {TOLERANCE_DEG}°"
-    )
+    node = subprocess.run(["node", "--version"], capture_output=True, text=True).stdout.strip()
+    print(f"# node {node}, numpy {np.__version__}, tolerance {TOLERANCE_DEG}°")
     # Warm numba's on-disk cache once so timings show steady-state runs.
     run(tools(files[0], out_dir)["quatanim --tolerance 0.1"][0])
     rows = []
