@@ -1,15 +1,19 @@
 """The `quatanim` command: thin click wrappers over `quatanim.pipeline`.
 
-Each command parses its options, calls one library function, prints a summary on stderr
-(data, if any, goes to stdout) and maps library errors to messages and exit codes:
+Each command parses its options, calls library functions once per input file, prints one
+summary line per file on stderr (data, if any, goes to stdout) and maps library errors to
+messages and exit codes:
 
 ====  =====================================================================
 0     success
-1     bad input, or the output could not be written (``Error: FILE:PLACE: what``)
-2     usage error (unknown option, missing argument, conflicting options)
+1     bad input, or an output could not be written (``Error: FILE:PLACE: what``);
+      ``validate``: errors found (or warnings with ``--strict``)
+2     usage error (unknown option, missing argument, conflicting options);
+      ``validate``: a file could not be read
 ====  =====================================================================
 
-Tracebacks are shown only with ``--debug``. Heavy modules are imported inside commands.
+Tracebacks are shown only with ``--debug``. Heavy modules are imported inside commands so
+``quatanim --version`` and ``quatanim validate`` start fast.
 """
 
 from __future__ import annotations
@@ -38,6 +42,62 @@ def _log(message: str, level: int = 1) -> None:
         click.echo(message, err=True)
 
 
+def _set_debug(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    if value:
+        _State.debug = True
+
+
+def _set_quiet(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    if value:
+        _State.verbosity = 0
+
+
+def _set_verbose(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    if value:
+        _State.verbosity = 2
+
+
+def common_options(func: F) -> F:
+    """--debug, -q/--quiet, -v/--verbose, accepted before or after the command name."""
+    func = click.option(
+        "--debug",
+        is_flag=True,
+        expose_value=False,
+        callback=_set_debug,
+        help="Show full tracebacks on errors.",
+    )(func)
+    func = click.option(
+        "-q",
+        "--quiet",
+        is_flag=True,
+        expose_value=False,
+        callback=_set_quiet,
+        help="Print only errors.",
+    )(func)
+    func = click.option(
+        "-v",
+        "--verbose",
+        is_flag=True,
+        expose_value=False,
+        callback=_set_verbose,
+        help="Print notes and more detail.",
+    )(func)
+    return func
+
+
+def _reset_state(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    # Eager, so it runs first: every invocation starts from the defaults (matters when the
+    # CLI runs several times in one process, as in tests).
+    _State.debug = False
+    _State.verbosity = 1
+
+
+def _group_options(func: F) -> F:
+    func = common_options(func)
+    return click.option("--reset-state", is_flag=True, hidden=True, expose_value=False,
+                        is_eager=True, callback=_reset_state)(func)
+
+
 def handle_errors(func: F) -> F:
     """Turn library errors into ``Error: ...`` lines and exit codes (traceback with --debug)."""
 
@@ -61,204 +121,93 @@ def handle_errors(func: F) -> F:
 
 @click.group(context_settings=CONTEXT_SETTINGS)
 @click.version_option(__version__, "-V", "--version", prog_name="quatanim")
-@click.option("--debug", is_flag=True, help="Show full tracebacks on errors.")
-@click.option("-q", "--quiet", is_flag=True, help="Print only errors.")
-@click.option("-v", "--verbose", is_flag=True, help="Print more detail on stderr.")
-def main(debug: bool, quiet: bool, verbose: bool) -> None:
+@_group_options
+def main() -> None:
     """Keyframe animation with quaternions: CSV or glTF in, sign-fixed, resampled glTF out.
 
-    Exit codes: 0 success, 1 bad input or unwritable output, 2 usage error.
-    Run `quatanim COMMAND --help` for each command.
+    Exit codes: 0 success, 1 bad input or unwritable output (validate: problems found),
+    2 usage error (validate: a file could not be read).
+    Run `quatanim COMMAND --help` for each command. Shell completion (click's):
+    eval "$(_QUATANIM_COMPLETE=bash_source quatanim)" (zsh_source, fish_source likewise).
     """
-    _State.debug = debug
-    _State.verbosity = 0 if quiet else 2 if verbose else 1
 
 
-@main.command(context_settings=CONTEXT_SETTINGS)
-@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
-@click.option(
-    "-o",
-    "--output",
-    "output_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Output file: .glb, .gltf (+ .bin next to it) or .csv.",
-)
-@click.option(
-    "--order",
-    default=None,
-    help="Euler sequence of rx,ry,rz / e1,e2,e3 columns (CSV in) or of --rotation "
-    "euler (CSV out): lowercase letters = extrinsic (fixed axes), uppercase = "
-    "intrinsic, e.g. xyz, ZXY; or a preset: hpr, blender, maya, unity, three. "
-    "[default: xyz]",
-)
-@click.option("--radians", is_flag=True, help="CSV angles are radians (default: degrees).")
-@click.option(
-    "--fps",
-    type=click.FloatRange(min=0, min_open=True),
-    help="Frames per second, required when the CSV has a 'frame' column.",
-)
-@click.option(
-    "--target",
-    help="Node name for a CSV without target column or prefixes (default: the file name).",
-)
-@click.option(
-    "--mesh",
-    "mesh_path",
-    type=click.Path(dir_okay=False),
-    help="Mesh shown on every animated node (any format trimesh loads; default: an axis triad).",
-)
-@click.option(
-    "--onto",
-    type=click.Path(dir_okay=False),
-    help="Add the CSV's animations to this existing glTF/GLB, matching targets to "
-    "node names (same-name animations are replaced), instead of a new scene.",
-)
-@click.option(
-    "--matrix-tolerance",
-    type=click.FloatRange(min=0),
-    default=1e-2,
-    show_default=True,
-    help="Largest ‖MᵀM − I‖ of a CSV matrix still projected to the nearest "
-    "rotation; beyond it the row is an error.",
-)
-@click.option(
-    "--no-densify",
-    is_flag=True,
-    help="Do not add keys between Euler/axis-angle keys 180° or more apart.",
-)
-@click.option(
-    "--wide", is_flag=True, help="CSV out: one row per time, columns prefixed by target (Hips.qx)."
-)
-@click.option(
-    "--rotation",
-    "rotation_format",
-    type=click.Choice(["quaternion", "euler"]),
-    default="quaternion",
-    show_default=True,
-    help="CSV out: write rotations as quaternions or Euler degrees (--order).",
-)
-@click.option("--embed", is_flag=True, help="With .gltf output: embed the buffer as a data URI.")
-@click.option("--in-place", is_flag=True, help="Allow the output to overwrite an input file.")
-@handle_errors
-def convert(
-    input_path: str,
-    output_path: str,
-    order: str | None,
-    radians: bool,
-    fps: float | None,
-    target: str | None,
-    mesh_path: str | None,
-    onto: str | None,
-    matrix_tolerance: float,
-    no_densify: bool,
-    wide: bool,
-    rotation_format: str,
-    embed: bool,
-    in_place: bool,
-) -> None:
-    """Convert keyframes between CSV and glTF.
-
-    CSV in: Euler angles, matrices, quaternions or axis-angle rotations (plus translation,
-    scale, weights) become unit quaternions with shortest-arc sign fixing; Euler keys 180°
-    or more apart are densified so keyed spins survive. glTF in: every animation is kept,
-    rotations sign-fixed, everything else unchanged. CSV out: every channel's keys, in the
-    format this command reads back.
-
-    \b
-    Examples:
-      quatanim convert walk.csv -o walk.glb --order zxy
-      quatanim convert arm.csv -o arm.gltf
-      quatanim convert walk.csv -o walk.glb --mesh robot.obj
-      quatanim convert Fox.glb -o Fox.csv
-      quatanim convert Fox.csv --onto Fox.glb -o Fox2.glb
-      quatanim convert BrainStem.gltf -o BrainStem.glb
-    """
-    from quatanim import pipeline
-    from quatanim.io.csv_read import CsvOptions
-    from quatanim.io.csv_write import CsvWriteOptions
-
-    read_options = CsvOptions(
-        order=order or "xyz",
-        radians=radians,
-        fps=fps,
-        target=target,
-        matrix_tolerance=matrix_tolerance,
-        densify=not no_densify,
-    )
-    write_options = CsvWriteOptions(wide=wide, rotation=rotation_format, order=order or "xyz")
-    result = pipeline.convert(
-        input_path,
-        output_path,
-        csv_options=read_options,
-        csv_write=write_options,
-        mesh_path=mesh_path,
-        onto=onto,
-        embed=embed,
-        in_place=in_place,
-    )
-    for note in result.notes:
-        _log(f"note: {note}")
-    for warning in result.warnings:
-        _log(f"warning: {warning}")
-    _log(
-        f"{input_path} -> {', '.join(result.outputs)}: {result.animations} animation"
-        f"{'' if result.animations == 1 else 's'}, {result.tracks} tracks, {result.keys} keys"
-    )
-
-
-@main.command(context_settings=CONTEXT_SETTINGS)
-@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help="Print a JSON document (stable schema, see quatanim.info) instead of tables.",
-)
-@click.option("--order", default="xyz", show_default=True, help="Euler sequence (CSV input).")
-@click.option("--radians", is_flag=True, help="CSV angles are radians.")
-@click.option("--fps", type=click.FloatRange(min=0, min_open=True), help="CSV frame rate.")
-@handle_errors
-def info(input_path: str, as_json: bool, order: str, radians: bool, fps: float | None) -> None:
-    """Show animations, channels, key counts, durations, speeds and problems.
-
-    Per channel: target node, path, interpolation, keys, time range, mean key rate, maximum
-    angular speed (deg/s), sign flips between consecutive keys, largest deviation from unit
-    length, and steps of 180° between keys (ambiguous for any player).
-
-    \b
-    Examples:
-      quatanim info Fox.glb
-      quatanim info Fox.glb --json
-    """
-    from quatanim import info as info_module
-    from quatanim import pipeline
-    from quatanim.io.csv_read import CsvOptions
-
-    clips, _ = pipeline.read_clips(
-        input_path, CsvOptions(order=order, radians=radians, fps=fps, densify=False)
-    )
-    document = info_module.describe(input_path, clips)
-    text = info_module.to_json(document) if as_json else info_module.to_text(document)
-    click.echo(text, nl=False)
+# -- shared option groups -------------------------------------------------------------------
+def _outputs(func: F) -> F:
+    """-o (one input), --out-dir (many), --jobs, --embed, --in-place."""
+    options = [
+        click.option(
+            "-o",
+            "--output",
+            "output_path",
+            type=click.Path(dir_okay=False),
+            help="Output file (one input): .glb, .gltf (+ .bin next to it) or .csv.",
+        ),
+        click.option(
+            "--out-dir",
+            type=click.Path(file_okay=False),
+            help="Output folder for many inputs, mirroring their names.",
+        ),
+        click.option(
+            "--ext",
+            "out_ext",
+            type=click.Choice([".glb", ".gltf", ".csv"]),
+            help="With --out-dir: output type (default: the input's; CSV -> .glb).",
+        ),
+        click.option(
+            "-j",
+            "--jobs",
+            type=click.IntRange(min=1),
+            default=1,
+            show_default=True,
+            help="Files processed in parallel (each file is independent).",
+        ),
+        click.option(
+            "--embed", is_flag=True, help="With .gltf output: embed the buffer as a data URI."
+        ),
+        click.option("--in-place", is_flag=True, help="Allow an output to overwrite its input."),
+    ]
+    for option in reversed(options):
+        func = option(func)
+    return func
 
 
 def _csv_input_options(func: F) -> F:
     """Options that say how to read a CSV input."""
     func = click.option(
         "--order",
-        default="xyz",
-        show_default=True,
-        help="CSV input: Euler sequence (xyz, ZXY, ... or a preset: hpr, "
-        "blender, maya, unity, three).",
+        default=None,
+        help="Euler sequence: lowercase letters = extrinsic (fixed axes), "
+        "uppercase = intrinsic, e.g. xyz, ZXY; or a preset: hpr, blender, "
+        "maya, unity, three. [default: xyz]",
     )(func)
-    func = click.option("--radians", is_flag=True, help="CSV input: angles are radians.")(func)
+    func = click.option(
+        "--radians", is_flag=True, help="CSV angles are radians (default: degrees)."
+    )(func)
     func = click.option(
         "--input-fps",
         type=click.FloatRange(min=0, min_open=True),
-        help="CSV input: frames per second of a 'frame' column.",
+        help="Frames per second of a CSV 'frame' column.",
+    )(func)
+    func = click.option(
+        "--matrix-tolerance",
+        type=click.FloatRange(min=0),
+        default=1e-2,
+        show_default=True,
+        help="Largest ‖MᵀM − I‖ of a CSV matrix still projected to the nearest "
+        "rotation; beyond it the row is an error.",
     )(func)
     return func
+
+
+def _csv_options(
+    order: str | None, radians: bool, fps: float | None, matrix_tolerance: float, **extra: Any
+) -> Any:
+    from quatanim.io.csv_read import CsvOptions
+
+    return CsvOptions(
+        order=order or "xyz", radians=radians, fps=fps, matrix_tolerance=matrix_tolerance, **extra
+    )
 
 
 def _resample_options(func: F) -> F:
@@ -370,7 +319,53 @@ def _build_resample_options(
     )
 
 
-def _summary(input_path: str, result: Any) -> None:
+# -- batch plumbing -------------------------------------------------------------------------
+def _plan(
+    inputs: tuple[str, ...], output: str | None, out_dir: str | None, out_ext: str | None
+) -> list[Any]:
+    from quatanim.batch import expand_inputs, plan_outputs
+    from quatanim.errors import OutputError
+
+    try:
+        return plan_outputs(
+            expand_inputs(inputs), output=output, out_dir=out_dir, extension=out_ext
+        )
+    except OutputError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
+def _run_batch(
+    jobs: list[Any],
+    func: Callable[..., Any],
+    workers: int,
+    on_result: Callable[[Any, Any], None],
+    verb: str,
+) -> None:
+    """Run `func(job)` for every job, report each, then exit 1 if any failed."""
+    from quatanim.batch import run_jobs, summary_line
+
+    progress = len(jobs) > 1 and _State.verbosity > 0 and sys.stderr.isatty()
+    outcomes = run_jobs(func, jobs, workers=workers, progress=progress, debug=_State.debug)
+    for outcome in outcomes:
+        if outcome.ok:
+            on_result(outcome.job, outcome.value)
+        else:
+            click.echo(f"Error: {outcome.error}", err=True)
+    if len(jobs) > 1:
+        _log(summary_line(outcomes, verb))
+    failed = [o for o in outcomes if not o.ok]
+    if failed:
+        sys.exit(max(o.exit_code for o in failed))
+
+
+def _print_notes(result: Any) -> None:
+    for note in result.notes:
+        _log(f"note: {note}")
+    for warning in result.warnings:
+        _log(f"warning: {warning}")
+
+
+def _resample_summary(input_path: str, result: Any) -> None:
     rows = result.reports
     rot = [r for r in rows if r.path == "rotation"]
     parts = [f"{input_path} -> {', '.join(result.outputs)}: keys {result.keys_in} -> {result.keys}"]
@@ -388,16 +383,163 @@ def _summary(input_path: str, result: Any) -> None:
     _log(", ".join(parts))
 
 
+# -- convert --------------------------------------------------------------------------------
+@main.command(context_settings=CONTEXT_SETTINGS)
+@click.argument("inputs", metavar="INPUT...", nargs=-1, required=True)
+@_outputs
+@_csv_input_options
+@click.option(
+    "--fps",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Same as --input-fps: frames per second of a CSV 'frame' column.",
+)
+@click.option(
+    "--target",
+    help="Node name for a CSV without target column or prefixes (default: the file name).",
+)
+@click.option(
+    "--mesh",
+    "mesh_path",
+    type=click.Path(dir_okay=False),
+    help="Mesh shown on every animated node of a new scene (any format trimesh "
+    "loads; default: an axis triad).",
+)
+@click.option(
+    "--onto",
+    type=click.Path(dir_okay=False),
+    help="Add the CSV's animations to this existing glTF/GLB, matching targets to "
+    "node names (same-name animations are replaced), instead of a new scene.",
+)
+@click.option(
+    "--no-densify",
+    is_flag=True,
+    help="Do not add keys between Euler/axis-angle keys 180° or more apart.",
+)
+@click.option(
+    "--wide", is_flag=True, help="CSV out: one row per time, columns prefixed by target (Hips.qx)."
+)
+@click.option(
+    "--rotation",
+    "rotation_format",
+    type=click.Choice(["quaternion", "euler"]),
+    default="quaternion",
+    show_default=True,
+    help="CSV out: rotations as quaternions or Euler degrees (in --order).",
+)
+@common_options
+@handle_errors
+def convert(
+    inputs: tuple[str, ...],
+    output_path: str | None,
+    out_dir: str | None,
+    out_ext: str | None,
+    jobs: int,
+    embed: bool,
+    in_place: bool,
+    order: str | None,
+    radians: bool,
+    input_fps: float | None,
+    matrix_tolerance: float,
+    fps: float | None,
+    target: str | None,
+    mesh_path: str | None,
+    onto: str | None,
+    no_densify: bool,
+    wide: bool,
+    rotation_format: str,
+) -> None:
+    """Convert keyframes between CSV and glTF.
+
+    CSV in: Euler angles, matrices, quaternions or axis-angle rotations (plus translation,
+    scale, weights) become unit quaternions with shortest-arc sign fixing; Euler keys 180°
+    or more apart are densified so keyed spins survive. glTF in: every animation is kept,
+    rotations sign-fixed, everything else unchanged. CSV out: every channel's keys, in the
+    format this command reads back.
+
+    \b
+    Examples:
+      quatanim convert walk.csv -o walk.glb --order zxy
+      quatanim convert arm.csv -o arm.gltf
+      quatanim convert walk.csv -o walk.glb --mesh robot.obj
+      quatanim convert Fox.glb -o Fox.csv
+      quatanim convert Fox.csv --onto Fox.glb -o Fox2.glb
+      quatanim convert BrainStem.gltf -o BrainStem.glb
+      quatanim convert anims/ --out-dir build/ --jobs 2
+    """
+    from quatanim import pipeline
+    from quatanim.io.csv_write import CsvWriteOptions
+
+    read = _csv_options(
+        order, radians, fps or input_fps, matrix_tolerance, target=target, densify=not no_densify
+    )
+    write = CsvWriteOptions(wide=wide, rotation=rotation_format, order=order or "xyz")
+    func = functools.partial(
+        pipeline.convert_job,
+        csv_options=read,
+        csv_write=write,
+        mesh_path=mesh_path,
+        onto=onto,
+        embed=embed,
+        in_place=in_place,
+    )
+
+    def report(job: Any, result: Any) -> None:
+        _print_notes(result)
+        _log(
+            f"{job.input} -> {', '.join(result.outputs)}: {result.animations} animation"
+            f"{'' if result.animations == 1 else 's'}, {result.tracks} tracks, "
+            f"{result.keys} keys"
+        )
+
+    _run_batch(_plan(inputs, output_path, out_dir, out_ext), func, jobs, report, "converted")
+
+
+# -- info -----------------------------------------------------------------------------------
 @main.command(context_settings=CONTEXT_SETTINGS)
 @click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
 @click.option(
-    "-o",
-    "--output",
-    "output_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Output file: .glb, .gltf (+ .bin) or .csv.",
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print a JSON document (stable schema, see quatanim.info) instead of tables.",
 )
+@_csv_input_options
+@common_options
+@handle_errors
+def info(
+    input_path: str,
+    as_json: bool,
+    order: str | None,
+    radians: bool,
+    input_fps: float | None,
+    matrix_tolerance: float,
+) -> None:
+    """Show animations, channels, key counts, durations, speeds and problems.
+
+    Per channel: target node, path, interpolation, keys, time range, mean key rate, maximum
+    angular speed (deg/s), sign flips between consecutive keys, largest deviation from unit
+    length, and steps of 180° between keys (ambiguous for any player).
+
+    \b
+    Examples:
+      quatanim info Fox.glb
+      quatanim info Fox.glb --json
+    """
+    from quatanim import info as info_module
+    from quatanim import pipeline
+
+    clips, _ = pipeline.read_clips(
+        input_path, _csv_options(order, radians, input_fps, matrix_tolerance, densify=False)
+    )
+    document = info_module.describe(input_path, clips)
+    text = info_module.to_json(document) if as_json else info_module.to_text(document)
+    click.echo(text, nl=False)
+
+
+# -- resample / retime ----------------------------------------------------------------------
+@main.command(context_settings=CONTEXT_SETTINGS)
+@click.argument("inputs", metavar="INPUT...", nargs=-1, required=True)
+@_outputs
 @_resample_options
 @_csv_input_options
 @click.option(
@@ -406,12 +548,16 @@ def _summary(input_path: str, result: Any) -> None:
     type=click.Path(dir_okay=False),
     help="CSV input: mesh for the new scene's nodes (default: an axis triad).",
 )
-@click.option("--embed", is_flag=True, help="With .gltf output: embed the buffer as a data URI.")
-@click.option("--in-place", is_flag=True, help="Allow the output to overwrite the input.")
+@common_options
 @handle_errors
 def resample(
-    input_path: str,
-    output_path: str,
+    inputs: tuple[str, ...],
+    output_path: str | None,
+    out_dir: str | None,
+    out_ext: str | None,
+    jobs: int,
+    embed: bool,
+    in_place: bool,
     method: str,
     tolerance_deg: float | None,
     fps: float | None,
@@ -422,12 +568,11 @@ def resample(
     player: str,
     max_step_deg: float,
     report_path: str | None,
-    order: str,
+    order: str | None,
     radians: bool,
     input_fps: float | None,
+    matrix_tolerance: float,
     mesh_path: str | None,
-    embed: bool,
-    in_place: bool,
 ) -> None:
     """Resample every channel: fewest keys within a certified error, or a uniform rate.
 
@@ -435,7 +580,8 @@ def resample(
     through its keys (--method squad). With --tolerance (default 0.1°) keys go at arbitrary
     times, dense where angular velocity changes fast, so that the output as a player
     interpolates it stays within the tolerance of the source at every instant. STEP
-    channels stay STEP. Prints one summary line (keys in -> out, max certified error).
+    channels stay STEP. Prints one summary line per file (keys in -> out, max certified
+    error, time).
 
     \b
     Examples:
@@ -443,9 +589,9 @@ def resample(
       quatanim resample in.glb -o out.glb --method squad --fps 60
       quatanim resample keys.csv -o out.glb --method squad --tolerance 0.05
       quatanim resample in.glb -o out.glb --tolerance 0.1 --report report.json
+      quatanim resample anims/*.glb --out-dir build/ --tolerance 0.1 --jobs 2
     """
     from quatanim import pipeline
-    from quatanim.io.csv_read import CsvOptions
 
     options = _build_resample_options(
         method,
@@ -458,31 +604,40 @@ def resample(
         player,
         max_step_deg,
     )
-    result = pipeline.resample(
-        input_path,
-        output_path,
-        options,
-        csv_options=CsvOptions(order=order, radians=radians, fps=input_fps),
-        report_path=report_path,
+    planned = _plan(inputs, output_path, out_dir, out_ext)
+    func = functools.partial(
+        pipeline.resample_job,
+        options=options,
+        csv_options=_csv_options(order, radians, input_fps, matrix_tolerance),
+        report_path=report_path if len(planned) == 1 else None,
         mesh_path=mesh_path,
         embed=embed,
         in_place=in_place,
     )
+    results: list[Any] = []
+
+    def report(job: Any, result: Any) -> None:
+        _print_notes_verbose(result)
+        _resample_summary(job.input, result)
+        results.append((job, result))
+
+    try:
+        _run_batch(planned, func, jobs, report, "resampled")
+    finally:
+        if report_path is not None and len(planned) > 1 and results:
+            pipeline.write_batch_report(report_path, options, results)
+
+
+def _print_notes_verbose(result: Any) -> None:
     for note in result.notes:
         _log(f"note: {note}", 2)
-    _summary(input_path, result)
+    for warning in result.warnings:
+        _log(f"warning: {warning}")
 
 
 @main.command(context_settings=CONTEXT_SETTINGS)
-@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
-@click.option(
-    "-o",
-    "--output",
-    "output_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Output file: .glb, .gltf (+ .bin) or .csv.",
-)
+@click.argument("inputs", metavar="INPUT...", nargs=-1, required=True)
+@_outputs
 @click.option(
     "--speed",
     type=click.FloatRange(min=0, min_open=True),
@@ -503,7 +658,8 @@ def resample(
 @click.option(
     "--start",
     type=click.FloatRange(min=0),
-    help="Trim: keep from this source time (s), with an exact key there.",
+    help="Trim: keep from this source time (s), with an exact key there; the "
+    "trimmed animation starts at --offset.",
 )
 @click.option(
     "--end",
@@ -518,12 +674,16 @@ def resample(
     type=click.Path(dir_okay=False),
     help="CSV input: mesh for the new scene's nodes (default: an axis triad).",
 )
-@click.option("--embed", is_flag=True, help="With .gltf output: embed the buffer as a data URI.")
-@click.option("--in-place", is_flag=True, help="Allow the output to overwrite the input.")
+@common_options
 @handle_errors
 def retime(
-    input_path: str,
-    output_path: str,
+    inputs: tuple[str, ...],
+    output_path: str | None,
+    out_dir: str | None,
+    out_ext: str | None,
+    jobs: int,
+    embed: bool,
+    in_place: bool,
     speed: float | None,
     duration: float | None,
     offset: float,
@@ -539,17 +699,17 @@ def retime(
     player: str,
     max_step_deg: float,
     report_path: str | None,
-    order: str,
+    order: str | None,
     radians: bool,
     input_fps: float | None,
+    matrix_tolerance: float,
     mesh_path: str | None,
-    embed: bool,
-    in_place: bool,
 ) -> None:
     """Retime animations: scale (--speed or --duration), shift (--offset), trim
-    (--start/--end, inserting exact boundary keys). Every channel of an animation is retimed
-    together; times stay >= 0. With --fps, --tolerance or --max-keys the result is also
-    resampled (as `quatanim resample`).
+    (--start/--end, inserting exact boundary keys evaluated on the source curve).
+
+    Every channel of an animation is retimed together; times stay >= 0. With --fps,
+    --tolerance or --max-keys the result is also resampled (as `quatanim resample`).
 
     \b
     Examples:
@@ -558,7 +718,6 @@ def retime(
       quatanim retime in.glb -o out.glb --start 0.5 --end 1.5 --fps 30
     """
     from quatanim import pipeline
-    from quatanim.io.csv_read import CsvOptions
     from quatanim.retime import RetimeOptions
 
     if speed is not None and duration is not None:
@@ -584,27 +743,135 @@ def retime(
     )
     if report_path is not None and options is None:
         raise click.UsageError("--report needs --fps, --tolerance or --max-keys (a resample)")
-    result = pipeline.retime(
-        input_path,
-        output_path,
-        timing,
+    planned = _plan(inputs, output_path, out_dir, out_ext)
+    func = functools.partial(
+        pipeline.retime_job,
+        options=timing,
         resample_options=options,
-        csv_options=CsvOptions(order=order, radians=radians, fps=input_fps),
-        report_path=report_path,
+        csv_options=_csv_options(order, radians, input_fps, matrix_tolerance),
+        report_path=report_path if len(planned) == 1 else None,
         mesh_path=mesh_path,
         embed=embed,
         in_place=in_place,
     )
-    for note in result.notes:
-        _log(f"note: {note}", 2)
-    if options is not None:
-        _summary(input_path, result)
-    else:
-        _log(
-            f"{input_path} -> {', '.join(result.outputs)}: {result.animations} animation"
-            f"{'' if result.animations == 1 else 's'} retimed, {result.keys} keys, "
-            f"{result.seconds:.2f} s"
-        )
+
+    def report(job: Any, result: Any) -> None:
+        _print_notes_verbose(result)
+        if options is not None:
+            _resample_summary(job.input, result)
+        else:
+            _log(
+                f"{job.input} -> {', '.join(result.outputs)}: {result.animations} animation"
+                f"{'' if result.animations == 1 else 's'} retimed, {result.keys} keys, "
+                f"{result.seconds:.2f} s"
+            )
+
+    _run_batch(planned, func, jobs, report, "retimed")
+
+
+# -- validate -------------------------------------------------------------------------------
+@main.command(context_settings=CONTEXT_SETTINGS)
+@click.argument("inputs", metavar="INPUT...", nargs=-1, required=True)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["text", "json", "junit"]),
+    default="text",
+    show_default=True,
+    help="Report format on stdout.",
+)
+@click.option("--strict", is_flag=True, help="Warnings count as failures (exit 1).")
+@click.option("--ignore", default="", metavar="CODE,...", help="Codes to leave out.")
+@click.option(
+    "--unit-tolerance",
+    type=click.FloatRange(min=0, min_open=True),
+    default=0.00769,
+    show_default=True,
+    help="Largest | |q| - 1 | of a rotation key (default: the Khronos validator's "
+    "threshold; e.g. 1e-6 is stricter).",
+)
+@click.option(
+    "--max-angular-speed",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Warn where rotation speed exceeds this, deg/s.",
+)
+@click.option(
+    "--loop",
+    is_flag=True,
+    help="The animations loop: warn where the last key differs from the first.",
+)
+@click.option(
+    "--loop-tolerance",
+    type=click.FloatRange(min=0),
+    default=0.1,
+    show_default=True,
+    help="With --loop: largest rotation seam, degrees.",
+)
+@click.option(
+    "--gimbal-tolerance",
+    type=click.FloatRange(min=0),
+    default=1.0,
+    show_default=True,
+    help="CSV Euler keys within this many degrees of gimbal lock get a warning.",
+)
+@_csv_input_options
+@common_options
+def validate(
+    inputs: tuple[str, ...],
+    fmt: str,
+    strict: bool,
+    ignore: str,
+    unit_tolerance: float,
+    max_angular_speed: float | None,
+    loop: bool,
+    loop_tolerance: float,
+    gimbal_tolerance: float,
+    order: str | None,
+    radians: bool,
+    input_fps: float | None,
+    matrix_tolerance: float,
+) -> None:
+    """Check animation files for CI: exit 0 clean, 1 problems found, 2 could not run.
+
+    Inputs are files, folders (searched for .glb, .gltf, .csv) or glob patterns. Every
+    finding has a stable code, a severity (error, warning, info) and a place (JSON pointer
+    or CSV line, node and path, key time); the codes are listed in docs/VALIDATION.md.
+
+    \b
+    Examples:
+      quatanim validate assets/**/*.glb
+      quatanim validate assets/ --format json > report.json
+      quatanim validate assets/ --format junit > junit.xml
+      quatanim validate keys.csv --order zxy --max-angular-speed 720
+    """
+    from quatanim import validate as v
+    from quatanim.batch import expand_inputs
+    from quatanim.errors import QuatanimError
+    from quatanim.validate_report import exit_code, render
+
+    codes = {c.strip() for c in ignore.split(",") if c.strip()}
+    unknown = sorted(codes - set(v.REGISTRY))
+    if unknown:
+        raise click.UsageError(f"--ignore: unknown code {unknown[0]}; see docs/VALIDATION.md")
+    options = v.ValidateOptions(
+        unit_tolerance=unit_tolerance,
+        max_angular_speed=max_angular_speed,
+        loop=loop,
+        loop_tolerance_deg=loop_tolerance,
+        gimbal_tolerance_deg=gimbal_tolerance,
+        order=order or "xyz",
+        radians=radians,
+        fps=input_fps,
+        ignore=frozenset(codes),
+    )
+    try:
+        files = [path for path, _ in expand_inputs(inputs)]
+    except QuatanimError as exc:
+        click.echo(f"Error: {exc}", err=True)
+        sys.exit(2)
+    reports = [v.validate_file(path, options) for path in files]
+    click.echo(render(reports, fmt), nl=False)
+    sys.exit(exit_code(reports, strict=strict))
 
 
 if __name__ == "__main__":  # pragma: no cover

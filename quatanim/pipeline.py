@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from quatanim.errors import InputError, OutputError
 from quatanim.io.atomic import same_file
 from quatanim.model import Clip
 
 if TYPE_CHECKING:
+    from quatanim.batch import Job
     from quatanim.io.csv_read import CsvOptions
     from quatanim.io.csv_write import CsvWriteOptions
     from quatanim.io.gltf_doc import GltfDocument
@@ -249,6 +250,20 @@ def _check_kinds(input_path: str, output_path: str) -> None:
         )
 
 
+def _options_dict(options: ResampleOptions) -> dict[str, Any]:
+    return {
+        "method": options.method,
+        "tolerance_deg": options.tolerance_deg,
+        "fps": options.fps,
+        "translation_tolerance": options.translation_tolerance,
+        "scale_tolerance": options.scale_tolerance,
+        "weights_tolerance": options.weights_tolerance,
+        "max_keys": options.max_keys,
+        "player": options.player,
+        "max_step_deg": options.max_step_deg,
+    }
+
+
 def write_report(
     path: str,
     input_path: str,
@@ -264,16 +279,7 @@ def write_report(
     document = {
         "input": input_path,
         "output": output_path,
-        "options": {
-            "method": options.method,
-            "tolerance_deg": options.tolerance_deg,
-            "fps": options.fps,
-            "translation_tolerance": options.translation_tolerance,
-            "scale_tolerance": options.scale_tolerance,
-            "weights_tolerance": options.weights_tolerance,
-            "max_keys": options.max_keys,
-            "player": options.player,
-        },
+        "options": _options_dict(options),
         "channels": [r.as_dict() for r in rows],
     }
     text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
@@ -318,13 +324,18 @@ def add_onto(clips: list[Clip], base_path: str) -> tuple[GltfDocument, list[str]
         ]
         placed.append(Clip(clip.name, tracks, None, clip.notes))
     existing = read_gltf_clips(doc)
-    names = {c.name for c in placed}
-    kept = [c for c in existing if c.name not in names]
-    for c in existing:
-        if c.name in names:
-            warnings.append(f"{base_path}: replaced the existing animation {c.name!r}")
-    # Animations with a clip's name are replaced: dropped, and the new ones appended.
-    return replace_animations(doc, kept + placed), warnings
+    incoming = {c.name: c for c in placed}
+    ordered: list[Clip] = []
+    for clip in existing:
+        # Unnamed animations go by "#<index>" in CSV, as the CSV writer names them.
+        key = clip.name if clip.name else f"#{clip.source_index}"
+        if key in incoming:
+            warnings.append(f"{base_path}: replaced the existing animation {key!r}")
+            ordered.append(incoming.pop(key))
+        else:
+            ordered.append(clip)
+    ordered.extend(incoming.values())
+    return replace_animations(doc, ordered), warnings
 
 
 def node_names(nodes: list[dict]) -> dict[str, int]:
@@ -339,3 +350,43 @@ def node_names(nodes: list[dict]) -> dict[str, int]:
         if isinstance(name, str) and name and name not in names:
             names[name] = i
     return names
+
+
+# -- batch entry points (module level, so worker processes can run them) ----------------------
+def convert_job(job: Job, **kwargs: Any) -> JobResult:
+    """`convert` for one batch job."""
+    return convert(job.input, job.output, **kwargs)
+
+
+def resample_job(job: Job, **kwargs: Any) -> JobResult:
+    """`resample` for one batch job."""
+    return resample(job.input, job.output, kwargs.pop("options"), **kwargs)
+
+
+def retime_job(job: Job, **kwargs: Any) -> JobResult:
+    """`retime` for one batch job."""
+    return retime(job.input, job.output, kwargs.pop("options"), **kwargs)
+
+
+def write_batch_report(
+    path: str, options: ResampleOptions, results: list[tuple[Job, JobResult]]
+) -> str:
+    """One ``--report`` JSON for a batch: a ``files`` list of per-file reports."""
+    import json
+
+    from quatanim.io.atomic import write_files_atomically
+
+    document = {
+        "options": _options_dict(options),
+        "files": [
+            {
+                "input": job.input,
+                "output": job.output,
+                "channels": [r.as_dict() for r in result.reports],
+            }
+            for job, result in results
+        ],
+    }
+    text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
+    write_files_atomically([(path, text.encode("utf-8"))])
+    return path

@@ -195,7 +195,7 @@ def test_debug_shows_traceback(tmp_path: Path):
 def test_usage_error_exit_2(tmp_path: Path):
     result = run("convert", "x.csv")
     assert result.exit_code == 2
-    assert "Missing option '-o' / '--output'" in result.output
+    assert result.output.endswith("Error: no output: give -o FILE (one input) or --out-dir DIR\n")
 
 
 def test_refuses_to_overwrite_input(tmp_path: Path):

@@ -44,6 +44,15 @@ def sample(track, t):
     return interp.sample_track(track.times, track.values, track.interpolation, t, path=track.path)
 
 
+def unit_keys(track):
+    """The track with unit rotation keys: quatanim writes rotations normalized, so a source
+    with non-unit keys (AnimatedTriangle's 0.707 literals, |q| - 1 = 1.5e-4) is compared
+    after normalizing them."""
+    if track.path != "rotation" or track.interpolation == "CUBICSPLINE":
+        return track
+    return track.with_keys(track.times, quat.normalize(track.values))
+
+
 def assert_same_animation(a_clips, b_clips, *, rotation_deg=1e-4, rel=1e-6):
     """Two clip lists play the same (sampled densely with quatanim's spec evaluator)."""
     assert [c.name for c in a_clips] == [c.name for c in b_clips]
@@ -56,7 +65,7 @@ def assert_same_animation(a_clips, b_clips, *, rotation_deg=1e-4, rel=1e-6):
             b = tb[k]
             assert a.interpolation == b.interpolation, (ca.name, k)
             t = dense_times([a, b])
-            va, vb = sample(a, t), sample(b, t)
+            va, vb = sample(unit_keys(a), t), sample(unit_keys(b), t)
             if a.path == "rotation":
                 err = np.degrees(quat.angle_between(va, vb)).max()
                 assert err <= rotation_deg, (ca.name, k, err)

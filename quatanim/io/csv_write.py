@@ -35,6 +35,13 @@ class CsvWriteOptions:
     order: str = "xyz"
 
 
+def clip_label(clip: Clip) -> str:
+    """The animation column: the clip's name, or ``#<index>`` for an unnamed animation."""
+    if clip.name:
+        return clip.name
+    return f"#{clip.source_index if clip.source_index is not None else 0}"
+
+
 def _fmt32(v: float) -> str:
     s = str(np.float32(v))
     return s[:-2] if s.endswith(".0") else s
@@ -160,7 +167,7 @@ def _write_long(
                     row = [""] * len(header)
                     row[0], row[1], row[2], row[3] = (
                         fmt(t),
-                        clip.name or "",
+                        clip_label(clip),
                         track.target,
                         track.interpolation,
                     )
@@ -220,7 +227,7 @@ def _write_wide(
                 row = rows.get(float(t))
                 if row is None:
                     row = [""] * len(header)
-                    row[0], row[1] = fmt(t), clip.name or ""
+                    row[0], row[1] = fmt(t), clip_label(clip)
                     rows[float(t)] = row
                 for j, c in enumerate(cols):
                     row[index[f"{track.target}.{c}"]] = fmt(values[k, j])

@@ -14,8 +14,10 @@ import copy
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from quatanim.io.gltf_doc import GltfDocument
-from quatanim.io.gltf_write import BinaryWriter, encode_clips
+from quatanim.io.gltf_write import BinaryWriter, encode_clips, encode_sampler, float32_times
 from quatanim.model import Clip, Track
 
 #: Extensions known not to hold accessor or buffer-view indices outside the places
@@ -67,6 +69,8 @@ def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument
         is_glb=doc.is_glb,
     )
     old_animations = doc.items("animations")
+    first_new_accessor = len(out.json.get("accessors", []))
+    first_new_view = len(out.json.get("bufferViews", []))
     writer = BinaryWriter(out)
     new_animations: list[dict[str, Any]] = []
     for clip in clips:
@@ -80,7 +84,8 @@ def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument
         out.json["animations"] = new_animations
     else:
         out.json.pop("animations", None)
-    compact(out, old_accessors=_sampler_accessors(old_animations))
+    compact(out, old_accessors=_sampler_accessors(old_animations),
+            first_new_accessor=first_new_accessor, first_new_view=first_new_view)
     return out
 
 
@@ -110,9 +115,9 @@ def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryW
                 kept_sampler[si] = len(samplers) - 1
             new_channel["sampler"] = kept_sampler[si]
         else:
-            (encoded,) = encode_clips(out, [Clip(clip.name, [track])], {}, writer)
             sampler = copy.deepcopy(old_samplers[channel["sampler"]])
-            sampler.update(encoded["samplers"][0])
+            sampler.update(encode_sampler(writer, track, f"{clip.name}: {track.target}",
+                                          input_accessor=_same_times(out, track)))
             samplers.append(sampler)
             new_channel["sampler"] = len(samplers) - 1
             new_channel["target"]["path"] = track.path
@@ -138,6 +143,15 @@ def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryW
     result.setdefault("channels", channels)
     result.setdefault("samplers", samplers)
     return result
+
+
+def _same_times(doc: GltfDocument, track: Track) -> int | None:
+    """The track's original input accessor when its key times are still exactly those."""
+    if track.source is None:
+        return None
+    old = doc.read_accessor(track.source.input_accessor)[:, 0].astype(np.float32)
+    new = float32_times(track, track.target)
+    return track.source.input_accessor if np.array_equal(old, new) else None
 
 
 def _modeled_channels(animation: dict[str, Any]) -> set[int]:
@@ -202,10 +216,15 @@ def _reference_sites(doc: dict[str, Any]) -> tuple[list[tuple[dict, str]], list[
     return acc, views
 
 
-def compact(doc: GltfDocument, *, old_accessors: set[int]) -> None:
-    """Drop the accessors in `old_accessors` nothing references now, then the buffer views
-    only they used, then pack the buffers. Other data keeps its bytes (and its alignment
-    modulo 16). Skipped when an extension in use might hold indices quatanim cannot see."""
+def compact(
+    doc: GltfDocument, *, old_accessors: set[int], first_new_accessor: int, first_new_view: int
+) -> None:
+    """Remove the old animation accessors nothing references now, and the buffer views only
+    they used, then pack the buffers. New accessors and views (appended from
+    `first_new_*` on) move into the freed slots first, so every other accessor and view
+    keeps its index (it shifts only when fewer animation accessors remain than before).
+    Other data keeps its bytes and its alignment modulo 16. Skipped when an extension in use
+    might hold indices quatanim cannot see."""
     used = set(doc.json.get("extensionsUsed", []))
     if used - COMPACTION_SAFE_EXTENSIONS:
         return
@@ -214,7 +233,7 @@ def compact(doc: GltfDocument, *, old_accessors: set[int]) -> None:
     accessors = doc.json.get("accessors", [])
     acc_sites, _ = _reference_sites(doc.json)
     referenced = {obj[key] for obj, key in acc_sites}
-    dead = {i for i in old_accessors if i not in referenced and i < len(accessors)}
+    dead = {i for i in old_accessors if i not in referenced and i < first_new_accessor}
     if not dead:
         return
     candidate_views = set()
@@ -223,35 +242,55 @@ def compact(doc: GltfDocument, *, old_accessors: set[int]) -> None:
         sparse = accessors[i].get("sparse") or {}
         for part in ("indices", "values"):
             candidate_views.add((sparse.get(part) or {}).get("bufferView"))
-    remap = _renumber(len(accessors), dead)
+    new_list, remap = _reuse_slots(accessors, dead, first_new_accessor)
     for obj, key in acc_sites:
         obj[key] = remap[obj[key]]
-    doc.json["accessors"] = [a for i, a in enumerate(accessors) if i not in dead]
-    if not doc.json["accessors"]:
-        del doc.json["accessors"]
+    if new_list:
+        doc.json["accessors"] = new_list
+    else:
+        doc.json.pop("accessors", None)
     _, view_sites = _reference_sites(doc.json)
     views = doc.json.get("bufferViews", [])
     still_used = {obj[key] for obj, key in view_sites}
-    dead_views = {v for v in candidate_views if isinstance(v, int) and v not in still_used}
+    dead_views = {
+        v for v in candidate_views
+        if isinstance(v, int) and v not in still_used and v < first_new_view
+    }
     if dead_views:
-        remap = _renumber(len(views), dead_views)
+        new_views, vremap = _reuse_slots(views, dead_views, first_new_view)
         for obj, key in view_sites:
-            obj[key] = remap[obj[key]]
-        doc.json["bufferViews"] = [v for i, v in enumerate(views) if i not in dead_views]
-        if not doc.json["bufferViews"]:
-            del doc.json["bufferViews"]
+            obj[key] = vremap[obj[key]]
+        if new_views:
+            doc.json["bufferViews"] = new_views
+        else:
+            doc.json.pop("bufferViews", None)
         _pack_buffers(doc)
     doc._cache.clear()
 
 
-def _renumber(n: int, dead: set[int]) -> dict[int, int]:
-    remap = {}
-    j = 0
-    for i in range(n):
-        if i not in dead:
-            remap[i] = j
-            j += 1
-    return remap
+def _reuse_slots(items: list[Any], dead: set[int], first_new: int) -> tuple[list[Any], dict]:
+    """Drop `dead` items; the items from `first_new` on fill the lowest dead slots first.
+
+    Returns the new list and the map old index -> new index (dead indices absent).
+    """
+    holes = sorted(dead)
+    fresh = list(range(first_new, len(items)))
+    fill = dict(zip(holes, fresh, strict=False))  # hole -> fresh item moved into it
+    moved = set(fill.values())
+    out: list[Any] = []
+    remap: dict[int, int] = {}
+    for i in range(first_new):
+        if i in fill:
+            remap[fill[i]] = len(out)
+            out.append(items[fill[i]])
+        elif i not in dead:
+            remap[i] = len(out)
+            out.append(items[i])
+    for i in fresh:
+        if i not in moved:
+            remap[i] = len(out)
+            out.append(items[i])
+    return out, remap
 
 
 def _pack_buffers(doc: GltfDocument) -> None:

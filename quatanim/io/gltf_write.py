@@ -133,6 +133,22 @@ def track_output_array(track: Track) -> tuple[np.ndarray, str]:
     return values.astype(np.float32).reshape(-1, width), _TYPE_OF_WIDTH[width]
 
 
+def encode_sampler(
+    writer: BinaryWriter, track: Track, where: str, *, input_accessor: int | None = None
+) -> dict[str, Any]:
+    """The sampler for `track`, its data written through `writer`. `input_accessor` reuses an
+    existing accessor for the key times (the caller checked it holds exactly them)."""
+    if input_accessor is None:
+        times = float32_times(track, where)
+        input_accessor = writer.add_accessor(times, "SCALAR", with_bounds=True, dedup=True)
+    output, out_type = track_output_array(track)
+    return {
+        "input": input_accessor,
+        "interpolation": track.interpolation,
+        "output": writer.add_accessor(output, out_type),
+    }
+
+
 def encode_clips(
     doc: GltfDocument,
     clips: Sequence[Clip],
@@ -154,25 +170,12 @@ def encode_clips(
         for track in clip.tracks:
             where = f"animation {clip.name!r}: {track.target} {track.path}"
             node = track.node if track.node is not None else node_of_target[track.target]
-            times = float32_times(track, where)
-            input_index = writer.add_accessor(times, "SCALAR", with_bounds=True, dedup=True)
-            output, out_type = track_output_array(track)
-            output_index = writer.add_accessor(output, out_type)
-            samplers.append(
-                {
-                    "input": input_index,
-                    "interpolation": track.interpolation,
-                    "output": output_index,
-                }
-            )
+            samplers.append(encode_sampler(writer, track, where))
             channels.append(
-                {
-                    "sampler": len(samplers) - 1,
-                    "target": {"node": node, "path": track.path},
-                }
+                {"sampler": len(samplers) - 1, "target": {"node": node, "path": track.path}}
             )
         animation: dict[str, Any] = {}
-        if clip.name:
+        if clip.name and not clip.name.startswith("#"):
             animation["name"] = clip.name
         animation["channels"] = channels
         animation["samplers"] = samplers

@@ -1,0 +1,189 @@
+"""Many files in one command: input expansion, output naming, parallel jobs, progress.
+
+Each file is an independent job (own input, own output, deterministic), so a batch can run
+in parallel here (``--jobs``) or be split across machines by the build system or CI runner
+that calls quatanim (``make -j``, a CI matrix) with identical results.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from quatanim.errors import InputError, OutputError, QuatanimError
+
+ANIMATION_EXTENSIONS = (".glb", ".gltf", ".csv")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One input and where its output goes ('' for commands without output files)."""
+
+    input: str
+    output: str = ""
+
+
+@dataclass
+class Outcome:
+    job: Job
+    ok: bool
+    value: Any = None
+    error: str | None = None
+    exit_code: int = 0
+
+
+def expand_inputs(
+    args: Sequence[str], extensions: Sequence[str] = ANIMATION_EXTENSIONS
+) -> list[tuple[str, str]]:
+    """Paths, directories (searched recursively) and glob patterns → (file, base) pairs.
+
+    `base` is the folder the file's output name is taken relative to: the directory given,
+    the fixed prefix of a glob, or the file's own folder. Order: as given, each expansion
+    sorted, duplicates dropped.
+    """
+    out: dict[str, str] = {}
+    for arg in args:
+        if any(ch in arg for ch in "*?["):
+            matches = sorted(glob.glob(arg, recursive=True))
+            base = _glob_base(arg)
+            files = [
+                m
+                for m in matches
+                if os.path.isfile(m) and os.path.splitext(m)[1].lower() in extensions
+            ]
+            if not files:
+                raise InputError(arg, None, "no file matches this pattern")
+            for m in files:
+                out.setdefault(m, base)
+        elif os.path.isdir(arg):
+            found = []
+            for root, dirs, names in os.walk(arg):
+                dirs.sort()
+                for name in sorted(names):
+                    if os.path.splitext(name)[1].lower() in extensions:
+                        found.append(os.path.join(root, name))
+            for f in found:
+                out.setdefault(f, arg)
+        else:
+            out.setdefault(arg, os.path.dirname(arg))
+    return list(out.items())
+
+
+def _glob_base(pattern: str) -> str:
+    parts = []
+    for part in pattern.split(os.sep):
+        if any(ch in part for ch in "*?["):
+            break
+        parts.append(part)
+    return os.sep.join(parts) if parts else "."
+
+
+def plan_outputs(
+    inputs: list[tuple[str, str]],
+    *,
+    output: str | None,
+    out_dir: str | None,
+    extension: str | None = None,
+) -> list[Job]:
+    """Where each input's output goes: `output` for a single input, or `out_dir` mirroring
+    the input names relative to their base (with `extension` replacing theirs if given)."""
+    if output is not None and out_dir is not None:
+        raise OutputError("-o/--output and --out-dir are exclusive")
+    if output is not None:
+        if len(inputs) != 1:
+            raise OutputError(
+                f"-o/--output names one file but there are {len(inputs)} inputs; use --out-dir"
+            )
+        return [Job(inputs[0][0], output)]
+    if out_dir is None:
+        raise OutputError("no output: give -o FILE (one input) or --out-dir DIR")
+    jobs = []
+    seen: dict[str, str] = {}
+    for path, base in inputs:
+        rel = os.path.relpath(path, base) if base else os.path.basename(path)
+        if rel.startswith(".."):
+            rel = os.path.basename(path)
+        stem, ext = os.path.splitext(rel)
+        new_ext = extension or (".glb" if ext.lower() == ".csv" else ext)
+        target = os.path.join(out_dir, stem + new_ext)
+        if target in seen:
+            raise OutputError(f"{target}: both {seen[target]} and {path} would be written here")
+        seen[target] = path
+        jobs.append(Job(path, target))
+    return jobs
+
+
+def _run_one(func: Callable[[Job], Any], job: Job) -> Outcome:
+    try:
+        if job.output:
+            os.makedirs(os.path.dirname(os.path.abspath(job.output)), exist_ok=True)
+        return Outcome(job, True, func(job))
+    except QuatanimError as exc:
+        return Outcome(job, False, error=str(exc), exit_code=exc.exit_code)
+
+
+def run_jobs(
+    func: Callable[[Job], Any],
+    jobs: list[Job],
+    *,
+    workers: int = 1,
+    progress: bool = False,
+    debug: bool = False,
+) -> list[Outcome]:
+    """Run `func` on every job, `workers` processes at once; results in job order.
+
+    One failing file does not stop the others. `func` must be picklable (a module-level
+    function or functools.partial of one) when workers > 1.
+    """
+    if debug or workers <= 1 or len(jobs) <= 1:
+        results = []
+        for i, job in enumerate(jobs):
+            if debug:
+                results.append(Outcome(job, True, func(job)))
+            else:
+                results.append(_run_one(func, job))
+            _progress(progress, i + 1, len(jobs), job.input)
+        _progress_done(progress)
+        return results
+    from concurrent.futures import ProcessPoolExecutor
+
+    results_by_index: dict[int, Outcome] = {}
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_run_one, func, job): i for i, job in enumerate(jobs)}
+        from concurrent.futures import as_completed
+
+        for done, future in enumerate(as_completed(futures), 1):
+            i = futures[future]
+            results_by_index[i] = future.result()
+            _progress(progress, done, len(jobs), jobs[i].input)
+    _progress_done(progress)
+    return [results_by_index[i] for i in range(len(jobs))]
+
+
+def _progress(enabled: bool, done: int, total: int, name: str) -> None:
+    if not enabled:
+        return
+    width = 30
+    filled = width * done // total
+    short = name if len(name) <= 40 else "..." + name[-37:]
+    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {short:<40}")
+    sys.stderr.flush()
+
+
+def _progress_done(enabled: bool) -> None:
+    if enabled:
+        sys.stderr.write("\r" + " " * 80 + "\r")
+        sys.stderr.flush()
+
+
+def summary_line(outcomes: Iterable[Outcome], verb: str) -> str:
+    outcomes = list(outcomes)
+    failed = sum(1 for o in outcomes if not o.ok)
+    return (
+        f"{len(outcomes)} file{'' if len(outcomes) == 1 else 's'} {verb}: "
+        f"{len(outcomes) - failed} ok, {failed} failed"
+    )
