@@ -247,7 +247,7 @@ def certify_rotation(
         deg = min(int(math.ceil(math.degrees(seg_angle))), 180)
         extra = NLERP_TABLE[deg]
     inner = limit - extra
-    stack = np.empty((50, 4))
+    stack = np.empty((0, 4))  # allocated when a piece needs branch and bound
     n = s.shape[0]
     k = _seg_of(s, ta, ka)
     rx, ry, rz, rw = _ref_at(s, p, w, ta, k)
@@ -270,9 +270,16 @@ def certify_rotation(
         else:
             dx, dy, dz = -ox, -oy, -oz
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        bound, where = _piece_bound(
-            s, p, w, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner, slack, stack
-        )
+        hi = max(e_prev, e)
+        bound = max(0.5 * (e_prev + e + d * (tau - tau_prev)), hi)
+        if bound <= inner and bound - hi <= slack:
+            where = 0.5 * (tau_prev + tau)  # the Lipschitz bound suffices (the usual case)
+        else:
+            if stack.shape[0] == 0:
+                stack = np.empty((50, 4))
+            bound, where = _piece_bound(
+                s, p, w, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner, slack, stack
+            )
         if bound > worst:
             worst, worst_t = bound, where
             if worst > inner:
@@ -329,6 +336,8 @@ def _candidate(
         bx = by = bz = 0.0
         k = ka
         tm = 0.5 * (ta + tb)
+        if kb - ka > 8:
+            k = s.shape[0]  # long spans of dense keys: the midpoint shows the bulge well
         cand = np.empty(4)
         ref = np.empty(4)
         while True:
@@ -393,6 +402,7 @@ def greedy_rotation(
     if e0 <= tol:
         return times[:1].copy(), quats[:1].copy(), e0, t0
     ka = 0
+    span = 1
     while ta < end:
         ka = _seg_of(s, ta, ka)
         # First breakpoint strictly after ta.
@@ -403,10 +413,12 @@ def greedy_rotation(
         good_e = 0.0
         good_where = ta
         j_ok = -1
-        step = 1
-        j = j0
         j_fail = n
-        while j <= n - 1:
+        # Start from the previous segment's length (motion is locally similar), then grow
+        # by doubling or fall back to the first breakpoint; binary search in between.
+        j = min(j0 + span - 1, n - 1)
+        step = max(1, span // 4)
+        while True:
             tb = _next_time(ta, s[j])
             _candidate(s, p, w, ta, tb, fit, j - 1, qa, qb)
             e, where = certify_rotation(s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, math.inf)
@@ -420,7 +432,9 @@ def greedy_rotation(
                 step *= 2
             else:
                 j_fail = j
-                break
+                if j_ok >= 0 or j == j0:
+                    break
+                j = j0
         if j_ok >= 0 and j_fail < n:
             lo, hi = j_ok, j_fail
             while hi - lo > 1:
@@ -437,11 +451,14 @@ def greedy_rotation(
                 else:
                     hi = mid
             j_ok = lo
+        # Continuous-time refinement gains at most one source interval: worth fewer steps
+        # when the segment already spans many.
+        steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 5)
         if j_ok < n - 1:
             # Continuous time between the last good breakpoint (or ta) and the next one.
             lo_t = good_t if j_ok >= 0 else ta
             hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
-            for _ in range(bisect_steps):
+            for _ in range(steps):
                 mid_t = _next_time(ta, 0.5 * (lo_t + hi_t))
                 if mid_t >= hi_t or mid_t <= lo_t:
                     break
@@ -466,6 +483,7 @@ def greedy_rotation(
                 good_e, good_where = certify_rotation(
                     s, p, w, ta, qa, good_t, qt, ka, math.inf, nlerp, math.inf, 1e-9
                 )
+        span = max(1, j_ok - j0 + 1) if j_ok >= 0 else 1
         times[m] = good_t
         quats[m] = qt
         m += 1

@@ -16,6 +16,7 @@ piecewise-geodesic proxy whose own deviation, estimated at piece midpoints, is a
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -358,12 +359,19 @@ def _resample_step(track: Track, report: ChannelReport) -> tuple[Track, ChannelR
     return track.with_keys(track.times[change], values[change]), report
 
 
-def resample_clip(clip: Clip, options: ResampleOptions) -> tuple[Clip, list[ChannelReport]]:
-    """Resample every track of `clip`."""
-    tracks = []
-    reports = []
-    for track in clip.tracks:
-        new, report = resample_track(track, options, clip.name)
-        tracks.append(new)
-        reports.append(report)
+def resample_clip(
+    clip: Clip, options: ResampleOptions, *, threads: int | None = None
+) -> tuple[Clip, list[ChannelReport]]:
+    """Resample every track of `clip`; tracks run on `threads` threads (default: one per
+    CPU; the compiled kernels release the GIL). The result does not depend on it."""
+    workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
+    if workers > 1 and len(clip.tracks) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            done = list(pool.map(lambda t: resample_track(t, options, clip.name), clip.tracks))
+    else:
+        done = [resample_track(t, options, clip.name) for t in clip.tracks]
+    tracks = [t for t, _ in done]
+    reports = [r for _, r in done]
     return Clip(clip.name, tracks, clip.source_index, list(clip.notes)), reports

@@ -1,0 +1,422 @@
+"""Resampling: the certified bound holds at every instant, squad is C1, STEP stays exact.
+
+The reference evaluation in these tests is independent of quatanim's kernels: scipy's
+Slerp on the keys (glTF LINEAR = shortest-arc slerp per segment), on a dense grid that
+includes every source and output key time and 40 points between consecutive ones.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation, Slerp
+
+from quatanim import interp, quat
+from quatanim.cli import main
+from quatanim.io.gltf_doc import load_gltf
+from quatanim.io.gltf_read import read_clips
+from quatanim.model import Track
+from quatanim.resample import ResampleOptions, resample_track, uniform_times
+
+from .conftest import ASSETS
+
+
+def scipy_player(times: np.ndarray, quats: np.ndarray, t: np.ndarray) -> Rotation:
+    """glTF LINEAR playback with scipy: shortest-arc slerp per segment, clamped."""
+    if len(times) == 1:
+        return Rotation.from_quat(np.repeat(quats[:1], len(t), axis=0))
+    return Slerp(times, Rotation.from_quat(quats))(np.clip(t, times[0], times[-1]))
+
+
+def dense_grid(*time_arrays: np.ndarray, per: int = 40) -> np.ndarray:
+    keys = np.unique(np.concatenate(time_arrays))
+    u = np.linspace(0, 1, per + 2)[1:-1]
+    inner = (keys[:-1, None] + np.diff(keys)[:, None] * u).reshape(-1)
+    return np.unique(np.concatenate([keys, inner]))
+
+
+def measured_error_deg(src: Track, out: Track) -> float:
+    t = dense_grid(src.times, out.times)
+    a = scipy_player(src.times, src.values, t)
+    b = scipy_player(out.times, out.values, t)
+    return float(np.degrees((a.inv() * b).magnitude().max()))
+
+
+def nlerp_player(times: np.ndarray, quats: np.ndarray, t: np.ndarray) -> np.ndarray:
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+    u = np.clip((t - times[i]) / (times[i + 1] - times[i]), 0, 1)[:, None]
+    a, b = quats[i], quats[i + 1]
+    b = np.where(np.sum(a * b, axis=1, keepdims=True) < 0, -b, b)
+    q = (1 - u) * a + u * b
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+@st.composite
+def rotation_tracks(draw):
+    """Random keys: uneven spacing, big and tiny steps, near-180° steps, q/-q flips."""
+    n = draw(st.integers(2, 40))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    gaps = rng.choice([0.001, 0.01, 0.04, 0.2, 0.7], size=n - 1) * rng.uniform(0.5, 1.5, n - 1)
+    times = np.concatenate([[0.0], np.cumsum(gaps)]).astype(np.float32).astype(np.float64)
+    times = np.unique(times)
+    n = len(times)
+    style = draw(st.sampled_from(["walk", "random", "near180", "smooth"]))
+    if style == "random":
+        q = rng.normal(size=(n, 4))
+    else:
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        if style == "near180":
+            steps = rng.choice([179.0, 179.9, 90.0, 5.0], size=n) * rng.choice([-1, 1], size=n)
+        elif style == "smooth":
+            steps = np.full(n, rng.uniform(0.5, 20.0))
+        else:
+            steps = rng.normal(0, 25, size=n)
+        angles = np.radians(np.cumsum(steps))
+        wobble = rng.normal(0, 0.2, size=(n, 3))
+        rv = axis * angles[:, None] + wobble
+        q = Rotation.from_rotvec(rv).as_quat()
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    flips = rng.random(n) < 0.3
+    q[flips] *= -1
+    return Track("node", "rotation", times, q.astype(np.float32).astype(np.float64))
+
+
+@settings(max_examples=60, deadline=None)
+@given(rotation_tracks(), st.sampled_from([0.01, 0.05, 0.1, 0.5, 2.0]))
+def test_certified_bound_holds_at_every_instant(track, tolerance):
+    out, report = resample_track(track, ResampleOptions(tolerance_deg=tolerance), "a")
+    measured = measured_error_deg(track, out)
+    assert report.max_error <= tolerance + 1e-9
+    # The dense independent measurement never exceeds the certificate (float32 slack).
+    assert measured <= report.max_error + 2e-4, (measured, report.max_error)
+    assert out.times[0] == np.float32(track.times[0])
+    assert out.times[-1] == np.float32(track.times[-1])
+    assert np.all(np.diff(out.times.astype(np.float32)) > 0)
+    assert np.all(out.times == out.times.astype(np.float32))
+    steps = np.degrees(quat.angle_between(out.values[1:], out.values[:-1]))
+    assert np.all(steps < 180.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(rotation_tracks(), st.sampled_from([0.05, 0.2, 1.0]))
+def test_nlerp_player_certificate(track, tolerance):
+    out, report = resample_track(
+        track, ResampleOptions(tolerance_deg=tolerance, player="nlerp"), "a"
+    )
+    t = dense_grid(track.times, out.times)
+    ref = scipy_player(track.times, track.values, t)
+    played = (
+        Rotation.from_quat(nlerp_player(out.times, out.values, t))
+        if len(out.times) > 1
+        else scipy_player(out.times, out.values, t)
+    )
+    measured = float(np.degrees((ref.inv() * played).magnitude().max()))
+    assert measured <= report.max_error + 2e-4 and report.max_error <= tolerance + 1e-9
+
+
+def test_slerp_player_caps_steps_for_nlerp_players():
+    """Default (slerp) certification caps steps so nlerp stays within the tolerance of it."""
+    times = np.linspace(0, 1, 11)
+    q = Rotation.from_rotvec(np.outer(np.radians(np.linspace(0, 170, 11)), [0, 0, 1])).as_quat()
+    track = Track("n", "rotation", times, q)
+    out, report = resample_track(track, ResampleOptions(tolerance_deg=0.1), "a")
+    t = dense_grid(out.times)
+    slerped = scipy_player(out.times, out.values, t)
+    nlerped = Rotation.from_quat(nlerp_player(out.times, out.values, t))
+    assert np.degrees((slerped.inv() * nlerped).magnitude().max()) <= 0.1 + 1e-6
+    assert report.keys_after > 2  # a constant-speed turn still needs the cap
+
+
+def test_constant_track_collapses_to_one_key():
+    q = np.tile(Rotation.from_euler("xyz", [10, 20, 30], degrees=True).as_quat(), (50, 1))
+    q[::2] *= -1  # sign flips do not make it move
+    track = Track("n", "rotation", np.linspace(0, 2, 50), q)
+    out, report = resample_track(track, ResampleOptions(), "a")
+    assert out.key_count == 1 and report.collapsed
+    assert report.sign_flips_fixed == 25
+
+
+def test_uniform_fps_grid_keeps_both_ends():
+    times = uniform_times(0.1, 1.0, 30.0)
+    assert times[0] == np.float32(0.1) and times[-1] == np.float32(1.0)
+    assert np.allclose(np.diff(times)[:-1], 1 / 30, atol=1e-6)
+    assert np.diff(times)[-1] <= 1 / 30 + 1e-6
+
+
+def test_fps_resample_reports_a_true_bound():
+    rng = np.random.default_rng(3)
+    times = np.sort(rng.uniform(0, 2, 15))
+    q = Rotation.from_rotvec(rng.normal(0, 0.8, (15, 3))).as_quat()
+    track = Track("n", "rotation", times, q)
+    out, report = resample_track(track, ResampleOptions(fps=24), "a")
+    measured = measured_error_deg(track, out)
+    assert measured <= report.max_error + 2e-4
+    assert measured >= 0.5 * report.max_error  # and the bound is not wildly loose
+
+
+# -- squad ----------------------------------------------------------------------------------
+def squad_track(n=7, seed=5, uneven=True):
+    rng = np.random.default_rng(seed)
+    gaps = rng.uniform(0.2, 1.5, n - 1) if uneven else np.full(n - 1, 0.5)
+    times = np.concatenate([[0.0], np.cumsum(gaps)])
+    q = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.6, (n, 3)), axis=0)).as_quat()
+    return Track("n", "rotation", times, q)
+
+
+def angular_velocity(sample, t: np.ndarray, h: float = 1e-5) -> np.ndarray:
+    """World angular velocity by central differences of the sampled curve."""
+    a, b = Rotation.from_quat(sample(t - h)), Rotation.from_quat(sample(t + h))
+    return (b * a.inv()).as_rotvec() / (2 * h)
+
+
+def test_squad_resample_passes_through_keys_and_is_c1():
+    track = squad_track()
+    out, report = resample_track(track, ResampleOptions(method="squad", tolerance_deg=0.01), "a")
+    # The output follows the squad curve within the tolerance, at the keys too.
+    t = dense_grid(track.times, out.times)
+    ref = Rotation.from_quat(interp.sample_squad(track.times, track.values, t))
+    got = scipy_player(out.times, out.values, t)
+    assert np.degrees((ref.inv() * got).magnitude().max()) <= 0.01 + 2e-4
+    keys = scipy_player(out.times, out.values, track.times)
+    assert np.degrees((Rotation.from_quat(track.values).inv() * keys).magnitude().max()) <= 0.011
+    # C1: angular velocity continuous across the source keys for squad, not for slerp.
+    inner = track.times[1:-1]
+
+    def squad_sample(x):
+        return interp.sample_squad(track.times, track.values, x)
+
+    def slerp_sample(x):
+        return interp.sample_linear_quat(track.times, track.values, x)
+
+    eps = 1e-3
+    jump_squad = np.linalg.norm(
+        angular_velocity(squad_sample, inner + eps) - angular_velocity(squad_sample, inner - eps),
+        axis=1,
+    )
+    jump_slerp = np.linalg.norm(
+        angular_velocity(slerp_sample, inner + eps) - angular_velocity(slerp_sample, inner - eps),
+        axis=1,
+    )
+    assert jump_squad.max() < 0.05
+    assert jump_slerp.min() > 10 * jump_squad.max()
+
+
+def test_squad_on_two_keys_is_slerp():
+    times = np.array([0.0, 1.0])
+    q = Rotation.from_euler("z", [[0], [100]], degrees=True).as_quat()
+    t = np.linspace(0, 1, 33)
+    got = Rotation.from_quat(interp.sample_squad(times, q, t))
+    ref = Slerp(times, Rotation.from_quat(q))(t)
+    assert np.degrees((got.inv() * ref).magnitude().max()) < 1e-9
+
+
+# -- vectors, STEP, CUBICSPLINE -------------------------------------------------------------
+def test_translation_error_is_exact_and_bounded():
+    rng = np.random.default_rng(11)
+    times = np.cumsum(rng.uniform(0.01, 0.1, 80))
+    values = np.cumsum(rng.normal(0, 0.01, (80, 3)), axis=0)
+    track = Track("n", "translation", times, values)
+    out, report = resample_track(track, ResampleOptions(translation_tolerance=1e-3), "a")
+    t = dense_grid(times, out.times)
+    ref = interp.sample_linear(times, values, t)
+    got = interp.sample_linear(out.times, out.values, t)
+    measured = np.linalg.norm(ref - got, axis=1).max()
+    assert measured <= report.max_error + 1e-7 <= 1e-3 + 1e-7
+    assert out.key_count < track.key_count
+
+
+def test_step_tracks_stay_step_and_exact():
+    times = np.arange(8) * 0.25
+    values = np.array(
+        [[1, 1, 1], [1, 1, 1], [2, 2, 2], [2, 2, 2], [2, 2, 2], [3, 3, 3], [3, 3, 3], [3, 3, 3]],
+        dtype=float,
+    )
+    track = Track("n", "scale", times, values, "STEP")
+    out, report = resample_track(track, ResampleOptions(fps=60), "a")
+    assert out.interpolation == "STEP" and report.max_error == 0
+    t = np.linspace(-1, 3, 401)
+    assert np.array_equal(
+        interp.sample_step(times, values, t), interp.sample_step(out.times, out.values, t)
+    )
+    assert out.key_count == 4  # 0, 0.5, 1.25 (changes) and the last key
+
+
+def test_cubicspline_source_is_followed(tmp_path: Path):
+    doc = load_gltf(ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf")
+    clip = next(c for c in read_clips(doc) if c.name == "CubicSpline Rotation")
+    track = clip.tracks[0]
+    out, report = resample_track(track, ResampleOptions(tolerance_deg=0.05), clip.name)
+    t = dense_grid(track.times, out.times, per=200)
+    ref = interp.sample_track(track.times, track.values, "CUBICSPLINE", t, path="rotation")
+    got = scipy_player(out.times, out.values, t).as_quat()
+    assert np.degrees(quat.angle_between(ref, got)).max() <= 0.05 + 2e-4
+    assert out.interpolation == "LINEAR" and report.bound == "proxy"
+
+
+# -- the command on real assets -------------------------------------------------------------
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, id=n.split("/")[0], marks=pytest.mark.gltf_baseline(ASSETS / n))
+        for n in [
+            "Fox/Fox.glb",
+            "CesiumMan/CesiumMan.glb",
+            "AnimatedCube/AnimatedCube.gltf",
+            "BoxAnimated/BoxAnimated.glb",
+            "InterpolationTest/InterpolationTest.noimage.gltf",
+            "MorphStressTest/glTF/MorphStressTest.gltf",
+        ]
+    ],
+)
+def test_resample_command_on_assets(tmp_path: Path, name: str):
+    src = ASSETS / name
+    out = tmp_path / "out.glb"
+    report_path = tmp_path / "report.json"
+    result = run("resample", src, "-o", out, "--tolerance", "0.1", "--report", report_path)
+    assert result.exit_code == 0, result.output
+    assert f"{src} -> {out}, {report_path}: keys " in result.output
+    report = json.loads(report_path.read_text())
+    a, b = read_clips(load_gltf(src)), read_clips(load_gltf(out))
+    rows = iter(report["channels"])
+    for ca, cb in zip(a, b, strict=True):
+        for ta, tb in zip(ca.tracks, cb.tracks, strict=True):
+            row = next(rows)
+            assert (row["target"], row["path"]) == (ta.target, ta.path)
+            assert row["keys_before"] == ta.key_count and row["keys_after"] == tb.key_count
+            t = dense_grid(ta.times, tb.times)
+            va = interp.sample_track(ta.times, ta.values, ta.interpolation, t, path=ta.path)
+            vb = interp.sample_track(tb.times, tb.values, tb.interpolation, t, path=tb.path)
+            if ta.path == "rotation":
+                err = np.degrees(quat.angle_between(va, vb)).max()
+                assert err <= 0.1 + 2e-4, (ca.name, ta.target)
+            elif ta.path == "translation":
+                err = np.linalg.norm(va - vb, axis=1).max()
+                assert err <= 1e-4 + 1e-6
+            if ta.interpolation == "STEP":
+                assert tb.interpolation == "STEP"
+                assert np.array_equal(va, vb)
+
+
+@pytest.mark.gltf_baseline(ASSETS / "CesiumMan" / "CesiumMan.glb")
+def test_resample_is_byte_identical_on_rerun(tmp_path: Path):
+    src = ASSETS / "CesiumMan" / "CesiumMan.glb"
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    assert run("resample", src, "-o", a).exit_code == 0
+    assert run("resample", src, "-o", b, "--jobs", "2").exit_code == 0
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_resample_csv_with_squad(tmp_path: Path):
+    csv = tmp_path / "keys.csv"
+    csv.write_text(
+        "time,qx,qy,qz,qw\n0,0,0,0,1\n0.5,0,0.7071068,0,0.7071068\n1.5,0.5,0.5,0.5,0.5\n2,0,0,0,1\n"
+    )
+    out = tmp_path / "out.glb"
+    result = run("resample", csv, "-o", out, "--method", "squad", "--tolerance", "0.05")
+    assert result.exit_code == 0, result.output
+    (clip,) = read_clips(load_gltf(out))
+    track = clip.tracks[0]
+    assert track.key_count > 4
+    keys = np.array(
+        [[0, 0, 0, 1], [0, 0.7071068, 0, 0.7071068], [0.5, 0.5, 0.5, 0.5], [0, 0, 0, 1]]
+    )
+    at_keys = interp.sample_track(
+        track.times, track.values, "LINEAR", np.array([0, 0.5, 1.5, 2]), path="rotation"
+    )
+    assert np.degrees(quat.angle_between(at_keys, keys)).max() <= 0.05 + 2e-4
+
+
+def test_max_keys_budget(tmp_path: Path):
+    src = ASSETS / "Fox" / "Fox.glb"
+    out = tmp_path / "out.glb"
+    rep = tmp_path / "r.json"
+    assert run("resample", src, "-o", out, "--max-keys", "6", "--report", rep).exit_code == 0
+    rows = json.loads(rep.read_text())["channels"]
+    assert all(r["keys_after"] <= 6 for r in rows)
+    assert max(r["max_error"] for r in rows if r["path"] == "rotation") > 0.1
+
+
+def test_usage_errors(tmp_path: Path):
+    src = ASSETS / "Fox" / "Fox.glb"
+    result = run("resample", src, "-o", tmp_path / "x.glb", "--tolerance", "0.1", "--fps", "30")
+    assert result.exit_code == 2
+    assert "--tolerance and --fps are exclusive" in result.output
+
+
+# -- retime ---------------------------------------------------------------------------------
+def test_retime_speed_and_trim(tmp_path: Path):
+    src = ASSETS / "Fox" / "Fox.glb"
+    out = tmp_path / "fast.glb"
+    assert run("retime", src, "-o", out, "--speed", "2").exit_code == 0
+    a, b = read_clips(load_gltf(src)), read_clips(load_gltf(out))
+    for ca, cb in zip(a, b, strict=True):
+        for ta, tb in zip(ca.tracks, cb.tracks, strict=True):
+            assert np.allclose(tb.times, ta.times / 2, atol=1e-6)
+    trimmed = tmp_path / "trim.glb"
+    assert run("retime", src, "-o", trimmed, "--start", "0.5", "--end", "1.5").exit_code == 0
+    survey_a, survey_b = a[0], read_clips(load_gltf(trimmed))[0]
+    for ta, tb in zip(survey_a.tracks, survey_b.tracks, strict=True):
+        assert tb.times[0] == 0 and tb.times[-1] == pytest.approx(1.0)
+        t = np.linspace(0.5, 1.5, 101)
+        va = interp.sample_track(ta.times, ta.values, ta.interpolation, t, path=ta.path)
+        vb = interp.sample_track(tb.times, tb.values, tb.interpolation, t - 0.5, path=tb.path)
+        if ta.path == "rotation":
+            assert np.degrees(quat.angle_between(va, vb)).max() < 1e-3
+        else:
+            assert np.abs(va - vb).max() < 1e-5
+
+
+def test_retime_duration_scales_cubic_tangents(tmp_path: Path):
+    src = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
+    out = tmp_path / "slow.gltf"
+    assert run("retime", src, "-o", out, "--duration", "3.4").exit_code == 0
+    for ca, cb in zip(read_clips(load_gltf(src)), read_clips(load_gltf(out)), strict=True):
+        for ta, tb in zip(ca.tracks, cb.tracks, strict=True):
+            factor = (
+                (tb.times[-1] - tb.times[0]) / (ta.times[-1] - ta.times[0])
+                if len(ca.tracks) == 1
+                else None
+            )
+            t = np.linspace(ta.times[0], ta.times[-1], 50)
+            t = 0.5 * (t[1:] + t[:-1])  # off the keys: a STEP is ill-posed exactly at one
+            scale = 3.4 / (max(x.times[-1] for x in ca.tracks) - min(x.times[0] for x in ca.tracks))
+            va = interp.sample_track(ta.times, ta.values, ta.interpolation, t, path=ta.path)
+            vb = interp.sample_track(tb.times, tb.values, tb.interpolation, t * scale, path=tb.path)
+            assert factor is None or factor == pytest.approx(scale, rel=1e-5)
+            if ta.path == "rotation":
+                assert np.degrees(quat.angle_between(va, vb)).max() < 1e-3
+            else:
+                assert np.abs(va - vb).max() < 1e-4
+
+
+def test_retime_refuses_negative_times(tmp_path: Path):
+    src = ASSETS / "Fox" / "Fox.glb"
+    result = run("retime", src, "-o", tmp_path / "x.glb", "--offset", "-1")
+    assert result.exit_code == 1
+    assert "expected times >= 0 (use --offset)" in result.output
+    assert not (tmp_path / "x.glb").exists()
+
+
+def test_math_is_consistent_with_certificate_constant():
+    # A tiny sanity check of the nlerp deviation table against a direct computation.
+    from quatanim._certify import NLERP_TABLE
+
+    theta = math.radians(90)
+    u = np.linspace(0, 1, 20001)
+    half = theta / 2
+    beta = np.arctan2(u * math.sin(half), (1 - u) + u * math.cos(half))
+    assert NLERP_TABLE[90] >= 2 * np.abs(beta - u * half).max()
+    assert math.degrees(NLERP_TABLE[90]) == pytest.approx(0.919, abs=0.01)  # features.md §7
