@@ -577,9 +577,13 @@ def _validate_csv(path: str, options: ValidateOptions, report: FileReport) -> No
     for clip in clips:
         for track in clip.tracks:
             lines = details.key_lines.get((clip.name or "", track.target, track.path))
+            keys = track.key_values
+            raw = details.raw_quats.get((clip.name or "", track.target))
+            if track.path == "rotation" and raw is not None and len(raw) == len(keys):
+                keys = raw  # the keys as written: the reader sign-fixes and normalizes them
             check_keys(
                 track.times,
-                track.key_values,
+                keys,
                 track.path,
                 track.interpolation,
                 options,

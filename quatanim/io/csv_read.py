@@ -150,6 +150,7 @@ class CsvDetails:
 
     key_lines: dict[tuple[str, str, str], list[int]]
     gimbal: list[tuple[str, int, float]]
+    raw_quats: dict[tuple[str, str], np.ndarray]
 
 
 def read_csv_with_details(path: str, options: CsvOptions) -> tuple[list[Clip], CsvDetails]:
@@ -161,7 +162,7 @@ def read_csv_with_details(path: str, options: CsvOptions) -> tuple[list[Clip], C
         raise InputError(path, None, f"cannot read file: {exc.strerror}") from exc
     builder = _Builder(_tokenize(raw, path), options)
     clips = builder.clips()
-    return clips, CsvDetails(builder.key_lines, builder.gimbal)
+    return clips, CsvDetails(builder.key_lines, builder.gimbal, builder.raw_quats)
 
 
 # -- tokenizing ---------------------------------------------------------------------------
@@ -253,6 +254,8 @@ class _Builder:
         self.options = options
         #: (animation, target, path) -> CSV line of each key (before densification).
         self.key_lines: dict[tuple[str, str, str], list[int]] = {}
+        #: (animation, target) -> quaternion keys as written in the file (before sign fixing).
+        self.raw_quats: dict[tuple[str, str], np.ndarray] = {}
         #: (target, line, degrees from gimbal lock) for every Euler key.
         self.gimbal: list[tuple[str, int, float]] = []
         try:
@@ -526,6 +529,7 @@ class _Builder:
             return [self._rotation(target.name, times, quats, interpolation, label, notes)]
         if group.kind == "quaternion":
             norms = self._check_nonzero(values, lines, target.prefix)
+            self.raw_quats[(anim, target.name)] = values
             worst = float(np.max(np.abs(norms - 1.0)))
             if worst > 1e-3:
                 notes.append(f"{label}: normalized quaternions (largest | |q| - 1 | = {worst:.3g})")

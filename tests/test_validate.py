@@ -1,0 +1,241 @@
+"""`quatanim validate`: every code triggered by a crafted input (and absent on clean input),
+the three output formats parsed back, exit codes, and the documented registry."""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+import shutil
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from quatanim.cli import main
+from quatanim.validate import REGISTRY
+
+from .conftest import ASSETS, ROOT
+
+HERE = Path(__file__).resolve().parent
+
+
+def run(*args):
+    return CliRunner().invoke(main, ["validate", *[str(a) for a in args]], catch_exceptions=False)
+
+
+def corpus():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "make_corpus", HERE / "malformed" / "make_corpus.py"
+    )
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def write_gltf(tmp_path: Path, change=None, *, times=None, quats=None, name="a.gltf") -> Path:
+    """The corpus' small valid glTF (3 rotation keys), optionally modified."""
+    c = corpus()
+    doc, data = c.base_document()
+    if times is not None or quats is not None:
+        t = np.asarray(times if times is not None else [0.0, 0.5, 1.0], dtype=np.float32)
+        q = np.asarray(
+            quats
+            if quats is not None
+            else [[0, 0, 0, 1], [0, 0.7071068, 0, 0.7071068], [0, 1, 0, 0]],
+            dtype=np.float32,
+        )
+        data = t.tobytes() + q.tobytes()
+        doc["buffers"][0]["byteLength"] = len(data)
+        doc["bufferViews"][0]["byteLength"] = 4 * len(t)
+        doc["bufferViews"][1].update(byteOffset=4 * len(t), byteLength=16 * len(q))
+        doc["accessors"][0].update(count=len(t), min=[float(t.min())], max=[float(t.max())])
+        doc["accessors"][1]["count"] = len(q)
+    if change:
+        change(doc)
+    path = tmp_path / name
+    path.write_bytes(c.embedded(doc, data))
+    return path
+
+
+def codes(result) -> list[str]:
+    return [f["code"] for f in json.loads(result.output)["files"][0]["findings"]]
+
+
+def test_clean_file_passes(tmp_path: Path):
+    path = write_gltf(tmp_path)
+    result = run(path)
+    assert result.exit_code == 0
+    assert result.output == f"{path}: ok\n1 files: 0 errors, 0 warnings, 0 infos\n"
+
+
+GLTF_CASES = {
+    "QUAT_NON_UNIT": dict(quats=[[0, 0, 0, 1], [0, 0.8, 0, 0.7], [0, 1, 0, 0]]),
+    "QUAT_ZERO": dict(quats=[[0, 0, 0, 1], [0, 0, 0, 0], [0, 1, 0, 0]]),
+    "SIGN_FLIP": dict(quats=[[0, 0, 0, 1], [0, -0.7071068, 0, -0.7071068], [0, 1, 0, 0]]),
+    "STEP_180": dict(times=[0, 1], quats=[[0, 0, 0, 1], [0, 1, 0, 0]]),
+    "TIME_NEGATIVE": dict(times=[-0.5, 0.5, 1.0]),
+    "TIME_NOT_INCREASING": dict(times=[0.0, 0.5, 0.5]),
+    "VALUE_NOT_FINITE": dict(quats=[[0, 0, 0, 1], [np.nan, 0, 0, 1], [0, 1, 0, 0]]),
+    "CONSTANT_TRACK": dict(quats=[[0, 0.6, 0, 0.8]] * 3),
+    "NO_EFFECT_TRACK": dict(quats=[[0, 0, 0, 1]] * 3),
+    "INPUT_WITHOUT_BOUNDS": dict(change=lambda d: d["accessors"][0].pop("min")),
+    "OUTPUT_COUNT_MISMATCH": dict(change=lambda d: d["accessors"][1].update(count=2)),
+    "OUTPUT_TYPE_INVALID": dict(change=lambda d: d["accessors"][1].update(type="VEC3", count=4)),
+    "TARGET_NODE_MISSING": dict(
+        change=lambda d: d["animations"][0]["channels"][0]["target"].update(node=9)
+    ),
+    "SAMPLER_MISSING": dict(change=lambda d: d["animations"][0]["channels"][0].update(sampler=4)),
+    "DUPLICATE_TARGET": dict(
+        change=lambda d: d["animations"][0]["channels"].append(
+            copy.deepcopy(d["animations"][0]["channels"][0])
+        )
+    ),
+    "ACCESSOR_INVALID": dict(change=lambda d: d["animations"][0]["samplers"][0].update(output=7)),
+}
+
+
+@pytest.mark.gltf_invalid_ok
+@pytest.mark.parametrize("code", sorted(GLTF_CASES))
+def test_each_gltf_code(tmp_path: Path, code: str):
+    path = write_gltf(tmp_path, **GLTF_CASES[code])
+    result = run(path, "--format", "json")
+    found = codes(result)
+    assert code in found, found
+    severity = REGISTRY[code].severity
+    assert result.exit_code == (1 if severity == "error" else 0)
+    finding = next(
+        f for f in json.loads(result.output)["files"][0]["findings"] if f["code"] == code
+    )
+    assert finding["pointer"].startswith("/animations/0")
+    assert finding["severity"] == severity
+    # The same check stays quiet on the clean file.
+    clean = run(write_gltf(tmp_path, name="clean.gltf"), "--format", "json")
+    assert code not in codes(clean)
+
+
+def test_angular_speed_and_loop(tmp_path: Path):
+    path = write_gltf(tmp_path)  # 90° in 0.5 s = 180 deg/s
+    assert "ANGULAR_SPEED" in codes(run(path, "--format", "json", "--max-angular-speed", "100"))
+    assert "ANGULAR_SPEED" not in codes(run(path, "--format", "json", "--max-angular-speed", "200"))
+    assert "LOOP_SEAM" in codes(run(path, "--format", "json", "--loop"))
+    assert "LOOP_SEAM" not in codes(run(path, "--format", "json"))
+    strict = run(path, "--loop", "--strict")
+    assert strict.exit_code == 1 and "warning LOOP_SEAM" in strict.output
+
+
+def test_unit_tolerance_option(tmp_path: Path):
+    q = [[0, 0, 0, 1], [0, 0.7072, 0, 0.7071068], [0, 1, 0, 0]]  # | |q| - 1 | = 6.6e-5
+    path = write_gltf(tmp_path, quats=q)
+    assert "QUAT_NON_UNIT" not in codes(run(path, "--format", "json"))
+    assert "QUAT_NON_UNIT" in codes(run(path, "--format", "json", "--unit-tolerance", "1e-6"))
+
+
+CSV_CASES = {
+    "TIME_NOT_INCREASING": "time,qx,qy,qz,qw\n0,0,0,0,1\n1,0,0,0,1\n0.5,0,0,0,1\n",
+    "TIME_NEGATIVE": "time,qx,qy,qz,qw\n-1,0,0,0,1\n",
+    "TIME_DUPLICATE_FLOAT32": "time,qx,qy,qz,qw\n1,0,0,0,1\n1.00000001,0,0,0,1\n",
+    "VALUE_NOT_FINITE": "time,rx,ry,rz\n0,nan,0,0\n",
+    "QUAT_ZERO": "time,qx,qy,qz,qw\n0,0,0,0,0\n",
+    "GIMBAL_PROXIMITY": "time,rx,ry,rz\n0,10,0,0\n1,89.5,20,30\n",
+    "SIGN_FLIP": "time,qx,qy,qz,qw\n0,0,0,0,1\n1,0,0,0.1,-0.99\n",
+    "CONSTANT_TRACK": "time,tx,ty,tz\n0,1,2,3\n1,1,2,3\n",
+    "NO_EFFECT_TRACK": "time,sx,sy,sz\n0,1,1,1\n1,1,1,1\n",
+}
+
+
+@pytest.mark.parametrize("code", sorted(CSV_CASES))
+def test_each_csv_code(tmp_path: Path, code: str):
+    path = tmp_path / "keys.csv"
+    path.write_text(CSV_CASES[code])
+    result = run(
+        path, "--format", "json", "--order", "zxy" if code == "GIMBAL_PROXIMITY" else "xyz"
+    )
+    found = json.loads(result.output)["files"][0]["findings"]
+    match = [f for f in found if f["code"] == code]
+    assert match, found
+    assert isinstance(match[0]["line"], int) and match[0]["line"] >= 2
+
+
+def test_csv_sign_flip_reported_before_fixing(tmp_path: Path):
+    """The reader sign-fixes quaternions; validate must still see the flip in the file."""
+    path = tmp_path / "keys.csv"
+    path.write_text(CSV_CASES["SIGN_FLIP"])
+    finding = next(
+        f
+        for f in json.loads(run(path, "--format", "json").output)["files"][0]["findings"]
+        if f["code"] == "SIGN_FLIP"
+    )
+    assert finding["line"] == 3 and finding["time"] == 1.0
+
+
+@pytest.mark.gltf_invalid_ok
+def test_unreadable_file_exit_2(tmp_path: Path):
+    bad = tmp_path / "bad.glb"
+    bad.write_bytes(b"nope")
+    good = write_gltf(tmp_path)
+    result = run(good, bad)
+    assert result.exit_code == 2
+    assert f"{bad}: 1 errors, 0 warnings, 0 infos" in result.output
+    assert "FILE_UNREADABLE" in result.output
+
+
+def test_json_format_is_deterministic_and_complete(tmp_path: Path):
+    for name in ("Fox/Fox.glb", "AnimatedCube/AnimatedCube.gltf"):
+        dest = tmp_path / Path(name).name
+        shutil.copy(ASSETS / name, dest)
+        if dest.suffix == ".gltf":
+            for extra in (ASSETS / name).parent.iterdir():
+                shutil.copy(extra, tmp_path / extra.name)
+    first = run(tmp_path, "--format", "json")
+    second = run(tmp_path, "--format", "json")
+    assert first.output == second.output
+    doc = json.loads(first.output)
+    assert list(doc) == ["validator", "summary", "files"]
+    assert list(doc["summary"]) == ["files", "errors", "warnings", "infos", "unreadable"]
+    assert [Path(f["file"]).name for f in doc["files"]] == ["AnimatedCube.gltf", "Fox.glb"]
+    cube = doc["files"][0]
+    assert {f["code"] for f in cube["findings"]} >= {"SIGN_FLIP", "STEP_180"}
+    for f in cube["findings"]:
+        assert list(f)[:3] == ["code", "severity", "message"]
+    assert first.exit_code == 0  # warnings only
+
+
+def test_junit_format_is_well_formed(tmp_path: Path):
+    cube = ASSETS / "AnimatedCube" / "AnimatedCube.gltf"
+    result = run(cube, write_gltf(tmp_path), "--format", "junit")
+    root = ET.fromstring(result.output)
+    cases = root.findall(".//testcase")
+    assert len(cases) == 2
+    failures = cases[0].findall("failure")
+    assert {f.get("type") for f in failures} == {"SIGN_FLIP", "STEP_180"}
+    assert cases[1].findall("failure") == []
+
+
+def test_ignore_and_unknown_codes(tmp_path: Path):
+    cube = ASSETS / "AnimatedCube" / "AnimatedCube.gltf"
+    result = run(cube, "--format", "json", "--ignore", "SIGN_FLIP,STEP_180", "--strict")
+    assert codes(result) == [] and result.exit_code == 0
+    bad = run(cube, "--ignore", "NOT_A_CODE")
+    assert bad.exit_code == 2 and "unknown code NOT_A_CODE" in bad.output
+
+
+@pytest.mark.parametrize(
+    "path", sorted(p for p in ASSETS.rglob("*") if p.suffix in (".gltf", ".glb"))
+)
+def test_every_asset_validates_without_crashing(path: Path):
+    result = run(path, "--format", "json")
+    assert result.exit_code in (0, 1)
+    json.loads(result.output)
+
+
+def test_registry_is_documented():
+    """docs/VALIDATION.md lists exactly the registry's codes, with their severities."""
+    text = (ROOT / "docs" / "VALIDATION.md").read_text()
+    rows = dict(re.findall(r"^\| `([A-Z0-9_]+)` \| (error|warning|info) \|", text, re.M))
+    assert rows == {code: t.severity for code, t in REGISTRY.items()}
