@@ -19,6 +19,7 @@ Tracebacks are shown only with ``--debug``. Heavy modules are imported inside co
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -94,8 +95,14 @@ def _reset_state(ctx: click.Context, param: click.Parameter, value: bool) -> Non
 
 def _group_options(func: F) -> F:
     func = common_options(func)
-    return click.option("--reset-state", is_flag=True, hidden=True, expose_value=False,
-                        is_eager=True, callback=_reset_state)(func)
+    return click.option(
+        "--reset-state",
+        is_flag=True,
+        hidden=True,
+        expose_value=False,
+        is_eager=True,
+        callback=_reset_state,
+    )(func)
 
 
 def handle_errors(func: F) -> F:
@@ -767,6 +774,70 @@ def retime(
             )
 
     _run_batch(planned, func, jobs, report, "retimed")
+
+
+# -- plot -----------------------------------------------------------------------------------
+@main.command(context_settings=CONTEXT_SETTINGS)
+@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    "output_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Image file, .png or .svg (several animations: NAME-<animation>.png).",
+)
+@click.option(
+    "--compare",
+    type=click.Path(dir_okay=False),
+    help="A second file (e.g. the resampled output): its keys and the angle "
+    "between the two curves are drawn too.",
+)
+@click.option("--channel", help="Only the rotation channel of this node.")
+@click.option("--animation", help="Only the animation with this name.")
+@_csv_input_options
+@common_options
+@handle_errors
+def plot(
+    input_path: str,
+    output_path: str,
+    compare: str | None,
+    channel: str | None,
+    animation: str | None,
+    order: str | None,
+    radians: bool,
+    input_fps: float | None,
+    matrix_tolerance: float,
+) -> None:
+    """Draw rotation channels: angular speed over time, key times, and with --compare the
+    angular error between two files. Needs the `plot` extra (matplotlib).
+
+    \b
+    Examples:
+      quatanim plot walk.glb -o walk.png
+      quatanim plot walk.glb --compare build/walk.glb -o walk.png
+      quatanim plot Fox.glb --animation Walk --channel b_Head_05 -o head.svg
+    """
+    from quatanim import pipeline
+    from quatanim.errors import QuatanimError
+    from quatanim.plot import plot_clips
+
+    options = _csv_options(order, radians, input_fps, matrix_tolerance)
+    clips, _ = pipeline.read_clips(input_path, options)
+    if animation is not None:
+        clips = [c for c in clips if c.name == animation]
+        if not clips:
+            raise QuatanimError(f"{input_path}: no animation named {animation!r}")
+    other = pipeline.read_clips(compare, options)[0] if compare else None
+    written = plot_clips(
+        clips,
+        output_path,
+        compare=other,
+        channel=channel,
+        title=os.path.basename(input_path),
+        compare_label=os.path.basename(compare) if compare else "compare",
+    )
+    _log(f"{input_path} -> {', '.join(written)}")
 
 
 # -- validate -------------------------------------------------------------------------------

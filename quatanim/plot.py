@@ -1,0 +1,169 @@
+"""`quatanim plot`: look at rotation channels instead of reading numbers.
+
+One figure per animation, a grid of rotation channels. Each panel shows the angular speed
+(deg/s) of the source curve over time, the key times (ticks along the bottom; those of the
+`--compare` file along the top), and with ``--compare`` the angle (degrees) between the two
+files' curves on a second axis. matplotlib (the ``plot`` extra) is imported here only.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from quatanim import interp, quat
+from quatanim.errors import QuatanimError
+from quatanim.model import Clip, Track
+
+SAMPLES_PER_SECOND = 600
+MAX_SAMPLES = 20000
+
+
+def _matplotlib() -> Any:
+    try:
+        import matplotlib
+    except ImportError:
+        raise QuatanimError(
+            "plotting needs matplotlib, which is not installed: pip install 'quatanim[plot]'"
+        ) from None
+    matplotlib.use("Agg")
+    matplotlib.rcParams["svg.hashsalt"] = "quatanim"  # deterministic SVG ids
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _curve(track: Track, t: np.ndarray) -> np.ndarray:
+    return interp.sample_track(track.times, track.values, track.interpolation, t, path="rotation")
+
+
+def _speed(track: Track, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    q = _curve(track, t)
+    dt = np.diff(t)
+    speed = np.degrees(quat.angle_between(q[1:], q[:-1])) / np.where(dt > 0, dt, np.inf)
+    return 0.5 * (t[1:] + t[:-1]), speed
+
+
+def output_paths(output: str, clips: list[Clip]) -> list[str]:
+    """`output` for one animation; ``stem-<name>.ext`` per animation for several."""
+    if len(clips) == 1:
+        return [output]
+    stem, ext = os.path.splitext(output)
+    names = []
+    for i, clip in enumerate(clips):
+        label = clip.name or f"animation{clip.source_index if clip.source_index is not None else i}"
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in label)
+        names.append(f"{stem}-{safe}{ext}")
+    return names
+
+
+def plot_clips(
+    clips: list[Clip],
+    output: str,
+    *,
+    compare: list[Clip] | None = None,
+    channel: str | None = None,
+    title: str = "",
+    compare_label: str = "compare",
+) -> list[str]:
+    """Draw one figure per clip (see the module docstring); returns the files written."""
+    ext = os.path.splitext(output)[1].lower()
+    if ext not in (".png", ".svg"):
+        raise QuatanimError(
+            f"{output}: unknown image type {ext or '(none)'}; expected .png or .svg"
+        )
+    plt = _matplotlib()
+    from quatanim.io.atomic import write_files_atomically
+
+    by_name = {(c.name, c.source_index): c for c in compare or []}
+
+    def selected(clip: Clip) -> list[Track]:
+        return [
+            t
+            for t in clip.tracks
+            if t.path == "rotation" and (channel is None or t.target == channel)
+        ]
+
+    if not any(selected(c) for c in clips):
+        named = f" named {channel!r}" if channel else ""
+        if len(clips) == 1:
+            raise QuatanimError(
+                f"{title}: animation {clips[0].name!r} has no rotation channel{named}"
+            )
+        raise QuatanimError(f"{title}: no animation has a rotation channel{named}")
+    clips = [c for c in clips if selected(c)]  # animations without rotations are skipped
+    written = []
+    for clip, path in zip(clips, output_paths(output, clips), strict=True):
+        tracks = selected(clip)
+        other = by_name.get((clip.name, clip.source_index)) or next(
+            (c for c in compare or [] if c.name == clip.name), None
+        )
+        other_tracks = {(t.target, t.path): t for t in other.tracks} if other else {}
+        cols = min(4, len(tracks))
+        rows = math.ceil(len(tracks) / cols)
+        fig, axes = plt.subplots(
+            rows, cols, figsize=(4.2 * cols, 2.8 * rows), squeeze=False, sharex=True
+        )
+        start = min(float(t.times[0]) for t in tracks)
+        end = max(float(t.times[-1]) for t in tracks)
+        n = int(min(MAX_SAMPLES, max(200, (end - start) * SAMPLES_PER_SECOND)))
+        grid = np.linspace(start, end, n) if end > start else np.array([start, start + 1e-3])
+        for ax, track in zip(axes.flat, tracks, strict=False):
+            mid, speed = _speed(track, grid)
+            ax.plot(mid, speed, color="tab:blue", lw=1.0, label="angular speed (deg/s)")
+            ax.set_title(track.target, fontsize=9)
+            ax.grid(True, alpha=0.3)
+            ax.set_ylabel("deg/s", fontsize=8)
+            ax.tick_params(labelsize=7)
+            ymax = max(float(speed.max()) if speed.size else 1.0, 1.0) * 1.1
+            ax.set_ylim(0, ymax)
+            ax.plot(
+                track.times,
+                np.full(track.key_count, 0.02 * ymax),
+                "|",
+                color="black",
+                ms=6,
+                label=f"keys ({track.key_count})",
+            )
+            cmp = other_tracks.get((track.target, track.path))
+            if cmp is not None:
+                ax.plot(
+                    cmp.times,
+                    np.full(cmp.key_count, 0.97 * ymax),
+                    "|",
+                    color="tab:red",
+                    ms=6,
+                    label=f"{compare_label} keys ({cmp.key_count})",
+                )
+                err_ax = ax.twinx()
+                err = np.degrees(quat.angle_between(_curve(track, grid), _curve(cmp, grid)))
+                err_ax.plot(grid, err, color="tab:orange", lw=0.9, label="error (deg)")
+                err_ax.set_ylim(0, max(float(err.max()), 1e-6) * 1.2)
+                err_ax.set_ylabel("error deg", fontsize=8, color="tab:orange")
+                err_ax.tick_params(labelsize=7, colors="tab:orange")
+        for ax in axes.flat[len(tracks) :]:
+            ax.set_visible(False)
+        for ax in axes[-1]:
+            ax.set_xlabel("time (s)", fontsize=8)
+        handles, labels = axes.flat[0].get_legend_handles_labels()
+        if other_tracks:
+            from matplotlib.lines import Line2D
+
+            handles.append(Line2D([], [], color="tab:orange"))
+            labels.append("angle between the two (deg, right axis)")
+        fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+        name = clip.name or f"animation {clip.source_index}"
+        fig.suptitle(f"{title} — {name}" if title else name, fontsize=11)
+        fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+        import io
+
+        buf = io.BytesIO()
+        metadata = {"Software": None} if ext == ".png" else {"Date": None, "Creator": None}
+        fig.savefig(buf, format=ext[1:], dpi=110, metadata=metadata)
+        plt.close(fig)
+        write_files_atomically([(path, buf.getvalue())])
+        written.append(path)
+    return written
