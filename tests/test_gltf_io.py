@@ -325,3 +325,38 @@ def test_info_reports_180_degree_steps_and_flips():
     assert ch["steps_180"] == 2 and ch["sign_flips"] == 2
     text = run("info", ASSETS / "AnimatedCube" / "AnimatedCube.gltf").output
     assert "step(s) of 180°" in text
+
+
+# -- an independent reader: pygltflib ---------------------------------------------------------
+def pygltflib_accessor(gltf, blob: bytes, index: int) -> np.ndarray:
+    """Decode a (tightly packed, non-sparse) accessor from pygltflib's objects by hand."""
+    acc = gltf.accessors[index]
+    view = gltf.bufferViews[acc.bufferView]
+    dtype = {5126: "<f4", 5123: "<u2", 5125: "<u4", 5121: "u1", 5122: "<i2"}[acc.componentType]
+    width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[acc.type]
+    start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+    return np.frombuffer(blob, dtype=dtype, count=acc.count * width, offset=start).reshape(
+        acc.count, width
+    )
+
+
+@pytest.mark.parametrize("kind", ["glb", "gltf"])
+def test_outputs_read_back_with_pygltflib(tmp_path: Path, kind: str):
+    import pygltflib
+
+    from .conftest import SAMPLES
+
+    out = tmp_path / f"walk.{kind}"
+    assert run("convert", SAMPLES / "walk.csv", "-o", out, "--order", "zxy").exit_code == 0
+    gltf = pygltflib.GLTF2.load(str(out))
+    blob = gltf.binary_blob() if kind == "glb" else (tmp_path / "walk.bin").read_bytes()
+    ours = load_gltf(out)
+    assert len(gltf.animations) == 1 and len(gltf.nodes) == 6
+    for sampler in gltf.animations[0].samplers:
+        for index in (sampler.input, sampler.output):
+            theirs = pygltflib_accessor(gltf, blob, index)
+            assert np.array_equal(theirs.astype(np.float64), ours.read_accessor(index))
+        times = pygltflib_accessor(gltf, blob, sampler.input)[:, 0]
+        acc = gltf.accessors[sampler.input]
+        assert acc.min == [float(times.min())] and acc.max == [float(times.max())]
+        assert np.all(np.diff(times) > 0)
