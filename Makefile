@@ -31,6 +31,8 @@ test: install
 
 bench: install
 	$(PY) bench/bench_core.py
+	$(PY) bench/bench_startup.py
+	$(PY) bench/bench_resample.py
 
 lint: install
 	$(BIN)/ruff check quatanim tests bench

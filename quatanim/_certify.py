@@ -414,10 +414,10 @@ def greedy_rotation(
         good_where = ta
         j_ok = -1
         j_fail = n
-        # Start from the previous segment's length (motion is locally similar), then grow
-        # by doubling or fall back to the first breakpoint; binary search in between.
+        # Start from the previous segment's length (motion is locally similar) and gallop
+        # up (passing) or down (failing) in steps 1, 2, 4, ...; binary search in between.
         j = min(j0 + span - 1, n - 1)
-        step = max(1, span // 4)
+        step = 1
         while True:
             tb = _next_time(ta, s[j])
             _candidate(s, p, w, ta, tb, fit, j - 1, qa, qb)
@@ -426,15 +426,15 @@ def greedy_rotation(
                 j_ok = j
                 good_t, good_e, good_where = tb, e, where
                 qt[:] = qb
-                if j == n - 1:
+                if j == n - 1 or j_fail < n:
                     break
                 j = min(j + step, n - 1)
-                step *= 2
             else:
                 j_fail = j
                 if j_ok >= 0 or j == j0:
                     break
-                j = j0
+                j = max(j - step, j0)
+            step *= 2
         if j_ok >= 0 and j_fail < n:
             lo, hi = j_ok, j_fail
             while hi - lo > 1:
@@ -453,7 +453,7 @@ def greedy_rotation(
             j_ok = lo
         # Continuous-time refinement gains at most one source interval: worth fewer steps
         # when the segment already spans many.
-        steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 5)
+        steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 3)
         if j_ok < n - 1:
             # Continuous time between the last good breakpoint (or ta) and the next one.
             lo_t = good_t if j_ok >= 0 else ta

@@ -271,9 +271,9 @@ def _resample_options(func: F) -> F:
             type=click.Choice(["slerp", "nlerp"]),
             default="slerp",
             show_default=True,
-            help="Rotation interpolation to certify against. With slerp (the spec) "
-            "each step is also capped so an nlerp player deviates from it by at "
-            "most the tolerance.",
+            help="Rotation interpolation the certificate assumes: slerp (the glTF spec) "
+            "or nlerp (normalized lerp, used by some engines: steps are then kept short "
+            "enough that nlerp also stays within the tolerance).",
         ),
         click.option(
             "--max-step",

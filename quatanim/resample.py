@@ -50,8 +50,9 @@ class ResampleOptions:
     """How to resample (see the module docstring).
 
     `tolerance_deg` and `fps` are exclusive; with neither, tolerance 0.1°. `player` is the
-    interpolation the certificate assumes for rotations: "slerp" (spec) also caps every step
-    so an nlerp player deviates from it by at most the tolerance; "nlerp" certifies nlerp.
+    interpolation the certificate assumes for rotations: "slerp" (the spec) or "nlerp"
+    (then each step is short enough that nlerp's own deviation fits in the tolerance).
+    No step reaches `max_step_deg` (at most 179°: a 180° step is ambiguous).
     `max_keys` places at most that many keys per channel with the smallest tolerance that
     allows it.
     """
@@ -241,7 +242,6 @@ def resample_track(
     track: Track, options: ResampleOptions, animation: str | None
 ) -> tuple[Track, ChannelReport]:
     """Resample one track; returns the new track and its report row."""
-    from quatanim import _certify
 
     report = ChannelReport(
         animation,
@@ -264,8 +264,6 @@ def resample_track(
     rotation = track.path == "rotation"
     nlerp = options.player == "nlerp"
     max_step = math.radians(min(options.max_step_deg, 179.0))
-    if rotation and not nlerp:
-        max_step = min(max_step, _certify.max_step_for_nlerp(tol))
     budget = tol - proxy.error - (FLOAT32_MARGIN_RAD if rotation else 0.0)
     if options.fps is not None:
         times = uniform_times(proxy.times[0], proxy.times[-1], options.fps)
@@ -278,6 +276,18 @@ def resample_track(
     else:
         times, values, err, where = _greedy(proxy, track.path, max(budget, 0.0), nlerp, max_step)
     err += proxy.error + (FLOAT32_MARGIN_RAD if rotation else 0.0)
+    if (
+        track.interpolation == "CUBICSPLINE"
+        and options.fps is None
+        and options.max_keys is None
+        and options.method == "slerp"
+        and times.shape[0] >= 3 * track.key_count
+    ):
+        # LINEAR keys would take at least as many values as the cubic's (3 per key):
+        # nothing to gain, so the channel is kept exactly as it is.
+        report.interpolation_out = "CUBICSPLINE"
+        report.bound = "rigorous"
+        return track, report
     report.keys_after = int(times.shape[0])
     report.collapsed = times.shape[0] == 1 and track.key_count > 1
     report.max_error = float(math.degrees(err)) if rotation else float(err)

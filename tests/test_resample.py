@@ -123,17 +123,36 @@ def test_nlerp_player_certificate(track, tolerance):
     assert measured <= report.max_error + 2e-4 and report.max_error <= tolerance + 1e-9
 
 
-def test_slerp_player_caps_steps_for_nlerp_players():
-    """Default (slerp) certification caps steps so nlerp stays within the tolerance of it."""
+def test_nlerp_player_caps_steps_slerp_player_does_not():
+    """A constant-speed 170° turn: one slerp segment is exact except for the 179° cap, but
+    nlerp players need short steps, which --player nlerp gives them."""
     times = np.linspace(0, 1, 11)
     q = Rotation.from_rotvec(np.outer(np.radians(np.linspace(0, 170, 11)), [0, 0, 1])).as_quat()
     track = Track("n", "rotation", times, q)
-    out, report = resample_track(track, ResampleOptions(tolerance_deg=0.1), "a")
-    t = dense_grid(out.times)
-    slerped = scipy_player(out.times, out.values, t)
-    nlerped = Rotation.from_quat(nlerp_player(out.times, out.values, t))
-    assert np.degrees((slerped.inv() * nlerped).magnitude().max()) <= 0.1 + 1e-6
-    assert report.keys_after > 2  # a constant-speed turn still needs the cap
+    slerp_out, _ = resample_track(track, ResampleOptions(tolerance_deg=0.1), "a")
+    assert slerp_out.key_count == 2
+    nlerp_out, report = resample_track(
+        track, ResampleOptions(tolerance_deg=0.1, player="nlerp"), "a"
+    )
+    t = dense_grid(nlerp_out.times)
+    played = Rotation.from_quat(nlerp_player(nlerp_out.times, nlerp_out.values, t))
+    ref = scipy_player(times, q, t)
+    assert np.degrees((ref.inv() * played).magnitude().max()) <= report.max_error + 2e-4
+    assert report.max_error <= 0.1 and nlerp_out.key_count > 2
+
+
+def test_180_degree_steps_are_split():
+    """Keys exactly 180° apart (AnimatedCube's trap): the output never keeps such a step."""
+    times = np.array([0.0, 1.0, 2.0])
+    q = np.array([[0, 0, 0, 1.0], [0, 1, 0, -4.37e-8], [0, 0, 0, -1.0]])
+    out, _ = resample_track(Track("n", "rotation", times, q), ResampleOptions(), "a")
+    steps = np.degrees(quat.angle_between(out.values[1:], out.values[:-1]))
+    assert steps.max() < 179.5 and out.key_count == 5
+    # ... and it turns the way a glTF player turns the source (shortest arc per segment).
+    t = dense_grid(times, out.times)
+    ref = interp.sample_track(times, q, "LINEAR", t, path="rotation")
+    got = interp.sample_track(out.times, out.values, "LINEAR", t, path="rotation")
+    assert np.degrees(quat.angle_between(ref, got)).max() <= 0.1 + 2e-4
 
 
 def test_constant_track_collapses_to_one_key():
@@ -250,16 +269,21 @@ def test_step_tracks_stay_step_and_exact():
     assert out.key_count == 4  # 0, 0.5, 1.25 (changes) and the last key
 
 
-def test_cubicspline_source_is_followed(tmp_path: Path):
+def test_cubicspline_source_is_followed_or_kept():
     doc = load_gltf(ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf")
     clip = next(c for c in read_clips(doc) if c.name == "CubicSpline Rotation")
     track = clip.tracks[0]
-    out, report = resample_track(track, ResampleOptions(tolerance_deg=0.05), clip.name)
-    t = dense_grid(track.times, out.times, per=200)
+    # Within 0.05° LINEAR keys would outweigh the 5 cubic keys: the channel is kept exactly.
+    kept, report = resample_track(track, ResampleOptions(tolerance_deg=0.05), clip.name)
+    assert kept is track and report.interpolation_out == "CUBICSPLINE"
+    # A uniform grid converts it; the output follows the normalized Hermite within the bound.
+    out, report = resample_track(track, ResampleOptions(fps=60), clip.name)
+    t = dense_grid(track.times, out.times, per=50)
     ref = interp.sample_track(track.times, track.values, "CUBICSPLINE", t, path="rotation")
     got = scipy_player(out.times, out.values, t).as_quat()
-    assert np.degrees(quat.angle_between(ref, got)).max() <= 0.05 + 2e-4
+    measured = np.degrees(quat.angle_between(ref, got)).max()
     assert out.interpolation == "LINEAR" and report.bound == "proxy"
+    assert measured <= report.max_error + 2e-4
 
 
 # -- the command on real assets -------------------------------------------------------------
