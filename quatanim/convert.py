@@ -34,6 +34,7 @@ from quatanim.quat import (
     _flat_rows,
     _rowwise,
     _sinc,
+    _small_matmul,
     _store,
     as_quat_array,
     normalize,
@@ -219,7 +220,8 @@ def rotvec_from_quat(q: ArrayLike, *, degrees: bool = False) -> FloatArray:
 # M12 = yz - wx, M20 = xz - wy, M21 = yz + wx, M22 = 1 - xx - yy.
 # One (b, 10) @ (10, 9) product assembles all nine entries and writes them in the final
 # (b, 9) layout (BLAS transposes for free; the ufunc alternative is 12 more passes plus a
-# transposing copy).  Every coefficient is 0 or +-1, so the sums are the same as written out.
+# transposing copy).  Every coefficient is 0 or +-1: the same sums as written out, up to the
+# order of the additions.
 _MAT_COEF = np.zeros((10, 9))
 _MAT_COEF[0, [0, 4, 8]] = 1.0
 _MAT_COEF[[2, 3], 0] = -1.0
@@ -248,7 +250,7 @@ def _matrix_kernel(dest: FloatArray, q: FloatArray) -> None:
     np.multiply(xs, w, out=p[4:7])  # wx wy wz
     np.multiply(xs[1:], x, out=p[7:9])  # xy xz
     np.multiply(xs[2], y, out=p[9])  # yz
-    np.matmul(p.T, _MAT_COEF, out=dest)
+    _small_matmul(p.T, _MAT_COEF, dest, long_axis=0)
 
 
 def matrix_from_quat(q: ArrayLike) -> FloatArray:
@@ -309,13 +311,17 @@ def _gather_table(b: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     entry = _gather_cache.get(b)
     if entry is None:
         entry = (np.ascontiguousarray(_U_ROW.T) * b, np.arange(b, dtype=np.intp))
-        _gather_cache[b] = entry
+        if len(_gather_cache) < 8:  # the full block size and a few tails; stays bounded
+            for arr in entry:
+                arr.flags.writeable = False
+            _gather_cache[b] = entry
     return entry
 
 
 def _from_matrix_kernel(dest: FloatArray, m: FloatArray) -> None:
     b = m.shape[0]
-    u = _U_COEF @ m.T  # (10, b) rows; m is the raw (b, 9) block
+    u = np.empty((10, b))
+    _small_matmul(_U_COEF, m.T, u, long_axis=1)  # (10, b) rows; m is the raw (b, 9) block
     u[:4] += 1.0
     d0, d1, d2, d3 = u[:4]
     # Shepperd/Markley: take the row of 4 q q^T with the largest diagonal 4 q_k^2, so

@@ -15,11 +15,12 @@ Conventions used throughout quatanim
 
 Implementation notes
 --------------------
-The hot functions (``multiply``, ``rotate_vector``, ``slerp``, and the conversions in
-``quatanim.convert``) run through :func:`_rowwise`, which processes the input in blocks of a
-few thousand elements and hands the kernel each component as a contiguous row.  Numpy is
-fastest on long contiguous rows, and blocks that fit in the L2 cache avoid allocating (and
-page-faulting) dozens of full-size temporaries; the loop is over blocks, never over elements.
+The hot functions (``multiply``, ``rotate_vector``, ``angle_between``, ``slerp``, and the
+conversions in ``quatanim.convert``) run through :func:`_rowwise`, which processes the input
+in blocks of a few thousand elements and hands the kernel each component as a contiguous row.
+Numpy is fastest on long contiguous rows, and blocks that fit in the L2 cache avoid allocating
+(and page-faulting) dozens of full-size temporaries; the loop is over blocks, never over
+elements.
 """
 
 from __future__ import annotations
@@ -65,6 +66,8 @@ ZERO_NORM = 1e-12
 # which stays in L2; not a power of two, so that rows of one (k, B) buffer do not alias
 # the same cache sets (4 KiB aliasing measurably slows the ufunc loops).
 _BLOCK = 6000
+# Longest run of a small matrix product handed to BLAS in one call (see _small_matmul).
+_BLAS_ROWS = 2800
 
 
 # --------------------------------------------------------------------------------------------
@@ -94,7 +97,12 @@ def _flat_rows(a: FloatArray, lead: tuple[int, ...], k: int) -> FloatArray:
 
 
 def _rowwise(
-    kernel: Callable[..., None], inputs: list[FloatArray], k_out: int, *, raw: bool = False
+    kernel: Callable[..., None],
+    inputs: list[FloatArray],
+    k_out: int,
+    *,
+    raw: bool = False,
+    block: int | None = None,
 ) -> FloatArray:
     """Apply a row kernel to 2-D inputs in cache-sized blocks.
 
@@ -111,6 +119,8 @@ def _rowwise(
     raw : bool
         Pass the ``(b, k_i)`` input slices themselves instead of transposed rows (for kernels
         that start with a matrix product, which reads either layout at the same speed).
+    block : int, optional
+        Elements per block (default ``_BLOCK``).
 
     Returns
     -------
@@ -121,7 +131,7 @@ def _rowwise(
     out = np.empty((n, k_out))
     if n == 0:
         return out
-    blk = min(n, _BLOCK)
+    blk = min(n, block or _BLOCK)
     if raw:
         for start in range(0, n, blk):
             stop = min(start + blk, n)
@@ -146,6 +156,27 @@ def _rowwise(
             rows.append(view)
         kernel(out[start:stop], *rows)
     return out
+
+
+def _small_matmul(a: FloatArray, b: FloatArray, out: FloatArray, *, long_axis: int) -> None:
+    """``np.matmul(a, b, out=out)`` split along the long axis into short BLAS calls.
+
+    The products here are tiny in one dimension (``M N K`` about ``90 b``).  OpenBLAS runs a
+    product single-threaded when ``M N K <= 262144``; above that it wakes its worker threads
+    for every call, which gains nothing at this size and stalls badly when the machine is busy
+    (measured 20x slower under load).  Chunks of ``_BLAS_ROWS`` (2800 * 90 = 252000) stay below.
+
+    `long_axis` is 0 when the long dimension is the rows of `a` (and `out`), 1 when it is the
+    columns of `b` (and `out`).
+    """
+    n = out.shape[long_axis]
+    step = -(-n // -(-n // _BLAS_ROWS)) if n else 1  # equal chunks of at most _BLAS_ROWS
+    for j in range(0, n, step):
+        sl = slice(j, j + step)
+        if long_axis == 0:
+            np.matmul(a[sl], b, out=out[sl])
+        else:
+            np.matmul(a, b[:, sl], out=out[:, sl])
 
 
 def _store(dest: FloatArray, rows: FloatArray) -> None:
@@ -589,6 +620,35 @@ def rotate_vector_sandwich(q: ArrayLike, v: ArrayLike) -> FloatArray:
     return multiply(multiply(q, pv), inverse(q))[..., :3]
 
 
+def _sum4(r: FloatArray) -> FloatArray:
+    """Sum of the four rows of a ``(4, b)`` block."""
+    out = r[0] + r[1]
+    out += r[2]
+    out += r[3]
+    return out
+
+
+def _angle_kernel(dest: FloatArray, p: FloatArray, q: FloatArray) -> None:
+    np2 = _sum4(p * p)
+    nq2 = _sum4(q * q)
+    bad = ~((np2 >= ZERO_NORM**2) & (nq2 >= ZERO_NORM**2) & np.isfinite(np2 + nq2))
+    with np.errstate(divide="ignore", invalid="ignore"):  # bad rows raise in the caller
+        # normalize both; put q on p's hemisphere (s = -1 for a negative dot, +1 otherwise)
+        rp = 1.0 / np.sqrt(np2)
+        rq = 1.0 / np.sqrt(nq2)
+        rq *= np.where(_sum4(p * q) < 0, -1.0, 1.0)
+        ph = p * rp
+        qh = q * rq
+        diff = ph - qh
+        diff *= diff
+        ph += qh
+        ph *= ph
+        out = np.arctan2(np.sqrt(_sum4(diff)), np.sqrt(_sum4(ph)))
+    out *= 4.0
+    dest[:, 0] = out
+    dest[:, 1] = bad
+
+
 def angle_between(p: ArrayLike, q: ArrayLike) -> FloatArray:
     """Rotation angle (radians, in [0, pi]) of the relative rotation between `p` and `q`.
 
@@ -605,21 +665,25 @@ def angle_between(p: ArrayLike, q: ArrayLike) -> FloatArray:
     Parameters
     ----------
     p, q : array_like, shape (..., 4)
-        Nonzero quaternions; leading dimensions broadcast.
+        Nonzero quaternions (any norm); leading dimensions broadcast.
 
     Returns
     -------
     ndarray, shape (broadcast(...),)
+
+    Raises
+    ------
+    ValueError
+        For zero-norm or non-finite quaternions, as :func:`normalize`.
     """
-    p = normalize(p)
-    q = normalize(q)
-    d = np.einsum("...i,...i->...", p, q)
-    sq = np.where((d < 0)[..., None], -q, q)
-    diff = p - sq
-    summ = p + sq
-    a = np.sqrt(np.einsum("...i,...i->...", diff, diff))
-    b = np.sqrt(np.einsum("...i,...i->...", summ, summ))
-    return 4.0 * np.arctan2(a, b)
+    p = as_quat_array(p, name="p")
+    q = as_quat_array(q, name="q")
+    lead = np.broadcast_shapes(p.shape[:-1], q.shape[:-1])
+    out = _rowwise(_angle_kernel, [_flat_rows(p, lead, 4), _flat_rows(q, lead, 4)], 2)
+    if np.any(out[:, 1]):
+        normalize(p)  # raise with the offending indices
+        normalize(q)
+    return np.ascontiguousarray(out[:, 0]).reshape(lead)
 
 
 # --------------------------------------------------------------------------------------------

@@ -268,7 +268,7 @@ def _check_sampler(
 ) -> None:
     add = report.findings.append
     sptr = f"/animations/{ai}/samplers/{si}"
-    where = {"node": name, "path": tpath}
+    where: dict[str, Any] = {"node": name, "path": tpath}
     interpolation = sampler.get("interpolation", "LINEAR")
     try:
         in_acc = doc.get("accessors", sampler.get("input"), f"{sptr}/input")

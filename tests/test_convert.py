@@ -234,7 +234,7 @@ def test_presets_table() -> None:
 
 def test_matrices_vs_scipy_both_ways() -> None:
     rng = np.random.default_rng(31)
-    q = random_unit_quats(rng, 2000)
+    q = random_unit_quats(rng, 2 * quat._BLOCK + 123)  # several blocks and a tail
     rot = Rotation.from_quat(q)
     m = convert.matrix_from_quat(q)
     np.testing.assert_allclose(m, rot.as_matrix(), atol=1e-15)

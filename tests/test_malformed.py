@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import random
 import shutil
@@ -135,7 +136,7 @@ def test_mutated_json_loads_or_raises_own_error(data):
         try:
             for key in path[:-1]:
                 target = target[key]
-            target[path[-1]] = data.draw(st.sampled_from(WEIRD_VALUES))
+            target[path[-1]] = copy.deepcopy(data.draw(st.sampled_from(WEIRD_VALUES)))
         except (KeyError, IndexError, TypeError):
             continue
     blob = spec.glb(doc, payload) if as_glb else json.dumps(doc).encode()

@@ -257,6 +257,19 @@ def test_angle_between_tiny_angles_where_acos_fails(angle: float) -> None:
     assert quat.angle_between(quat.IDENTITY, quat.IDENTITY) == 0.0
 
 
+def test_angle_between_validates_and_broadcasts() -> None:
+    with pytest.raises(ValueError, match=r"zero norm quaternions \(indices \[1\]\)"):
+        quat.angle_between(np.eye(4)[:2], [[0, 0, 0, 1.0], [0, 0, 0, 0]])
+    with pytest.raises(ValueError, match="non-finite"):
+        quat.angle_between([np.inf, 0, 0, 1.0], quat.IDENTITY)
+    rng = np.random.default_rng(8)
+    p = random_unit_quats(rng, 12).reshape(3, 4, 4)
+    got = quat.angle_between(p, p[0])  # (3, 4, 4) against (4, 4)
+    assert got.shape == (3, 4)
+    np.testing.assert_allclose(got[0], 0.0, atol=1e-7)
+    assert quat.angle_between(2.0 * quat.IDENTITY, [0.0, 0.0, 0.0, -0.5]) == 0.0
+
+
 def test_angle_between_near_pi_and_at_pi() -> None:
     x180 = np.array([1.0, 0.0, 0.0, 0.0])
     assert quat.angle_between(quat.IDENTITY, x180) == pytest.approx(np.pi, abs=1e-15)

@@ -363,13 +363,13 @@ class _Builder:
         claimed = {m for g in groups for m in g.members}
         for group in groups:
             tangent_cols = [f"{side}_{m}" for side in ("in", "out") for m in group.members]
-            present = [c for c in tangent_cols if c in cols]
-            if not present:
+            given = [c for c in tangent_cols if c in cols]
+            if not given:
                 continue
             if group.kind not in CUBIC_GROUPS:
                 raise self._fail(
                     None,
-                    f"{label}tangent column '{target.prefix}{present[0]}': "
+                    f"{label}tangent column '{target.prefix}{given[0]}': "
                     "CUBICSPLINE tangents need quaternion, translation, scale or "
                     "weight columns",
                 )
@@ -728,8 +728,8 @@ class _Builder:
         try:
             nearest = convert.nearest_rotation(m3)
         except convert.MatrixError as exc:
-            row = lines[int(exc.index[0])] if exc.index else lines[0]
-            raise self._fail(row, f"{exc}; expected a rotation matrix") from None
+            bad_line = lines[int(exc.index[0])] if exc.index else lines[0]
+            raise self._fail(bad_line, f"{exc}; expected a rotation matrix") from None
         residual = np.asarray(nearest.residual).reshape(-1)
         worst = int(np.argmax(residual))
         tol = self.options.matrix_tolerance

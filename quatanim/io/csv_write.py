@@ -211,9 +211,9 @@ def _write_wide(
             if track.interpolation != "LINEAR":
                 special[f"{track.target}.{track.path}"] = track.interpolation
     order = {c: i for i, c in enumerate([*value_cols, *tangent_cols])}
-    header = ["time", "animation"]
-    for name, cols in per_target.items():
-        header += [f"{name}.{c}" for c in sorted(cols, key=order.__getitem__)]
+    header: list[str] = ["time", "animation"]
+    for name, names in per_target.items():
+        header += [f"{name}.{c}" for c in sorted(names, key=order.__getitem__)]
     if special:
         out.write("# interpolation: " + ", ".join(f"{k}={v}" for k, v in special.items()) + "\n")
     index = {c: i for i, c in enumerate(header)}

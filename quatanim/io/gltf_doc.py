@@ -225,8 +225,8 @@ class GltfDocument:
         vptr = f"/bufferViews/{view_index}"
         view = self.get("bufferViews", view_index, vptr)
         buf_index = view.get("buffer")
-        self.get("buffers", buf_index, f"{vptr}/buffer")
-        data = self.buffers[buf_index]
+        self.get("buffers", buf_index, f"{vptr}/buffer")  # checks it is a valid index
+        data = self.buffers[buf_index]  # type: ignore[index]  # validated just above
         offset = view.get("byteOffset", 0)
         length = view.get("byteLength")
         if not isinstance(offset, int) or offset < 0:

@@ -65,8 +65,8 @@ def read_clips(doc: GltfDocument, *, check_times: bool = True) -> list[Clip]:
             if path not in PATHS or node is None:
                 continue  # e.g. KHR_animation_pointer: kept untouched by the writer
             doc.get("nodes", node, f"{cptr}/target/node")
-            si = channel.get("sampler")
-            sampler = _get_sampler(doc, samplers, si, f"{cptr}/sampler")
+            si: Any = channel.get("sampler")
+            sampler = _get_sampler(doc, samplers, si, f"{cptr}/sampler")  # validates si
             tracks.append(_read_track(doc, ai, ci, si, sampler, path, node, nodes, check_times))
         name = anim.get("name")
         clips.append(
@@ -105,7 +105,8 @@ def _read_track(
             f"{sptr}/interpolation",
             f"unknown interpolation {interpolation!r}; expected LINEAR, STEP or CUBICSPLINE",
         )
-    in_index, out_index = sampler.get("input"), sampler.get("output")
+    in_index: Any = sampler.get("input")
+    out_index: Any = sampler.get("output")
     in_acc = doc.get("accessors", in_index, f"{sptr}/input")
     out_acc = doc.get("accessors", out_index, f"{sptr}/output")
     if in_acc.get("type") != "SCALAR" or in_acc.get("componentType") != FLOAT:

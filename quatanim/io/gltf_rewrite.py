@@ -76,7 +76,7 @@ def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument
     for clip in clips:
         if clip.source_index is None:
             nodes = {t.target: t.node for t in clip.tracks if t.node is not None}
-            new_animations.extend(encode_clips(out, [clip], nodes, writer))  # type: ignore[arg-type]
+            new_animations.extend(encode_clips(out, [clip], nodes, writer))
         else:
             new_animations.append(_rebuild(out, old_animations[clip.source_index], clip, writer))
     writer.finish()
@@ -84,8 +84,12 @@ def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument
         out.json["animations"] = new_animations
     else:
         out.json.pop("animations", None)
-    compact(out, old_accessors=_sampler_accessors(old_animations),
-            first_new_accessor=first_new_accessor, first_new_view=first_new_view)
+    compact(
+        out,
+        old_accessors=_sampler_accessors(old_animations),
+        first_new_accessor=first_new_accessor,
+        first_new_view=first_new_view,
+    )
     return out
 
 
@@ -106,9 +110,9 @@ def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryW
     for ci, channel in enumerate(old.get("channels", [])):
         if ci in modeled and ci not in by_channel:
             continue  # the operation dropped this track
-        track = by_channel.get(ci)
+        found = by_channel.get(ci)
         new_channel = copy.deepcopy(channel)
-        if track is None or track.pristine:
+        if found is None or found.pristine:
             si = channel["sampler"]
             if si not in kept_sampler:
                 samplers.append(copy.deepcopy(old_samplers[si]))
@@ -116,11 +120,17 @@ def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryW
             new_channel["sampler"] = kept_sampler[si]
         else:
             sampler = copy.deepcopy(old_samplers[channel["sampler"]])
-            sampler.update(encode_sampler(writer, track, f"{clip.name}: {track.target}",
-                                          input_accessor=_same_times(out, track)))
+            sampler.update(
+                encode_sampler(
+                    writer,
+                    found,
+                    f"{clip.name}: {found.target}",
+                    input_accessor=_same_times(out, found),
+                )
+            )
             samplers.append(sampler)
             new_channel["sampler"] = len(samplers) - 1
-            new_channel["target"]["path"] = track.path
+            new_channel["target"]["path"] = found.path
         channels.append(new_channel)
     for track in extra_tracks:
         (encoded,) = encode_clips(out, [Clip(clip.name, [track])], {}, writer)
@@ -253,7 +263,8 @@ def compact(
     views = doc.json.get("bufferViews", [])
     still_used = {obj[key] for obj, key in view_sites}
     dead_views = {
-        v for v in candidate_views
+        v
+        for v in candidate_views
         if isinstance(v, int) and v not in still_used and v < first_new_view
     }
     if dead_views:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -60,9 +61,10 @@ def _from_trimesh(mesh: object, name: str) -> MeshData:
     import trimesh
 
     assert isinstance(mesh, trimesh.Trimesh)
+    visual: Any = mesh.visual  # ColorVisuals or TextureVisuals
     # Per-face colors become per-vertex by splitting vertices: glTF colors are per vertex.
-    if mesh.visual.kind == "face":
-        face_colors = np.asarray(mesh.visual.face_colors, dtype=np.uint8)
+    if visual.kind == "face":
+        face_colors = np.asarray(visual.face_colors, dtype=np.uint8)
         positions = mesh.vertices[mesh.faces].reshape(-1, 3)
         normals = np.repeat(mesh.face_normals, 3, axis=0)
         colors = np.repeat(face_colors, 3, axis=0)
@@ -70,10 +72,10 @@ def _from_trimesh(mesh: object, name: str) -> MeshData:
     else:
         positions = np.asarray(mesh.vertices)
         normals = np.asarray(mesh.vertex_normals)
-        if mesh.visual.kind == "vertex":
-            colors = np.asarray(mesh.visual.vertex_colors, dtype=np.uint8)
-        elif mesh.visual.kind == "texture":
-            colors = np.asarray(mesh.visual.to_color().vertex_colors, dtype=np.uint8)
+        if visual.kind == "vertex":
+            colors = np.asarray(visual.vertex_colors, dtype=np.uint8)
+        elif visual.kind == "texture":
+            colors = np.asarray(visual.to_color().vertex_colors, dtype=np.uint8)
         else:
             colors = np.full((len(positions), 4), 200, dtype=np.uint8)
             colors[:, 3] = 255
