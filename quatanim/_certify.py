@@ -90,11 +90,26 @@ def _exp_apply(
     vx: float, vy: float, vz: float, dt: float, q: np.ndarray
 ) -> tuple[float, float, float, float]:
     """exp(½ dt v) ⊗ q for a rotation-vector rate v (rad/s)."""
+    return _exp4(vx, vy, vz, dt, q[0], q[1], q[2], q[3])
+
+
+@_jit
+def _exp4(
+    vx: float, vy: float, vz: float, dt: float, qx: float, qy: float, qz: float, qw: float
+) -> tuple[float, float, float, float]:
+    """`_exp_apply` on scalars."""
     hx, hy, hz = 0.5 * dt * vx, 0.5 * dt * vy, 0.5 * dt * vz
-    half = math.sqrt(hx * hx + hy * hy + hz * hz)
-    c = math.cos(half)
-    s = math.sin(half) / half if half > 1e-8 else 1.0 - half * half / 6.0
-    return _qmul(s * hx, s * hy, s * hz, c, q[0], q[1], q[2], q[3])
+    h2 = hx * hx + hy * hy + hz * hz
+    if h2 < 2.5e-3:
+        # Half angle below 0.05 rad (the usual case: short pieces): Taylor series of cos
+        # and sinc, truncation error below 1e-16.
+        c = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)))
+        s = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)))
+    else:
+        half = math.sqrt(h2)
+        c = math.cos(half)
+        s = math.sin(half) / half
+    return _qmul(s * hx, s * hy, s * hz, c, qx, qy, qz, qw)
 
 
 @_jit
@@ -103,13 +118,36 @@ def _angle(
 ) -> float:
     """Rotation angle between two unit quaternions: 2 atan2(‖vec(a* b)‖, |w(a* b)|)."""
     rx, ry, rz, rw = _qmul(-ax, -ay, -az, aw, bx, by, bz, bw)
-    return 2.0 * math.atan2(math.sqrt(rx * rx + ry * ry + rz * rz), abs(rw))
+    v = math.sqrt(rx * rx + ry * ry + rz * rz)
+    w = abs(rw)
+    if v < 0.05 * w:
+        # Small angles (the usual case): atan series in r = v/w, error below r^11/11.
+        r = v / w
+        r2 = r * r
+        return 2.0 * r * (1.0 - r2 * (1.0 / 3.0 - r2 * (0.2 - r2 * (1.0 / 7.0 - r2 / 9.0))))
+    return 2.0 * math.atan2(v, w)
 
 
 @_jit
 def _rotvec_rate(qa: np.ndarray, qb: np.ndarray, dt: float) -> tuple[float, float, float, float]:
     """(Ω, angle): spatial angular velocity taking qa to qb in dt (shortest arc), and the angle."""
-    rx, ry, rz, rw = _qmul(qb[0], qb[1], qb[2], qb[3], -qa[0], -qa[1], -qa[2], qa[3])
+    return _rate4(qa[0], qa[1], qa[2], qa[3], qb[0], qb[1], qb[2], qb[3], dt)
+
+
+@_jit
+def _rate4(
+    ax: float,
+    ay: float,
+    az: float,
+    aw: float,
+    bx: float,
+    by: float,
+    bz: float,
+    bw: float,
+    dt: float,
+) -> tuple[float, float, float, float]:
+    """`_rotvec_rate` on scalars (no arrays: this runs in the innermost loops)."""
+    rx, ry, rz, rw = _qmul(bx, by, bz, bw, -ax, -ay, -az, aw)
     if rw < 0:
         rx, ry, rz, rw = -rx, -ry, -rz, -rw
     vn = math.sqrt(rx * rx + ry * ry + rz * rz)
@@ -324,12 +362,7 @@ def _candidate(
     if fit:
         ka = _seg_of(s, ta, hint)
         ax, ay, az, aw = _ref_at(s, p, w, ta, ka)
-        qa_ref = np.empty(4)
-        qa_ref[0], qa_ref[1], qa_ref[2], qa_ref[3] = ax, ay, az, aw
-        qb_ref = np.empty(4)
-        qb_ref[0], qb_ref[1], qb_ref[2], qb_ref[3] = x, y, z, ww
-        dt = tb - ta
-        ox, oy, oz, _ = _rotvec_rate(qa_ref, qb_ref, dt)
+        ox, oy, oz, _ = _rate4(ax, ay, az, aw, x, y, z, ww, tb - ta)
         # Where the on-curve chord misses the source most: a source key (corner) inside,
         # or the midpoint when there is none.
         best = -1.0
@@ -338,28 +371,25 @@ def _candidate(
         tm = 0.5 * (ta + tb)
         if kb - ka > 8:
             k = s.shape[0]  # long spans of dense keys: the midpoint shows the bulge well
-        cand = np.empty(4)
-        ref = np.empty(4)
+        n = s.shape[0]
         while True:
-            if k + 1 < s.shape[0] - 1 and s[k + 1] < tb:
+            if k + 1 < n - 1 and s[k + 1] < tb:
                 tau = s[k + 1]
-                ref[:] = p[k + 1]
+                rx, ry, rz, rw = p[k + 1, 0], p[k + 1, 1], p[k + 1, 2], p[k + 1, 3]
             else:
                 tau = tm
                 rx, ry, rz, rw = _ref_at(s, p, w, tm, _seg_of(s, tm, ka))
-                ref[0], ref[1], ref[2], ref[3] = rx, ry, rz, rw
                 if best >= 0:
                     break
-            cx, cy, cz, cw = _exp_apply(ox, oy, oz, tau - ta, qa_ref)
-            cand[0], cand[1], cand[2], cand[3] = cx, cy, cz, cw
-            vx, vy, vz, ang = _rotvec_rate(cand, ref, 1.0)
+            cx, cy, cz, cw = _exp4(ox, oy, oz, tau - ta, ax, ay, az, aw)
+            vx, vy, vz, ang = _rate4(cx, cy, cz, cw, rx, ry, rz, rw, 1.0)
             if ang > best:
                 best = ang
                 bx, by, bz = vx, vy, vz
             if tau == tm:
                 break
             k += 1
-        x, y, z, ww = _exp_apply(bx, by, bz, FIT_SHIFT, qb_ref)
+        x, y, z, ww = _exp4(bx, by, bz, FIT_SHIFT, x, y, z, ww)
     _stored(x, y, z, ww, qa, out)
 
 
