@@ -117,18 +117,28 @@ def main(argv: list[str] | None = None) -> int:
         ktimes = np.arange(n + 1, dtype=float)
         tq = np.arange(n) + tt
         sp = {
-            "product": (lambda: rp * rq, lambda: (Rotation.from_quat(p) * Rotation.from_quat(q))
-                        .as_quat()),
+            "product": (
+                lambda: rp * rq,
+                lambda: (Rotation.from_quat(p) * Rotation.from_quat(q)).as_quat(),
+            ),
             "vector rotation": (lambda: rq.apply(v), lambda: Rotation.from_quat(q).apply(v)),
-            "euler -> quat": (lambda: Rotation.from_euler("xyz", eul),
-                              lambda: Rotation.from_euler("xyz", eul).as_quat()),
-            "quat -> euler": (lambda: rq.as_euler("xyz"),
-                              lambda: Rotation.from_quat(q).as_euler("xyz")),
-            "matrix -> quat": (lambda: Rotation.from_matrix(mats, assume_valid=True),
-                               lambda: Rotation.from_matrix(mats).as_quat()),
+            "euler -> quat": (
+                lambda: Rotation.from_euler("xyz", eul),
+                lambda: Rotation.from_euler("xyz", eul).as_quat(),
+            ),
+            "quat -> euler": (
+                lambda: rq.as_euler("xyz"),
+                lambda: Rotation.from_quat(q).as_euler("xyz"),
+            ),
+            "matrix -> quat": (
+                lambda: Rotation.from_matrix(mats, assume_valid=True),
+                lambda: Rotation.from_matrix(mats).as_quat(),
+            ),
             "quat -> matrix": (lambda: rq.as_matrix(), lambda: Rotation.from_quat(q).as_matrix()),
-            "slerp": (lambda: Slerp(ktimes, rkeys)(tq),
-                      lambda: Slerp(ktimes, Rotation.from_quat(keys))(tq).as_quat()),
+            "slerp": (
+                lambda: Slerp(ktimes, rkeys)(tq),
+                lambda: Slerp(ktimes, Rotation.from_quat(keys))(tq).as_quat(),
+            ),
         }
 
     nq: dict[str, tuple[Callable[[], Any], str]] = {}
@@ -172,15 +182,20 @@ def main(argv: list[str] | None = None) -> int:
         t_nq = best_ms(n_fn, repeat) if n_fn else None
         results.append((op, t_ours, t_sp, t_raw, t_nq, note))
 
-    print("| op | quatanim ms | scipy ms | numpy-quaternion ms | scipy/quatanim ratio "
-          "| npq/quatanim ratio |")
+    print(
+        "| op | quatanim ms | scipy ms | numpy-quaternion ms | scipy/quatanim ratio "
+        "| npq/quatanim ratio |"
+    )
     print("|---|---:|---:|---:|---:|---:|")
     for op, t_ours, t_sp, _, t_nq, note in results:
-        print(f"| {op} | {fmt(t_ours)} | {fmt(t_sp)} | {fmt(t_nq)}{note} | "
-              f"{ratio(t_sp, t_ours)} | {ratio(t_nq, t_ours)}{note} |")
+        print(
+            f"| {op} | {fmt(t_ours)} | {fmt(t_sp)} | {fmt(t_nq)}{note} | "
+            f"{ratio(t_sp, t_ours)} | {ratio(t_nq, t_ours)}{note} |"
+        )
     print()
-    print("scipy from raw xyzw arrays (Rotation.from_quat / from_matrix with validation "
-          "included):\n")
+    print(
+        "scipy from raw xyzw arrays (Rotation.from_quat / from_matrix with validation included):\n"
+    )
     print("| op | quatanim ms | scipy (from arrays) ms | scipy/quatanim ratio |")
     print("|---|---:|---:|---:|")
     for op, t_ours, _, t_raw, _, _ in results:

@@ -394,140 +394,6 @@ def _candidate(
 
 
 @_jit
-def greedy_rotation(
-    s: np.ndarray,
-    p: np.ndarray,
-    w: np.ndarray,
-    tol: float,
-    nlerp: bool,
-    max_step: float,
-    bisect_steps: int,
-    fit: bool,
-) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Fewest-keys greedy placement of output keys in continuous time.
-
-    From each placed key, the next one goes as far as the certificate allows: an
-    exponential then binary search over source breakpoints, then bisection in continuous
-    time inside the next source segment. Returns (times, quats, max bound, where).
-    """
-    n = s.shape[0]
-    times = np.empty(2 * n + 2)
-    quats = np.empty((2 * n + 2, 4))
-    qa = np.empty(4)
-    qb = np.empty(4)
-    qt = np.empty(4)
-    x, y, z, ww = _ref_at(s, p, w, s[0], 0)
-    _stored(x, y, z, ww, p[0], qa)
-    ta = s[0]
-    times[0] = ta
-    quats[0] = qa
-    m = 1
-    worst = 0.0
-    worst_t = ta
-    end = s[n - 1]
-    if n == 1:
-        return times[:1].copy(), quats[:1].copy(), 0.0, ta
-    # A constant track collapses to one key if the first key certifies the whole range.
-    e0, t0 = _certify_constant(s, p, qa)
-    if e0 <= tol:
-        return times[:1].copy(), quats[:1].copy(), e0, t0
-    ka = 0
-    span = 1
-    while ta < end:
-        ka = _seg_of(s, ta, ka)
-        # First breakpoint strictly after ta.
-        j0 = ka + 1
-        while j0 < n - 1 and s[j0] <= ta:
-            j0 += 1
-        good_t = -1.0
-        good_e = 0.0
-        good_where = ta
-        j_ok = -1
-        j_fail = n
-        # Start from the previous segment's length (motion is locally similar) and gallop
-        # up (passing) or down (failing) in steps 1, 2, 4, ...; binary search in between.
-        j = min(j0 + span - 1, n - 1)
-        step = 1
-        while True:
-            tb = _next_time(ta, s[j])
-            _candidate(s, p, w, ta, tb, fit, j - 1, qa, qb)
-            e, where = certify_rotation(s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, math.inf)
-            if e <= tol:
-                j_ok = j
-                good_t, good_e, good_where = tb, e, where
-                qt[:] = qb
-                if j == n - 1 or j_fail < n:
-                    break
-                j = min(j + step, n - 1)
-            else:
-                j_fail = j
-                if j_ok >= 0 or j == j0:
-                    break
-                j = max(j - step, j0)
-            step *= 2
-        if j_ok >= 0 and j_fail < n:
-            lo, hi = j_ok, j_fail
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                tb = _next_time(ta, s[mid])
-                _candidate(s, p, w, ta, tb, fit, mid - 1, qa, qb)
-                e, where = certify_rotation(
-                    s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, math.inf
-                )
-                if e <= tol:
-                    lo = mid
-                    good_t, good_e, good_where = tb, e, where
-                    qt[:] = qb
-                else:
-                    hi = mid
-            j_ok = lo
-        # Continuous-time refinement gains at most one source interval: worth fewer steps
-        # when the segment already spans many.
-        steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 3)
-        if j_ok < n - 1:
-            # Continuous time between the last good breakpoint (or ta) and the next one.
-            lo_t = good_t if j_ok >= 0 else ta
-            hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
-            for _ in range(steps):
-                mid_t = _next_time(ta, 0.5 * (lo_t + hi_t))
-                if mid_t >= hi_t or mid_t <= lo_t:
-                    break
-                _candidate(s, p, w, ta, mid_t, fit, ka, qa, qb)
-                e, where = certify_rotation(
-                    s, p, w, ta, qa, mid_t, qb, ka, tol, nlerp, max_step, math.inf
-                )
-                if e <= tol:
-                    lo_t = mid_t
-                    good_t, good_e, good_where = mid_t, e, where
-                    qt[:] = qb
-                else:
-                    hi_t = mid_t
-            if good_t <= ta:
-                # Nothing certified (tolerance below float32 noise): take the next float32
-                # time step, which is as close as glTF can store.
-                good_t = _next_time(ta, ta + 0.5 * (hi_t - ta))
-                if good_t >= hi_t:
-                    good_t = hi_t
-                x, y, z, ww = _ref_at(s, p, w, good_t, _seg_of(s, good_t, ka))
-                _stored(x, y, z, ww, qa, qt)
-                good_e, good_where = certify_rotation(
-                    s, p, w, ta, qa, good_t, qt, ka, math.inf, nlerp, math.inf, 1e-9
-                )
-        span = max(1, j_ok - j0 + 1) if j_ok >= 0 else 1
-        times[m] = good_t
-        quats[m] = qt
-        m += 1
-        if m >= times.shape[0]:
-            times = np.concatenate((times, np.empty(times.shape[0])))
-            quats = np.concatenate((quats, np.empty((quats.shape[0], 4))))
-        if good_e > worst:
-            worst, worst_t = good_e, good_where
-        ta = good_t
-        qa[:] = qt
-    return times[:m].copy(), quats[:m].copy(), worst, worst_t
-
-
-@_jit
 def _certify_constant(s: np.ndarray, p: np.ndarray, q: np.ndarray) -> tuple[float, float]:
     """Largest angle between the piecewise-slerp source and the constant q: on each source
     segment the error is Lipschitz with the segment's angular speed."""
@@ -666,116 +532,6 @@ def _stored_vec(src: np.ndarray, out: np.ndarray) -> None:
 
 
 @_jit
-def greedy_vector(
-    s: np.ndarray, v: np.ndarray, tol: float, mode: int, bisect_steps: int
-) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Greedy continuous-time placement for a linear vector channel (see greedy_rotation)."""
-    n, width = s.shape[0], v.shape[1]
-    times = np.empty(2 * n + 2)
-    vals = np.empty((2 * n + 2, width))
-    va = np.empty(width)
-    vb = np.empty(width)
-    vt = np.empty(width)
-    tmp = np.empty(width)
-    _stored_vec(v[0], va)
-    ta = s[0]
-    times[0] = ta
-    vals[0] = va
-    if n == 1:
-        return times[:1].copy(), vals[:1].copy(), 0.0, ta
-    worst0 = 0.0
-    where0 = ta
-    for k in range(n):
-        e = _vec_err(v[k], va, mode)
-        if e > worst0:
-            worst0, where0 = e, s[k]
-    if worst0 <= tol:
-        return times[:1].copy(), vals[:1].copy(), worst0, where0
-    m = 1
-    worst = 0.0
-    worst_t = ta
-    end = s[n - 1]
-    ka = 0
-    while ta < end:
-        ka = _seg_of(s, ta, ka)
-        j0 = ka + 1
-        while j0 < n - 1 and s[j0] <= ta:
-            j0 += 1
-        good_t = -1.0
-        good_e = 0.0
-        good_where = ta
-        j_ok = -1
-        j_fail = n
-        step = 1
-        j = j0
-        while j <= n - 1:
-            tb = _next_time(ta, s[j])
-            _vec_ref(s, v, tb, _seg_of(s, tb, j - 1), tmp)
-            _stored_vec(tmp, vb)
-            e, where = certify_vector(s, v, ta, va, tb, vb, ka, mode, tol)
-            if e <= tol:
-                j_ok = j
-                good_t, good_e, good_where = tb, e, where
-                vt[:] = vb
-                if j == n - 1:
-                    break
-                j = min(j + step, n - 1)
-                step *= 2
-            else:
-                j_fail = j
-                break
-        if j_ok >= 0 and j_fail < n:
-            lo, hi = j_ok, j_fail
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                tb = _next_time(ta, s[mid])
-                _vec_ref(s, v, tb, _seg_of(s, tb, mid - 1), tmp)
-                _stored_vec(tmp, vb)
-                e, where = certify_vector(s, v, ta, va, tb, vb, ka, mode, tol)
-                if e <= tol:
-                    lo = mid
-                    good_t, good_e, good_where = tb, e, where
-                    vt[:] = vb
-                else:
-                    hi = mid
-            j_ok = lo
-        if j_ok < n - 1:
-            lo_t = good_t if j_ok >= 0 else ta
-            hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
-            for _ in range(bisect_steps):
-                mid_t = _next_time(ta, 0.5 * (lo_t + hi_t))
-                if mid_t >= hi_t or mid_t <= lo_t:
-                    break
-                _vec_ref(s, v, mid_t, _seg_of(s, mid_t, ka), tmp)
-                _stored_vec(tmp, vb)
-                e, where = certify_vector(s, v, ta, va, mid_t, vb, ka, mode, tol)
-                if e <= tol:
-                    lo_t = mid_t
-                    good_t, good_e, good_where = mid_t, e, where
-                    vt[:] = vb
-                else:
-                    hi_t = mid_t
-            if good_t <= ta:
-                good_t = _next_time(ta, ta + 0.5 * (hi_t - ta))
-                if good_t >= hi_t:
-                    good_t = hi_t
-                _vec_ref(s, v, good_t, _seg_of(s, good_t, ka), tmp)
-                _stored_vec(tmp, vt)
-                good_e, good_where = certify_vector(s, v, ta, va, good_t, vt, ka, mode, math.inf)
-        times[m] = good_t
-        vals[m] = vt
-        m += 1
-        if m >= times.shape[0]:
-            times = np.concatenate((times, np.empty(times.shape[0])))
-            vals = np.concatenate((vals, np.empty((vals.shape[0], width))))
-        if good_e > worst:
-            worst, worst_t = good_e, good_where
-        ta = good_t
-        va[:] = vt
-    return times[:m].copy(), vals[:m].copy(), worst, worst_t
-
-
-@_jit
 def certify_output_vector(
     s: np.ndarray, v: np.ndarray, times: np.ndarray, vals: np.ndarray, mode: int
 ) -> tuple[float, float]:
@@ -799,3 +555,217 @@ def certify_output_vector(
         if e > worst:
             worst, where = e, t
     return worst, where
+
+
+# -- greedy placement (rotations and vectors) ----------------------------------------------
+ROTATION, VECTOR = 0, 1
+
+
+@_jit
+def _propose(
+    kind: int,
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    ta: float,
+    tb: float,
+    fit: bool,
+    hint: int,
+    qa: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The stored value proposed for an output key at tb (segment starting at ta, qa)."""
+    if kind == ROTATION:
+        _candidate(s, p, w, ta, tb, fit, hint, qa, out)
+    else:
+        _vec_ref(s, p, tb, _seg_of(s, tb, hint), out)
+        _stored_vec(out, out)
+
+
+@_jit
+def _check(
+    kind: int,
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    ta: float,
+    qa: np.ndarray,
+    tb: float,
+    qb: np.ndarray,
+    ka: int,
+    limit: float,
+    nlerp: bool,
+    max_step: float,
+    mode: int,
+) -> tuple[float, float]:
+    """Certified error of one output segment: `certify_rotation` or `certify_vector`."""
+    if kind == ROTATION:
+        return certify_rotation(s, p, w, ta, qa, tb, qb, ka, limit, nlerp, max_step, math.inf)
+    return certify_vector(s, p, ta, qa, tb, qb, ka, mode, limit)
+
+
+@_jit
+def _constant_error(
+    kind: int, s: np.ndarray, p: np.ndarray, q: np.ndarray, mode: int
+) -> tuple[float, float]:
+    """Error of keeping the single value q over the whole source."""
+    if kind == ROTATION:
+        return _certify_constant(s, p, q)
+    worst = 0.0
+    where = s[0]
+    for k in range(s.shape[0]):
+        e = _vec_err(p[k], q, mode)
+        if e > worst:
+            worst, where = e, s[k]
+    return worst, where
+
+
+@_jit
+def _greedy(
+    kind: int,
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    tol: float,
+    nlerp: bool,
+    max_step: float,
+    bisect_steps: int,
+    fit: bool,
+    mode: int,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Fewest-keys greedy placement of output keys in continuous time.
+
+    From each placed key the next one goes as far as the certificate allows: a search over
+    source breakpoints starting from the previous segment's length (motion is locally
+    similar) and galloping up or down, a binary search in the bracket, then bisection in
+    continuous time inside the next source interval. A constant channel collapses to one
+    key. When not even the next breakpoint certifies (a tolerance below what float32 can
+    store), the key goes on the source at that breakpoint, so there are never more output
+    keys than source keys (plus the splits of steps longer than `max_step`).
+    Returns (times, values, max certified error, where it peaks).
+    """
+    n, width = s.shape[0], p.shape[1]
+    times = np.empty(2 * n + 2)
+    vals = np.empty((2 * n + 2, width))
+    qa = np.empty(width)
+    qb = np.empty(width)
+    qt = np.empty(width)
+    _propose(kind, s, p, w, s[0], s[0], False, 0, p[0], qa)
+    ta = s[0]
+    times[0] = ta
+    vals[0] = qa
+    if n == 1:
+        return times[:1].copy(), vals[:1].copy(), 0.0, ta
+    e0, t0 = _constant_error(kind, s, p, qa, mode)
+    if e0 <= tol:
+        return times[:1].copy(), vals[:1].copy(), e0, t0
+    m = 1
+    worst = 0.0
+    worst_t = ta
+    end = s[n - 1]
+    ka = 0
+    span = 1
+    while ta < end:
+        ka = _seg_of(s, ta, ka)
+        j0 = ka + 1  # the first breakpoint strictly after ta
+        while j0 < n - 1 and s[j0] <= ta:
+            j0 += 1
+        good_t = -1.0
+        good_e = 0.0
+        good_where = ta
+        j_ok = -1
+        j_fail = n
+        j = min(j0 + span - 1, n - 1)
+        step = 1
+        while True:
+            tb = _next_time(ta, s[j])
+            _propose(kind, s, p, w, ta, tb, fit, j - 1, qa, qb)
+            e, where = _check(kind, s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, mode)
+            if e <= tol:
+                j_ok = j
+                good_t, good_e, good_where = tb, e, where
+                qt[:] = qb
+                if j == n - 1 or j_fail < n:
+                    break
+                j = min(j + step, n - 1)
+            else:
+                j_fail = j
+                if j_ok >= 0 or j == j0:
+                    break
+                j = max(j - step, j0)
+            step *= 2
+        if j_ok >= 0 and j_fail < n:
+            lo, hi = j_ok, j_fail
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                tb = _next_time(ta, s[mid])
+                _propose(kind, s, p, w, ta, tb, fit, mid - 1, qa, qb)
+                e, where = _check(kind, s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, mode)
+                if e <= tol:
+                    lo = mid
+                    good_t, good_e, good_where = tb, e, where
+                    qt[:] = qb
+                else:
+                    hi = mid
+            j_ok = lo
+        if j_ok < n - 1:
+            # Continuous time up to the next breakpoint; it gains at most one source
+            # interval, so fewer steps when the segment already spans many.
+            steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 3)
+            lo_t = good_t if j_ok >= 0 else ta
+            hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
+            for _ in range(steps):
+                mid_t = _next_time(ta, 0.5 * (lo_t + hi_t))
+                if mid_t >= hi_t or mid_t <= lo_t:
+                    break
+                _propose(kind, s, p, w, ta, mid_t, fit, ka, qa, qb)
+                e, where = _check(kind, s, p, w, ta, qa, mid_t, qb, ka, tol, nlerp, max_step, mode)
+                if e <= tol:
+                    lo_t = mid_t
+                    good_t, good_e, good_where = mid_t, e, where
+                    qt[:] = qb
+                else:
+                    hi_t = mid_t
+            if good_t <= ta:
+                # Nothing certified: the next breakpoint, on the source (see docstring).
+                good_t = _next_time(ta, s[j0])
+                _propose(kind, s, p, w, ta, good_t, False, j0 - 1, qa, qt)
+                good_e, good_where = _check(
+                    kind, s, p, w, ta, qa, good_t, qt, ka, math.inf, nlerp, math.inf, mode
+                )
+        span = max(1, j_ok - j0 + 1) if j_ok >= 0 else 1
+        times[m] = good_t
+        vals[m] = qt
+        m += 1
+        if m >= times.shape[0]:
+            times = np.concatenate((times, np.empty(times.shape[0])))
+            vals = np.concatenate((vals, np.empty((vals.shape[0], width))))
+        if good_e > worst:
+            worst, worst_t = good_e, good_where
+        ta = good_t
+        qa[:] = qt
+    return times[:m].copy(), vals[:m].copy(), worst, worst_t
+
+
+@_jit
+def greedy_rotation(
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    tol: float,
+    nlerp: bool,
+    max_step: float,
+    bisect_steps: int,
+    fit: bool,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Greedy key placement for a rotation channel (see `_greedy`); values are quaternions,
+    key values shifted off the curve when `fit` (see `_candidate`)."""
+    return _greedy(ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0)
+
+
+@_jit
+def greedy_vector(
+    s: np.ndarray, v: np.ndarray, tol: float, mode: int, bisect_steps: int
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Greedy key placement for a linear vector channel (see `_greedy`, `_vec_err` modes)."""
+    return _greedy(VECTOR, s, v, np.empty((0, 3)), tol, False, math.inf, bisect_steps, False, mode)

@@ -29,6 +29,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from quatanim.quat import (
+    _BLOCK,
+    ZERO_NORM,
     FloatArray,
     _as_float_array,
     _flat_rows,
@@ -69,9 +71,7 @@ _TWO_PI = 2.0 * np.pi
 # --------------------------------------------------------------------------------------------
 
 
-def quat_from_axis_angle(
-    axis: ArrayLike, angle: ArrayLike, *, degrees: bool = False
-) -> FloatArray:
+def quat_from_axis_angle(axis: ArrayLike, angle: ArrayLike, *, degrees: bool = False) -> FloatArray:
     """Quaternion of the rotation by `angle` about `axis`.
 
     ``q = (sin(angle/2) n, cos(angle/2))`` with ``n = axis/|axis|`` (the lecture's
@@ -115,9 +115,7 @@ def quat_from_axis_angle(
     return out
 
 
-def axis_angle_from_quat(
-    q: ArrayLike, *, degrees: bool = False
-) -> tuple[FloatArray, FloatArray]:
+def axis_angle_from_quat(q: ArrayLike, *, degrees: bool = False) -> tuple[FloatArray, FloatArray]:
     """Axis and angle of rotations.
 
     With ``q`` normalized and put on the ``w >= 0`` hemisphere (``q ~ -q``)::
@@ -214,43 +212,60 @@ def rotvec_from_quat(q: ArrayLike, *, degrees: bool = False) -> FloatArray:
 # --------------------------------------------------------------------------------------------
 
 
-# Matrix entries as linear combinations of the scaled products
-# P = [1, xx, yy, zz, wx, wy, wz, xy, xz, yz] (each product times s = 2/|q|^2):
-# M00 = 1 - yy - zz, M01 = xy - wz, M02 = xz + wy, M10 = xy + wz, M11 = 1 - xx - zz,
-# M12 = yz - wx, M20 = xz - wy, M21 = yz + wx, M22 = 1 - xx - yy.
+# Matrix entries as linear combinations of P = [1, xx, yy, zz, wx, wy, wz, xy, xz, yz]
+# (products of the normalized components):
+# M00 = 1 - 2(yy + zz), M01 = 2(xy - wz), M02 = 2(xz + wy), M10 = 2(xy + wz),
+# M11 = 1 - 2(xx + zz), M12 = 2(yz - wx), M20 = 2(xz - wy), M21 = 2(yz + wx),
+# M22 = 1 - 2(xx + yy).
 # One (b, 10) @ (10, 9) product assembles all nine entries and writes them in the final
 # (b, 9) layout (BLAS transposes for free; the ufunc alternative is 12 more passes plus a
-# transposing copy).  Every coefficient is 0 or +-1: the same sums as written out, up to the
-# order of the additions.
+# transposing copy).  Every coefficient is 0, +-1 or +-2: the same sums as written out, up to
+# the order of the additions.
 _MAT_COEF = np.zeros((10, 9))
 _MAT_COEF[0, [0, 4, 8]] = 1.0
-_MAT_COEF[[2, 3], 0] = -1.0
-_MAT_COEF[[1, 3], 4] = -1.0
-_MAT_COEF[[1, 2], 8] = -1.0
-_MAT_COEF[[7, 6], 1] = (1.0, -1.0)
-_MAT_COEF[[8, 5], 2] = (1.0, 1.0)
-_MAT_COEF[[7, 6], 3] = (1.0, 1.0)
-_MAT_COEF[[9, 4], 5] = (1.0, -1.0)
-_MAT_COEF[[8, 5], 6] = (1.0, -1.0)
-_MAT_COEF[[9, 4], 7] = (1.0, 1.0)
+_MAT_COEF[[2, 3], 0] = -2.0
+_MAT_COEF[[1, 3], 4] = -2.0
+_MAT_COEF[[1, 2], 8] = -2.0
+_MAT_COEF[[7, 6], 1] = (2.0, -2.0)
+_MAT_COEF[[8, 5], 2] = (2.0, 2.0)
+_MAT_COEF[[7, 6], 3] = (2.0, 2.0)
+_MAT_COEF[[9, 4], 5] = (2.0, -2.0)
+_MAT_COEF[[8, 5], 6] = (2.0, -2.0)
+_MAT_COEF[[9, 4], 7] = (2.0, 2.0)
+
+# |q|^2 within this of 1: dividing the products by |q|^2 would change them by less than their
+# own rounding, so it is skipped (most input is unit already; the division is 9 more passes).
+_UNIT_TOL = 1e-15
 
 
-def _matrix_kernel(dest: FloatArray, q: FloatArray) -> None:
-    x, y, z, w = q
-    p = np.empty((10, q.shape[1]))
-    p[0] = 1.0
-    # s = 2/|q|^2 normalizes on the fly (the same as normalizing q first)
-    s = x * x
-    s += y * y
-    s += z * z
-    s += w * w
-    np.divide(2.0, s, out=s)
-    xs = q[:3] * s
-    np.multiply(xs, q[:3], out=p[1:4])  # xx yy zz
-    np.multiply(xs, w, out=p[4:7])  # wx wy wz
-    np.multiply(xs[1:], x, out=p[7:9])  # xy xz
-    np.multiply(xs[2], y, out=p[9])  # yz
-    _small_matmul(p.T, _MAT_COEF, dest, long_axis=0)
+def _matrix_kernel(n: int, bad: list[bool]) -> Callable[..., None]:
+    # Scratch rows allocated once per call (not per block, not shared between calls/threads).
+    blk = min(n, _BLOCK)
+    p_buf = np.empty((10, blk))
+    p_buf[0] = 1.0
+    n2_buf = np.empty(blk)
+
+    def kernel(dest: FloatArray, q: FloatArray) -> None:
+        b = q.shape[1]
+        x, y, z, w = q
+        p, n2 = p_buf[:, :b], n2_buf[:b]
+        np.multiply(q[:3], q[:3], out=p[1:4])  # xx yy zz
+        np.multiply(q[:3], w, out=p[4:7])  # wx wy wz
+        np.multiply(q[1:3], x, out=p[7:9])  # xy xz
+        np.multiply(z, y, out=p[9])  # yz
+        np.add(p[1], p[2], out=n2)
+        n2 += p[3]
+        n2 += w * w
+        dev = np.abs(n2 - 1.0).max()
+        if not dev <= _UNIT_TOL:  # (also true for NaN)
+            # normalize: the products of q/|q| are the products of q divided by |q|^2
+            if not np.all(n2 >= ZERO_NORM**2) or not np.all(np.isfinite(n2)):
+                bad[0] = True
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p[1:] *= 1.0 / n2
+        _small_matmul(p.T, _MAT_COEF, dest, long_axis=0)
+
+    return kernel
 
 
 def matrix_from_quat(q: ArrayLike) -> FloatArray:
@@ -262,8 +277,8 @@ def matrix_from_quat(q: ArrayLike) -> FloatArray:
              [2(xy + wz),        1 - 2(x^2 + z^2),  2(yz - wx)      ],
              [2(xz - wy),        2(yz + wx),        1 - 2(x^2 + y^2)]]
 
-    Non-unit input is handled by using ``2/|q|^2`` in place of 2, which is the same as
-    normalizing first.  ``M r`` equals ``q (r, 0) q^-1``.
+    Non-unit input is normalized first (the products are divided by ``|q|^2``; skipped where
+    ``|q|^2`` is within 1e-15 of 1, below rounding).  ``M r`` equals ``q (r, 0) q^-1``.
 
     Parameters
     ----------
@@ -273,10 +288,19 @@ def matrix_from_quat(q: ArrayLike) -> FloatArray:
     Returns
     -------
     ndarray, shape (..., 3, 3), C-contiguous
+
+    Raises
+    ------
+    ValueError
+        For zero-norm or non-finite quaternions, as :func:`quatanim.quat.normalize`.
     """
     q = as_quat_array(q)
     lead = q.shape[:-1]
-    out = _rowwise(_matrix_kernel, [_flat_rows(q, lead, 4)], 9)
+    rows = _flat_rows(q, lead, 4)
+    bad = [False]
+    out = _rowwise(_matrix_kernel(rows.shape[0], bad), [rows], 9)
+    if bad[0]:
+        normalize(q)  # raises with the offending indices
     return out.reshape(lead + (3, 3))
 
 
@@ -329,7 +353,8 @@ def _from_matrix_kernel(dest: FloatArray, m: FloatArray) -> None:
     # Ties prefer w, then x, then y.  k = 3 if w else (0 if x else (1 if y else 2)), built
     # with uint8 arithmetic (np.where with scalar branches is several times slower).
     big12 = np.maximum(d1, d2)
-    use_w = d3 >= np.maximum(d0, big12)
+    big = np.maximum(d0, big12)
+    use_w = d3 >= big
     k = 2 - (d1 >= d2).view(np.uint8)
     k *= d0 < big12
     k |= use_w.view(np.uint8) * np.uint8(3)
@@ -337,15 +362,12 @@ def _from_matrix_kernel(dest: FloatArray, m: FloatArray) -> None:
     offsets, ar = _gather_table(b)
     idx = np.take(offsets, k, axis=1)
     idx += ar
-    r = np.take(u.ravel(), idx)  # (4, b) rows x, y, z, w, proportional to q
-    x, y, z, w = r
-    n2 = x * x
-    n2 += y * y
-    n2 += z * z
-    n2 += w * w
-    np.sqrt(n2, out=n2)
-    np.divide(1.0, n2, out=n2)
-    r *= n2
+    r = np.take(u.ravel(), idx)  # (4, b) rows x, y, z, w: 4 q_k q
+    # |4 q_k q| = 4 |q_k| = 2 sqrt(d_k) for a rotation (d_k = 4 q_k^2, the largest diagonal)
+    np.maximum(big, d3, out=big)
+    np.sqrt(big, out=big)
+    np.divide(0.5, big, out=big)
+    r *= big
     _store(dest, r)
 
 
@@ -359,14 +381,17 @@ def quat_from_matrix(m: ArrayLike) -> FloatArray:
         4 z^2 = 1 - M00 - M11 + M22      4 yz = M21 + M12      4 wz = M10 - M01
         4 w^2 = 1 + M00 + M11 + M22
 
-    Row ``k`` of ``4 q q^T`` is ``4 q_k q``; the row with the largest diagonal is used and
-    normalized.  The lecture's formula (``s = sqrt(trace + 1)/2``, ``x = (M21 - M12)/(4s)``,
-    ...) is the ``w`` row; it breaks down near 180 degree turns where ``s -> 0``, which this
-    branch choice avoids (exact for 180 degree turns about any axis, skewed ones included).
+    Row ``k`` of ``4 q q^T`` is ``4 q_k q``; the row with the largest diagonal ``d_k = 4 q_k^2``
+    is used and divided by its norm, which for a rotation is ``4 |q_k| = 2 sqrt(d_k)``.  The
+    lecture's formula (``s = sqrt(trace + 1)/2``, ``x = (M21 - M12)/(4s)``, ...) is the ``w``
+    row; it breaks down near 180 degree turns where ``s -> 0``, which this branch choice avoids
+    (exact for 180 degree turns about any axis, skewed ones included).
     The sign of the result is the one making the chosen component positive.
 
     The matrix is assumed to be a proper rotation (use :func:`nearest_rotation` first for raw
-    or drifted input); otherwise the result is a rotation but not the nearest one.
+    or drifted input).  The result is then unit to rounding; a matrix that is off by ``e`` from
+    orthogonal gives a quaternion whose norm is off by about ``e`` (and which is not the
+    nearest rotation).
 
     Parameters
     ----------
@@ -374,7 +399,7 @@ def quat_from_matrix(m: ArrayLike) -> FloatArray:
 
     Returns
     -------
-    ndarray, shape (..., 4), unit, x, y, z, w
+    ndarray, shape (..., 4), x, y, z, w (unit for a rotation matrix)
     """
     m = np.asarray(m, dtype=np.float64)
     if m.ndim < 2 or m.shape[-2:] != (3, 3):
@@ -787,9 +812,7 @@ def euler_from_quat(
     return EulerResult(np.ascontiguousarray(angles), out[..., 3] != 0)
 
 
-def quat_from_hpr(
-    h: ArrayLike, p: ArrayLike, r: ArrayLike, *, degrees: bool = False
-) -> FloatArray:
+def quat_from_hpr(h: ArrayLike, p: ArrayLike, r: ArrayLike, *, degrees: bool = False) -> FloatArray:
     """Quaternion of the lecture's ``E(h, p, r) = Rz(h) Rx(p) Ry(r)`` (heading, pitch, roll).
 
     Same as ``quat_from_euler(stack(h, p, r), "ZXY")``.

@@ -185,6 +185,7 @@ def resample(
         new, rows = resample_clip(clip, options)
         out_clips.append(new)
         result.reports.extend(rows)
+        result.warnings.extend(f"{input_path}: {r.warning}" for r in rows if r.warning)
     result.outputs = write_clips(out_clips, doc, output_path, mesh_path=mesh_path, embed=embed)
     if report_path is not None:
         result.outputs.append(

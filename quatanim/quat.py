@@ -64,8 +64,9 @@ ZERO_NORM = 1e-12
 
 # Elements per block in _rowwise.  About 1 MB of float64 temporaries per kernel at this size,
 # which stays in L2; not a power of two, so that rows of one (k, B) buffer do not alias
-# the same cache sets (4 KiB aliasing measurably slows the ufunc loops).
-_BLOCK = 6000
+# the same cache sets (4 KiB aliasing measurably slows the ufunc loops); and twice
+# _BLAS_ROWS, so the matrix kernels split each block into two equal BLAS calls.
+_BLOCK = 5600
 # Longest run of a small matrix product handed to BLAS in one call (see _small_matmul).
 _BLAS_ROWS = 2800
 
@@ -163,8 +164,9 @@ def _small_matmul(a: FloatArray, b: FloatArray, out: FloatArray, *, long_axis: i
 
     The products here are tiny in one dimension (``M N K`` about ``90 b``).  OpenBLAS runs a
     product single-threaded when ``M N K <= 262144``; above that it wakes its worker threads
-    for every call, which gains nothing at this size and stalls badly when the machine is busy
-    (measured 20x slower under load).  Chunks of ``_BLAS_ROWS`` (2800 * 90 = 252000) stay below.
+    for every call, which gains nothing at this size and can stall badly (measured: one
+    ``(10, 9) @ (9, 6000)`` product per block made quat_from_matrix 14x slower on a 2-core
+    machine).  Chunks of ``_BLAS_ROWS`` (2800 * 90 = 252000) stay below the threshold.
 
     `long_axis` is 0 when the long dimension is the rows of `a` (and `out`), 1 when it is the
     columns of `b` (and `out`).
@@ -749,9 +751,7 @@ def hemisphere_signs(q: ArrayLike, *, reference: ArrayLike | None = None) -> Flo
     return c
 
 
-def fix_signs(
-    q: ArrayLike, *, reference: ArrayLike | None = None
-) -> tuple[FloatArray, int]:
+def fix_signs(q: ArrayLike, *, reference: ArrayLike | None = None) -> tuple[FloatArray, int]:
     """Make a quaternion track sign-continuous (hemisphere fix).
 
     Along axis 0, negate ``q_i`` when ``q_i . fixed(q_{i-1}) < 0`` so that every consecutive
@@ -842,9 +842,7 @@ _SLERP_SHORT = _slerp_kernel(True)
 _SLERP_LONG = _slerp_kernel(False)
 
 
-def slerp(
-    q0: ArrayLike, q1: ArrayLike, t: ArrayLike, *, shortest: bool = True
-) -> FloatArray:
+def slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike, *, shortest: bool = True) -> FloatArray:
     """Spherical linear interpolation between unit quaternions.
 
     With ``phi`` the angle between ``q0`` and ``q1`` on S^3 (half the rotation angle)::
@@ -886,9 +884,7 @@ def slerp(
     return out.reshape(lead + (4,))
 
 
-def nlerp(
-    q0: ArrayLike, q1: ArrayLike, t: ArrayLike, *, shortest: bool = True
-) -> FloatArray:
+def nlerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike, *, shortest: bool = True) -> FloatArray:
     """Normalized linear interpolation ``normalize((1 - t) q0 + t q1)``.
 
     Follows the same great circle as :func:`slerp` but not at constant speed (exact at the

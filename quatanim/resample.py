@@ -96,6 +96,7 @@ class ChannelReport:
     sign_flips_fixed: int = 0
     collapsed: bool = False
     bound: str = "rigorous"
+    warning: str | None = None
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -112,6 +113,7 @@ class ChannelReport:
             "sign_flips_fixed": self.sign_flips_fixed,
             "collapsed": self.collapsed,
             "bound": self.bound,
+            "warning": self.warning,
         }
 
 
@@ -177,14 +179,40 @@ def build_proxy(track: Track, method: str, tolerance: float) -> Proxy:
     if exact:
         values = track.key_values
         flips = 0
+        error = 0.0
         if track.path == "rotation":
+            error = non_unit_deviation(track.times, values)
             values, flips = quat.fix_signs(quat.normalize(values))
-        proxy = Proxy(times, np.ascontiguousarray(values, dtype=np.float64), flips=flips)
+        proxy = Proxy(
+            times,
+            np.ascontiguousarray(values, dtype=np.float64),
+            flips=flips,
+            error=error,
+            exact=error == 0.0,
+        )
     else:
         proxy = _dense_proxy(track, method, times, tolerance * PROXY_SHARE)
     if track.path == "rotation":
         proxy.rates = _certify.source_rates(proxy.times, proxy.values)
     return proxy
+
+
+def non_unit_deviation(times: np.ndarray, keys: np.ndarray) -> float:
+    """How far (rad) slerp between the keys as stored strays from slerp between the keys
+    normalized, for keys that are not unit length (exporters write 0.707 literals).
+
+    The glTF formula applied to non-unit keys weighs them by their lengths; quatanim
+    certifies against normalized keys, so this deviation is added to the bound. Measured at
+    15 points per key interval with a 25% margin; 0 for unit keys (within 1e-6).
+    """
+    norms = quat.norm(keys)
+    if len(keys) < 2 or float(np.max(np.abs(norms - 1.0))) <= 1e-6:
+        return 0.0  # float32 storage noise: covered by FLOAT32_MARGIN_RAD
+    u = np.linspace(0.0, 1.0, 17)[1:-1]
+    t = (times[:-1, None] + np.diff(times)[:, None] * u).reshape(-1)
+    raw = interp.sample_linear_quat(times, keys, t)
+    unit = interp.sample_linear_quat(times, keys / norms[:, None], t)
+    return 1.25 * float(quat.angle_between(raw, unit).max())
 
 
 def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Proxy:
@@ -265,6 +293,13 @@ def resample_track(
     nlerp = options.player == "nlerp"
     max_step = math.radians(min(options.max_step_deg, 179.0))
     budget = tol - proxy.error - (FLOAT32_MARGIN_RAD if rotation else 0.0)
+    if budget <= 0 and options.fps is None and options.max_keys is None:
+        shown = math.degrees(proxy.error) if rotation else proxy.error
+        report.warning = (
+            f"{track.target} {track.path}: the tolerance is below the source's own "
+            f"uncertainty ({shown:.3g} {UNITS[track.path]}: non-unit keys or a curved "
+            "source's proxy); keys kept at the source keys"
+        )
     if options.fps is not None:
         times = uniform_times(proxy.times[0], proxy.times[-1], options.fps)
         values = _stored_values(source_sampler(track, options.method)(times), rotation)

@@ -24,8 +24,10 @@ def _norm_ok(v: tuple[float, ...]) -> bool:
 
 
 #: Nonzero quaternions of any norm between ~0.1 and 2 (x, y, z, w).
-any_quats = st.tuples(_component, _component, _component, _component).filter(_norm_ok).map(
-    lambda v: np.array(v, dtype=np.float64)
+any_quats = (
+    st.tuples(_component, _component, _component, _component)
+    .filter(_norm_ok)
+    .map(lambda v: np.array(v, dtype=np.float64))
 )
 
 #: Unit quaternions (x, y, z, w), both hemispheres.

@@ -150,3 +150,15 @@ def test_start_up_does_not_import_heavy_modules(args):
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert proc.stdout.strip().splitlines()[-1] == "HEAVY:", proc.stdout
+
+
+def test_progress_bar_only_when_asked(capsys):
+    from quatanim.batch import Job, run_jobs
+
+    jobs = [Job(f"f{i}.glb") for i in range(3)]
+    run_jobs(lambda job: job.input, jobs, progress=False)
+    assert capsys.readouterr().err == ""
+    outcomes = run_jobs(lambda job: job.input, jobs, progress=True)
+    err = capsys.readouterr().err
+    assert "3/3 f2.glb" in err and err.endswith("\r")
+    assert [o.value for o in outcomes] == ["f0.glb", "f1.glb", "f2.glb"]

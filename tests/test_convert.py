@@ -15,6 +15,7 @@ from tests.strategies import (
     ELEMENTARY,
     EULER_SEQS,
     PROPERTY,
+    any_quats,
     assert_same_rotation,
     assert_unit,
     random_unit_quats,
@@ -130,19 +131,24 @@ def test_euler_degrees_and_radians() -> None:
     deg = rng.uniform(-180, 180, size=(100, 3))
     deg[:, 1] *= 0.5  # inside the Tait-Bryan range, so the angles themselves come back
     q_deg = convert.quat_from_euler(deg, "zyx", degrees=True)
-    np.testing.assert_allclose(q_deg, convert.quat_from_euler(np.deg2rad(deg), "zyx"),
-                               atol=1e-15)
+    np.testing.assert_allclose(q_deg, convert.quat_from_euler(np.deg2rad(deg), "zyx"), atol=1e-15)
     assert_same_rotation(q_deg, Rotation.from_euler("zyx", deg, degrees=True).as_quat())
     back = convert.euler_from_quat(q_deg, "zyx", degrees=True)
-    np.testing.assert_allclose(back.angles,
-                               np.rad2deg(convert.euler_from_quat(q_deg, "zyx").angles),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        back.angles, np.rad2deg(convert.euler_from_quat(q_deg, "zyx").angles), atol=1e-12
+    )
     assert np.max(wrapped_diff(np.deg2rad(back.angles), np.deg2rad(deg))) < 1e-12
     # 90 degrees about z, spelled three ways
-    np.testing.assert_allclose(convert.quat_from_euler([0, 0, 90], "xyz", degrees=True),
-                               [0, 0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-16)
-    np.testing.assert_allclose(convert.quat_from_hpr(90, 0, 0, degrees=True),
-                               [0, 0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-16)
+    np.testing.assert_allclose(
+        convert.quat_from_euler([0, 0, 90], "xyz", degrees=True),
+        [0, 0, np.sqrt(0.5), np.sqrt(0.5)],
+        atol=1e-16,
+    )
+    np.testing.assert_allclose(
+        convert.quat_from_hpr(90, 0, 0, degrees=True),
+        [0, 0, np.sqrt(0.5), np.sqrt(0.5)],
+        atol=1e-16,
+    )
 
 
 @pytest.mark.parametrize("bad", ["xYz", "xxy", "xy", "xyzx", "abc", "XYY", ""])
@@ -178,38 +184,36 @@ def preset_matrix(name: str, angles: tuple[float, float, float]) -> np.ndarray:
 
 def test_preset_blender_xyz() -> None:
     # Blender 'XYZ' Euler: X applied first, then Y, then Z (fixed axes): R = Rz Ry Rx
-    np.testing.assert_allclose(preset_matrix("blender", (A, B, C)), rz(C) @ ry(B) @ rx(A),
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        preset_matrix("blender", (A, B, C)), rz(C) @ ry(B) @ rx(A), atol=1e-14
+    )
 
 
 def test_preset_maya_rotate_order_xyz() -> None:
     # Maya transform doc: R = RX * RY * RZ with row vectors, i.e. Rz Ry Rx for column vectors
     row_vector_product = rx(A).T @ ry(B).T @ rz(C).T  # p' = p M
-    np.testing.assert_allclose(preset_matrix("maya", (A, B, C)), row_vector_product.T,
-                               atol=1e-14)
-    np.testing.assert_allclose(preset_matrix("maya", (A, B, C)), rz(C) @ ry(B) @ rx(A),
-                               atol=1e-14)
+    np.testing.assert_allclose(preset_matrix("maya", (A, B, C)), row_vector_product.T, atol=1e-14)
+    np.testing.assert_allclose(preset_matrix("maya", (A, B, C)), rz(C) @ ry(B) @ rx(A), atol=1e-14)
 
 
 def test_preset_three_xyz() -> None:
     # three.js Matrix4.makeRotationFromEuler, order 'XYZ': R = Rx Ry Rz
-    np.testing.assert_allclose(preset_matrix("three", (A, B, C)), rx(A) @ ry(B) @ rz(C),
-                               atol=1e-14)
+    np.testing.assert_allclose(preset_matrix("three", (A, B, C)), rx(A) @ ry(B) @ rz(C), atol=1e-14)
 
 
 def test_preset_unity_zxy() -> None:
     # Unity: rotate about Z, then X, then Y (fixed axes): R = Ry Rx Rz; angles listed z, x, y
-    np.testing.assert_allclose(preset_matrix("unity", (C, A, B)), ry(B) @ rx(A) @ rz(C),
-                               atol=1e-14)
+    np.testing.assert_allclose(preset_matrix("unity", (C, A, B)), ry(B) @ rx(A) @ rz(C), atol=1e-14)
 
 
 def test_preset_hpr_lecture() -> None:
     # E(h, p, r) = Rz(h) Rx(p) Ry(r)
     h, p, r = 0.4, 0.9, -0.6
-    np.testing.assert_allclose(preset_matrix("hpr", (h, p, r)), rz(h) @ rx(p) @ ry(r),
-                               atol=1e-14)
-    assert_same_rotation(convert.quat_from_hpr(h, p, r),
-                         convert.quat_from_euler([h, p, r], convert.resolve_euler_seq("HPR")))
+    np.testing.assert_allclose(preset_matrix("hpr", (h, p, r)), rz(h) @ rx(p) @ ry(r), atol=1e-14)
+    assert_same_rotation(
+        convert.quat_from_hpr(h, p, r),
+        convert.quat_from_euler([h, p, r], convert.resolve_euler_seq("HPR")),
+    )
 
 
 def test_presets_table() -> None:
@@ -242,8 +246,15 @@ def test_matrices_vs_scipy_both_ways() -> None:
     back = convert.quat_from_matrix(rot.as_matrix())
     assert_same_rotation(back, q, atol=1e-15)
     assert_unit(back, atol=1e-15)
-    # non-unit input is normalized first
+    # non-unit input is normalized first (including a single slightly off-unit element)
     np.testing.assert_allclose(convert.matrix_from_quat(q * 3.5), m, atol=1e-15)
+    drift = q.copy()
+    drift[7] *= 1 + 1e-7
+    np.testing.assert_allclose(convert.matrix_from_quat(drift), m, atol=1e-15)
+    with pytest.raises(ValueError, match=r"zero norm quaternions \(indices \[5\]\)"):
+        convert.matrix_from_quat(np.concatenate([q[:5], np.zeros((1, 4))]))
+    with pytest.raises(ValueError, match="non-finite"):
+        convert.matrix_from_quat([np.nan, 0.0, 0.0, 1.0])
 
 
 @PROPERTY
@@ -255,14 +266,29 @@ def test_matrix_round_trip(q: np.ndarray) -> None:
     assert_same_rotation(convert.quat_from_matrix(m), q, atol=1e-14)
 
 
+@PROPERTY
+@given(any_quats)
+def test_matrix_of_non_unit_quaternion_is_normalized_first(q: np.ndarray) -> None:
+    np.testing.assert_allclose(
+        convert.matrix_from_quat(q), Rotation.from_quat(q).as_matrix(), atol=1e-14
+    )
+
+
 def half_turn(axis: np.ndarray) -> np.ndarray:
     """180 degrees about the unit axis n: R = 2 n n^T - I (independent formula)."""
     return 2.0 * np.outer(axis, axis) - np.eye(3)
 
 
 SKEWED = [
-    [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 2, 3], [1, 1, 1e-9], [1, -1, 0], [-1, 2, -3],
-    [1e-9, -1, 1], [3, -1e-12, 0.5],
+    [1, 0, 0],
+    [0, 1, 0],
+    [0, 0, 1],
+    [1, 2, 3],
+    [1, 1, 1e-9],
+    [1, -1, 0],
+    [-1, 2, -3],
+    [1e-9, -1, 1],
+    [3, -1e-12, 0.5],
 ]
 
 
@@ -280,8 +306,14 @@ def naive_trace_formula(m: np.ndarray) -> np.ndarray:
     """The lecture's w-only inverse: s = sqrt(trace + 1)/2, x = (M21 - M12)/(4s), ..."""
     with np.errstate(divide="ignore", invalid="ignore"):
         s = 0.5 * np.sqrt(np.trace(m) + 1.0)
-        return np.array([(m[2, 1] - m[1, 2]) / (4 * s), (m[0, 2] - m[2, 0]) / (4 * s),
-                         (m[1, 0] - m[0, 1]) / (4 * s), s])
+        return np.array(
+            [
+                (m[2, 1] - m[1, 2]) / (4 * s),
+                (m[0, 2] - m[2, 0]) / (4 * s),
+                (m[1, 0] - m[0, 1]) / (4 * s),
+                s,
+            ]
+        )
 
 
 def test_trace_only_formula_fails_where_shepperd_is_exact() -> None:
@@ -298,8 +330,9 @@ def test_trace_only_formula_fails_where_shepperd_is_exact() -> None:
     angle = np.pi - 1e-7
     q_true = np.append(np.sin(angle / 2) * n, np.cos(angle / 2))
     m = convert.matrix_from_quat(q_true)
-    naive_err = float(np.min([np.linalg.norm(naive_trace_formula(m) - s * q_true)
-                              for s in (1, -1)]))
+    naive_err = float(
+        np.min([np.linalg.norm(naive_trace_formula(m) - s * q_true) for s in (1, -1)])
+    )
     assert naive_err > 1e-6
     ours = convert.quat_from_matrix(m)
     assert float(np.min([np.linalg.norm(ours - s * q_true) for s in (1, -1)])) < 1e-12
@@ -308,18 +341,24 @@ def test_trace_only_formula_fails_where_shepperd_is_exact() -> None:
 def test_nearest_rotation_on_drifted_float32() -> None:
     rng = np.random.default_rng(37)
     rot = Rotation.from_quat(random_unit_quats(rng, 200))
-    m32 = (rot.as_matrix().astype(np.float32)
-           + rng.normal(scale=1e-4, size=(200, 3, 3)).astype(np.float32))
+    m32 = rot.as_matrix().astype(np.float32) + rng.normal(scale=1e-4, size=(200, 3, 3)).astype(
+        np.float32
+    )
     res = convert.nearest_rotation(m32)
     r = res.matrix
-    np.testing.assert_allclose(np.swapaxes(r, -1, -2) @ r, np.broadcast_to(np.eye(3), r.shape),
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        np.swapaxes(r, -1, -2) @ r, np.broadcast_to(np.eye(3), r.shape), atol=1e-14
+    )
     np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-14)
     # scipy's from_matrix orthogonalizes non-orthogonal input with the same SVD projection
     ref = Rotation.from_matrix(m32.astype(np.float64)).as_matrix()
     np.testing.assert_allclose(r, ref, atol=1e-12)
-    assert_same_rotation(convert.quat_from_matrix(r),
-                         Rotation.from_matrix(m32.astype(np.float64)).as_quat(), atol=1e-12)
+    assert_same_rotation(
+        convert.quat_from_matrix(r),
+        Rotation.from_matrix(m32.astype(np.float64)).as_quat(),
+        atol=1e-12,
+    )
+    assert_unit(convert.quat_from_matrix(r), atol=1e-14)
     # residual ||M^T M - I||_F and correction angle are reported sensibly
     m64 = m32.astype(np.float64)
     gram = np.swapaxes(m64, -1, -2) @ m64 - np.eye(3)
@@ -327,8 +366,10 @@ def test_nearest_rotation_on_drifted_float32() -> None:
     assert np.all(res.residual > 1e-5) and np.all(res.residual < 1e-2)
     assert np.all(res.correction_angle > 1e-6) and np.all(res.correction_angle < 1e-2)
     # the projection is at least as close as the original rotation (nearest in Frobenius)
-    assert np.all(np.linalg.norm(m64 - r, axis=(-2, -1))
-                  <= np.linalg.norm(m64 - rot.as_matrix(), axis=(-2, -1)) + 1e-15)
+    assert np.all(
+        np.linalg.norm(m64 - r, axis=(-2, -1))
+        <= np.linalg.norm(m64 - rot.as_matrix(), axis=(-2, -1)) + 1e-15
+    )
     # an exact rotation is left alone
     exact = convert.nearest_rotation(rot.as_matrix())
     np.testing.assert_allclose(exact.matrix, rot.as_matrix(), atol=1e-14)
@@ -346,8 +387,11 @@ def test_nearest_rotation_rejects_reflections_and_singular() -> None:
     good = np.broadcast_to(np.eye(3), (5, 3, 3)).copy()
     refl = good.copy()
     refl[2] = np.diag([1.0, 1.0, -1.0])
-    with pytest.raises(convert.MatrixError, match=r"determinant is -1: not a rotation "
-                                                  r"\(reflection\)") as info:
+    with pytest.raises(
+        convert.MatrixError,
+        match=r"determinant is -1: not a rotation "
+        r"\(reflection\)",
+    ) as info:
         convert.nearest_rotation(refl)
     assert info.value.index == (2,)
     assert isinstance(info.value, ValueError)
@@ -378,8 +422,9 @@ def test_nearest_rotation_rejects_reflections_and_singular() -> None:
 def test_rotvec_vs_scipy_and_round_trip() -> None:
     rng = np.random.default_rng(41)
     rv = rng.normal(size=(1000, 3)) * 2
-    rv[:5] = np.array([[0, 0, 0], [1e-12, 0, 0], [0, -1e-300, 0], [np.pi, 0, 0],
-                       [0, 0, -3 * np.pi]])
+    rv[:5] = np.array(
+        [[0, 0, 0], [1e-12, 0, 0], [0, -1e-300, 0], [np.pi, 0, 0], [0, 0, -3 * np.pi]]
+    )
     q = convert.quat_from_rotvec(rv)
     assert_same_rotation(q, Rotation.from_rotvec(rv).as_quat(), atol=1e-14)
     back = convert.rotvec_from_quat(q)
@@ -402,8 +447,7 @@ def test_axis_angle_vs_scipy_and_round_trip() -> None:
     angle = rng.uniform(-2 * np.pi, 2 * np.pi, size=500)
     q = convert.quat_from_axis_angle(axis, angle)
     unit_axis = axis / np.linalg.norm(axis, axis=1, keepdims=True)
-    assert_same_rotation(q, Rotation.from_rotvec(unit_axis * angle[:, None]).as_quat(),
-                         atol=1e-14)
+    assert_same_rotation(q, Rotation.from_rotvec(unit_axis * angle[:, None]).as_quat(), atol=1e-14)
     ax2, ang2 = convert.axis_angle_from_quat(q)
     assert np.all((ang2 >= 0) & (ang2 <= np.pi))
     np.testing.assert_allclose(np.linalg.norm(ax2, axis=1), 1.0, atol=1e-15)
@@ -413,9 +457,9 @@ def test_axis_angle_vs_scipy_and_round_trip() -> None:
     ax0, ang0 = convert.axis_angle_from_quat(quat.IDENTITY)
     np.testing.assert_array_equal(ax0, [1.0, 0.0, 0.0])
     assert ang0 == 0.0
-    _, deg = convert.axis_angle_from_quat(convert.quat_from_axis_angle([0, 0, 2], 90,
-                                                                       degrees=True),
-                                          degrees=True)
+    _, deg = convert.axis_angle_from_quat(
+        convert.quat_from_axis_angle([0, 0, 2], 90, degrees=True), degrees=True
+    )
     assert deg == pytest.approx(90.0, abs=1e-12)
 
 

@@ -360,3 +360,58 @@ def test_outputs_read_back_with_pygltflib(tmp_path: Path, kind: str):
         acc = gltf.accessors[sampler.input]
         assert acc.min == [float(times.min())] and acc.max == [float(times.max())]
         assert np.all(np.diff(times) > 0)
+
+
+def test_unknown_channels_and_extensions_are_kept(tmp_path: Path):
+    """KHR_animation_pointer channels, Draco primitives, extras and unknown extensions survive
+    pass-through and resampling, with their indices remapped if data moves."""
+    src_path = ASSETS / "BoxAnimated" / "BoxAnimated.glb"
+    doc = load_gltf(src_path)
+    js = doc.json
+    anim = js["animations"][0]
+    # A pointer channel reusing the translation sampler's input/output accessors.
+    anim["samplers"].append(
+        {"input": anim["samplers"][0]["input"], "output": anim["samplers"][0]["output"]}
+    )
+    anim["channels"].append(
+        {
+            "sampler": len(anim["samplers"]) - 1,
+            "target": {
+                "path": "pointer",
+                "extensions": {"KHR_animation_pointer": {"pointer": "/nodes/0/translation"}},
+            },
+        }
+    )
+    anim["extras"] = {"take": 3}
+    js.setdefault("extensionsUsed", []).append("KHR_animation_pointer")
+    js["meshes"][0]["primitives"][0].setdefault("extensions", {})["KHR_draco_mesh_compression"] = {
+        "bufferView": 0,
+        "attributes": {"POSITION": 0},
+    }
+    js["extensionsUsed"].append("KHR_draco_mesh_compression")
+    js["extras"] = {"pipeline": "test"}
+    src = tmp_path / "in" / "box.glb"
+    src.parent.mkdir()
+    doc.save(str(src))
+    for command in (["convert"], ["resample", "--tolerance", "0.5"]):
+        out = tmp_path / f"{command[0]}.glb"
+        result = run(*command[:1], src, "-o", out, *command[1:])
+        assert result.exit_code == 0, result.output
+        back = load_gltf(out)
+        channels = back.json["animations"][0]["channels"]
+        pointer = [c for c in channels if c["target"]["path"] == "pointer"]
+        assert pointer and pointer[0]["target"]["extensions"] == {
+            "KHR_animation_pointer": {"pointer": "/nodes/0/translation"}
+        }
+        sampler = back.json["animations"][0]["samplers"][pointer[0]["sampler"]]
+        original = load_gltf(src)
+        orig_sampler = original.json["animations"][0]["samplers"][-1]
+        assert np.array_equal(
+            back.read_accessor(sampler["output"]), original.read_accessor(orig_sampler["output"])
+        )
+        assert back.json["animations"][0]["extras"] == {"take": 3}
+        assert back.json["extras"] == {"pipeline": "test"}
+        draco = back.json["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]
+        assert bytes(back.buffer_view_bytes(draco["bufferView"])) == bytes(
+            original.buffer_view_bytes(0)
+        )

@@ -56,26 +56,29 @@ def test_slerp_constant_angular_speed(q0: np.ndarray, q1: np.ndarray, t: float) 
     got = quat.angle_between(q0, quat.slerp(q0, q1, t))
     assert got == pytest.approx(t * total, abs=1e-12)
     # and the remaining angle to q1 is the rest
-    assert quat.angle_between(quat.slerp(q0, q1, t), q1) == pytest.approx((1 - t) * total,
-                                                                         abs=1e-12)
+    assert quat.angle_between(quat.slerp(q0, q1, t), q1) == pytest.approx(
+        (1 - t) * total, abs=1e-12
+    )
 
 
 def test_slerp_shortest_path_and_long_path() -> None:
     q0 = quat.IDENTITY
     q1 = -convert.quat_from_axis_angle([0, 0, 1], np.deg2rad(60))  # dot < 0, 60 degrees
     mid = quat.slerp(q0, q1, 0.5)
-    assert_same_rotation(mid, convert.quat_from_axis_angle([0, 0, 1], np.deg2rad(30)),
-                         atol=1e-15)
+    assert_same_rotation(mid, convert.quat_from_axis_angle([0, 0, 1], np.deg2rad(30)), atol=1e-15)
     # shortest=False follows the given signs: the 4-D arc to -q1, i.e. the 300 degree way
     long_mid = quat.slerp(q0, q1, 0.5, shortest=False)
-    assert_same_rotation(long_mid, convert.quat_from_axis_angle([0, 0, 1], np.deg2rad(-150)),
-                         atol=1e-15)
+    assert_same_rotation(
+        long_mid, convert.quat_from_axis_angle([0, 0, 1], np.deg2rad(-150)), atol=1e-15
+    )
     # dot == 0 exactly does not flip (180 degree step): the path is the given arc
     q90 = np.array([0.0, 0.0, 1.0, 0.0])
-    np.testing.assert_allclose(quat.slerp(q0, q90, 0.5), [0, 0, np.sqrt(0.5), np.sqrt(0.5)],
-                               atol=1e-16)
-    np.testing.assert_allclose(quat.slerp(q0, -q90, 0.5), [0, 0, -np.sqrt(0.5), np.sqrt(0.5)],
-                               atol=1e-16)
+    np.testing.assert_allclose(
+        quat.slerp(q0, q90, 0.5), [0, 0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-16
+    )
+    np.testing.assert_allclose(
+        quat.slerp(q0, -q90, 0.5), [0, 0, -np.sqrt(0.5), np.sqrt(0.5)], atol=1e-16
+    )
 
 
 @pytest.mark.parametrize("angle", [1e-10, 1e-14, 1e-300, 0.0])
@@ -93,8 +96,9 @@ def test_slerp_tiny_angles_are_stable(angle: float) -> None:
     np.testing.assert_allclose(out, quat.nlerp(q0[:, None], q1[:, None], t), atol=1e-15)
     if angle >= 1e-10:
         got = quat.angle_between(q0[:, None], out)
-        np.testing.assert_allclose(got, t * quat.angle_between(q0, q1)[:, None],
-                                   rtol=1e-4, atol=1e-20)
+        np.testing.assert_allclose(
+            got, t * quat.angle_between(q0, q1)[:, None], rtol=1e-4, atol=1e-20
+        )
 
 
 def test_slerp_near_180_degrees() -> None:
@@ -110,9 +114,11 @@ def test_slerp_near_180_degrees() -> None:
 def test_slerp_left_invariance(p: np.ndarray, q0: np.ndarray, q1: np.ndarray, t: float) -> None:
     pq0, pq1 = quat.multiply(p, q0), quat.multiply(p, q1)
     # on the given arc the identity holds for every input
-    np.testing.assert_allclose(quat.slerp(pq0, pq1, t, shortest=False),
-                               quat.multiply(p, quat.slerp(q0, q1, t, shortest=False)),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        quat.slerp(pq0, pq1, t, shortest=False),
+        quat.multiply(p, quat.slerp(q0, q1, t, shortest=False)),
+        atol=1e-12,
+    )
     # the shortest-arc choice is ill-posed at a 180 degree step (dot ~ 0, rounding decides)
     assume(abs(q0 @ q1) > 1e-9)
     left = quat.slerp(pq0, pq1, t)
@@ -164,18 +170,21 @@ def test_segment_index_and_clamping() -> None:
 def test_sample_step_and_linear() -> None:
     values = np.arange(15, dtype=float).reshape(5, 3) ** 2
     t = np.array([-1.0, 0.0, 0.49, 0.5, 1.0, 4.0, 5.0])
-    np.testing.assert_array_equal(interp.sample_step(TIMES, values, t),
-                                  values[[0, 0, 0, 1, 1, 4, 4]])
+    np.testing.assert_array_equal(
+        interp.sample_step(TIMES, values, t), values[[0, 0, 0, 1, 1, 4, 4]]
+    )
     lin = interp.sample_linear(TIMES, values, t)
     np.testing.assert_array_equal(lin[[0, 1]], values[[0, 0]])
     np.testing.assert_array_equal(lin[3], values[1])  # exact at keys
     np.testing.assert_array_equal(lin[[5, 6]], values[[4, 4]])
     np.testing.assert_allclose(lin[2], values[0] + 0.98 * (values[1] - values[0]), atol=1e-13)
-    np.testing.assert_allclose(lin[4], values[1] + (0.5 / 0.75) * (values[2] - values[1]),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        lin[4], values[1] + (0.5 / 0.75) * (values[2] - values[1]), atol=1e-12
+    )
     # one key: constant
-    np.testing.assert_array_equal(interp.sample_linear([1.0], [[1.0, 2.0]], [0.0, 5.0]),
-                                  [[1.0, 2.0], [1.0, 2.0]])
+    np.testing.assert_array_equal(
+        interp.sample_linear([1.0], [[1.0, 2.0]], [0.0, 5.0]), [[1.0, 2.0], [1.0, 2.0]]
+    )
 
 
 def test_sample_linear_quat_per_segment_shortest_arc() -> None:
@@ -212,8 +221,12 @@ def hermite_reference(times: np.ndarray, values: np.ndarray, t: float) -> np.nda
     s = (t - times[k]) / td
     vk, bk = values[k, 1], values[k, 2]
     vk1, ak1 = values[k + 1, 1], values[k + 1, 0]
-    return ((2 * s**3 - 3 * s**2 + 1) * vk + td * (s**3 - 2 * s**2 + s) * bk
-            + (-2 * s**3 + 3 * s**2) * vk1 + td * (s**3 - s**2) * ak1)
+    return (
+        (2 * s**3 - 3 * s**2 + 1) * vk
+        + td * (s**3 - 2 * s**2 + s) * bk
+        + (-2 * s**3 + 3 * s**2) * vk1
+        + td * (s**3 - s**2) * ak1
+    )
 
 
 def test_sample_cubic_matches_independent_hermite() -> None:
@@ -224,11 +237,9 @@ def test_sample_cubic_matches_independent_hermite() -> None:
     ref = np.array([hermite_reference(TIMES, values, ti) for ti in t])
     np.testing.assert_allclose(ours, ref, atol=1e-13)
     # flat glTF layout (3n, k) is the same
-    np.testing.assert_allclose(interp.sample_cubic(TIMES, values.reshape(15, 3), t), ours,
-                               atol=0)
+    np.testing.assert_allclose(interp.sample_cubic(TIMES, values.reshape(15, 3), t), ours, atol=0)
     # values at the keys, and the tangent scaling by t_d: the derivative at a key is b_k
-    np.testing.assert_allclose(interp.sample_cubic(TIMES, values, TIMES), values[:, 1],
-                               atol=1e-14)
+    np.testing.assert_allclose(interp.sample_cubic(TIMES, values, TIMES), values[:, 1], atol=1e-14)
     h = 1e-6
     d = (interp.sample_cubic(TIMES, values, [0.5 + h]) - values[1, 1]) / h
     np.testing.assert_allclose(d[0], values[1, 2], rtol=1e-4, atol=1e-4)
@@ -245,8 +256,7 @@ def test_sample_cubic_rotation_is_normalized() -> None:
     ours = interp.sample_cubic(TIMES, values, t, normalize_quat=True)
     assert_unit(ours, atol=1e-15)
     raw = np.array([hermite_reference(TIMES, values, ti) for ti in t])
-    np.testing.assert_allclose(ours, raw / np.linalg.norm(raw, axis=1, keepdims=True),
-                               atol=1e-13)
+    np.testing.assert_allclose(ours, raw / np.linalg.norm(raw, axis=1, keepdims=True), atol=1e-13)
 
 
 # --------------------------------------------------------------------------------------------
@@ -292,8 +302,9 @@ def test_squad_passes_through_every_key(seed: int, n: int) -> None:
     out = interp.sample_squad(times, keys, times)
     assert_same_rotation(out, keys, atol=1e-14)
     # clamped outside the key range
-    assert_same_rotation(interp.sample_squad(times, keys, [times[0] - 1, times[-1] + 1]),
-                         keys[[0, -1]], atol=1e-14)
+    assert_same_rotation(
+        interp.sample_squad(times, keys, [times[0] - 1, times[-1] + 1]), keys[[0, -1]], atol=1e-14
+    )
 
 
 def angular_velocity(f, t: float, h: float, side: int) -> np.ndarray:
@@ -322,8 +333,9 @@ def test_squad_angular_velocity_is_continuous_at_keys(seed: int) -> None:
         right = angular_velocity(squad, times[k], h, +1)
         assert np.linalg.norm(left - right) < 1e-4 * max(1.0, float(np.linalg.norm(left)))
         # piecewise slerp jumps there
-        jump = np.linalg.norm(angular_velocity(linear, times[k], h, -1)
-                              - angular_velocity(linear, times[k], h, +1))
+        jump = np.linalg.norm(
+            angular_velocity(linear, times[k], h, -1) - angular_velocity(linear, times[k], h, +1)
+        )
         assert jump > 1e-2
 
 
@@ -332,8 +344,11 @@ def test_squad_two_keys_is_slerp() -> None:
     keys = random_unit_quats(rng, 2)
     keys, _ = quat.fix_signs(keys)
     t = np.linspace(1.0, 3.0, 33)
-    np.testing.assert_allclose(interp.sample_squad([1.0, 3.0], keys, t),
-                               quat.slerp(keys[0], keys[1], (t - 1.0) / 2.0), atol=1e-15)
+    np.testing.assert_allclose(
+        interp.sample_squad([1.0, 3.0], keys, t),
+        quat.slerp(keys[0], keys[1], (t - 1.0) / 2.0),
+        atol=1e-15,
+    )
     # one key: constant
     np.testing.assert_array_equal(interp.sample_squad([0.0], keys[:1], [5.0]), keys[:1])
 
@@ -347,13 +362,18 @@ def test_sample_track_dispatch() -> None:
     rng = np.random.default_rng(10)
     keys = random_unit_quats(rng, 5)
     t = np.linspace(-1, 5, 25)
-    np.testing.assert_array_equal(interp.sample_track(TIMES, keys, "LINEAR", t, path="rotation"),
-                                  interp.sample_linear_quat(TIMES, keys, t))
-    np.testing.assert_array_equal(interp.sample_track(TIMES, keys, "LINEAR", t,
-                                                      path="translation"),
-                                  interp.sample_linear(TIMES, keys, t))
-    np.testing.assert_array_equal(interp.sample_track(TIMES, keys, "STEP", t, path="rotation"),
-                                  interp.sample_step(TIMES, keys, t))
+    np.testing.assert_array_equal(
+        interp.sample_track(TIMES, keys, "LINEAR", t, path="rotation"),
+        interp.sample_linear_quat(TIMES, keys, t),
+    )
+    np.testing.assert_array_equal(
+        interp.sample_track(TIMES, keys, "LINEAR", t, path="translation"),
+        interp.sample_linear(TIMES, keys, t),
+    )
+    np.testing.assert_array_equal(
+        interp.sample_track(TIMES, keys, "STEP", t, path="rotation"),
+        interp.sample_step(TIMES, keys, t),
+    )
     cubic = np.stack([np.zeros_like(keys), keys, np.zeros_like(keys)], axis=1)
     rot = interp.sample_track(TIMES, cubic, "CUBICSPLINE", t, path="rotation")
     assert_unit(rot, atol=1e-15)

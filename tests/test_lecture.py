@@ -123,8 +123,9 @@ def test_unit_quaternion_is_cos_sin_form() -> None:
         n /= np.linalg.norm(n)
         theta = rng.uniform(0, 2 * np.pi)
         q = convert.quat_from_axis_angle(n, theta)
-        np.testing.assert_allclose(q, sv(np.cos(theta / 2), tuple(np.sin(theta / 2) * n)),
-                                   atol=1e-15)
+        np.testing.assert_allclose(
+            q, sv(np.cos(theta / 2), tuple(np.sin(theta / 2) * n)), atol=1e-15
+        )
         assert quat.norm(q) == pytest.approx(1.0, abs=1e-15)
 
 
@@ -186,8 +187,10 @@ def test_twist_example_180_degrees() -> None:
     # ... but the intermediate poses differ ("the object twists" in the second sequence)
     for t in (0.25, 0.5, 0.75):
         path1 = convert.quat_from_axis_angle([1.0, 0.0, 0.0], np.pi * t)
-        path2 = quat.multiply(convert.quat_from_axis_angle([0.0, 1.0, 0.0], np.pi * t),
-                              convert.quat_from_axis_angle([0.0, 0.0, 1.0], np.pi * t))
+        path2 = quat.multiply(
+            convert.quat_from_axis_angle([0.0, 1.0, 0.0], np.pi * t),
+            convert.quat_from_axis_angle([0.0, 0.0, 1.0], np.pi * t),
+        )
         assert quat.angle_between(path1, path2) > 0.1
 
 
@@ -212,20 +215,25 @@ def test_hpr_is_rz_rx_ry() -> None:
     rng = np.random.default_rng(5)
     for h, p, r in rng.uniform(-np.pi, np.pi, size=(50, 3)):
         expected = rz(h) @ rx(p) @ ry(r)
-        np.testing.assert_allclose(convert.matrix_from_quat(convert.quat_from_hpr(h, p, r)),
-                                   expected, atol=1e-14)
-        np.testing.assert_allclose(convert.matrix_from_euler([h, p, r], "ZXY"), expected,
-                                   atol=1e-14)
+        np.testing.assert_allclose(
+            convert.matrix_from_quat(convert.quat_from_hpr(h, p, r)), expected, atol=1e-14
+        )
+        np.testing.assert_allclose(
+            convert.matrix_from_euler([h, p, r], "ZXY"), expected, atol=1e-14
+        )
 
 
 def test_gimbal_lock_matrix_printed_in_lecture() -> None:
     rng = np.random.default_rng(8)
     for h, r in rng.uniform(-np.pi, np.pi, size=(30, 2)):
-        np.testing.assert_allclose(rz(h) @ rx(np.pi / 2) @ ry(r), lecture_e_half_pi(h, r),
-                                   atol=1e-15)
-        np.testing.assert_allclose(convert.matrix_from_quat(convert.quat_from_hpr(h, np.pi / 2,
-                                                                                   r)),
-                                   lecture_e_half_pi(h, r), atol=1e-14)
+        np.testing.assert_allclose(
+            rz(h) @ rx(np.pi / 2) @ ry(r), lecture_e_half_pi(h, r), atol=1e-15
+        )
+        np.testing.assert_allclose(
+            convert.matrix_from_quat(convert.quat_from_hpr(h, np.pi / 2, r)),
+            lecture_e_half_pi(h, r),
+            atol=1e-14,
+        )
 
 
 @pytest.mark.parametrize("pitch", [np.pi / 2, -np.pi / 2])
@@ -239,8 +247,12 @@ def test_gimbal_lock_loses_a_degree_of_freedom(pitch: float) -> None:
     for q in qs[1:]:
         assert_same_rotation(q, qs[0], atol=1e-14)
     # a different combination is a different rotation
-    assert quat.angle_between(convert.quat_from_hpr(0.0, pitch, combo + 0.1),
-                              convert.quat_from_hpr(0.0, pitch, combo)) > 0.05
+    assert (
+        quat.angle_between(
+            convert.quat_from_hpr(0.0, pitch, combo + 0.1), convert.quat_from_hpr(0.0, pitch, combo)
+        )
+        > 0.05
+    )
     # euler_from_quat flags the lock and still reproduces the rotation, third angle 0
     res = convert.euler_from_quat(qs, "ZXY")
     assert res.gimbal_lock.all()
@@ -291,8 +303,14 @@ def test_lecture_matrix_to_quaternion_formula_generic_case() -> None:
     for qi in q:
         m = lecture_matrix(qi)
         s = 0.5 * np.sqrt(np.trace(m))
-        lec = np.array([(m[2, 1] - m[1, 2]) / (4 * s), (m[0, 2] - m[2, 0]) / (4 * s),
-                        (m[1, 0] - m[0, 1]) / (4 * s), s])
+        lec = np.array(
+            [
+                (m[2, 1] - m[1, 2]) / (4 * s),
+                (m[0, 2] - m[2, 0]) / (4 * s),
+                (m[1, 0] - m[0, 1]) / (4 * s),
+                s,
+            ]
+        )
         assert_same_rotation(lec, qi, atol=1e-14)
         assert_same_rotation(convert.quat_from_matrix(m[:3, :3]), qi, atol=1e-14)
 

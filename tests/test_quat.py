@@ -73,8 +73,7 @@ def test_large_input_crosses_block_boundaries() -> None:
     ref = (Rotation.from_quat(p) * Rotation.from_quat(q)).as_quat()
     assert_same_rotation(quat.multiply(p, q), ref, atol=1e-14)
     v = rng.normal(size=(n, 3))
-    np.testing.assert_allclose(quat.rotate_vector(q, v), Rotation.from_quat(q).apply(v),
-                               atol=1e-13)
+    np.testing.assert_allclose(quat.rotate_vector(q, v), Rotation.from_quat(q).apply(v), atol=1e-13)
 
 
 # --------------------------------------------------------------------------------------------
@@ -90,8 +89,9 @@ def test_product_matches_scipy_and_numpy_quaternion() -> None:
     ref = npq.as_float_array(npq.as_quat_array(to_wxyz(p)) * npq.as_quat_array(to_wxyz(q)))
     np.testing.assert_allclose(ours, ref[:, [1, 2, 3, 0]], atol=1e-14)
     pu, qu = quat.normalize(p), quat.normalize(q)
-    assert_same_rotation(quat.multiply(pu, qu),
-                         (Rotation.from_quat(pu) * Rotation.from_quat(qu)).as_quat())
+    assert_same_rotation(
+        quat.multiply(pu, qu), (Rotation.from_quat(pu) * Rotation.from_quat(qu)).as_quat()
+    )
 
 
 @PROPERTY
@@ -210,26 +210,26 @@ def test_q_and_minus_q_rotate_identically(q: np.ndarray, v: np.ndarray) -> None:
 @PROPERTY
 @given(unit_quats, vectors)
 def test_rotate_vector_matches_sandwich(q: np.ndarray, v: np.ndarray) -> None:
-    np.testing.assert_allclose(quat.rotate_vector(q, v), quat.rotate_vector_sandwich(q, v),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        quat.rotate_vector(q, v), quat.rotate_vector_sandwich(q, v), atol=1e-12
+    )
     # length is preserved
-    assert np.linalg.norm(quat.rotate_vector(q, v)) == pytest.approx(np.linalg.norm(v),
-                                                                      abs=1e-12)
+    assert np.linalg.norm(quat.rotate_vector(q, v)) == pytest.approx(np.linalg.norm(v), abs=1e-12)
 
 
 @PROPERTY
 @given(any_quats, vectors)
 def test_sandwich_ignores_the_norm(q: np.ndarray, v: np.ndarray) -> None:
-    np.testing.assert_allclose(quat.rotate_vector_sandwich(q, v),
-                               Rotation.from_quat(q).apply(v), atol=1e-12)
+    np.testing.assert_allclose(
+        quat.rotate_vector_sandwich(q, v), Rotation.from_quat(q).apply(v), atol=1e-12
+    )
 
 
 def test_rotate_vector_matches_scipy() -> None:
     rng = np.random.default_rng(4)
     q = random_unit_quats(rng, 1000)
     v = rng.normal(size=(1000, 3))
-    np.testing.assert_allclose(quat.rotate_vector(q, v), Rotation.from_quat(q).apply(v),
-                               atol=1e-13)
+    np.testing.assert_allclose(quat.rotate_vector(q, v), Rotation.from_quat(q).apply(v), atol=1e-13)
 
 
 @PROPERTY

@@ -444,3 +444,36 @@ def test_math_is_consistent_with_certificate_constant():
     beta = np.arctan2(u * math.sin(half), (1 - u) + u * math.cos(half))
     assert NLERP_TABLE[90] >= 2 * np.abs(beta - u * half).max()
     assert math.degrees(NLERP_TABLE[90]) == pytest.approx(0.919, abs=0.01)  # features.md §7
+
+
+def test_non_unit_source_keys_are_in_the_bound():
+    """Keys off unit length (exporters' 0.707 literals): the certificate also covers the
+    difference between slerp on the stored keys and on the normalized ones."""
+    from .test_gltf_io import reference_sample
+
+    rng = np.random.default_rng(8)
+    times = np.linspace(0, 2, 9)
+    q = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.5, (9, 3)), axis=0)).as_quat()
+    q *= rng.uniform(0.9995, 1.0005, (9, 1))  # |q| - 1 up to 5e-4
+    track = Track("n", "rotation", times, q)
+    out, report = resample_track(track, ResampleOptions(tolerance_deg=0.05), "a")
+    t = dense_grid(times, out.times, per=30)
+    ref = np.array(
+        [reference_sample(times.tolist(), q.tolist(), "LINEAR", float(x), True) for x in t]
+    )
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    got = scipy_player(out.times, out.values, t).as_quat()
+    measured = np.degrees(quat.angle_between(ref, got)).max()
+    assert measured <= report.max_error + 2e-4 and report.max_error <= 0.05
+    assert report.bound == "proxy"
+
+
+def test_tolerance_below_the_source_uncertainty_is_reported():
+    rng = np.random.default_rng(8)
+    times = np.linspace(0, 2, 9)
+    q = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.5, (9, 3)), axis=0)).as_quat()
+    q *= rng.uniform(0.99, 1.01, (9, 1))  # so non-unit that slerp's result is ambiguous
+    track = Track("n", "rotation", times, q)
+    out, report = resample_track(track, ResampleOptions(tolerance_deg=0.01), "a")
+    assert out.key_count <= track.key_count
+    assert report.max_error > 0.01 and "below the source's own uncertainty" in report.warning
