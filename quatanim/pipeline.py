@@ -153,7 +153,7 @@ def write_clips(
 def resample(
     input_path: str,
     output_path: str,
-    options: ResampleOptions,
+    options: ResampleOptions | None,
     *,
     retime: RetimeOptions | None = None,
     csv_options: CsvOptions | None = None,
@@ -162,9 +162,9 @@ def resample(
     embed: bool = False,
     in_place: bool = False,
 ) -> JobResult:
-    """Resample (and optionally first retime) every animation of a file; see
-    `quatanim.resample` for the curves and the certified error. Writes `report_path`
-    (JSON, one row per channel) when given."""
+    """Retime (when `retime` is given) then resample (when `options` is given) every
+    animation of a file; see `quatanim.resample` for the curves and the certified error.
+    Writes `report_path` (JSON, one row per channel) when given."""
     import time
 
     from quatanim.resample import resample_clip
@@ -177,22 +177,23 @@ def resample(
         check_output([input_path], report_path, in_place=False)
     clips, doc = read_clips(input_path, csv_options)
     result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
-    keys_in = sum(t.key_count for c in clips for t in c.tracks)
+    result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
     if retime is not None:
         clips = [retime_clip(c, retime) for c in clips]
-    out_clips = []
-    for clip in clips:
-        new, rows = resample_clip(clip, options)
-        out_clips.append(new)
-        result.reports.extend(rows)
-        result.warnings.extend(f"{input_path}: {r.warning}" for r in rows if r.warning)
-    result.outputs = write_clips(out_clips, doc, output_path, mesh_path=mesh_path, embed=embed)
-    if report_path is not None:
+    if options is not None:
+        resampled = []
+        for clip in clips:
+            new, rows = resample_clip(clip, options)
+            resampled.append(new)
+            result.reports.extend(rows)
+            result.warnings.extend(f"{input_path}: {r.warning}" for r in rows if r.warning)
+        clips = resampled
+    result.outputs = write_clips(clips, doc, output_path, mesh_path=mesh_path, embed=embed)
+    if report_path is not None and options is not None:
         result.outputs.append(
             write_report(report_path, input_path, output_path, options, result.reports)
         )
-    result.count(out_clips)
-    result.keys_in = keys_in
+    result.count(clips)
     result.seconds = time.perf_counter() - started
     return result
 
@@ -203,40 +204,11 @@ def retime(
     options: RetimeOptions,
     *,
     resample_options: ResampleOptions | None = None,
-    csv_options: CsvOptions | None = None,
-    report_path: str | None = None,
-    mesh_path: str | None = None,
-    embed: bool = False,
-    in_place: bool = False,
+    **kwargs: Any,
 ) -> JobResult:
-    """Retime every animation together; resample too when `resample_options` is given."""
-    if resample_options is not None:
-        return resample(
-            input_path,
-            output_path,
-            resample_options,
-            retime=options,
-            csv_options=csv_options,
-            report_path=report_path,
-            mesh_path=mesh_path,
-            embed=embed,
-            in_place=in_place,
-        )
-    import time
-
-    from quatanim.retime import retime_clip
-
-    started = time.perf_counter()
-    _check_kinds(input_path, output_path)
-    check_output([input_path], output_path, in_place=in_place)
-    clips, doc = read_clips(input_path, csv_options)
-    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
-    result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
-    out_clips = [retime_clip(c, options) for c in clips]
-    result.outputs = write_clips(out_clips, doc, output_path, mesh_path=mesh_path, embed=embed)
-    result.count(out_clips)
-    result.seconds = time.perf_counter() - started
-    return result
+    """Retime every animation together; resample too when `resample_options` is given
+    (keyword arguments as for `resample`)."""
+    return resample(input_path, output_path, resample_options, retime=options, **kwargs)
 
 
 def _check_kinds(input_path: str, output_path: str) -> None:
