@@ -43,8 +43,10 @@ except ImportError:  # pragma: no cover - exercised only without numba
 
 
 def _jit(func: Callable[..., Any]) -> Callable[..., Any]:
+    # fastmath without nnan/ninf (the kernels compare against math.inf): contraction and
+    # reassociation change results at the 1e-16 level, far below the float32 margin.
     if HAVE_NUMBA:
-        return _njit(cache=True, nogil=True, fastmath=False)(func)
+        return _njit(cache=True, nogil=True, fastmath={"contract", "reassoc", "arcp", "nsz"})(func)
     return func
 
 
@@ -675,6 +677,7 @@ def _greedy(
         good_where = ta
         j_ok = -1
         j_fail = n
+        e_fail = math.inf
         j = min(j0 + span - 1, n - 1)
         step = 1
         while True:
@@ -690,6 +693,7 @@ def _greedy(
                 j = min(j + step, n - 1)
             else:
                 j_fail = j
+                e_fail = e
                 if j_ok >= 0 or j == j0:
                     break
                 j = max(j - step, j0)
@@ -707,15 +711,26 @@ def _greedy(
                     qt[:] = qb
                 else:
                     hi = mid
+                    e_fail = e
             j_ok = lo
         if j_ok < n - 1:
             # Continuous time up to the next breakpoint; it gains at most one source
             # interval, so fewer steps when the segment already spans many.
-            steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 3)
+            steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 2)
             lo_t = good_t if j_ok >= 0 else ta
             hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
-            for _ in range(steps):
-                mid_t = _next_time(ta, 0.5 * (lo_t + hi_t))
+            e_lo, e_hi = good_e, e_fail
+            for it in range(steps):
+                frac = 0.5
+                if it == 0 and j_ok >= 0 and e_hi > e_lo > 0.0 and e_hi < math.inf:
+                    # First guess from the error's growth with segment length between the
+                    # bracket's ends (a power law e ~ L^k), aiming just under the tolerance.
+                    l_lo, l_hi = lo_t - ta, hi_t - ta
+                    k = math.log(e_hi / e_lo) / math.log(l_hi / l_lo)
+                    k = min(max(k, 1.0), 4.0)
+                    guess = l_lo * (0.98 * tol / e_lo) ** (1.0 / k)
+                    frac = min(max((guess - l_lo) / (l_hi - l_lo), 0.1), 0.9)
+                mid_t = _next_time(ta, lo_t + frac * (hi_t - lo_t))
                 if mid_t >= hi_t or mid_t <= lo_t:
                     break
                 _propose(kind, s, p, w, ta, mid_t, fit, ka, qa, qb)
@@ -724,8 +739,10 @@ def _greedy(
                     lo_t = mid_t
                     good_t, good_e, good_where = mid_t, e, where
                     qt[:] = qb
+                    e_lo = e
                 else:
                     hi_t = mid_t
+                    e_hi = e
             if good_t <= ta:
                 # Nothing certified: the next breakpoint, on the source (see docstring).
                 good_t = _next_time(ta, s[j0])
