@@ -18,14 +18,14 @@ def fix_track_signs(track: Track) -> tuple[Track, int]:
     """
     if track.path != "rotation" or track.key_count < 2:
         return track, 0
-    fixed, flipped = quat.fix_signs(track.key_values)
+    signs = quat.hemisphere_signs(track.key_values)  # +1 kept, -1 negated, per key
+    flipped = int(np.count_nonzero(signs < 0))
     if not flipped:
         return track, 0
     if track.interpolation == "CUBICSPLINE":
-        sign = np.sign(np.sum(fixed * track.key_values, axis=-1))  # +1 kept, -1 negated
-        values = track.values * sign[:, None, None]
+        values = track.values * signs[:, None, None]  # tangents flip with their values
     else:
-        values = fixed
+        values = track.values * signs[:, None]
     return track.with_keys(track.times, values), flipped
 
 

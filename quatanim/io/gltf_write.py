@@ -99,8 +99,8 @@ def _json_number(v: Any) -> float | int:
     f = float(np.float32(v))
     if f.is_integer() and abs(f) < 2**53:
         return int(f)
-    # repr of the float32 via numpy gives the shortest round-tripping decimal.
-    return float(repr(np.float32(v)).removeprefix("np.float32(").removesuffix(")"))
+    # str() of a numpy float32 is the shortest decimal that reads back to the same float32.
+    return float(str(np.float32(v)))
 
 
 def float32_times(track: Track, where: str) -> np.ndarray:
