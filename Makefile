@@ -16,7 +16,7 @@ install: $(STAMP_PY) $(STAMP_NPM)
 $(STAMP_PY): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,plot,fast]'
+	$(PY) -m pip install --quiet -e '.[test,plot]'
 	touch $@
 
 $(STAMP_NPM): package.json package-lock.json

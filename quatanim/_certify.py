@@ -68,12 +68,6 @@ NLERP_TABLE = nlerp_deviation_table()
 FIT_SHIFT = 0.5
 
 
-def max_step_for_nlerp(tolerance_rad: float) -> float:
-    """The largest segment angle (rad) whose nlerp deviation stays within the tolerance."""
-    ok = np.flatnonzero(tolerance_rad >= NLERP_TABLE)
-    return math.radians(float(ok[-1])) if ok.size else math.radians(1.0)
-
-
 # -- quaternion scalars ---------------------------------------------------------------------
 @_jit
 def _qmul(

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -127,7 +127,6 @@ class Proxy:
     error: float = 0.0  # deviation of the proxy from the true source (kernel units)
     flips: int = 0
     exact: bool = True
-    extra: dict[str, float] = field(default_factory=dict)
 
 
 # -- source curves ------------------------------------------------------------------------

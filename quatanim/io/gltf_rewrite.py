@@ -18,7 +18,7 @@ import numpy as np
 
 from quatanim.io.gltf_doc import GltfDocument
 from quatanim.io.gltf_write import BinaryWriter, encode_clips, encode_sampler, float32_times
-from quatanim.model import Clip, Track
+from quatanim.model import PATHS, Clip, Track
 
 #: Extensions known not to hold accessor or buffer-view indices outside the places
 #: `_reference_sites` visits; with any other extension in use, compaction keeps indices
@@ -165,8 +165,6 @@ def _same_times(doc: GltfDocument, track: Track) -> int | None:
 
 
 def _modeled_channels(animation: dict[str, Any]) -> set[int]:
-    from quatanim.model import PATHS
-
     return {
         i
         for i, ch in enumerate(animation.get("channels", []))
