@@ -25,6 +25,9 @@ class Job:
 
     input: str
     output: str = ""
+    #: Create the output's folder first (outputs mirrored under --out-dir); a single
+    #: -o output must go to an existing folder.
+    make_dirs: bool = False
 
 
 @dataclass
@@ -113,13 +116,13 @@ def plan_outputs(
         if target in seen:
             raise OutputError(f"{target}: both {seen[target]} and {path} would be written here")
         seen[target] = path
-        jobs.append(Job(path, target))
+        jobs.append(Job(path, target, make_dirs=True))
     return jobs
 
 
 def _run_one(func: Callable[[Job], Any], job: Job) -> Outcome:
     try:
-        if job.output:
+        if job.output and job.make_dirs:
             os.makedirs(os.path.dirname(os.path.abspath(job.output)), exist_ok=True)
         return Outcome(job, True, func(job))
     except QuatanimError as exc:

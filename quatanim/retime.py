@@ -77,6 +77,11 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
     if end < start:
         raise QuatanimError(f"animation {clip.name!r}: --end {end:g} is before --start {start:g}")
     trimming = options.start is not None or options.end is not None
+    if trimming and (start >= last or end <= first) and last > first:
+        raise QuatanimError(
+            f"animation {clip.name!r}: trim range {start:g}-{end:g} s is outside its keys "
+            f"({first:g}-{last:g} s)"
+        )
     tracks = [trim_track(t, start, end) for t in clip.tracks] if trimming else list(clip.tracks)
     span = end - start if trimming else last - first
     if options.duration is not None:

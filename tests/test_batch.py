@@ -162,3 +162,11 @@ def test_progress_bar_only_when_asked(capsys):
     err = capsys.readouterr().err
     assert "3/3 f2.glb" in err and err.endswith("\r")
     assert [o.value for o in outcomes] == ["f0.glb", "f1.glb", "f2.glb"]
+
+
+def test_single_output_folder_must_exist(tmp_path: Path):
+    out = tmp_path / "missing" / "walk.glb"
+    result = run("convert", SAMPLES / "walk.csv", "-o", out)
+    assert result.exit_code == 1
+    assert result.output.endswith(f"Error: {out}: output folder {out.parent} does not exist\n")
+    assert not out.parent.exists()

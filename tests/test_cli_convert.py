@@ -126,7 +126,7 @@ BAD_INPUTS = [
     (
         "frame without fps",
         b"frame,qx,qy,qz,qw\n0,0,0,0,1\n",
-        "{f}:1: column 'frame' needs --fps to give seconds",
+        "{f}:1: column 'frame' needs a frame rate (--fps / --input-fps) to give seconds",
     ),
     (
         "incomplete group",

@@ -477,3 +477,13 @@ def test_tolerance_below_the_source_uncertainty_is_reported():
     out, report = resample_track(track, ResampleOptions(tolerance_deg=0.01), "a")
     assert out.key_count <= track.key_count
     assert report.max_error > 0.01 and "below the source's own uncertainty" in report.warning
+
+
+def test_retime_trim_outside_the_animation_is_an_error(tmp_path: Path):
+    src = ASSETS / "Fox" / "Fox.glb"
+    result = run("retime", src, "-o", tmp_path / "x.glb", "--start", "10", "--end", "20")
+    assert result.exit_code == 1
+    assert "Error: animation 'Survey': trim range 10-20 s is outside its keys (0-3.41" in (
+        result.output
+    )
+    assert not (tmp_path / "x.glb").exists()

@@ -284,7 +284,9 @@ class _Builder:
         elif "frame" in seen:
             self.time_kind = "frame"
             if self.options.fps is None:
-                raise self._fail(None, "column 'frame' needs --fps to give seconds")
+                raise self._fail(
+                    None, "column 'frame' needs a frame rate (--fps / --input-fps) to give seconds"
+                )
         else:
             raise self._fail(None, "no 'time' or 'frame' column; expected one of them")
         self.time_col = seen[self.time_kind]
