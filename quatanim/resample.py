@@ -403,6 +403,17 @@ def _resample_step(track: Track, report: ChannelReport) -> tuple[Track, ChannelR
     return track.with_keys(track.times[change], values[change]), report
 
 
+def warm_up_kernels() -> None:
+    """Load the compiled kernels (numba's one-time start-up) on a two-key track."""
+    from quatanim import _certify
+
+    s = np.array([0.0, 1.0])
+    p = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.1, 0.99498744]])
+    w = _certify.source_rates(s, p)
+    _certify.greedy_rotation(s, p, w, 1e-3, False, 3.0, BISECT_STEPS, True)
+    _certify.greedy_vector(s, p[:, :3].copy(), 1e-3, 0, BISECT_STEPS)
+
+
 def resample_clip(
     clip: Clip, options: ResampleOptions, *, threads: int | None = None
 ) -> tuple[Clip, list[ChannelReport]]:
