@@ -29,17 +29,30 @@ error is piecewise linear between breakpoints and its maximum is at a breakpoint
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-try:  # numba compiles the kernels; without it they run as (slow) Python.
+# numba compiles the kernels; without it they run as (slow) Python. The first time numba
+# loads a kernel, its array-math registry probes for scipy's BLAS, importing all of
+# scipy.linalg (~0.2 s of every resample's start-up). These kernels use no linear algebra,
+# so unless scipy is already loaded the probe runs now with scipy hidden — the answer numba
+# gets when scipy is not installed — and scipy imports normally afterwards.
+_hide_scipy = "scipy" not in sys.modules
+if _hide_scipy:
+    sys.modules["scipy"] = None  # type: ignore[assignment]
+try:
+    import numba.np.arraymath  # noqa: F401  (runs the BLAS probe)
     from numba import njit as _njit
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only without numba
     HAVE_NUMBA = False
+finally:
+    if _hide_scipy:
+        sys.modules.pop("scipy", None)
 
 
 def _jit(func: Callable[..., Any]) -> Callable[..., Any]:

@@ -170,3 +170,19 @@ def test_single_output_folder_must_exist(tmp_path: Path):
     assert result.exit_code == 1
     assert result.output.endswith(f"Error: {out}: output folder {out.parent} does not exist\n")
     assert not out.parent.exists()
+
+
+def test_resample_does_not_load_scipy(tmp_path: Path):
+    """numba's BLAS probe would import scipy.linalg on every resample; it is kept out."""
+    out = tmp_path / "box.glb"
+    code = (
+        "import sys; from quatanim.cli import main\n"
+        f"try:\n    main(['-q', 'resample', {str(ASSETS / 'BoxAnimated' / 'BoxAnimated.glb')!r},"
+        f" '-o', {str(out)!r}])\nexcept SystemExit as e:\n    assert e.code in (0, None)\n"
+        "print('SCIPY:', 'scipy' in sys.modules)\n"
+        "import scipy.linalg  # still importable afterwards\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "SCIPY: False"
+    assert out.is_file()
