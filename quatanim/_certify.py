@@ -630,6 +630,69 @@ def _constant_error(
 
 
 @_jit
+def _continuous_search(
+    kind: int,
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    ta: float,
+    qa: np.ndarray,
+    guess: float,
+    end: float,
+    tol: float,
+    nlerp: bool,
+    max_step: float,
+    fit: bool,
+    mode: int,
+    ka: int,
+    qb: np.ndarray,
+    qt: np.ndarray,
+) -> tuple[bool, float, float, float]:
+    """Dense sources: find the segment end in continuous time directly, from the previous
+    segment's length `guess`, with the error's power-law growth (e ~ L^k) as the model.
+    At most 4 certifications; returns (found, t, error, where) with the value in `qt`."""
+    lo_l, lo_e = 0.0, 0.0
+    hi_l, hi_e = math.inf, math.inf
+    length = guess
+    found = False
+    good_t = ta
+    good_e = 0.0
+    good_where = ta
+    for _ in range(4):
+        tb = _next_time(ta, min(ta + length, end))
+        length = tb - ta
+        _propose(kind, s, p, w, ta, tb, fit, ka, qa, qb)
+        e, where = _check(kind, s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, mode)
+        if e <= tol:
+            found = True
+            good_t, good_e, good_where = tb, e, where
+            qt[:] = qb
+            lo_l, lo_e = length, e
+            if tb >= end:
+                break
+        else:
+            hi_l, hi_e = length, e
+        if hi_l < math.inf and lo_l > 0.0 and hi_l - lo_l <= 0.05 * lo_l:
+            break
+        # Next length: where the power law through the known points reaches 0.98 tol.
+        target = 0.98 * tol
+        if lo_l > 0.0 and hi_l < math.inf and hi_e < math.inf and lo_e > 0.0 and hi_e > lo_e:
+            k = min(max(math.log(hi_e / lo_e) / math.log(hi_l / lo_l), 1.0), 4.0)
+            nxt = lo_l * (target / lo_e) ** (1.0 / k)
+            nxt = min(max(nxt, lo_l + 0.1 * (hi_l - lo_l)), lo_l + 0.9 * (hi_l - lo_l))
+        elif lo_l > 0.0:  # only passes so far: grow
+            ratio = (target / lo_e) ** 0.5 if lo_e > 0.0 else 1.5
+            nxt = lo_l * min(max(ratio, 1.05), 1.5)
+            if hi_l < math.inf:
+                nxt = min(nxt, 0.5 * (lo_l + hi_l))
+        else:  # only failures so far: shrink
+            ratio = (target / hi_e) ** 0.5 if hi_e < math.inf else 0.5
+            nxt = hi_l * min(max(ratio, 0.5), 0.95)
+        length = nxt
+    return found, good_t, good_e, good_where
+
+
+@_jit
 def _greedy(
     kind: int,
     s: np.ndarray,
@@ -674,8 +737,27 @@ def _greedy(
     end = s[n - 1]
     ka = 0
     span = 1
+    prev_len = 0.0
     while ta < end:
         ka = _seg_of(s, ta, ka)
+        if span >= 8 and prev_len > 0.0:
+            found, good_t, good_e, good_where = _continuous_search(
+                kind, s, p, w, ta, qa, prev_len, end, tol, nlerp, max_step, fit, mode, ka, qb, qt
+            )
+            if found:
+                span = max(1, _seg_of(s, good_t, ka) - ka)
+                prev_len = good_t - ta
+                times[m] = good_t
+                vals[m] = qt
+                m += 1
+                if m >= times.shape[0]:
+                    times = np.concatenate((times, np.empty(times.shape[0])))
+                    vals = np.concatenate((vals, np.empty((vals.shape[0], width))))
+                if good_e > worst:
+                    worst, worst_t = good_e, good_where
+                ta = good_t
+                qa[:] = qt
+                continue
         j0 = ka + 1  # the first breakpoint strictly after ta
         while j0 < n - 1 and s[j0] <= ta:
             j0 += 1
@@ -758,6 +840,7 @@ def _greedy(
                     kind, s, p, w, ta, qa, good_t, qt, ka, math.inf, nlerp, math.inf, mode
                 )
         span = max(1, j_ok - j0 + 1) if j_ok >= 0 else 1
+        prev_len = good_t - ta
         times[m] = good_t
         vals[m] = qt
         m += 1

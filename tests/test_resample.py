@@ -487,3 +487,25 @@ def test_retime_trim_outside_the_animation_is_an_error(tmp_path: Path):
         result.output
     )
     assert not (tmp_path / "x.glb").exists()
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_dense_capture_like_track(seed: int):
+    """1 kHz keys with sensor noise (the continuous-time search for long segments): the
+    certificate still holds under the independent evaluation, and keys drop a lot."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(3000) / 1000.0
+    angles = np.stack(
+        [
+            0.6 * np.sin(2 * np.pi * f * t + ph)
+            for f, ph in zip(rng.uniform(0.2, 2, 3), rng.uniform(0, 6, 3), strict=True)
+        ],
+        axis=1,
+    )
+    angles += np.radians(0.02) * rng.standard_normal(angles.shape)
+    q = Rotation.from_euler("ZXY", angles).as_quat().astype(np.float32).astype(np.float64)
+    track = Track("n", "rotation", t.astype(np.float32).astype(np.float64), q)
+    out, report = resample_track(track, ResampleOptions(tolerance_deg=0.1), "a")
+    measured = measured_error_deg(track, out)
+    assert measured <= report.max_error + 2e-4 and report.max_error <= 0.1
+    assert out.key_count < track.key_count / 8
