@@ -693,6 +693,115 @@ def _continuous_search(
 
 
 @_jit
+def _breakpoint_search(
+    kind: int,
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray,
+    ta: float,
+    qa: np.ndarray,
+    ka: int,
+    span: int,
+    tol: float,
+    nlerp: bool,
+    max_step: float,
+    bisect_steps: int,
+    fit: bool,
+    mode: int,
+    qb: np.ndarray,
+    qt: np.ndarray,
+) -> tuple[float, float, float, int]:
+    """The next key for sparse sources: search the source breakpoints from the previous
+    segment's length `span`, galloping up or down, binary search in the bracket, then a
+    few steps in continuous time inside the next source interval. When nothing certifies,
+    the next breakpoint on the source. Returns (t, error, where, span) with the value in
+    `qt`."""
+    n = s.shape[0]
+    j0 = ka + 1  # the first breakpoint strictly after ta
+    while j0 < n - 1 and s[j0] <= ta:
+        j0 += 1
+    good_t = -1.0
+    good_e = 0.0
+    good_where = ta
+    j_ok = -1
+    j_fail = n
+    e_fail = math.inf
+    j = min(j0 + span - 1, n - 1)
+    step = 1
+    while True:
+        tb = _next_time(ta, s[j])
+        _propose(kind, s, p, w, ta, tb, fit, j - 1, qa, qb)
+        e, where = _check(kind, s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, mode)
+        if e <= tol:
+            j_ok = j
+            good_t, good_e, good_where = tb, e, where
+            qt[:] = qb
+            if j == n - 1 or j_fail < n:
+                break
+            j = min(j + step, n - 1)
+        else:
+            j_fail = j
+            e_fail = e
+            if j_ok >= 0 or j == j0:
+                break
+            j = max(j - step, j0)
+        step *= 2
+    if j_ok >= 0 and j_fail < n:
+        lo, hi = j_ok, j_fail
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            tb = _next_time(ta, s[mid])
+            _propose(kind, s, p, w, ta, tb, fit, mid - 1, qa, qb)
+            e, where = _check(kind, s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, mode)
+            if e <= tol:
+                lo = mid
+                good_t, good_e, good_where = tb, e, where
+                qt[:] = qb
+            else:
+                hi = mid
+                e_fail = e
+        j_ok = lo
+    if j_ok < n - 1:
+        # Continuous time up to the next breakpoint; it gains at most one source
+        # interval, so fewer steps when the segment already spans many.
+        steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 2)
+        lo_t = good_t if j_ok >= 0 else ta
+        hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
+        e_lo, e_hi = good_e, e_fail
+        for it in range(steps):
+            frac = 0.5
+            if it == 0 and j_ok >= 0 and e_hi > e_lo > 0.0 and e_hi < math.inf:
+                # First guess from the error's growth with segment length between the
+                # bracket's ends (a power law e ~ L^k), aiming just under the tolerance.
+                l_lo, l_hi = lo_t - ta, hi_t - ta
+                k = math.log(e_hi / e_lo) / math.log(l_hi / l_lo)
+                k = min(max(k, 1.0), 4.0)
+                guess = l_lo * (0.98 * tol / e_lo) ** (1.0 / k)
+                frac = min(max((guess - l_lo) / (l_hi - l_lo), 0.1), 0.9)
+            mid_t = _next_time(ta, lo_t + frac * (hi_t - lo_t))
+            if mid_t >= hi_t or mid_t <= lo_t:
+                break
+            _propose(kind, s, p, w, ta, mid_t, fit, ka, qa, qb)
+            e, where = _check(kind, s, p, w, ta, qa, mid_t, qb, ka, tol, nlerp, max_step, mode)
+            if e <= tol:
+                lo_t = mid_t
+                good_t, good_e, good_where = mid_t, e, where
+                qt[:] = qb
+                e_lo = e
+            else:
+                hi_t = mid_t
+                e_hi = e
+        if good_t <= ta:
+            # Nothing certified: the next breakpoint, on the source (see docstring).
+            good_t = _next_time(ta, s[j0])
+            _propose(kind, s, p, w, ta, good_t, False, j0 - 1, qa, qt)
+            good_e, good_where = _check(
+                kind, s, p, w, ta, qa, good_t, qt, ka, math.inf, nlerp, math.inf, mode
+            )
+    return good_t, good_e, good_where, max(1, j_ok - j0 + 1) if j_ok >= 0 else 1
+
+
+@_jit
 def _greedy(
     kind: int,
     s: np.ndarray,
@@ -740,106 +849,32 @@ def _greedy(
     prev_len = 0.0
     while ta < end:
         ka = _seg_of(s, ta, ka)
+        found = False
         if span >= 8 and prev_len > 0.0:
             found, good_t, good_e, good_where = _continuous_search(
                 kind, s, p, w, ta, qa, prev_len, end, tol, nlerp, max_step, fit, mode, ka, qb, qt
             )
             if found:
                 span = max(1, _seg_of(s, good_t, ka) - ka)
-                prev_len = good_t - ta
-                times[m] = good_t
-                vals[m] = qt
-                m += 1
-                if m >= times.shape[0]:
-                    times = np.concatenate((times, np.empty(times.shape[0])))
-                    vals = np.concatenate((vals, np.empty((vals.shape[0], width))))
-                if good_e > worst:
-                    worst, worst_t = good_e, good_where
-                ta = good_t
-                qa[:] = qt
-                continue
-        j0 = ka + 1  # the first breakpoint strictly after ta
-        while j0 < n - 1 and s[j0] <= ta:
-            j0 += 1
-        good_t = -1.0
-        good_e = 0.0
-        good_where = ta
-        j_ok = -1
-        j_fail = n
-        e_fail = math.inf
-        j = min(j0 + span - 1, n - 1)
-        step = 1
-        while True:
-            tb = _next_time(ta, s[j])
-            _propose(kind, s, p, w, ta, tb, fit, j - 1, qa, qb)
-            e, where = _check(kind, s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, mode)
-            if e <= tol:
-                j_ok = j
-                good_t, good_e, good_where = tb, e, where
-                qt[:] = qb
-                if j == n - 1 or j_fail < n:
-                    break
-                j = min(j + step, n - 1)
-            else:
-                j_fail = j
-                e_fail = e
-                if j_ok >= 0 or j == j0:
-                    break
-                j = max(j - step, j0)
-            step *= 2
-        if j_ok >= 0 and j_fail < n:
-            lo, hi = j_ok, j_fail
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                tb = _next_time(ta, s[mid])
-                _propose(kind, s, p, w, ta, tb, fit, mid - 1, qa, qb)
-                e, where = _check(kind, s, p, w, ta, qa, tb, qb, ka, tol, nlerp, max_step, mode)
-                if e <= tol:
-                    lo = mid
-                    good_t, good_e, good_where = tb, e, where
-                    qt[:] = qb
-                else:
-                    hi = mid
-                    e_fail = e
-            j_ok = lo
-        if j_ok < n - 1:
-            # Continuous time up to the next breakpoint; it gains at most one source
-            # interval, so fewer steps when the segment already spans many.
-            steps = bisect_steps if j_ok - j0 < 4 else min(bisect_steps, 2)
-            lo_t = good_t if j_ok >= 0 else ta
-            hi_t = s[j_ok + 1] if j_ok >= 0 else s[j0]
-            e_lo, e_hi = good_e, e_fail
-            for it in range(steps):
-                frac = 0.5
-                if it == 0 and j_ok >= 0 and e_hi > e_lo > 0.0 and e_hi < math.inf:
-                    # First guess from the error's growth with segment length between the
-                    # bracket's ends (a power law e ~ L^k), aiming just under the tolerance.
-                    l_lo, l_hi = lo_t - ta, hi_t - ta
-                    k = math.log(e_hi / e_lo) / math.log(l_hi / l_lo)
-                    k = min(max(k, 1.0), 4.0)
-                    guess = l_lo * (0.98 * tol / e_lo) ** (1.0 / k)
-                    frac = min(max((guess - l_lo) / (l_hi - l_lo), 0.1), 0.9)
-                mid_t = _next_time(ta, lo_t + frac * (hi_t - lo_t))
-                if mid_t >= hi_t or mid_t <= lo_t:
-                    break
-                _propose(kind, s, p, w, ta, mid_t, fit, ka, qa, qb)
-                e, where = _check(kind, s, p, w, ta, qa, mid_t, qb, ka, tol, nlerp, max_step, mode)
-                if e <= tol:
-                    lo_t = mid_t
-                    good_t, good_e, good_where = mid_t, e, where
-                    qt[:] = qb
-                    e_lo = e
-                else:
-                    hi_t = mid_t
-                    e_hi = e
-            if good_t <= ta:
-                # Nothing certified: the next breakpoint, on the source (see docstring).
-                good_t = _next_time(ta, s[j0])
-                _propose(kind, s, p, w, ta, good_t, False, j0 - 1, qa, qt)
-                good_e, good_where = _check(
-                    kind, s, p, w, ta, qa, good_t, qt, ka, math.inf, nlerp, math.inf, mode
-                )
-        span = max(1, j_ok - j0 + 1) if j_ok >= 0 else 1
+        if not found:
+            good_t, good_e, good_where, span = _breakpoint_search(
+                kind,
+                s,
+                p,
+                w,
+                ta,
+                qa,
+                ka,
+                span,
+                tol,
+                nlerp,
+                max_step,
+                bisect_steps,
+                fit,
+                mode,
+                qb,
+                qt,
+            )
         prev_len = good_t - ta
         times[m] = good_t
         vals[m] = qt
