@@ -8,15 +8,21 @@ BIN := $(VENV)/bin
 PY := $(BIN)/python
 STAMP_PY := $(VENV)/.installed
 STAMP_NPM := node_modules/.installed
+KERNELS := quatanim/.kernels-built
 
 .PHONY: install demo test bench lint clean
 
-install: $(STAMP_PY) $(STAMP_NPM)
+install: $(STAMP_PY) $(STAMP_NPM) $(KERNELS)
 
-$(STAMP_PY): pyproject.toml
+$(STAMP_PY): pyproject.toml setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test,plot]'
+	touch $@
+
+# The C kernels (pip's editable install builds them too; this rebuilds after an edit).
+$(KERNELS): quatanim/_kernels.c setup.py $(STAMP_PY)
+	$(PY) setup.py --quiet build_ext --inplace
 	touch $@
 
 $(STAMP_NPM): package.json package-lock.json

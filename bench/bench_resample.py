@@ -177,7 +177,7 @@ def main() -> None:
     print(f"# bench_resample: {' '.join(sys.argv)}  (outputs in {out_dir})")
     node = subprocess.run(["node", "--version"], capture_output=True, text=True).stdout.strip()
     print(f"# node {node}, numpy {np.__version__}, tolerance {TOLERANCE_DEG}°")
-    # Warm numba's on-disk cache once so timings show steady-state runs.
+    # One run first, so that every timed run finds the files in the OS cache.
     run(tools(files[0], out_dir)["quatanim --tolerance 0.1"][0])
     rows = []
     print("\n| file | tool | rot keys in | rot keys out | max err ° | wall s |")

@@ -278,10 +278,11 @@ def _resample_options(func: F) -> F:
         click.option(
             "--max-step",
             "max_step_deg",
-            type=click.FloatRange(min=1, max=179),
-            default=179.0,
+            type=click.FloatRange(min=1, max=179.98),
+            default=179.98,
             show_default=True,
-            help="Largest rotation between consecutive output keys, degrees.",
+            help="Largest rotation between consecutive output keys, degrees (below 180°, "
+            "where the two arcs tie and players may turn either way).",
         ),
         click.option(
             "--report",

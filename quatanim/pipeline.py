@@ -175,18 +175,7 @@ def resample(
     check_output([input_path], output_path, in_place=in_place)
     if report_path is not None:
         check_output([input_path], report_path, in_place=False)
-    warm = None
-    if options is not None:
-        import threading
-
-        from quatanim.resample import warm_up_kernels
-
-        # Load the compiled kernels (numba's start-up) while the input is being read.
-        warm = threading.Thread(target=warm_up_kernels, daemon=True)
-        warm.start()
     clips, doc = read_clips(input_path, csv_options)
-    if warm is not None:
-        warm.join()
     result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
     result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
     if retime is not None:

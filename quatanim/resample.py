@@ -38,6 +38,12 @@ PROXY_SHARE = 0.05
 FLOAT32_MARGIN_RAD = math.radians(1e-5)
 #: How far above the largest evaluated error a reported --fps bound may stay, radians.
 REPORT_SLACK_RAD = math.radians(1e-4)
+#: Largest rotation (degrees) between consecutive output keys. A step of exactly 180° is
+#: ambiguous (the two arcs are equally short); at 179.98° the quaternion dot is
+#: cos(89.99°) ≈ 1.7e-4, about 700 times what float32 storage and a float32 dot product can
+#: move it, so every player takes the same arc. Sources with exact 180° steps get keys
+#: pulled back 0.02° along the motion when the tolerance allows (see `_certify`).
+MAX_STEP_LIMIT_DEG = 179.98
 #: Bisection steps when extending an output segment in continuous time.
 BISECT_STEPS = 14
 
@@ -52,7 +58,7 @@ class ResampleOptions:
     `tolerance_deg` and `fps` are exclusive; with neither, tolerance 0.1°. `player` is the
     interpolation the certificate assumes for rotations: "slerp" (the spec) or "nlerp"
     (then each step is short enough that nlerp's own deviation fits in the tolerance).
-    No step reaches `max_step_deg` (at most 179°: a 180° step is ambiguous).
+    No step exceeds `max_step_deg` (at most `MAX_STEP_LIMIT_DEG`: a 180° step is ambiguous).
     `max_keys` places at most that many keys per channel with the smallest tolerance that
     allows it.
     """
@@ -65,7 +71,7 @@ class ResampleOptions:
     weights_tolerance: float = DEFAULT_WEIGHTS_TOLERANCE
     max_keys: int | None = None
     player: str = "slerp"
-    max_step_deg: float = 179.0
+    max_step_deg: float = MAX_STEP_LIMIT_DEG
 
     def tolerance_for(self, path: str) -> float:
         """Tolerance in kernel units: radians for rotations, else the path's own unit."""
@@ -180,8 +186,13 @@ def build_proxy(track: Track, method: str, tolerance: float) -> Proxy:
         flips = 0
         error = 0.0
         if track.path == "rotation":
-            error = non_unit_deviation(track.times, values)
-            values, flips = quat.fix_signs(quat.normalize(values))
+            prepared = _certify.prepare_rotation(values)
+            if prepared is None:
+                quat.normalize(values)  # raises, naming the zero or non-finite keys
+                raise AssertionError("unreachable")
+            values, flips, norm_deviation = prepared
+            if norm_deviation > 1e-6:
+                error = non_unit_deviation(track.times, track.key_values)
         proxy = Proxy(
             times,
             np.ascontiguousarray(values, dtype=np.float64),
@@ -290,7 +301,7 @@ def resample_track(
     report.bound = "rigorous" if proxy.exact else "proxy"
     rotation = track.path == "rotation"
     nlerp = options.player == "nlerp"
-    max_step = math.radians(min(options.max_step_deg, 179.0))
+    max_step = math.radians(min(options.max_step_deg, MAX_STEP_LIMIT_DEG))
     budget = tol - proxy.error - (FLOAT32_MARGIN_RAD if rotation else 0.0)
     if budget <= 0 and options.fps is None and options.max_keys is None:
         shown = math.degrees(proxy.error) if rotation else proxy.error
@@ -300,8 +311,7 @@ def resample_track(
             "source's proxy); keys kept at the source keys"
         )
     if options.fps is not None:
-        times = uniform_times(proxy.times[0], proxy.times[-1], options.fps)
-        values = _stored_values(source_sampler(track, options.method)(times), rotation)
+        times, values = _uniform_keys(track, options, proxy, rotation, max_step)
         err, where = _certify_output(proxy, times, values, track.path, nlerp)
     elif options.max_keys is not None:
         times, values, err, where = _best_under_key_budget(
@@ -330,6 +340,29 @@ def resample_track(
     return out, report
 
 
+def _uniform_keys(
+    track: Track, options: ResampleOptions, proxy: Proxy, rotation: bool, max_step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The --fps grid sampled on the source, with a midpoint added in every rotation step
+    that would exceed `max_step` (a grid too coarse for a fast turn, or an exact 180° key
+    step falling on the grid)."""
+    assert options.fps is not None
+    sample = source_sampler(track, options.method)
+    times = uniform_times(proxy.times[0], proxy.times[-1], options.fps)
+    values = _stored_values(sample(times), rotation)
+    for _ in range(60):
+        if not rotation or len(times) < 2:
+            break
+        long = np.nonzero(quat.angle_between(values[1:], values[:-1]) > max_step)[0]
+        mids = _f32(0.5 * (times[long] + times[long + 1]))
+        mids = mids[(mids > times[long]) & (mids < times[long + 1])]
+        if mids.size == 0:
+            break
+        times = np.union1d(times, mids)
+        values = _stored_values(sample(times), rotation)
+    return times, values
+
+
 def _stored_values(values: np.ndarray, rotation: bool) -> np.ndarray:
     """Values as glTF stores them (float32), rotations unit and sign-continuous."""
     if rotation:
@@ -343,6 +376,7 @@ def _greedy(
     from quatanim import _certify
 
     if path == "rotation":
+        assert proxy.rates is not None
         return _certify.greedy_rotation(
             proxy.times, proxy.values, proxy.rates, tol, nlerp, max_step, BISECT_STEPS, True
         )
@@ -355,6 +389,7 @@ def _certify_output(
     from quatanim import _certify
 
     if path == "rotation":
+        assert proxy.rates is not None
         stored = quat.normalize(values)
         return _certify.certify_output_rotation(
             proxy.times,
@@ -401,17 +436,6 @@ def _resample_step(track: Track, report: ChannelReport) -> tuple[Track, ChannelR
     if report.keys_after == track.key_count:
         return track, report
     return track.with_keys(track.times[change], values[change]), report
-
-
-def warm_up_kernels() -> None:
-    """Load the compiled kernels (numba's one-time start-up) on a two-key track."""
-    from quatanim import _certify
-
-    s = np.array([0.0, 1.0])
-    p = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.1, 0.99498744]])
-    w = _certify.source_rates(s, p)
-    _certify.greedy_rotation(s, p, w, 1e-3, False, 3.0, BISECT_STEPS, True)
-    _certify.greedy_vector(s, p[:, :3].copy(), 1e-3, 0, BISECT_STEPS)
 
 
 def resample_clip(

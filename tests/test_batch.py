@@ -172,17 +172,17 @@ def test_single_output_folder_must_exist(tmp_path: Path):
     assert not out.parent.exists()
 
 
-def test_resample_does_not_load_scipy(tmp_path: Path):
-    """numba's BLAS probe would import scipy.linalg on every resample; it is kept out."""
+def test_resample_loads_only_what_it_needs(tmp_path: Path):
+    """resample runs on numpy, pygltflib and the C kernels: no scipy, numba or trimesh."""
     out = tmp_path / "box.glb"
     code = (
         "import sys; from quatanim.cli import main\n"
         f"try:\n    main(['-q', 'resample', {str(ASSETS / 'BoxAnimated' / 'BoxAnimated.glb')!r},"
         f" '-o', {str(out)!r}])\nexcept SystemExit as e:\n    assert e.code in (0, None)\n"
-        "print('SCIPY:', 'scipy' in sys.modules)\n"
-        "import scipy.linalg  # still importable afterwards\n"
+        "print('LOADED:', [m for m in ('scipy', 'numba', 'trimesh', 'matplotlib')"
+        " if m in sys.modules])\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().splitlines()[-1] == "SCIPY: False"
+    assert proc.stdout.strip().splitlines()[-1] == "LOADED: []"
     assert out.is_file()

@@ -124,8 +124,8 @@ def test_nlerp_player_certificate(track, tolerance):
 
 
 def test_nlerp_player_caps_steps_slerp_player_does_not():
-    """A constant-speed 170° turn: one slerp segment is exact except for the 179° cap, but
-    nlerp players need short steps, which --player nlerp gives them."""
+    """A constant-speed 170° turn: one slerp segment is exact, but nlerp players need short
+    steps, which --player nlerp gives them."""
     times = np.linspace(0, 1, 11)
     q = Rotation.from_rotvec(np.outer(np.radians(np.linspace(0, 170, 11)), [0, 0, 1])).as_quat()
     track = Track("n", "rotation", times, q)
@@ -141,18 +141,70 @@ def test_nlerp_player_caps_steps_slerp_player_does_not():
     assert report.max_error <= 0.1 and nlerp_out.key_count > 2
 
 
-def test_180_degree_steps_are_split():
-    """Keys exactly 180° apart (AnimatedCube's trap): the output never keeps such a step."""
-    times = np.array([0.0, 1.0, 2.0])
-    q = np.array([[0, 0, 0, 1.0], [0, 1, 0, -4.37e-8], [0, 0, 0, -1.0]])
-    out, _ = resample_track(Track("n", "rotation", times, q), ResampleOptions(), "a")
-    steps = np.degrees(quat.angle_between(out.values[1:], out.values[:-1]))
-    assert steps.max() < 179.5 and out.key_count == 5
-    # ... and it turns the way a glTF player turns the source (shortest arc per segment).
+def _player_error_deg(times, q, out) -> float:
     t = dense_grid(times, out.times)
     ref = interp.sample_track(times, q, "LINEAR", t, path="rotation")
     got = interp.sample_track(out.times, out.values, "LINEAR", t, path="rotation")
-    assert np.degrees(quat.angle_between(ref, got)).max() <= 0.1 + 2e-4
+    return float(np.degrees(quat.angle_between(ref, got)).max())
+
+
+def _stored_dots(out) -> np.ndarray:
+    v = out.values.astype(np.float32)
+    return np.sum(v[1:] * v[:-1], axis=1)
+
+
+def test_180_degree_steps_are_pulled_back_not_kept():
+    """AnimatedCube's trap: keys 180° apart (as exported). With 0.1° to spare, each end key
+    is pulled back 0.02° along the motion: as few keys as the source, every step below 180°
+    by a margin float32 cannot erase, turning the way a glTF player turns the source."""
+    times = np.array([0.0, 1.0, 2.0])
+    q = np.array([[0, 0, 0, 1.0], [0, 1, 0, -4.37e-8], [0, 0, 0, -1.0]])
+    out, report = resample_track(Track("n", "rotation", times, q), ResampleOptions(), "a")
+    steps = np.degrees(quat.angle_between(out.values[1:], out.values[:-1]))
+    assert out.key_count == 3
+    assert steps.min() > 179.9 and steps.max() <= 179.98
+    assert _stored_dots(out).min() >= 1.5e-4  # ~700x float32 rounding of a dot product
+    measured = _player_error_deg(times, q, out)
+    assert 0.01 < measured <= report.max_error + 2e-4 and report.max_error <= 0.1
+
+
+def test_exact_180_degree_step_turns_the_stored_way():
+    """BoxAnimated's trap: a dot of exactly 0 (the two arcs tie). The source is what the
+    glTF formula gives for the keys as stored (at t = 0.5: 90° about +y); the output must
+    turn the same way, whether pulled back (2 keys) or split (tolerance too small)."""
+    times = np.array([0.0, 1.0])
+    q = np.array([[0, 0, 0, 1.0], [0, 1, 0, 0.0]])
+    halfway = Rotation.from_rotvec([0, math.pi / 2, 0])
+    for tolerance, keys in ((0.1, 2), (0.01, 3)):
+        out, report = resample_track(
+            Track("n", "rotation", times, q), ResampleOptions(tolerance_deg=tolerance), "a"
+        )
+        assert out.key_count == keys, tolerance
+        assert _stored_dots(out).min() >= 1.5e-4
+        mid = scipy_player(out.times, out.values, np.array([0.5]))  # unambiguous steps
+        miss = (halfway.inv() * mid).magnitude()[0]
+        assert math.degrees(miss) <= tolerance
+        assert _player_error_deg(times, q, out) <= report.max_error + 2e-4 <= tolerance + 2e-4
+
+
+def test_fps_grid_gets_a_midpoint_in_a_180_degree_step():
+    times = np.array([0.0, 1.0])
+    q = np.array([[0, 0, 0, 1.0], [0, 1, 0, 0.0]])
+    out, report = resample_track(Track("n", "rotation", times, q), ResampleOptions(fps=1), "a")
+    np.testing.assert_array_equal(out.times, [0.0, 0.5, 1.0])
+    assert _stored_dots(out).min() > 0.7
+    assert _player_error_deg(times, q, out) <= report.max_error + 2e-4 <= 1e-3
+
+
+def test_max_step_option_splits_long_steps():
+    times = np.array([0.0, 1.0])
+    q = Rotation.from_rotvec([[0, 0, 0], [0, 0, math.radians(170)]]).as_quat()
+    out, _ = resample_track(
+        Track("n", "rotation", times, q), ResampleOptions(max_step_deg=60.0), "a"
+    )
+    steps = np.degrees(quat.angle_between(out.values[1:], out.values[:-1]))
+    assert out.key_count == 4 and steps.max() <= 60.0
+    assert _player_error_deg(times, q, out) <= 0.1
 
 
 def test_constant_track_collapses_to_one_key():
@@ -436,7 +488,9 @@ def test_retime_refuses_negative_times(tmp_path: Path):
 
 def test_math_is_consistent_with_certificate_constant():
     # A tiny sanity check of the nlerp deviation table against a direct computation.
-    from quatanim._certify import NLERP_TABLE
+    from quatanim._certify import nlerp_table
+
+    NLERP_TABLE = nlerp_table()
 
     theta = math.radians(90)
     u = np.linspace(0, 1, 20001)

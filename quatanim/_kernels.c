@@ -1,0 +1,1022 @@
+/* Compiled kernels for error-bounded key placement; the math is in quatanim/_certify.py.
+ *
+ * Conventions: quaternions are (x, y, z, w), unit, consecutive source keys sign-continuous
+ * (dot >= 0). A source ("proxy") is breakpoints s[n], values p[n][width] and, for
+ * rotations, per segment the constant spatial angular velocity w[n-1][3] (rad/s), so that
+ * q_ref(t) = exp(1/2 (t - s[k]) w[k]) (x) p[k] on segment k. Angles are radians, times
+ * seconds. Every entry point releases the GIL while it computes.
+ *
+ * Arrays arrive through the buffer protocol as C-contiguous float64 (the Python wrappers in
+ * _certify.py guarantee it); sizes are checked here against each other.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+    double x, y, z, w;
+} Quat;
+
+typedef struct {
+    const double *s; /* (n,) breakpoint times */
+    const double *p; /* (n, width) values */
+    const double *w; /* (n-1, 3) rotation rates, or NULL for vectors */
+    Py_ssize_t n;
+    Py_ssize_t width;
+} Source;
+
+enum { ROTATION = 0, VECTOR = 1 };
+
+/* What the greedy and certifiers need besides the source. */
+typedef struct {
+    int kind;
+    int nlerp;
+    int mode;              /* vectors: 0 Euclidean, 1 max relative, 2 max absolute */
+    int fit;               /* rotations: shift keys off the curve (see candidate) */
+    int bisect_steps;
+    double max_step;       /* rad; +inf for none */
+    const double *nlerp_table; /* 181 entries (rad), index = whole degrees */
+    double *scratch;       /* 2 * width doubles for vector evaluation */
+} Config;
+
+/* Fraction of the on-curve chord's largest miss by which a fitted key moves off the curve. */
+static const double FIT_SHIFT = 0.5;
+/* Margin (rad) kept below max_step when a key is pulled back: covers float32 storage. */
+static const double STEP_MARGIN = 4e-6;
+
+/* -- quaternion scalars ------------------------------------------------------------------ */
+static inline Quat qmul(Quat a, Quat b) {
+    Quat r;
+    r.x = a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y;
+    r.y = a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x;
+    r.z = a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w;
+    r.w = a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z;
+    return r;
+}
+
+static inline Quat qconj(Quat a) {
+    Quat r = {-a.x, -a.y, -a.z, a.w};
+    return r;
+}
+
+static inline double qdot(Quat a, Quat b) { return a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w; }
+
+/* exp(1/2 dt v) (x) q for a rotation-vector rate v (rad/s). */
+static inline Quat exp_apply(double vx, double vy, double vz, double dt, Quat q) {
+    double hx = 0.5 * dt * vx, hy = 0.5 * dt * vy, hz = 0.5 * dt * vz;
+    double h2 = hx * hx + hy * hy + hz * hz;
+    double c, sc;
+    if (h2 < 2.5e-3) {
+        /* Half angle below 0.05 rad (short pieces, the usual case): Taylor series of cos
+         * and sinc, truncation error below 1e-16. */
+        c = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)));
+        sc = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)));
+    } else {
+        double half = sqrt(h2);
+        c = cos(half);
+        sc = sin(half) / half;
+    }
+    Quat e = {sc * hx, sc * hy, sc * hz, c};
+    return qmul(e, q);
+}
+
+/* Rotation angle between two unit quaternions: 2 atan2(|vec(a* b)|, |w(a* b)|). */
+static inline double angle_between(Quat a, Quat b) {
+    Quat r = qmul(qconj(a), b);
+    double v = sqrt(r.x * r.x + r.y * r.y + r.z * r.z);
+    double w = fabs(r.w);
+    if (v < 0.05 * w) {
+        /* Small angles (the usual case): atan series in r = v/w, error below r^11/11. */
+        double t = v / w, t2 = t * t;
+        return 2.0 * t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0 - t2 / 9.0))));
+    }
+    return 2.0 * atan2(v, w);
+}
+
+/* Spatial angular velocity (rad/s) taking a to b in dt along the shortest arc; returns the
+ * angle. */
+static inline double rate(Quat a, Quat b, double dt, double *ox, double *oy, double *oz) {
+    Quat r = qmul(b, qconj(a));
+    if (r.w < 0) {
+        r.x = -r.x;
+        r.y = -r.y;
+        r.z = -r.z;
+        r.w = -r.w;
+    }
+    double vn = sqrt(r.x * r.x + r.y * r.y + r.z * r.z);
+    double angle = 2.0 * atan2(vn, r.w);
+    double scale = vn > 1e-12 ? angle / vn / dt : 2.0 / dt;
+    *ox = r.x * scale;
+    *oy = r.y * scale;
+    *oz = r.z * scale;
+    return angle;
+}
+
+static inline Quat load_q(const double *q) {
+    Quat r = {q[0], q[1], q[2], q[3]};
+    return r;
+}
+
+static inline Quat src_q(const Source *S, Py_ssize_t k) { return load_q(S->p + 4 * k); }
+
+/* Index k with s[k] <= t < s[k+1] (clamped to [0, n-2]), searching from hint. */
+static inline Py_ssize_t seg_of(const Source *S, double t, Py_ssize_t hint) {
+    Py_ssize_t k = hint < 0 ? 0 : hint;
+    if (k > S->n - 2) k = S->n - 2 > 0 ? S->n - 2 : 0;
+    while (k > 0 && S->s[k] > t) k--;
+    while (k < S->n - 2 && S->s[k + 1] <= t) k++;
+    return k;
+}
+
+static inline Quat ref_at(const Source *S, double t, Py_ssize_t k) {
+    if (S->n == 1) return src_q(S, 0);
+    const double *w = S->w + 3 * k;
+    return exp_apply(w[0], w[1], w[2], t - S->s[k], src_q(S, k));
+}
+
+/* Round to float32 as glTF stores it, renormalize, and put on ref's hemisphere. */
+static inline Quat stored(Quat q, Quat ref) {
+    double fx = (double)(float)q.x, fy = (double)(float)q.y;
+    double fz = (double)(float)q.z, fw = (double)(float)q.w;
+    double nrm = sqrt(fx * fx + fy * fy + fz * fz + fw * fw);
+    Quat r = {fx / nrm, fy / nrm, fz / nrm, fw / nrm};
+    if (qdot(r, ref) < 0) {
+        r.x = -r.x;
+        r.y = -r.y;
+        r.z = -r.z;
+        r.w = -r.w;
+    }
+    return r;
+}
+
+/* tb rounded to float32 (glTF stores times as float32), strictly after ta. */
+static inline double next_time(double ta, double tb) {
+    double t = (double)(float)tb;
+    if (t <= ta) t = (double)nextafterf((float)ta, INFINITY);
+    return t;
+}
+
+/* -- rotation certificate --------------------------------------------------------------- */
+#define STACK_DEPTH 50
+
+/* Certified max error on one piece [t0, t1] (one source segment k, one output segment) by
+ * branch and bound: the Lipschitz bound (e0 + e1 + d h)/2 is accepted when within `limit`
+ * and within `slack` of the larger endpoint error; otherwise the piece is split at its
+ * midpoint (the error there is evaluated exactly). Returns the bound, or a value above
+ * `limit` as soon as one is proven or the bound cannot be brought under it. */
+static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, double ox,
+                          double oy, double oz, double t0, double e0, double t1, double e1,
+                          double d, double limit, double slack, double *where) {
+    double stack[STACK_DEPTH][4];
+    int top = 0;
+    stack[0][0] = t0;
+    stack[0][1] = e0;
+    stack[0][2] = t1;
+    stack[0][3] = e1;
+    double worst = e0 > e1 ? e0 : e1;
+    *where = e0 >= e1 ? t0 : t1;
+    const int depth_cap = STACK_DEPTH - 2;
+    while (top >= 0) {
+        double a = stack[top][0], ea = stack[top][1], b = stack[top][2], eb = stack[top][3];
+        top--;
+        double hi = ea > eb ? ea : eb;
+        double bound = 0.5 * (ea + eb + d * (b - a));
+        if (bound < hi) bound = hi;
+        int tiny = b - a <= 1e-12 * fmax(1.0, fabs(b));
+        if (bound <= limit && (bound - hi <= slack || top >= depth_cap - 1 || tiny)) {
+            if (bound > worst) {
+                worst = bound;
+                *where = 0.5 * (a + b);
+            }
+            continue;
+        }
+        if (hi > limit || top >= depth_cap - 1 || tiny) {
+            *where = 0.5 * (a + b);
+            return bound > hi ? bound : hi;
+        }
+        double m = 0.5 * (a + b);
+        Quat r = ref_at(S, m, k);
+        Quat q = exp_apply(ox, oy, oz, m - ta, qa);
+        double em = angle_between(r, q);
+        top++;
+        stack[top][0] = a;
+        stack[top][1] = ea;
+        stack[top][2] = m;
+        stack[top][3] = em;
+        top++;
+        stack[top][0] = m;
+        stack[top][1] = em;
+        stack[top][2] = b;
+        stack[top][3] = eb;
+    }
+    return worst;
+}
+
+/* Certified max error (rad) of the output segment (ta, qa)-(tb, qb) against the source, and
+ * where the bound peaks. Stops early (returning a value > limit) once the error is proven
+ * above `limit`; a step longer than `max_step` returns +inf. `slack` (rad): how far above
+ * the largest evaluated error a piece's bound may stay. */
+static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Quat qb,
+                               Py_ssize_t ka, double limit, int nlerp, double max_step,
+                               double slack, const double *table, double *where) {
+    double ox, oy, oz;
+    double seg_angle = rate(qa, qb, tb - ta, &ox, &oy, &oz);
+    *where = ta;
+    if (seg_angle > max_step) return INFINITY;
+    double extra = 0.0;
+    if (nlerp) {
+        int deg = (int)ceil(seg_angle * (180.0 / M_PI));
+        extra = table[deg > 180 ? 180 : deg];
+    }
+    double inner = limit - extra;
+    const Py_ssize_t n = S->n;
+    Py_ssize_t k = seg_of(S, ta, ka);
+    double e_prev = angle_between(ref_at(S, ta, k), qa);
+    double worst = e_prev;
+    double tau_prev = ta;
+    while (tau_prev < tb) {
+        /* The next breakpoint: the end of source segment k, or tb. */
+        double tau;
+        Quat r;
+        if (k + 1 < n && S->s[k + 1] < tb) {
+            tau = S->s[k + 1];
+            r = src_q(S, k + 1);
+        } else {
+            tau = tb;
+            r = ref_at(S, tb, k);
+        }
+        double e = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
+        double dx, dy, dz;
+        if (n > 1) {
+            const double *w = S->w + 3 * k;
+            dx = w[0] - ox;
+            dy = w[1] - oy;
+            dz = w[2] - oz;
+        } else {
+            dx = -ox;
+            dy = -oy;
+            dz = -oz;
+        }
+        double d = sqrt(dx * dx + dy * dy + dz * dz);
+        double hi = e_prev > e ? e_prev : e;
+        double bound = 0.5 * (e_prev + e + d * (tau - tau_prev));
+        if (bound < hi) bound = hi;
+        double at;
+        if (bound <= inner && bound - hi <= slack) {
+            at = 0.5 * (tau_prev + tau); /* the Lipschitz bound suffices (the usual case) */
+        } else {
+            bound = piece_bound(S, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner,
+                                slack, &at);
+        }
+        if (bound > worst) {
+            worst = bound;
+            *where = at;
+            if (worst > inner) return worst + extra;
+        }
+        e_prev = e;
+        tau_prev = tau;
+        if (tau < tb && k < n - 2) k++;
+    }
+    return worst + extra;
+}
+
+/* Largest angle between the piecewise-slerp source and the constant q: on each source
+ * segment the error is Lipschitz with the segment's angular speed. */
+static double certify_constant(const Source *S, Quat q, double *where) {
+    double worst = 0.0;
+    *where = S->s[0];
+    double e_prev = angle_between(src_q(S, 0), q);
+    for (Py_ssize_t k = 0; k + 1 < S->n; k++) {
+        Quat a = src_q(S, k), b = src_q(S, k + 1);
+        double e = angle_between(b, q);
+        double bound = 0.5 * (e_prev + e + angle_between(a, b));
+        if (bound < e) bound = e;
+        if (bound > worst) {
+            worst = bound;
+            *where = 0.5 * (S->s[k] + S->s[k + 1]);
+        }
+        e_prev = e;
+    }
+    return worst;
+}
+
+/* The stored key value proposed at tb for a segment starting at (ta, qa).
+ *
+ * On the curve (fit false), or shifted towards the side the source bulges to between ta and
+ * tb by FIT_SHIFT times the on-curve chord's largest miss: consecutive chords then use the
+ * error band on both sides of the curve (for steady curvature the chord error halves, so
+ * segments can be about sqrt(2) longer). The certificate still checks the stored keys.
+ *
+ * A value further than max_step from qa along the source's motion (which includes a source
+ * that turns 180 degrees or more, where the shortest arc would go the wrong way) is pulled
+ * back towards qa on the great circle through both, in the source's sign-continuous frame, to
+ * just under max_step: an exact 180-degree step then becomes one unambiguous 179.98-degree
+ * step whose end is 0.02 degrees off the source, if the tolerance allows it. */
+static Quat candidate(const Source *S, double ta, double tb, int fit, Py_ssize_t hint,
+                      Quat qa, double max_step) {
+    Py_ssize_t kb = seg_of(S, tb, hint);
+    Quat c = ref_at(S, tb, kb);
+    if (fit) {
+        Py_ssize_t ka = seg_of(S, ta, hint);
+        Quat a = ref_at(S, ta, ka);
+        double ox, oy, oz;
+        rate(a, c, tb - ta, &ox, &oy, &oz);
+        /* Where the on-curve chord misses the source most: a source key (corner) inside, or
+         * the midpoint when there is none. */
+        double best = -1.0, bx = 0.0, by = 0.0, bz = 0.0;
+        Py_ssize_t k = ka;
+        const Py_ssize_t n = S->n;
+        double tm = 0.5 * (ta + tb);
+        if (kb - ka > 8) k = n; /* long spans of dense keys: the midpoint shows the bulge */
+        for (;;) {
+            double tau;
+            Quat r;
+            int last = 0;
+            if (k + 1 < n - 1 && S->s[k + 1] < tb) {
+                tau = S->s[k + 1];
+                r = src_q(S, k + 1);
+            } else {
+                tau = tm;
+                r = ref_at(S, tm, seg_of(S, tm, ka));
+                if (best >= 0) break;
+                last = 1;
+            }
+            Quat chord = exp_apply(ox, oy, oz, tau - ta, a);
+            double vx, vy, vz;
+            double ang = rate(chord, r, 1.0, &vx, &vy, &vz);
+            if (ang > best) {
+                best = ang;
+                bx = vx;
+                by = vy;
+                bz = vz;
+            }
+            if (last) break;
+            k++;
+        }
+        c = exp_apply(bx, by, bz, FIT_SHIFT, c);
+    }
+    if (isfinite(max_step)) {
+        /* 4-D angle from qa (in the source's sign-continuous frame: no shortest-arc flip). */
+        double d = qdot(qa, c);
+        double half_limit = 0.5 * max_step - STEP_MARGIN;
+        if (d < cos(half_limit)) {
+            double theta = acos(d > 1.0 ? 1.0 : (d < -1.0 ? -1.0 : d));
+            double st = sin(theta);
+            if (st > 1e-9) {
+                double wa = sin(theta - half_limit) / st, wc = sin(half_limit) / st;
+                Quat r = {wa * qa.x + wc * c.x, wa * qa.y + wc * c.y, wa * qa.z + wc * c.z,
+                          wa * qa.w + wc * c.w};
+                c = r;
+            }
+        }
+    }
+    return stored(c, qa);
+}
+
+/* -- vector channels --------------------------------------------------------------------- */
+static inline void vec_ref(const Source *S, double t, Py_ssize_t k, double *out) {
+    const Py_ssize_t wd = S->width;
+    if (S->n == 1) {
+        memcpy(out, S->p, (size_t)wd * sizeof(double));
+        return;
+    }
+    double u = (t - S->s[k]) / (S->s[k + 1] - S->s[k]);
+    if (u < 0.0) u = 0.0;
+    else if (u > 1.0) u = 1.0;
+    const double *a = S->p + wd * k, *b = a + wd;
+    for (Py_ssize_t c = 0; c < wd; c++) out[c] = a[c] + u * (b[c] - a[c]);
+}
+
+/* 0: Euclidean distance; 1: max relative per component; 2: max absolute per component. */
+static inline double vec_err(const double *a, const double *b, Py_ssize_t wd, int mode) {
+    if (mode == 0) {
+        double acc = 0.0;
+        for (Py_ssize_t c = 0; c < wd; c++) acc += (a[c] - b[c]) * (a[c] - b[c]);
+        return sqrt(acc);
+    }
+    double worst = 0.0;
+    for (Py_ssize_t c = 0; c < wd; c++) {
+        double d = fabs(a[c] - b[c]);
+        if (mode == 1) d /= fmax(fabs(a[c]), 1e-6);
+        if (d > worst) worst = d;
+    }
+    return worst;
+}
+
+/* Exact max error of the linear output segment against the piecewise-linear source: both
+ * are linear between breakpoints, so the error peaks at a breakpoint. */
+static double certify_vector(const Source *S, double ta, const double *va, double tb,
+                             const double *vb, Py_ssize_t ka, int mode, double limit,
+                             double *scratch, double *where) {
+    const Py_ssize_t n = S->n, wd = S->width;
+    double *ref = scratch, *out = scratch + wd;
+    Py_ssize_t k = seg_of(S, ta, ka);
+    double worst = 0.0;
+    double tau = ta;
+    *where = ta;
+    for (;;) {
+        vec_ref(S, tau, k, ref);
+        double u = (tau - ta) / (tb - ta);
+        for (Py_ssize_t c = 0; c < wd; c++) out[c] = va[c] + u * (vb[c] - va[c]);
+        double e = vec_err(ref, out, wd, mode);
+        if (e > worst) {
+            worst = e;
+            *where = tau;
+            if (worst > limit) return worst;
+        }
+        if (tau >= tb) break;
+        double nxt = k + 1 < n ? S->s[k + 1] : tb;
+        tau = nxt >= tb ? tb : nxt;
+        if (tau < tb && k < n - 2) k++;
+    }
+    return worst;
+}
+
+/* -- greedy placement (rotations and vectors) -------------------------------------------- */
+/* The stored value proposed for an output key at tb (segment starting at ta, qa). */
+static void propose(const Source *S, const Config *C, double ta, double tb, int fit,
+                    Py_ssize_t hint, const double *qa, double *out) {
+    if (C->kind == ROTATION) {
+        Quat q = candidate(S, ta, tb, fit, hint, load_q(qa), C->max_step);
+        out[0] = q.x;
+        out[1] = q.y;
+        out[2] = q.z;
+        out[3] = q.w;
+    } else {
+        vec_ref(S, tb, seg_of(S, tb, hint), out);
+        for (Py_ssize_t c = 0; c < S->width; c++) out[c] = (double)(float)out[c];
+    }
+}
+
+/* Certified error of one output segment. */
+static double check(const Source *S, const Config *C, double ta, const double *qa, double tb,
+                    const double *qb, Py_ssize_t ka, double limit, double max_step,
+                    double *where) {
+    if (C->kind == ROTATION)
+        return certify_rotation(S, ta, load_q(qa), tb, load_q(qb), ka, limit, C->nlerp,
+                                max_step, INFINITY, C->nlerp_table, where);
+    return certify_vector(S, ta, qa, tb, qb, ka, C->mode, limit, C->scratch, where);
+}
+
+/* Error of keeping the single value q over the whole source. */
+static double constant_error(const Source *S, const Config *C, const double *q, double *where) {
+    if (C->kind == ROTATION) return certify_constant(S, load_q(q), where);
+    double worst = 0.0;
+    *where = S->s[0];
+    for (Py_ssize_t k = 0; k < S->n; k++) {
+        double e = vec_err(S->p + S->width * k, q, S->width, C->mode);
+        if (e > worst) {
+            worst = e;
+            *where = S->s[k];
+        }
+    }
+    return worst;
+}
+
+typedef struct {
+    double t, e, where;
+} Found;
+
+/* Dense sources: find the segment end in continuous time directly, from the previous
+ * segment's length `guess`, with the error's power-law growth (e ~ L^k) as the model. At
+ * most 4 certifications; returns whether a segment certified, with its value in qt. */
+static int continuous_search(const Source *S, const Config *C, double ta, const double *qa,
+                             double guess, double end, double tol, Py_ssize_t ka, double *qb,
+                             double *qt, Found *found) {
+    const size_t bytes = (size_t)S->width * sizeof(double);
+    double lo_l = 0.0, lo_e = 0.0, hi_l = INFINITY, hi_e = INFINITY;
+    double length = guess;
+    int ok = 0;
+    for (int it = 0; it < 4; it++) {
+        double tb = next_time(ta, fmin(ta + length, end));
+        double where;
+        length = tb - ta;
+        propose(S, C, ta, tb, C->fit, ka, qa, qb);
+        double e = check(S, C, ta, qa, tb, qb, ka, tol, C->max_step, &where);
+        if (e <= tol) {
+            ok = 1;
+            found->t = tb;
+            found->e = e;
+            found->where = where;
+            memcpy(qt, qb, bytes);
+            lo_l = length;
+            lo_e = e;
+            if (tb >= end) break;
+        } else {
+            hi_l = length;
+            hi_e = e;
+        }
+        if (isfinite(hi_l) && lo_l > 0.0 && hi_l - lo_l <= 0.05 * lo_l) break;
+        /* Next length: where the power law through the known points reaches 0.98 tol. */
+        double target = 0.98 * tol, nxt;
+        if (lo_l > 0.0 && isfinite(hi_l) && isfinite(hi_e) && lo_e > 0.0 && hi_e > lo_e) {
+            double k = log(hi_e / lo_e) / log(hi_l / lo_l);
+            k = fmin(fmax(k, 1.0), 4.0);
+            nxt = lo_l * pow(target / lo_e, 1.0 / k);
+            nxt = fmin(fmax(nxt, lo_l + 0.1 * (hi_l - lo_l)), lo_l + 0.9 * (hi_l - lo_l));
+        } else if (lo_l > 0.0) { /* only passes so far: grow */
+            double ratio = lo_e > 0.0 ? sqrt(target / lo_e) : 1.5;
+            nxt = lo_l * fmin(fmax(ratio, 1.05), 1.5);
+            if (isfinite(hi_l)) nxt = fmin(nxt, 0.5 * (lo_l + hi_l));
+        } else { /* only failures so far: shrink */
+            double ratio = isfinite(hi_e) ? sqrt(target / hi_e) : 0.5;
+            nxt = hi_l * fmin(fmax(ratio, 0.5), 0.95);
+        }
+        length = nxt;
+    }
+    return ok;
+}
+
+/* The next key for sparse sources: search the source breakpoints from the previous
+ * segment's length `*span`, galloping up or down, binary search in the bracket, then a few
+ * steps in continuous time inside the next source interval. When nothing certifies, the key
+ * goes on the source at the next breakpoint. The value goes to qt; *span is updated. */
+static void breakpoint_search(const Source *S, const Config *C, double ta, const double *qa,
+                              Py_ssize_t ka, Py_ssize_t *span, double tol, double *qb,
+                              double *qt, Found *found) {
+    const Py_ssize_t n = S->n;
+    const size_t bytes = (size_t)S->width * sizeof(double);
+    const double *s = S->s;
+    Py_ssize_t j0 = ka + 1; /* the first breakpoint strictly after ta */
+    while (j0 < n - 1 && s[j0] <= ta) j0++;
+    double good_t = -1.0, good_e = 0.0, good_where = ta, where;
+    Py_ssize_t j_ok = -1, j_fail = n;
+    double e_fail = INFINITY;
+    Py_ssize_t j = j0 + *span - 1;
+    if (j > n - 1) j = n - 1;
+    Py_ssize_t step = 1;
+    for (;;) {
+        double tb = next_time(ta, s[j]);
+        propose(S, C, ta, tb, C->fit, j - 1, qa, qb);
+        double e = check(S, C, ta, qa, tb, qb, ka, tol, C->max_step, &where);
+        if (e <= tol) {
+            j_ok = j;
+            good_t = tb;
+            good_e = e;
+            good_where = where;
+            memcpy(qt, qb, bytes);
+            if (j == n - 1 || j_fail < n) break;
+            j = j + step < n - 1 ? j + step : n - 1;
+        } else {
+            j_fail = j;
+            e_fail = e;
+            if (j_ok >= 0 || j == j0) break;
+            j = j - step > j0 ? j - step : j0;
+        }
+        step *= 2;
+    }
+    if (j_ok >= 0 && j_fail < n) {
+        Py_ssize_t lo = j_ok, hi = j_fail;
+        while (hi - lo > 1) {
+            Py_ssize_t mid = (lo + hi) / 2;
+            double tb = next_time(ta, s[mid]);
+            propose(S, C, ta, tb, C->fit, mid - 1, qa, qb);
+            double e = check(S, C, ta, qa, tb, qb, ka, tol, C->max_step, &where);
+            if (e <= tol) {
+                lo = mid;
+                good_t = tb;
+                good_e = e;
+                good_where = where;
+                memcpy(qt, qb, bytes);
+            } else {
+                hi = mid;
+                e_fail = e;
+            }
+        }
+        j_ok = lo;
+    }
+    if (j_ok < n - 1) {
+        /* Continuous time up to the next breakpoint; it gains at most one source interval,
+         * so fewer steps when the segment already spans many. */
+        int steps = (j_ok - j0 < 4) ? C->bisect_steps
+                                    : (C->bisect_steps < 2 ? C->bisect_steps : 2);
+        double lo_t = j_ok >= 0 ? good_t : ta;
+        double hi_t = j_ok >= 0 ? s[j_ok + 1] : s[j0];
+        double e_lo = good_e, e_hi = e_fail;
+        for (int it = 0; it < steps; it++) {
+            double frac = 0.5;
+            if (it == 0 && j_ok >= 0 && e_hi > e_lo && e_lo > 0.0 && isfinite(e_hi)) {
+                /* First guess from the error's growth with segment length between the
+                 * bracket's ends (a power law e ~ L^k), aiming just under the tolerance. */
+                double l_lo = lo_t - ta, l_hi = hi_t - ta;
+                double k = log(e_hi / e_lo) / log(l_hi / l_lo);
+                k = fmin(fmax(k, 1.0), 4.0);
+                double guess = l_lo * pow(0.98 * tol / e_lo, 1.0 / k);
+                frac = fmin(fmax((guess - l_lo) / (l_hi - l_lo), 0.1), 0.9);
+            }
+            double mid_t = next_time(ta, lo_t + frac * (hi_t - lo_t));
+            if (mid_t >= hi_t || mid_t <= lo_t) break;
+            propose(S, C, ta, mid_t, C->fit, ka, qa, qb);
+            double e = check(S, C, ta, qa, mid_t, qb, ka, tol, C->max_step, &where);
+            if (e <= tol) {
+                lo_t = mid_t;
+                good_t = mid_t;
+                good_e = e;
+                good_where = where;
+                memcpy(qt, qb, bytes);
+                e_lo = e;
+            } else {
+                hi_t = mid_t;
+                e_hi = e;
+            }
+        }
+        if (good_t <= ta) {
+            /* Nothing certified: the next breakpoint, on the source. */
+            good_t = next_time(ta, s[j0]);
+            propose(S, C, ta, good_t, 0, j0 - 1, qa, qt);
+            good_e = check(S, C, ta, qa, good_t, qt, ka, INFINITY, INFINITY, &good_where);
+        }
+    }
+    found->t = good_t;
+    found->e = good_e;
+    found->where = good_where;
+    *span = j_ok >= 0 ? (j_ok - j0 + 1 > 1 ? j_ok - j0 + 1 : 1) : 1;
+}
+
+typedef struct {
+    double *times;
+    double *vals;
+    Py_ssize_t m;
+    double worst, worst_t;
+} Placement;
+
+/* Fewest-keys greedy placement of output keys in continuous time (see _certify.py).
+ * Returns 0, or -1 when out of memory (out is then freed). */
+static int greedy(const Source *S, const Config *C, double tol, Placement *out) {
+    const Py_ssize_t n = S->n, wd = S->width;
+    const size_t bytes = (size_t)wd * sizeof(double);
+    Py_ssize_t cap = 2 * n + 2;
+    double *times = malloc((size_t)cap * sizeof(double));
+    double *vals = malloc((size_t)cap * bytes);
+    double *qa = malloc(3 * bytes);
+    if (!times || !vals || !qa) {
+        free(times);
+        free(vals);
+        free(qa);
+        return -1;
+    }
+    double *qb = qa + wd, *qt = qa + 2 * wd;
+    propose(S, C, S->s[0], S->s[0], 0, 0, S->p, qa);
+    double ta = S->s[0];
+    times[0] = ta;
+    memcpy(vals, qa, bytes);
+    out->times = times;
+    out->vals = vals;
+    out->m = 1;
+    out->worst = 0.0;
+    out->worst_t = ta;
+    if (n == 1) {
+        free(qa);
+        return 0;
+    }
+    double t0;
+    double e0 = constant_error(S, C, qa, &t0);
+    if (e0 <= tol) {
+        out->worst = e0;
+        out->worst_t = t0;
+        free(qa);
+        return 0;
+    }
+    Py_ssize_t m = 1, ka = 0, span = 1;
+    double end = S->s[n - 1], prev_len = 0.0;
+    while (ta < end) {
+        ka = seg_of(S, ta, ka);
+        Found f;
+        int ok = 0;
+        if (span >= 8 && prev_len > 0.0) {
+            ok = continuous_search(S, C, ta, qa, prev_len, end, tol, ka, qb, qt, &f);
+            if (ok) {
+                span = seg_of(S, f.t, ka) - ka;
+                if (span < 1) span = 1;
+            }
+        }
+        if (!ok) breakpoint_search(S, C, ta, qa, ka, &span, tol, qb, qt, &f);
+        prev_len = f.t - ta;
+        if (m >= cap) {
+            cap *= 2;
+            double *nt = realloc(times, (size_t)cap * sizeof(double));
+            if (nt) times = nt;
+            double *nv = nt ? realloc(vals, (size_t)cap * bytes) : NULL;
+            if (nv) vals = nv;
+            if (!nt || !nv) {
+                free(times);
+                free(vals);
+                free(qa);
+                return -1;
+            }
+        }
+        times[m] = f.t;
+        memcpy(vals + wd * m, qt, bytes);
+        m++;
+        if (f.e > out->worst) {
+            out->worst = f.e;
+            out->worst_t = f.where;
+        }
+        ta = f.t;
+        memcpy(qa, qt, bytes);
+    }
+    out->times = times;
+    out->vals = vals;
+    out->m = m;
+    free(qa);
+    return 0;
+}
+
+/* -- Python bindings ----------------------------------------------------------------------- */
+static int get_buffer(PyObject *obj, Py_buffer *view, int writable, const char *name) {
+    if (PyObject_GetBuffer(obj, view, writable ? PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS
+                                               : PyBUF_C_CONTIGUOUS) < 0)
+        return -1;
+    if (view->len % (Py_ssize_t)sizeof(double) != 0) {
+        PyErr_Format(PyExc_ValueError, "%s: expected float64 data", name);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+#define NDOUBLES(view) ((view).len / (Py_ssize_t)sizeof(double))
+
+/* Fill a Source from (s, p, w) buffers; w may be None (vectors). Returns -1 on bad sizes. */
+static int make_source(Source *S, Py_buffer *s, Py_buffer *p, Py_buffer *w, Py_ssize_t width) {
+    S->n = NDOUBLES(*s);
+    S->width = width;
+    S->s = (const double *)s->buf;
+    S->p = (const double *)p->buf;
+    S->w = w ? (const double *)w->buf : NULL;
+    if (S->n < 1 || width < 1 || NDOUBLES(*p) != S->n * width ||
+        (w && NDOUBLES(*w) != 3 * (S->n - 1))) {
+        PyErr_SetString(PyExc_ValueError, "source arrays: inconsistent sizes");
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *py_source_rates(PyObject *self, PyObject *args) {
+    PyObject *so, *po, *wo;
+    if (!PyArg_ParseTuple(args, "OOO", &so, &po, &wo)) return NULL;
+    Py_buffer s, p, w;
+    if (get_buffer(so, &s, 0, "s") < 0) return NULL;
+    if (get_buffer(po, &p, 0, "p") < 0) goto fail_s;
+    if (get_buffer(wo, &w, 1, "w") < 0) goto fail_p;
+    Py_ssize_t n = NDOUBLES(s);
+    if (NDOUBLES(p) != 4 * n || NDOUBLES(w) != 3 * (n > 0 ? n - 1 : 0)) {
+        PyErr_SetString(PyExc_ValueError, "source_rates: inconsistent sizes");
+        goto fail_w;
+    }
+    const double *sv = s.buf, *pv = p.buf;
+    double *wv = w.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k + 1 < n; k++)
+        rate(load_q(pv + 4 * k), load_q(pv + 4 * k + 4), sv[k + 1] - sv[k], wv + 3 * k,
+             wv + 3 * k + 1, wv + 3 * k + 2);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&w);
+    PyBuffer_Release(&p);
+    PyBuffer_Release(&s);
+    Py_RETURN_NONE;
+fail_w:
+    PyBuffer_Release(&w);
+fail_p:
+    PyBuffer_Release(&p);
+fail_s:
+    PyBuffer_Release(&s);
+    return NULL;
+}
+
+/* prepare_rotation(values, out) -> (flips, max |norm - 1|, ok): normalized, sign-continuous
+ * keys into out (both (n, 4)); ok is False when a key is zero-length or not finite (the
+ * caller then reports it with its own message). Flips follow quat.fix_signs: a key is negated
+ * when its dot with the previous fixed key is < 0 (a dot of exactly 0 never flips). */
+static PyObject *py_prepare_rotation(PyObject *self, PyObject *args) {
+    PyObject *vo, *oo;
+    if (!PyArg_ParseTuple(args, "OO", &vo, &oo)) return NULL;
+    Py_buffer v, o;
+    if (get_buffer(vo, &v, 0, "values") < 0) return NULL;
+    if (get_buffer(oo, &o, 1, "out") < 0) {
+        PyBuffer_Release(&v);
+        return NULL;
+    }
+    if (NDOUBLES(v) != NDOUBLES(o) || NDOUBLES(v) % 4 != 0) {
+        PyErr_SetString(PyExc_ValueError, "prepare_rotation: inconsistent sizes");
+        PyBuffer_Release(&o);
+        PyBuffer_Release(&v);
+        return NULL;
+    }
+    Py_ssize_t n = NDOUBLES(v) / 4, flips = 0;
+    const double *in = v.buf;
+    double *out = o.buf;
+    double dev = 0.0;
+    int ok = 1;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n && ok; i++) {
+        const double *q = in + 4 * i;
+        double nrm = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+        if (!(nrm >= 1e-12) || !isfinite(nrm)) {
+            ok = 0;
+            break;
+        }
+        double d = fabs(nrm - 1.0);
+        if (d > dev) dev = d;
+        double *r = out + 4 * i;
+        for (int c = 0; c < 4; c++) r[c] = q[c] / nrm;
+        if (i > 0) {
+            const double *prev = r - 4;
+            /* Raw dot of the unfixed keys times the previous key's sign: the rule of
+             * quat.hemisphere_signs, applied to the already fixed previous key. */
+            double dot = prev[0] * r[0] + prev[1] * r[1] + prev[2] * r[2] + prev[3] * r[3];
+            if (dot < 0) {
+                for (int c = 0; c < 4; c++) r[c] = -r[c];
+                flips++;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&o);
+    PyBuffer_Release(&v);
+    return Py_BuildValue("ndO", flips, dev, ok ? Py_True : Py_False);
+}
+
+static PyObject *placement_result(Placement *pl, Py_ssize_t width) {
+    PyObject *t = PyByteArray_FromStringAndSize((const char *)pl->times,
+                                                pl->m * (Py_ssize_t)sizeof(double));
+    PyObject *v = PyByteArray_FromStringAndSize(
+        (const char *)pl->vals, pl->m * width * (Py_ssize_t)sizeof(double));
+    free(pl->times);
+    free(pl->vals);
+    if (!t || !v) {
+        Py_XDECREF(t);
+        Py_XDECREF(v);
+        return NULL;
+    }
+    return Py_BuildValue("NNdd", t, v, pl->worst, pl->worst_t);
+}
+
+/* greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, nlerp_table)
+ *   -> (times bytes, values bytes, worst, where) */
+static PyObject *py_greedy(PyObject *self, PyObject *args) {
+    int kind, nlerp, bisect_steps, fit, mode;
+    Py_ssize_t width;
+    double tol, max_step;
+    PyObject *so, *po, *wo, *to;
+    if (!PyArg_ParseTuple(args, "iOOOndpdipiO", &kind, &so, &po, &wo, &width, &tol, &nlerp,
+                          &max_step, &bisect_steps, &fit, &mode, &to))
+        return NULL;
+    if ((kind != ROTATION && kind != VECTOR) || (kind == ROTATION && width != 4)) {
+        PyErr_SetString(PyExc_ValueError, "greedy: bad kind or width");
+        return NULL;
+    }
+    Py_buffer s, p, w, table;
+    if (get_buffer(so, &s, 0, "s") < 0) return NULL;
+    if (get_buffer(po, &p, 0, "p") < 0) goto fail_s;
+    if (get_buffer(wo, &w, 0, "w") < 0) goto fail_p;
+    if (get_buffer(to, &table, 0, "nlerp_table") < 0) goto fail_w;
+    Source S;
+    if (make_source(&S, &s, &p, kind == ROTATION ? &w : NULL, width) < 0) goto fail_t;
+    if (nlerp && NDOUBLES(table) != 181) {
+        PyErr_SetString(PyExc_ValueError, "greedy: nlerp_table needs 181 entries");
+        goto fail_t;
+    }
+    double *scratch = malloc(2 * (size_t)width * sizeof(double));
+    if (!scratch) {
+        PyErr_NoMemory();
+        goto fail_t;
+    }
+    Config C = {kind, nlerp, mode, fit, bisect_steps, max_step, table.buf, scratch};
+    Placement pl;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = greedy(&S, &C, tol, &pl);
+    Py_END_ALLOW_THREADS
+    free(scratch);
+    PyBuffer_Release(&table);
+    PyBuffer_Release(&w);
+    PyBuffer_Release(&p);
+    PyBuffer_Release(&s);
+    if (rc < 0) return PyErr_NoMemory();
+    return placement_result(&pl, width);
+fail_t:
+    PyBuffer_Release(&table);
+fail_w:
+    PyBuffer_Release(&w);
+fail_p:
+    PyBuffer_Release(&p);
+fail_s:
+    PyBuffer_Release(&s);
+    return NULL;
+}
+
+/* certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, nlerp_table)
+ *   -> (worst, where): certified max error of a whole output track (keys as stored). */
+static PyObject *py_certify_output(PyObject *self, PyObject *args) {
+    int kind, nlerp, mode;
+    Py_ssize_t width;
+    double slack;
+    PyObject *so, *po, *wo, *tmo, *vo, *to;
+    if (!PyArg_ParseTuple(args, "iOOOnOOpdiO", &kind, &so, &po, &wo, &width, &tmo, &vo, &nlerp,
+                          &slack, &mode, &to))
+        return NULL;
+    if ((kind != ROTATION && kind != VECTOR) || (kind == ROTATION && width != 4)) {
+        PyErr_SetString(PyExc_ValueError, "certify_output: bad kind or width");
+        return NULL;
+    }
+    Py_buffer s, p, w, tm, v, table;
+    if (get_buffer(so, &s, 0, "s") < 0) return NULL;
+    if (get_buffer(po, &p, 0, "p") < 0) goto fail_s;
+    if (get_buffer(wo, &w, 0, "w") < 0) goto fail_p;
+    if (get_buffer(tmo, &tm, 0, "times") < 0) goto fail_w;
+    if (get_buffer(vo, &v, 0, "values") < 0) goto fail_tm;
+    if (get_buffer(to, &table, 0, "nlerp_table") < 0) goto fail_v;
+    Source S;
+    if (make_source(&S, &s, &p, kind == ROTATION ? &w : NULL, width) < 0) goto fail_t;
+    Py_ssize_t m = NDOUBLES(tm);
+    if (m < 1 || NDOUBLES(v) != m * width || (nlerp && NDOUBLES(table) != 181)) {
+        PyErr_SetString(PyExc_ValueError, "certify_output: inconsistent sizes");
+        goto fail_t;
+    }
+    double *scratch = malloc(2 * (size_t)width * sizeof(double));
+    if (!scratch) {
+        PyErr_NoMemory();
+        goto fail_t;
+    }
+    const double *times = tm.buf, *vals = v.buf;
+    double worst = 0.0, where = times[0];
+    Py_BEGIN_ALLOW_THREADS
+    if (m == 1) {
+        if (kind == ROTATION) {
+            worst = certify_constant(&S, load_q(vals), &where);
+        } else {
+            where = S.s[0];
+            for (Py_ssize_t k = 0; k < S.n; k++) {
+                double e = vec_err(S.p + width * k, vals, width, mode);
+                if (e > worst) {
+                    worst = e;
+                    where = S.s[k];
+                }
+            }
+        }
+    } else {
+        Py_ssize_t ka = 0;
+        for (Py_ssize_t i = 0; i + 1 < m; i++) {
+            double at, e;
+            ka = seg_of(&S, times[i], ka);
+            if (kind == ROTATION)
+                e = certify_rotation(&S, times[i], load_q(vals + 4 * i), times[i + 1],
+                                     load_q(vals + 4 * i + 4), ka, INFINITY, nlerp, INFINITY,
+                                     slack, table.buf, &at);
+            else
+                e = certify_vector(&S, times[i], vals + width * i, times[i + 1],
+                                   vals + width * (i + 1), ka, mode, INFINITY, scratch, &at);
+            if (e > worst) {
+                worst = e;
+                where = at;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    free(scratch);
+    PyBuffer_Release(&table);
+    PyBuffer_Release(&v);
+    PyBuffer_Release(&tm);
+    PyBuffer_Release(&w);
+    PyBuffer_Release(&p);
+    PyBuffer_Release(&s);
+    return Py_BuildValue("dd", worst, where);
+fail_t:
+    PyBuffer_Release(&table);
+fail_v:
+    PyBuffer_Release(&v);
+fail_tm:
+    PyBuffer_Release(&tm);
+fail_w:
+    PyBuffer_Release(&w);
+fail_p:
+    PyBuffer_Release(&p);
+fail_s:
+    PyBuffer_Release(&s);
+    return NULL;
+}
+
+static PyMethodDef methods[] = {
+    {"source_rates", py_source_rates, METH_VARARGS,
+     "source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out."},
+    {"prepare_rotation", py_prepare_rotation, METH_VARARGS,
+     "prepare_rotation(values, out) -> (flips, max |norm-1|, ok): unit sign-continuous keys."},
+    {"greedy", py_greedy, METH_VARARGS,
+     "greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, table)"
+     " -> (times, values, worst, where)."},
+    {"certify_output", py_certify_output, METH_VARARGS,
+     "certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, table)"
+     " -> (worst, where)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "quatanim._kernels",
+    "Compiled certificate and greedy kernels (see quatanim._certify).", -1, methods,
+};
+
+PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }

@@ -1,0 +1,37 @@
+"""Types of the C extension built from _kernels.c (see quatanim._certify for the math).
+
+Arrays are C-contiguous float64 numpy arrays (or any buffer of that layout)."""
+
+from typing import Any
+
+Buffer = Any
+
+def source_rates(s: Buffer, p: Buffer, w_out: Buffer) -> None: ...
+def prepare_rotation(values: Buffer, out: Buffer) -> tuple[int, float, bool]: ...
+def greedy(
+    kind: int,
+    s: Buffer,
+    p: Buffer,
+    w: Buffer,
+    width: int,
+    tol: float,
+    nlerp: bool,
+    max_step: float,
+    bisect_steps: int,
+    fit: bool,
+    mode: int,
+    nlerp_table: Buffer,
+) -> tuple[bytearray, bytearray, float, float]: ...
+def certify_output(
+    kind: int,
+    s: Buffer,
+    p: Buffer,
+    w: Buffer,
+    width: int,
+    times: Buffer,
+    values: Buffer,
+    nlerp: bool,
+    slack: float,
+    mode: int,
+    nlerp_table: Buffer,
+) -> tuple[float, float]: ...
