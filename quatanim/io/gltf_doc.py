@@ -13,6 +13,7 @@ import base64
 import binascii
 import json
 import os
+import stat
 import struct
 from dataclasses import dataclass, field
 from typing import Any
@@ -88,6 +89,26 @@ class GltfDocument:
         """
         if index in self._cache:
             return self._cache[index]
+        values = self.decode_accessor(index, pointer)
+        values.setflags(write=False)
+        self._cache[index] = values
+        return values
+
+    def owned_accessor(self, index: int, pointer: str = "") -> np.ndarray:
+        """`read_accessor`'s values as a writable array of the caller's own.
+
+        A copy of the cached array if there is one, else decoded afresh and not cached.
+        """
+        if index in self._cache:
+            return np.array(self._cache[index])
+        return self.decode_accessor(index, pointer)
+
+    def decode_accessor(self, index: int, pointer: str = "") -> np.ndarray:
+        """`read_accessor` without the cache: a fresh, writable array the caller owns.
+
+        Same checks and errors, in the same order; for a reader that would copy the cached
+        array anyway (track values), this saves the copy and keeps the cache small.
+        """
         ptr = f"/accessors/{index}"
         acc = self.get("accessors", index, pointer or ptr)
         ctype = acc.get("componentType")
@@ -108,15 +129,17 @@ class GltfDocument:
             )
         else:
             raw = np.zeros((count, width), dtype=dtype)
-        values = _decode(raw, dtype, normalized)
         sparse = acc.get("sparse")
+        if sparse is None and dtype.kind == "f" and np.isfinite(raw).all():
+            # The common case in one pass over the float32 data: every float32 is exactly a
+            # float64, finite stays finite, so the float64 array needs no second check.
+            return raw.astype(np.float64)
+        values = _decode(raw, dtype, normalized)
         if sparse is not None:
             values = self._apply_sparse(values, sparse, count, width, dtype, normalized, ptr)
         if dtype.kind == "f" and not np.all(np.isfinite(values)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
             raise InputError(self.path, ptr, f"element {bad} is NaN or infinite; expected finite")
-        values.setflags(write=False)
-        self._cache[index] = values
         return values
 
     def _read_view_elements(
@@ -375,10 +398,61 @@ def load_gltf(path: str | os.PathLike[str]) -> GltfDocument:
     spath = os.fspath(path)
     try:
         with open(spath, "rb") as f:
-            data = f.read()
+            chunks = _read_glb_chunks(f)
+            if chunks is None:
+                f.seek(0)
+                data = f.read()
     except OSError as exc:
         raise InputError(spath, None, f"cannot read file: {exc.strerror}") from exc
-    return parse_gltf(data, spath)
+    if chunks is None:
+        return parse_gltf(data, spath)
+    base = os.path.dirname(os.path.abspath(spath))
+    return _document(_parse_json(chunks[0], spath), chunks[1], spath, base, is_glb=True)
+
+
+def _read_glb_chunks(f: Any) -> tuple[bytes, bytes | None] | None:
+    """(JSON chunk, BIN chunk) of a well-formed GLB file, each read straight from the file.
+
+    This spares a large file's binary chunk the copy that slicing it out of the whole file
+    would cost. Anything unusual (not a regular file, not a GLB, any fault `_parse_glb`
+    would report, a short read) gives None, after which the caller reads and parses the
+    whole file as usual, so every message stays that of `parse_gltf`. Leaves the file
+    position anywhere.
+    """
+    st = os.fstat(f.fileno())
+    if not stat.S_ISREG(st.st_mode) or st.st_size < 20:
+        return None
+    head = f.read(20)
+    if len(head) != 20 or head[:4] != GLB_MAGIC:
+        return None
+    _, version, length, json_len, json_type = struct.unpack("<4sIIII", head)
+    if version != 2 or length != st.st_size or json_type != CHUNK_JSON or json_len > length - 20:
+        return None
+    json_chunk = f.read(json_len)
+    if len(json_chunk) != json_len:
+        return None
+    bin_chunk: bytes | None = None
+    end = 20 + json_len
+    offset = end + (-json_len % 4 if end < length else 0)
+    while offset < length:  # the same walk as _parse_glb's
+        if offset + 8 > length:
+            return None
+        f.seek(offset)
+        header = f.read(8)
+        if len(header) != 8:
+            return None
+        chunk_len, chunk_type = struct.unpack("<II", header)
+        start = offset + 8
+        if chunk_len > length - start:
+            return None
+        if chunk_type == CHUNK_BIN:
+            if bin_chunk is not None:
+                return None
+            bin_chunk = f.read(chunk_len)
+            if len(bin_chunk) != chunk_len:
+                return None
+        offset = start + chunk_len + (-chunk_len % 4 if start + chunk_len < length else 0)
+    return json_chunk, bin_chunk
 
 
 def parse_gltf(data: bytes, path: str, base_dir: str | None = None) -> GltfDocument:
@@ -393,6 +467,12 @@ def parse_gltf(data: bytes, path: str, base_dir: str | None = None) -> GltfDocum
         doc_json = _parse_json(data, path)
         bin_chunk = None
         is_glb = False
+    return _document(doc_json, bin_chunk, path, base, is_glb=is_glb)
+
+
+def _document(
+    doc_json: Any, bin_chunk: bytes | None, path: str, base: str, *, is_glb: bool
+) -> GltfDocument:
     if not isinstance(doc_json, dict):
         raise InputError(path, "/", "expected a JSON object at the top level")
     asset = doc_json.get("asset")

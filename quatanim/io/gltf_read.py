@@ -6,6 +6,7 @@ a node) are not turned into tracks; the writer keeps them exactly as they were.
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,28 @@ def target_label(nodes: list[dict[str, Any]], index: int) -> str:
     return f"#{index}"
 
 
+class _TargetLabels:
+    """`target_label` for every track of one document, counting the node names only once.
+
+    (Counting them per track costs nodes x tracks, which dominates on large rigs.)
+    """
+
+    def __init__(self, nodes: list[dict[str, Any]]) -> None:
+        self._nodes = nodes
+        self._counts: Counter[str] | None = None
+
+    def __call__(self, index: int) -> str:
+        nodes = self._nodes
+        name = nodes[index].get("name") if 0 <= index < len(nodes) else None
+        if isinstance(name, str) and name and not name.startswith("#"):
+            if self._counts is None:
+                names = (n.get("name") for n in nodes)
+                self._counts = Counter(n for n in names if isinstance(n, str))
+            if self._counts[name] == 1:
+                return name
+        return f"#{index}"
+
+
 def read_clips(doc: GltfDocument, *, check_times: bool = True) -> list[Clip]:
     """Every animation of `doc` as a `Clip` (in document order), tracks in channel order.
 
@@ -45,6 +68,9 @@ def read_clips(doc: GltfDocument, *, check_times: bool = True) -> list[Clip]:
     strictly increasing.
     """
     nodes = doc.items("nodes")
+    labels = _TargetLabels(nodes)
+    # Input accessors whose key times passed the checks (None: no checks).
+    checked_inputs: set[int] | None = set() if check_times else None
     clips = []
     for ai, anim in enumerate(doc.items("animations")):
         aptr = f"/animations/{ai}"
@@ -67,7 +93,7 @@ def read_clips(doc: GltfDocument, *, check_times: bool = True) -> list[Clip]:
             doc.get("nodes", node, f"{cptr}/target/node")
             si: Any = channel.get("sampler")
             sampler = _get_sampler(doc, samplers, si, f"{cptr}/sampler")  # validates si
-            tracks.append(_read_track(doc, ai, ci, si, sampler, path, node, nodes, check_times))
+            tracks.append(_read_track(doc, ai, ci, si, sampler, path, node, labels, checked_inputs))
         name = anim.get("name")
         clips.append(
             Clip(name=name if isinstance(name, str) else None, tracks=tracks, source_index=ai)
@@ -94,9 +120,10 @@ def _read_track(
     sampler: dict[str, Any],
     path: str,
     node: int,
-    nodes: list[dict[str, Any]],
-    check_times: bool,
+    labels: _TargetLabels,
+    checked_inputs: set[int] | None,
 ) -> Track:
+    """One channel's track; `checked_inputs` is None to skip the key time checks."""
     sptr = f"/animations/{ai}/samplers/{si}"
     interpolation = sampler.get("interpolation", "LINEAR")
     if interpolation not in INTERPOLATIONS:
@@ -135,7 +162,7 @@ def _read_track(
         )
     times = doc.read_accessor(in_index, f"{sptr}/input")[:, 0]
     n = times.shape[0]
-    if check_times:
+    if checked_inputs is not None and in_index not in checked_inputs:
         if times[0] < 0:
             raise InputError(
                 doc.path, f"{sptr}/input", f"first key time {times[0]:g} is negative; expected >= 0"
@@ -149,7 +176,8 @@ def _read_track(
                 f"key {i} time {times[i]:g} is not after key {i - 1} time "
                 f"{times[i - 1]:g}; expected strictly increasing times",
             )
-    flat = doc.read_accessor(out_index, f"{sptr}/output")
+        checked_inputs.add(in_index)  # shared inputs are checked once (same array, same result)
+    flat = doc.owned_accessor(out_index, f"{sptr}/output")  # the track keeps it: no copy
     per_key = 3 if interpolation == "CUBICSPLINE" else 1
     count = flat.shape[0]
     if path == "weights":
@@ -176,10 +204,10 @@ def _read_track(
         animation=ai, channel=ci, sampler=si, input_accessor=in_index, output_accessor=out_index
     )
     return Track(
-        target=target_label(nodes, node),
+        target=labels(node),
         path=path,
         times=times,
-        values=np.array(values),
+        values=values,
         interpolation=interpolation,
         node=node,
         source=source,
