@@ -13,6 +13,9 @@ KERNELS := quatanim/.kernels-built
 .PHONY: install demo test bench lint clean
 
 install: $(STAMP_PY) $(STAMP_NPM) $(KERNELS)
+	@# Bytecode for the package (an editable install writes none): start-up stays fast even
+	@# where PYTHONDONTWRITEBYTECODE is set.
+	@$(PY) -m compileall -q quatanim
 
 $(STAMP_PY): pyproject.toml setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)

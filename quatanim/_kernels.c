@@ -71,9 +71,12 @@ static inline Quat exp_apply(double vx, double vy, double vz, double dt, Quat q)
     double c, sc;
     if (h2 < 2.5e-3) {
         /* Half angle below 0.05 rad (short pieces, the usual case): Taylor series of cos
-         * and sinc, truncation error below 1e-16. */
-        c = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)));
-        sc = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)));
+         * and sinc, truncation error below 1e-16 (reciprocal constants: no divisions in
+         * the innermost loops). */
+        c = 1.0 - h2 * (1.0 / 2) *
+                      (1.0 - h2 * (1.0 / 12) * (1.0 - h2 * (1.0 / 30) * (1.0 - h2 * (1.0 / 56))));
+        sc = 1.0 - h2 * (1.0 / 6) *
+                       (1.0 - h2 * (1.0 / 20) * (1.0 - h2 * (1.0 / 42) * (1.0 - h2 * (1.0 / 72))));
     } else {
         double half = sqrt(h2);
         c = cos(half);
@@ -91,7 +94,7 @@ static inline double angle_between(Quat a, Quat b) {
     if (v < 0.05 * w) {
         /* Small angles (the usual case): atan series in r = v/w, error below r^11/11. */
         double t = v / w, t2 = t * t;
-        return 2.0 * t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0 - t2 / 9.0))));
+        return 2.0 * t * (1.0 - t2 * (1.0 / 3 - t2 * (0.2 - t2 * (1.0 / 7 - t2 * (1.0 / 9)))));
     }
     return 2.0 * atan2(v, w);
 }
