@@ -322,9 +322,10 @@ static Quat candidate(const Source *S, double ta, double tb, int fit, Py_ssize_t
                       Quat qa, double max_step) {
     Py_ssize_t kb = seg_of(S, tb, hint);
     Quat c = ref_at(S, tb, kb);
-    if (fit) {
-        Py_ssize_t ka = seg_of(S, ta, hint);
-        Quat a = ref_at(S, ta, ka);
+    Py_ssize_t ka = seg_of(S, ta, hint);
+    Quat a = ref_at(S, ta, ka);
+    /* No fit across a turn too long for one step (the chord's arc would be ambiguous). */
+    if (fit && qdot(a, c) > cos(0.5 * max_step)) {
         double ox, oy, oz;
         rate(a, c, tb - ta, &ox, &oy, &oz);
         /* Where the on-curve chord misses the source most: a source key (corner) inside, or
