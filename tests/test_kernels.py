@@ -1,0 +1,122 @@
+"""The C extension behind the certificate: its entry points agree with the numpy layer, check
+their arguments instead of reading out of bounds, and give the same result on any thread."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from quatanim import _certify, _kernels, quat
+from quatanim.model import Clip, Track
+from quatanim.resample import ResampleOptions, resample_clip
+
+from .strategies import PROPERTY
+
+
+@st.composite
+def raw_tracks(draw):
+    """Keys of any length with sign flips, exact 180° steps (dot 0) and repeats."""
+    n = draw(st.integers(1, 30))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    q = rng.normal(size=(n, 4)) * rng.uniform(0.2, 3.0, size=(n, 1))
+    for i in range(1, n):
+        kind = rng.integers(0, 4)
+        if kind == 0:
+            q[i] = -q[i - 1]  # a flip
+        elif kind == 1:  # a 180° rotation step, dot exactly 0 even after normalizing
+            axes = rng.permutation(4)[:2]
+            q[i - 1] = np.eye(4)[axes[0]] * rng.uniform(0.5, 2.0) * rng.choice([-1, 1])
+            q[i] = np.eye(4)[axes[1]] * rng.uniform(0.5, 2.0)
+    return q
+
+
+@PROPERTY
+@given(raw_tracks())
+def test_prepare_rotation_matches_normalize_and_fix_signs(q):
+    prepared = _certify.prepare_rotation(q)
+    assert prepared is not None
+    out, flips, deviation = prepared
+    expected, expected_flips = quat.fix_signs(quat.normalize(q))
+    np.testing.assert_allclose(out, expected, rtol=0, atol=1e-15)
+    assert flips == expected_flips
+    assert deviation == pytest.approx(np.abs(quat.norm(q) - 1).max(), rel=1e-14, abs=1e-15)
+
+
+@pytest.mark.parametrize("bad", [0.0, math.nan, math.inf])
+def test_prepare_rotation_refuses_zero_and_non_finite_keys(bad):
+    q = np.array([[0, 0, 0, 1.0], [0, 0, 0, bad]])
+    assert _certify.prepare_rotation(q) is None
+    with pytest.raises(ValueError):
+        quat.normalize(q)  # the message resample reports
+
+
+def _ramp(n: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    s = np.linspace(0.0, 1.0, n).astype(np.float32).astype(np.float64)  # as glTF stores it
+    p = Rotation.from_rotvec(np.outer(np.linspace(0, 2.0, n) ** 2, [0.3, 0.4, 0.866])).as_quat()
+    p, _ = quat.fix_signs(p)
+    return s, p, _certify.source_rates(s, p)
+
+
+def test_source_rates_are_the_segment_rotation_vectors():
+    s, p, w = _ramp()
+    expected = (Rotation.from_quat(p[1:]) * Rotation.from_quat(p[:-1]).inv()).as_rotvec()
+    np.testing.assert_allclose(w, expected / np.diff(s)[:, None], atol=1e-12)
+
+
+def test_non_contiguous_and_float32_inputs_give_the_same_placement():
+    s, p, w = _ramp()
+    base = _certify.greedy_rotation(s, p, w, 1e-3, False, 3.0, 14, True)
+    wide = np.zeros((len(p), 8))
+    wide[:, ::2] = p  # a strided view
+    other = _certify.greedy_rotation(
+        s.astype(np.float32), wide[:, ::2], w, 1e-3, False, 3.0, 14, True
+    )
+    np.testing.assert_array_equal(base[0], other[0])
+    np.testing.assert_array_equal(base[1], other[1])
+
+
+def test_bad_sizes_raise_instead_of_reading_out_of_bounds():
+    s, p, w = _ramp()
+    table = np.zeros(181)
+    with pytest.raises(ValueError, match="inconsistent sizes"):
+        _kernels.greedy(0, s, p[:-1], w, 4, 1e-3, False, 3.0, 14, True, 0, table)
+    with pytest.raises(ValueError, match="inconsistent sizes"):
+        _kernels.greedy(0, s, p, w[:-1], 4, 1e-3, False, 3.0, 14, True, 0, table)
+    with pytest.raises(ValueError, match="bad kind or width"):
+        _kernels.greedy(0, s, p, w, 3, 1e-3, False, 3.0, 14, True, 0, table)
+    with pytest.raises(ValueError, match="nlerp_table"):
+        _kernels.greedy(0, s, p, w, 4, 1e-3, True, 3.0, 14, True, 0, np.zeros(10))
+    with pytest.raises(ValueError, match="inconsistent sizes"):
+        _kernels.source_rates(s, p, np.empty((len(s), 3)))
+    with pytest.raises(ValueError, match="inconsistent sizes"):
+        _kernels.certify_output(0, s, p, w, 4, s[:3], p[:2], False, 0.0, 0, table)
+    with pytest.raises(ValueError, match="float64"):
+        _kernels.source_rates(s, p, bytearray(7))
+    with pytest.raises(ValueError, match="inconsistent sizes"):
+        _kernels.prepare_rotation(p, np.empty((3, 4)))
+
+
+def test_results_do_not_depend_on_threads():
+    rng = np.random.default_rng(3)
+    times = np.arange(400) / 60.0
+    tracks = [
+        Track(
+            f"j{i}",
+            "rotation",
+            times,
+            Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.05, (400, 3)), axis=0)).as_quat(),
+        )
+        for i in range(6)
+    ]
+    clip = Clip("c", tracks)
+    one, rows_one = resample_clip(clip, ResampleOptions(tolerance_deg=0.05), threads=1)
+    two, rows_two = resample_clip(clip, ResampleOptions(tolerance_deg=0.05), threads=2)
+    for a, b in zip(one.tracks, two.tracks, strict=True):
+        np.testing.assert_array_equal(a.times, b.times)
+        np.testing.assert_array_equal(a.values, b.values)
+    assert [r.as_dict() for r in rows_one] == [r.as_dict() for r in rows_two]
