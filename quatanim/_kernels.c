@@ -165,16 +165,22 @@ static inline double next_time(double ta, double tb) {
 /* -- rotation certificate --------------------------------------------------------------- */
 #define STACK_DEPTH 50
 
+/* Evaluations one piece may spend on branch and bound; past it the remaining bounds are
+ * accepted as they are (still upper bounds, only less tight). */
+#define PIECE_BUDGET 4096
+
 /* Certified max error on one piece [t0, t1] (one source segment k, one output segment) by
- * branch and bound: the Lipschitz bound (e0 + e1 + d h)/2 is accepted when within `limit`
- * and within `slack` of the larger endpoint error; otherwise the piece is split at its
- * midpoint (the error there is evaluated exactly). Returns the bound, or a value above
- * `limit` as soon as one is proven or the bound cannot be brought under it. */
+ * branch and bound. A sub-piece's Lipschitz bound (e0 + e1 + d h)/2 is accepted when it is
+ * within `limit` and at most `slack` above *lower, the largest error evaluated so far on
+ * the output segment (so the result is within slack of the true maximum); otherwise the
+ * sub-piece is split at its midpoint, where the error is evaluated exactly. Returns the
+ * bound, or a value above `limit` as soon as one is proven or the bound cannot be brought
+ * under it. */
 static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, double ox,
                           double oy, double oz, double t0, double e0, double t1, double e1,
-                          double d, double limit, double slack, double *where) {
+                          double d, double limit, double slack, double *lower, double *where) {
     double stack[STACK_DEPTH][4];
-    int top = 0;
+    int top = 0, budget = PIECE_BUDGET;
     stack[0][0] = t0;
     stack[0][1] = e0;
     stack[0][2] = t1;
@@ -188,15 +194,15 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
         double hi = ea > eb ? ea : eb;
         double bound = 0.5 * (ea + eb + d * (b - a));
         if (bound < hi) bound = hi;
-        int tiny = b - a <= 1e-12 * fmax(1.0, fabs(b));
-        if (bound <= limit && (bound - hi <= slack || top >= depth_cap - 1 || tiny)) {
+        int stop = b - a <= 1e-12 * fmax(1.0, fabs(b)) || top >= depth_cap - 1 || budget <= 0;
+        if (bound <= limit && (bound - *lower <= slack || stop)) {
             if (bound > worst) {
                 worst = bound;
                 *where = 0.5 * (a + b);
             }
             continue;
         }
-        if (hi > limit || top >= depth_cap - 1 || tiny) {
+        if (hi > limit || stop) {
             *where = 0.5 * (a + b);
             return bound > hi ? bound : hi;
         }
@@ -204,6 +210,8 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
         Quat r = ref_at(S, m, k);
         Quat q = exp_apply(ox, oy, oz, m - ta, qa);
         double em = angle_between(r, q);
+        budget--;
+        if (em > *lower) *lower = em;
         top++;
         stack[top][0] = a;
         stack[top][1] = ea;
@@ -221,7 +229,8 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
 /* Certified max error (rad) of the output segment (ta, qa)-(tb, qb) against the source, and
  * where the bound peaks. Stops early (returning a value > limit) once the error is proven
  * above `limit`; a step longer than `max_step` returns +inf. `slack` (rad): how far above
- * the largest evaluated error a piece's bound may stay. */
+ * the largest evaluated error the returned bound may stay (+inf: plain Lipschitz bounds,
+ * refined only where they exceed `limit`). */
 static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Quat qb,
                                Py_ssize_t ka, double limit, int nlerp, double max_step,
                                double slack, const double *table, double *where) {
@@ -238,7 +247,7 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
     const Py_ssize_t n = S->n;
     Py_ssize_t k = seg_of(S, ta, ka);
     double e_prev = angle_between(ref_at(S, ta, k), qa);
-    double worst = e_prev;
+    double worst = e_prev, lower = e_prev;
     double tau_prev = ta;
     while (tau_prev < tb) {
         /* The next breakpoint: the end of source segment k, or tb. */
@@ -252,6 +261,7 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
             r = ref_at(S, tb, k);
         }
         double e = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
+        if (e > lower) lower = e;
         double dx, dy, dz;
         if (n > 1) {
             const double *w = S->w + 3 * k;
@@ -268,11 +278,11 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
         double bound = 0.5 * (e_prev + e + d * (tau - tau_prev));
         if (bound < hi) bound = hi;
         double at;
-        if (bound <= inner && bound - hi <= slack) {
+        if (bound <= inner && bound - lower <= slack) {
             at = 0.5 * (tau_prev + tau); /* the Lipschitz bound suffices (the usual case) */
         } else {
             bound = piece_bound(S, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner,
-                                slack, &at);
+                                slack, &lower, &at);
         }
         if (bound > worst) {
             worst = bound;

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from quatanim import _certify, _kernels, quat
 from quatanim.model import Clip, Track
@@ -120,3 +120,22 @@ def test_results_do_not_depend_on_threads():
         np.testing.assert_array_equal(a.times, b.times)
         np.testing.assert_array_equal(a.values, b.values)
     assert [r.as_dict() for r in rows_one] == [r.as_dict() for r in rows_two]
+
+
+def test_tight_report_bounds_terminate_and_bound_the_error():
+    """Branch and bound with no slack at all on a fast, jerky track: it must stop (a budget
+    per piece) and still bound the error measured densely, to within a hair."""
+    rng = np.random.default_rng(11)
+    s = (np.arange(40) / 30.0).astype(np.float32).astype(np.float64)
+    p, _ = quat.fix_signs(Rotation.from_rotvec(rng.normal(0, 1.2, (40, 3))).as_quat())
+    w = _certify.source_rates(s, p)
+    times = s[::4].copy()
+    out = quat.normalize(p[::4].astype(np.float32).astype(np.float64))
+    for slack in (0.0, 1e-9, math.radians(1e-4)):
+        bound, _ = _certify.certify_output_rotation(s, p, w, times, out, False, slack)
+        t = np.linspace(s[0], times[-1], 20001)
+        ref = Slerp(s, Rotation.from_quat(p))(t)
+        got = Slerp(times, Rotation.from_quat(out))(t)
+        measured = float((ref.inv() * got).magnitude().max())
+        assert measured <= bound + 1e-9
+        assert bound <= measured + max(slack, 1e-6) + 1e-3 * measured
