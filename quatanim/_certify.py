@@ -88,6 +88,47 @@ def prepare_rotation(values: np.ndarray) -> tuple[np.ndarray, int, float] | None
     return (out, flips, deviation) if ok else None
 
 
+def dense_proxy(
+    times: np.ndarray,
+    *,
+    cubic: np.ndarray | None = None,
+    rotation: bool = False,
+    squad: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    miss: float,
+    max_pieces: int = 4096,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Points on a curved source, dense enough that each chord between consecutive points
+    misses the curve at its midpoint by at most `miss` (rad for rotations, else units).
+
+    The curve is either glTF CUBICSPLINE data `cubic` (n, 3, k) on key `times` (n,)
+    (normalized when `rotation`), or Shoemake's squad through sign-fixed unit keys with
+    control points ``squad = (keys (n, 4), a (n-1, 4), b (n-1, 4))``. Each key interval
+    starts with 4 uniform pieces and grows (at least doubling) until its chords are within
+    `miss`, up to `max_pieces`. Point times are float32; rotations come out unit and
+    sign-continuous. Returns (times (m,), values (m, k), largest midpoint miss kept), or
+    None when a CUBICSPLINE rotation passes through zero length.
+    """
+    empty = np.empty(0)
+    if squad is not None:
+        keys, a, b = (_f64(x) for x in squad)
+        width, kind, data = 4, 1, empty
+    else:
+        assert cubic is not None
+        width, kind, data = cubic.shape[-1], 0, _f64(cubic)
+        keys = a = b = empty
+    result = _kernels.dense_proxy(
+        kind, rotation, _f64(times), width, data, keys, a, b, miss, max_pieces
+    )
+    if result is None:
+        return None
+    grid, values, worst, _ = result
+    return (
+        np.frombuffer(grid, dtype=np.float64),
+        np.frombuffer(values, dtype=np.float64).reshape(-1, width),
+        worst,
+    )
+
+
 def _greedy(
     kind: int,
     s: np.ndarray,

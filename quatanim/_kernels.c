@@ -698,7 +698,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
     double end = S->s[n - 1], prev_len = 0.0;
     while (ta < end) {
         ka = seg_of(S, ta, ka);
-        Found f;
+        Found f = {ta, 0.0, ta};
         int ok = 0;
         if (span >= 8 && prev_len > 0.0) {
             ok = continuous_search(S, C, ta, qa, prev_len, end, tol, ka, qb, qt, &f);
@@ -737,6 +737,212 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
     out->m = m;
     free(qa);
     return 0;
+}
+
+/* -- dense proxies of curved sources ------------------------------------------------------ */
+/* A curved source (CUBICSPLINE, squad) is replaced by a piecewise geodesic / piecewise line
+ * through points on it ("proxy"), dense enough that each piece's chord is within a given
+ * distance of the curve at the piece's midpoint. */
+enum { CURVE_HERMITE = 0, CURVE_SQUAD = 1 };
+
+typedef struct {
+    int kind;
+    int rotation;         /* normalize Hermite results (glTF CUBICSPLINE rotations) */
+    Py_ssize_t n, width;
+    const double *t;      /* (n,) key times */
+    const double *cubic;  /* Hermite: (n, 3, width) in-tangent, value, out-tangent */
+    const double *q;      /* squad: (n, 4) sign-fixed unit keys */
+    const double *a, *b;  /* squad: (n-1, 4) control points */
+} Curve;
+
+static inline double sinc(double x) { return x == 0.0 ? 1.0 : sin(x) / x; }
+
+/* Slerp along the stored signs (no shortest-arc flip), as quat.slerp(shortest=False). */
+static inline Quat slerp_stored(Quat a, Quat b, double u) {
+    if (u == 0.0) return a;
+    if (u == 1.0) return b;
+    double dx = a.x - b.x, dy = a.y - b.y, dz = a.z - b.z, dw = a.w - b.w;
+    double sx = a.x + b.x, sy = a.y + b.y, sz = a.z + b.z, sw = a.w + b.w;
+    double phi = 2.0 * atan2(sqrt(dx * dx + dy * dy + dz * dz + dw * dw),
+                             sqrt(sx * sx + sy * sy + sz * sz + sw * sw));
+    double inv_s = 1.0 / sinc(phi);
+    double w0 = (1.0 - u) * sinc((1.0 - u) * phi) * inv_s, w1 = u * sinc(u * phi) * inv_s;
+    Quat r = {a.x * w0 + b.x * w1, a.y * w0 + b.y * w1, a.z * w0 + b.z * w1,
+              a.w * w0 + b.w * w1};
+    double nrm = sqrt(qdot(r, r));
+    r.x /= nrm;
+    r.y /= nrm;
+    r.z /= nrm;
+    r.w /= nrm;
+    return r;
+}
+
+/* The curve at time t, from key interval i or its neighbour holding t (clamped at the
+ * ends, as glTF does). Returns 0, or -1 for a
+ * rotation of zero length (the caller reports it). */
+static int curve_eval(const Curve *C, Py_ssize_t i, double t, double *out) {
+    /* A float32-rounded time may fall just outside interval i: use the interval holding it. */
+    while (i + 2 < C->n && t > C->t[i + 1]) i++;
+    while (i > 0 && t < C->t[i]) i--;
+    double td = C->t[i + 1] - C->t[i];
+    double u = (t - C->t[i]) / td;
+    if (u < 0.0) u = 0.0;
+    else if (u > 1.0) u = 1.0;
+    if (C->kind == CURVE_SQUAD) {
+        Quat p = slerp_stored(load_q(C->q + 4 * i), load_q(C->q + 4 * i + 4), u);
+        Quat c = slerp_stored(load_q(C->a + 4 * i), load_q(C->b + 4 * i), u);
+        Quat r = slerp_stored(p, c, 2.0 * u * (1.0 - u));
+        out[0] = r.x;
+        out[1] = r.y;
+        out[2] = r.z;
+        out[3] = r.w;
+        return 0;
+    }
+    const Py_ssize_t wd = C->width;
+    const double *k0 = C->cubic + 3 * wd * i, *k1 = k0 + 3 * wd;
+    double s2 = u * u, s3 = s2 * u;
+    double h00 = 2.0 * s3 - 3.0 * s2 + 1.0, h10 = td * (s3 - 2.0 * s2 + u);
+    double h01 = -2.0 * s3 + 3.0 * s2, h11 = td * (s3 - s2);
+    double nrm2 = 0.0;
+    for (Py_ssize_t c = 0; c < wd; c++) {
+        out[c] = h00 * k0[wd + c] + h10 * k0[2 * wd + c] + h01 * k1[wd + c] + h11 * k1[c];
+        nrm2 += out[c] * out[c];
+    }
+    if (C->rotation) {
+        double nrm = sqrt(nrm2);
+        if (!(nrm >= 1e-12) || !isfinite(nrm)) return -1;
+        for (Py_ssize_t c = 0; c < wd; c++) out[c] /= nrm;
+    }
+    return 0;
+}
+
+/* Distance between the chord midpoint of (a, b) and the curve point m: the rotation angle for
+ * rotations (the geodesic midpoint of sign-consistent unit quaternions is (a+b)/|a+b|), the
+ * Euclidean distance for vectors. */
+static inline double chord_miss(const double *a, const double *b, const double *m,
+                                Py_ssize_t wd, int rotation) {
+    if (rotation) {
+        Quat c = {a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]};
+        double nrm = sqrt(qdot(c, c));
+        c.x /= nrm;
+        c.y /= nrm;
+        c.z /= nrm;
+        c.w /= nrm;
+        return angle_between(c, load_q(m));
+    }
+    double acc = 0.0;
+    for (Py_ssize_t c = 0; c < wd; c++) {
+        double d = 0.5 * (a[c] + b[c]) - m[c];
+        acc += d * d;
+    }
+    return sqrt(acc);
+}
+
+static inline void hemisphere(double *q, const double *ref) {
+    if (q[0] * ref[0] + q[1] * ref[1] + q[2] * ref[2] + q[3] * ref[3] < 0)
+        for (int c = 0; c < 4; c++) q[c] = -q[c];
+}
+
+typedef struct {
+    double *times, *vals;
+    Py_ssize_t m, cap;
+} Growable;
+
+static int grow_push(Growable *g, double t, const double *v, Py_ssize_t wd) {
+    if (g->m >= g->cap) {
+        Py_ssize_t cap = g->cap * 2 + 16;
+        double *nt = realloc(g->times, (size_t)cap * sizeof(double));
+        if (!nt) return -1;
+        g->times = nt;
+        double *nv = realloc(g->vals, (size_t)cap * (size_t)wd * sizeof(double));
+        if (!nv) return -1;
+        g->vals = nv;
+        g->cap = cap;
+    }
+    g->times[g->m] = t;
+    memcpy(g->vals + wd * g->m, v, (size_t)wd * sizeof(double));
+    g->m++;
+    return 0;
+}
+
+/* Proxy of the curve: per key interval, m = 4 uniform pieces at first; while a piece's
+ * chord misses the curve at its midpoint by more than `miss`, m grows (at least doubling,
+ * or straight to the count the h^2 growth of chord error predicts), up to `max_pieces`.
+ * Point times are float32 (as output keys are) and the curve is evaluated at those times;
+ * rotations come out unit and sign-continuous. Returns 0, -1 out of memory, -2 zero-length
+ * rotation; *worst is the largest midpoint miss kept. */
+static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growable *out,
+                       double *worst) {
+    const Py_ssize_t wd = C->width;
+    double *pts = malloc((size_t)(max_pieces + 1) * (size_t)wd * sizeof(double));
+    double *ts = malloc((size_t)(max_pieces + 1) * sizeof(double));
+    double *mid = malloc((size_t)wd * sizeof(double));
+    int rc = 0;
+    *worst = 0.0;
+    if (!pts || !ts || !mid) {
+        rc = -1;
+        goto done;
+    }
+    double t0 = (double)(float)C->t[0];
+    if (curve_eval(C, 0, t0, pts) < 0) {
+        rc = -2;
+        goto done;
+    }
+    if (grow_push(out, t0, pts, wd) < 0) {
+        rc = -1;
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i + 1 < C->n; i++) {
+        double ta = C->t[i], tb = C->t[i + 1];
+        Py_ssize_t m = 4;
+        Py_ssize_t count = 0;
+        double dev = 0.0;
+        for (;;) {
+            /* Points j = 0..m at float32 times, duplicates (very short intervals) dropped;
+             * j = 0 is the last point already emitted. */
+            ts[0] = out->times[out->m - 1];
+            memcpy(pts, out->vals + wd * (out->m - 1), (size_t)wd * sizeof(double));
+            count = 1;
+            for (Py_ssize_t j = 1; j <= m; j++) {
+                double t = j == m ? tb : ta + (double)j / (double)m * (tb - ta);
+                t = (double)(float)t;
+                if (t <= ts[count - 1]) continue;
+                ts[count] = t;
+                if (curve_eval(C, i, t, pts + wd * count) < 0) {
+                    rc = -2;
+                    goto done;
+                }
+                if (C->rotation) hemisphere(pts + wd * count, pts + wd * (count - 1));
+                count++;
+            }
+            dev = 0.0;
+            for (Py_ssize_t j = 0; j + 1 < count; j++) {
+                if (curve_eval(C, i, 0.5 * (ts[j] + ts[j + 1]), mid) < 0) {
+                    rc = -2;
+                    goto done;
+                }
+                if (C->rotation) hemisphere(mid, pts + wd * j);
+                double e = chord_miss(pts + wd * j, pts + wd * (j + 1), mid, wd, C->rotation);
+                if (e > dev) dev = e;
+            }
+            if (dev <= miss || m >= max_pieces) break;
+            /* Chord error grows like h^2: aim at 0.8 miss in one step when it is far. */
+            double want = ceil((double)m * sqrt(dev / (0.8 * miss)));
+            Py_ssize_t next = want > (double)(2 * m) ? (Py_ssize_t)fmin(want, 1e9) : 2 * m;
+            m = next < max_pieces ? next : max_pieces;
+        }
+        if (dev > *worst) *worst = dev;
+        for (Py_ssize_t j = 1; j < count; j++)
+            if (grow_push(out, ts[j], pts + wd * j, wd) < 0) {
+                rc = -1;
+                goto done;
+            }
+    }
+done:
+    free(pts);
+    free(ts);
+    free(mid);
+    return rc;
 }
 
 /* -- Python bindings ----------------------------------------------------------------------- */
@@ -1014,6 +1220,67 @@ fail_s:
     return NULL;
 }
 
+/* dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces)
+ *   -> (times bytes, values bytes, worst miss) or None for a zero-length rotation. */
+static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
+    int kind, rotation;
+    Py_ssize_t width, max_pieces;
+    double miss;
+    PyObject *to, *co, *qo, *ao, *bo;
+    if (!PyArg_ParseTuple(args, "ipOnOOOOdn", &kind, &rotation, &to, &width, &co, &qo, &ao,
+                          &bo, &miss, &max_pieces))
+        return NULL;
+    Py_buffer t, c, q, a, b;
+    if (get_buffer(to, &t, 0, "times") < 0) return NULL;
+    if (get_buffer(co, &c, 0, "cubic") < 0) goto fail_t;
+    if (get_buffer(qo, &q, 0, "q") < 0) goto fail_c;
+    if (get_buffer(ao, &a, 0, "a") < 0) goto fail_q;
+    if (get_buffer(bo, &b, 0, "b") < 0) goto fail_a;
+    Py_ssize_t n = NDOUBLES(t);
+    int sizes_ok = n >= 2 && width >= 1 && max_pieces >= 1 && miss > 0;
+    if (kind == CURVE_HERMITE)
+        sizes_ok = sizes_ok && NDOUBLES(c) == 3 * n * width && (!rotation || width == 4);
+    else
+        sizes_ok = sizes_ok && kind == CURVE_SQUAD && width == 4 && NDOUBLES(q) == 4 * n &&
+                   NDOUBLES(a) == 4 * (n - 1) && NDOUBLES(b) == 4 * (n - 1);
+    if (!sizes_ok) {
+        PyErr_SetString(PyExc_ValueError, "dense_proxy: inconsistent sizes");
+        goto fail_b;
+    }
+    Curve C = {kind, kind == CURVE_SQUAD ? 1 : rotation, n, width, t.buf, c.buf, q.buf,
+               a.buf, b.buf};
+    Growable g = {NULL, NULL, 0, 0};
+    double worst = 0.0;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = dense_proxy(&C, miss, max_pieces, &g, &worst);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&b);
+    PyBuffer_Release(&a);
+    PyBuffer_Release(&q);
+    PyBuffer_Release(&c);
+    PyBuffer_Release(&t);
+    if (rc < 0) {
+        free(g.times);
+        free(g.vals);
+        if (rc == -1) return PyErr_NoMemory();
+        Py_RETURN_NONE;
+    }
+    Placement pl = {g.times, g.vals, g.m, worst, 0.0};
+    return placement_result(&pl, width);
+fail_b:
+    PyBuffer_Release(&b);
+fail_a:
+    PyBuffer_Release(&a);
+fail_q:
+    PyBuffer_Release(&q);
+fail_c:
+    PyBuffer_Release(&c);
+fail_t:
+    PyBuffer_Release(&t);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"source_rates", py_source_rates, METH_VARARGS,
      "source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out."},
@@ -1025,6 +1292,9 @@ static PyMethodDef methods[] = {
     {"certify_output", py_certify_output, METH_VARARGS,
      "certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, table)"
      " -> (worst, where)."},
+    {"dense_proxy", py_dense_proxy, METH_VARARGS,
+     "dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces)"
+     " -> (times, values, worst miss, 0.0) or None."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -35,3 +35,15 @@ def certify_output(
     mode: int,
     nlerp_table: Buffer,
 ) -> tuple[float, float]: ...
+def dense_proxy(
+    kind: int,
+    rotation: bool,
+    times: Buffer,
+    width: int,
+    cubic: Buffer,
+    q: Buffer,
+    a: Buffer,
+    b: Buffer,
+    miss: float,
+    max_pieces: int,
+) -> tuple[bytearray, bytearray, float, float] | None: ...

@@ -226,43 +226,28 @@ def non_unit_deviation(times: np.ndarray, keys: np.ndarray) -> float:
 
 
 def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Proxy:
-    """Sample a curved source per key interval, doubling the pieces until each piece's chord
-    is within `eps` of the curve at the piece midpoints."""
-    sample = source_sampler(track, method)
+    """The curved source (CUBICSPLINE, or squad) sampled per key interval, dense enough that
+    each piece's chord is within `eps`/2 of the curve at the piece midpoints (see
+    `_certify.dense_proxy`); the proxy's error is taken as twice the largest miss."""
+    from quatanim import _certify
+
     rotation = track.path == "rotation"
-    pieces = np.full(len(times) - 1, 4, dtype=np.int64)
-    for _ in range(12):
-        grid, owner = _grid(times, pieces)
-        mids = 0.5 * (grid[1:] + grid[:-1])
-        v_grid, v_mid = sample(grid), sample(mids)
-        if rotation:
-            v_grid = quat.fix_signs(v_grid)[0]
-            chord = quat.slerp(v_grid[:-1], v_grid[1:], 0.5)
-            dev = quat.angle_between(chord, v_mid)
-        else:
-            dev = np.linalg.norm(0.5 * (v_grid[:-1] + v_grid[1:]) - v_mid, axis=1)
-        bad_seg = np.unique(owner[:-1][dev > 0.5 * eps])
-        if bad_seg.size == 0 or pieces.max() >= 4096:
-            break
-        pieces[bad_seg] = np.minimum(pieces[bad_seg] * 2, 4096)
-    keep = np.concatenate([[True], np.diff(_f32(grid)) > 0])
-    grid, v_grid = _f32(grid)[keep], v_grid[keep]
-    if rotation:
-        v_grid, _ = quat.fix_signs(quat.normalize(v_grid))
-    return Proxy(grid, np.ascontiguousarray(v_grid), error=float(2 * dev.max()), exact=False)
-
-
-def _grid(times: np.ndarray, pieces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Uniform subdivision of each key interval into pieces[k]; and each point's interval."""
-    parts = [times[:1]]
-    owners = [np.zeros(1, dtype=np.int64)]
-    for k, m in enumerate(pieces):
-        u = np.arange(1, m + 1) / m
-        seg = times[k] + u * (times[k + 1] - times[k])
-        seg[-1] = times[k + 1]
-        parts.append(seg)
-        owners.append(np.full(m, k, dtype=np.int64))
-    return np.concatenate(parts), np.concatenate(owners)
+    miss = 0.5 * eps
+    if method == "squad" and rotation:
+        keys, _ = quat.fix_signs(quat.normalize(track.key_values))
+        a, b = interp.squad_control_points(track.times, keys)
+        result = _certify.dense_proxy(track.times, squad=(keys, a, b), miss=miss)
+    else:
+        if method == "squad" and track.path in ("translation", "scale"):
+            cubic = hermite_values(track.times, track.key_values)
+        else:  # CUBICSPLINE as the spec evaluates it
+            cubic = track.values
+        result = _certify.dense_proxy(track.times, cubic=cubic, rotation=rotation, miss=miss)
+    if result is None:  # a cubic rotation through zero length: report it as the sampler does
+        source_sampler(track, method)(track.times)
+        raise AssertionError("unreachable")
+    grid, values, worst = result
+    return Proxy(grid, values, error=float(2 * worst), exact=False)
 
 
 # -- placement ----------------------------------------------------------------------------

@@ -139,3 +139,47 @@ def test_tight_report_bounds_terminate_and_bound_the_error():
         measured = float((ref.inv() * got).magnitude().max())
         assert measured <= bound + 1e-9
         assert bound <= measured + max(slack, 1e-6) + 1e-3 * measured
+
+
+def _curved_tracks():
+    rng = np.random.default_rng(5)
+    times = np.cumsum(rng.uniform(0.01, 0.3, 25))
+    q, _ = quat.fix_signs(Rotation.from_rotvec(rng.normal(0, 1.0, (25, 3))).as_quat())
+    tangents = rng.normal(0, 2.0, (25, 2, 4))
+    cubic = np.stack([tangents[:, 0], q, tangents[:, 1]], axis=1)
+    moves = np.cumsum(rng.normal(0, 1.0, (25, 3)), axis=0)
+    return [
+        (Track("n", "rotation", times, cubic, interpolation="CUBICSPLINE"), "slerp"),
+        (Track("n", "rotation", times, q), "squad"),
+        (Track("n", "translation", times, moves), "squad"),
+    ]
+
+
+@pytest.mark.parametrize("case", range(3), ids=["cubic-rotation", "squad", "hermite-vector"])
+def test_dense_proxy_lies_on_the_curve_and_its_chords_stay_within_its_error(case):
+    from quatanim.resample import build_proxy, source_sampler
+
+    track, method = _curved_tracks()[case]
+    tol = math.radians(0.1) if track.path == "rotation" else 1e-4
+    proxy = build_proxy(track, method, tol)
+    sample = source_sampler(track, method)  # the numpy evaluators, independent of the C
+    t = np.sort(np.random.default_rng(1).uniform(track.times[0], track.times[-1], 50000))
+    if track.path == "rotation":
+        on_curve = quat.angle_between(sample(proxy.times), proxy.values)
+        chords = interp_linear_rotation(proxy.times, proxy.values, t)
+        miss = quat.angle_between(chords, sample(t))
+    else:
+        on_curve = np.linalg.norm(sample(proxy.times) - proxy.values, axis=1)
+        chords = np.stack(
+            [np.interp(t, proxy.times, proxy.values[:, c]) for c in range(3)], axis=1
+        )
+        miss = np.linalg.norm(chords - sample(t), axis=1)
+    assert on_curve.max() <= 1e-9
+    assert np.all(np.diff(proxy.times) > 0)
+    np.testing.assert_array_equal(proxy.times, proxy.times.astype(np.float32))
+    assert 0 < proxy.error <= 0.05 * tol  # PROXY_SHARE of the tolerance
+    assert miss.max() <= proxy.error
+
+
+def interp_linear_rotation(times: np.ndarray, quats: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return Slerp(times, Rotation.from_quat(quats))(t).as_quat()
