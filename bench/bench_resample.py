@@ -153,6 +153,11 @@ def tools(src: Path, out_dir: Path) -> dict[str, tuple[list[str], Path]]:
             QUATANIM + ["-q", "resample", str(src), "-o", str(out("qa")), "--tolerance", "0.1"],
             out("qa"),
         ),
+        "quatanim --tolerance 0.1 --optimal": (
+            QUATANIM
+            + ["-q", "resample", str(src), "-o", str(out("qo")), "--tolerance", "0.1", "--optimal"],
+            out("qo"),
+        ),
         "gltf-transform resample": ([gt, "resample", str(src), str(out("gt"))], out("gt")),
         "gltf-transform resample 1e-3": (
             [gt, "resample", str(src), str(out("gt3")), "--tolerance", "1e-3"],
@@ -233,16 +238,24 @@ def main() -> None:
             f"{keys_in} | {best[1]} | {best[2]:.4g} | {best[3]:.2f} |"
         )
         if keys_in >= 100:
-            qa = next(r for r in rows if r["file"] == src.name and r["tool"].startswith("quatanim"))
-            totals["quatanim"] = totals.get("quatanim", 0) + qa["keys"]
-            totals["gt-best"] = totals.get("gt-best", 0) + best[1]
+            mine = [r for r in rows if r["file"] == src.name and r["tool"].startswith("quatanim")]
+            tags = [("quatanim", mine[0]["keys"]), ("optimal", mine[1]["keys"])]
+            tags += [("gt-best", best[1])]
+            for tag, keys in tags:
+                totals[tag] = totals.get(tag, 0) + keys
+                if src.name != "large_capture.glb":
+                    totals["assets " + tag] = totals.get("assets " + tag, 0) + keys
     print("\n## Key economy (files with >= 100 rotation keys)")
-    if totals:
-        saving = 1 - totals["quatanim"] / totals["gt-best"]
-        print(
-            f"quatanim {totals['quatanim']} keys vs gltf-transform best-within-"
-            f"{TOLERANCE_DEG}° {totals['gt-best']}: {100 * saving:.1f}% fewer"
-        )
+    for scope in ("", "assets "):
+        if not totals.get(scope + "gt-best"):
+            continue
+        ref = totals[scope + "gt-best"]
+        for tag, label in (("quatanim", "quatanim"), ("optimal", "quatanim --optimal")):
+            keys = totals[scope + tag]
+            print(
+                f"{scope or 'all files '}{label}: {keys} keys vs gltf-transform best-within-"
+                f"{TOLERANCE_DEG}° {ref}: {100 * (1 - keys / ref):.1f}% fewer"
+            )
     per_file_ok = all(
         next(r for r in rows if r["file"] == f and r["tool"].startswith("quatanim"))["keys"]
         <= next(r for r in rows if r["file"] == f and r["tool"].startswith("gltf-transform best"))[

@@ -140,11 +140,23 @@ def _greedy(
     bisect_steps: int,
     fit: bool,
     mode: int,
+    lookahead: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     width = p.shape[1]
     times, values, worst, where = _kernels.greedy(
-        kind, _f64(s), _f64(p), _f64(w), width, tol, nlerp, max_step, bisect_steps, fit, mode,
+        kind,
+        _f64(s),
+        _f64(p),
+        _f64(w),
+        width,
+        tol,
+        nlerp,
+        max_step,
+        bisect_steps,
+        fit,
+        mode,
         _table(nlerp),
+        lookahead,
     )
     return (
         np.frombuffer(times, dtype=np.float64),
@@ -163,6 +175,7 @@ def greedy_rotation(
     max_step: float,
     bisect_steps: int,
     fit: bool,
+    lookahead: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Fewest-keys greedy placement of a rotation channel's output keys in continuous time.
 
@@ -176,9 +189,13 @@ def greedy_rotation(
     source's motion when they would end further than `max_step` from the previous key.
     A constant channel collapses to one key; when not even the next breakpoint certifies
     (a tolerance below what float32 can store) the key goes on the source there.
+
+    With `lookahead` (and `fit`), each key tries 9 fits (0 to 1.5 times the chord's miss)
+    and keeps the one from which the following plain step reaches furthest: about 20 times
+    the work, typically a few percent fewer keys.
     Returns (times (m,), values (m, 4), max certified error (rad), where it peaks (s)).
     """
-    return _greedy(ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0)
+    return _greedy(ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0, lookahead)
 
 
 def greedy_vector(
@@ -203,7 +220,16 @@ def certify_output_rotation(
     as stored) against the source, and where it peaks; a single key is a constant. `slack`
     (rad): how far above the largest evaluated error a piece's bound may stay."""
     return _kernels.certify_output(
-        ROTATION, _f64(s), _f64(p), _f64(w), 4, _f64(times), _f64(quats), nlerp, slack, 0,
+        ROTATION,
+        _f64(s),
+        _f64(p),
+        _f64(w),
+        4,
+        _f64(times),
+        _f64(quats),
+        nlerp,
+        slack,
+        0,
         _table(nlerp),
     )
 
@@ -213,6 +239,15 @@ def certify_output_vector(
 ) -> tuple[float, float]:
     """Exact max error of a whole linear output vector track against the source."""
     return _kernels.certify_output(
-        VECTOR, _f64(s), _f64(v), _EMPTY_RATES, v.shape[1], _f64(times), _f64(vals), False,
-        0.0, mode, _NO_TABLE,
+        VECTOR,
+        _f64(s),
+        _f64(v),
+        _EMPTY_RATES,
+        v.shape[1],
+        _f64(times),
+        _f64(vals),
+        False,
+        0.0,
+        mode,
+        _NO_TABLE,
     )

@@ -36,14 +36,20 @@ typedef struct {
     int nlerp;
     int mode;              /* vectors: 0 Euclidean, 1 max relative, 2 max absolute */
     int fit;               /* rotations: shift keys off the curve (see candidate) */
+    double fit_shift;      /* ... by this fraction of the on-curve chord's largest miss */
+    int lookahead;         /* rotations: try LOOKAHEAD_SHIFTS per key (see greedy) */
     int bisect_steps;
     double max_step;       /* rad; +inf for none */
     const double *nlerp_table; /* 181 entries (rad), index = whole degrees */
     double *scratch;       /* 2 * width doubles for vector evaluation */
 } Config;
 
-/* Fraction of the on-curve chord's largest miss by which a fitted key moves off the curve. */
+/* Fraction of the on-curve chord's largest miss by which a fitted key moves off the curve:
+ * for steady curvature, half puts the error band on both sides of the curve. */
 static const double FIT_SHIFT = 0.5;
+/* The fits the lookahead search tries at each key. */
+static const double LOOKAHEAD_SHIFTS[] = {0.0, 0.2, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2, 1.5};
+#define N_LOOKAHEAD (sizeof(LOOKAHEAD_SHIFTS) / sizeof(LOOKAHEAD_SHIFTS[0]))
 /* Margin (rad) kept below max_step when a key is pulled back: covers float32 storage. */
 static const double STEP_MARGIN = 4e-6;
 
@@ -319,7 +325,7 @@ static double certify_constant(const Source *S, Quat q, double *where) {
 /* The stored key value proposed at tb for a segment starting at (ta, qa).
  *
  * On the curve (fit false), or shifted towards the side the source bulges to between ta and
- * tb by FIT_SHIFT times the on-curve chord's largest miss: consecutive chords then use the
+ * tb by `shift` times the on-curve chord's largest miss: consecutive chords then use the
  * error band on both sides of the curve (for steady curvature the chord error halves, so
  * segments can be about sqrt(2) longer). The certificate still checks the stored keys.
  *
@@ -328,8 +334,8 @@ static double certify_constant(const Source *S, Quat q, double *where) {
  * back towards qa on the great circle through both, in the source's sign-continuous frame, to
  * just under max_step: an exact 180-degree step then becomes one unambiguous 179.98-degree
  * step whose end is 0.02 degrees off the source, if the tolerance allows it. */
-static Quat candidate(const Source *S, double ta, double tb, int fit, Py_ssize_t hint,
-                      Quat qa, double max_step) {
+static Quat candidate(const Source *S, double ta, double tb, int fit, double shift,
+                      Py_ssize_t hint, Quat qa, double max_step) {
     Py_ssize_t kb = seg_of(S, tb, hint);
     Quat c = ref_at(S, tb, kb);
     Py_ssize_t ka = seg_of(S, ta, hint);
@@ -370,7 +376,7 @@ static Quat candidate(const Source *S, double ta, double tb, int fit, Py_ssize_t
             if (last) break;
             k++;
         }
-        c = exp_apply(bx, by, bz, FIT_SHIFT, c);
+        c = exp_apply(bx, by, bz, shift, c);
     }
     if (isfinite(max_step)) {
         /* 4-D angle from qa (in the source's sign-continuous frame: no shortest-arc flip). */
@@ -454,7 +460,7 @@ static double certify_vector(const Source *S, double ta, const double *va, doubl
 static void propose(const Source *S, const Config *C, double ta, double tb, int fit,
                     Py_ssize_t hint, const double *qa, double *out) {
     if (C->kind == ROTATION) {
-        Quat q = candidate(S, ta, tb, fit, hint, load_q(qa), C->max_step);
+        Quat q = candidate(S, ta, tb, fit, C->fit_shift, hint, load_q(qa), C->max_step);
         out[0] = q.x;
         out[1] = q.y;
         out[2] = q.z;
@@ -650,6 +656,22 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
     *span = j_ok >= 0 ? (j_ok - j0 + 1 > 1 ? j_ok - j0 + 1 : 1) : 1;
 }
 
+/* One greedy step from (ta, qa): the farthest certified next key, into qt and *f. */
+static void step(const Source *S, const Config *C, double ta, const double *qa, Py_ssize_t ka,
+                 Py_ssize_t *span, double prev_len, double end, double tol, double *qb,
+                 double *qt, Found *f) {
+    f->t = ta;
+    f->e = 0.0;
+    f->where = ta;
+    if (*span >= 8 && prev_len > 0.0 &&
+        continuous_search(S, C, ta, qa, prev_len, end, tol, ka, qb, qt, f)) {
+        *span = seg_of(S, f->t, ka) - ka;
+        if (*span < 1) *span = 1;
+        return;
+    }
+    breakpoint_search(S, C, ta, qa, ka, span, tol, qb, qt, f);
+}
+
 typedef struct {
     double *times;
     double *vals;
@@ -665,14 +687,14 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
     Py_ssize_t cap = 2 * n + 2;
     double *times = malloc((size_t)cap * sizeof(double));
     double *vals = malloc((size_t)cap * bytes);
-    double *qa = malloc(3 * bytes);
+    double *qa = malloc(5 * bytes);
     if (!times || !vals || !qa) {
         free(times);
         free(vals);
         free(qa);
         return -1;
     }
-    double *qb = qa + wd, *qt = qa + 2 * wd;
+    double *qb = qa + wd, *qt = qa + 2 * wd, *q1 = qa + 3 * wd, *q2 = qa + 4 * wd;
     propose(S, C, S->s[0], S->s[0], 0, 0, S->p, qa);
     double ta = S->s[0];
     times[0] = ta;
@@ -696,18 +718,39 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
     }
     Py_ssize_t m = 1, ka = 0, span = 1;
     double end = S->s[n - 1], prev_len = 0.0;
+    Config trial = *C;
     while (ta < end) {
         ka = seg_of(S, ta, ka);
-        Found f = {ta, 0.0, ta};
-        int ok = 0;
-        if (span >= 8 && prev_len > 0.0) {
-            ok = continuous_search(S, C, ta, qa, prev_len, end, tol, ka, qb, qt, &f);
-            if (ok) {
-                span = seg_of(S, f.t, ka) - ka;
-                if (span < 1) span = 1;
+        Found f;
+        if (!C->lookahead) {
+            step(S, C, ta, qa, ka, &span, prev_len, end, tol, qb, qt, &f);
+        } else {
+            /* Each fit, judged by how far the following (plain) step then reaches; ties go
+             * to the smaller error. */
+            double best_reach = -INFINITY, best_e = INFINITY;
+            Py_ssize_t best_span = span;
+            for (size_t i = 0; i < N_LOOKAHEAD; i++) {
+                Found f1, f2;
+                Py_ssize_t span1 = span, span2;
+                trial.fit_shift = LOOKAHEAD_SHIFTS[i];
+                step(S, &trial, ta, qa, ka, &span1, prev_len, end, tol, qb, q1, &f1);
+                double reach = INFINITY;
+                if (f1.t < end) {
+                    span2 = span1;
+                    step(S, C, f1.t, q1, seg_of(S, f1.t, ka), &span2, f1.t - ta, end, tol, qb,
+                         q2, &f2);
+                    reach = f2.t;
+                }
+                if (reach > best_reach || (reach == best_reach && f1.e < best_e)) {
+                    best_reach = reach;
+                    best_e = f1.e;
+                    best_span = span1;
+                    f = f1;
+                    memcpy(qt, q1, bytes);
+                }
             }
+            span = best_span;
         }
-        if (!ok) breakpoint_search(S, C, ta, qa, ka, &span, tol, qb, qt, &f);
         prev_len = f.t - ta;
         if (m >= cap) {
             cap *= 2;
@@ -1075,15 +1118,16 @@ static PyObject *placement_result(Placement *pl, Py_ssize_t width) {
     return Py_BuildValue("NNdd", t, v, pl->worst, pl->worst_t);
 }
 
-/* greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, nlerp_table)
- *   -> (times bytes, values bytes, worst, where) */
+/* greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, nlerp_table
+ *        [, lookahead]) -> (times bytes, values bytes, worst, where) */
 static PyObject *py_greedy(PyObject *self, PyObject *args) {
     int kind, nlerp, bisect_steps, fit, mode;
     Py_ssize_t width;
     double tol, max_step;
     PyObject *so, *po, *wo, *to;
-    if (!PyArg_ParseTuple(args, "iOOOndpdipiO", &kind, &so, &po, &wo, &width, &tol, &nlerp,
-                          &max_step, &bisect_steps, &fit, &mode, &to))
+    int lookahead = 0;
+    if (!PyArg_ParseTuple(args, "iOOOndpdipiO|p", &kind, &so, &po, &wo, &width, &tol, &nlerp,
+                          &max_step, &bisect_steps, &fit, &mode, &to, &lookahead))
         return NULL;
     if ((kind != ROTATION && kind != VECTOR) || (kind == ROTATION && width != 4)) {
         PyErr_SetString(PyExc_ValueError, "greedy: bad kind or width");
@@ -1105,7 +1149,8 @@ static PyObject *py_greedy(PyObject *self, PyObject *args) {
         PyErr_NoMemory();
         goto fail_t;
     }
-    Config C = {kind, nlerp, mode, fit, bisect_steps, max_step, table.buf, scratch};
+    Config C = {kind,         nlerp,    mode,      fit,    FIT_SHIFT, lookahead && fit,
+                bisect_steps, max_step, table.buf, scratch};
     Placement pl;
     int rc;
     Py_BEGIN_ALLOW_THREADS

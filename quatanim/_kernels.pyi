@@ -21,6 +21,7 @@ def greedy(
     fit: bool,
     mode: int,
     nlerp_table: Buffer,
+    lookahead: bool = ...,
 ) -> tuple[bytearray, bytearray, float, float]: ...
 def certify_output(
     kind: int,

@@ -285,6 +285,13 @@ def _resample_options(func: F) -> F:
             "where the two arcs tie and players may turn either way).",
         ),
         click.option(
+            "--optimal",
+            is_flag=True,
+            help="Search harder for fewer rotation keys (with --tolerance or --max-keys): "
+            "each key tries 9 fits and keeps the one the next segment reaches furthest "
+            "from; about 20x slower, typically 2-4% fewer keys, never more.",
+        ),
+        click.option(
             "--report",
             "report_path",
             type=click.Path(dir_okay=False),
@@ -307,6 +314,7 @@ def _build_resample_options(
     weights_tolerance: float,
     player: str,
     max_step_deg: float,
+    optimal: bool,
 ) -> Any:
     from quatanim.resample import ResampleOptions
 
@@ -314,6 +322,8 @@ def _build_resample_options(
         raise click.UsageError("--tolerance and --fps are exclusive: adaptive or uniform keys")
     if max_keys is not None and fps is not None:
         raise click.UsageError("--max-keys and --fps are exclusive")
+    if optimal and fps is not None:
+        raise click.UsageError("--optimal places adaptive keys: it does not combine with --fps")
     return ResampleOptions(
         method=method,
         tolerance_deg=tolerance_deg,
@@ -324,6 +334,7 @@ def _build_resample_options(
         max_keys=max_keys,
         player=player,
         max_step_deg=max_step_deg,
+        optimal=optimal,
     )
 
 
@@ -575,6 +586,7 @@ def resample(
     weights_tolerance: float,
     player: str,
     max_step_deg: float,
+    optimal: bool,
     report_path: str | None,
     order: str | None,
     radians: bool,
@@ -611,6 +623,7 @@ def resample(
         weights_tolerance,
         player,
         max_step_deg,
+        optimal,
     )
     planned = _plan(inputs, output_path, out_dir, out_ext)
     func = functools.partial(
@@ -706,6 +719,7 @@ def retime(
     weights_tolerance: float,
     player: str,
     max_step_deg: float,
+    optimal: bool,
     report_path: str | None,
     order: str | None,
     radians: bool,
@@ -745,6 +759,7 @@ def retime(
             weights_tolerance,
             player,
             max_step_deg,
+            optimal,
         )
         if wants_resample
         else None

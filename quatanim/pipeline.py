@@ -234,6 +234,7 @@ def _options_dict(options: ResampleOptions) -> dict[str, Any]:
         "max_keys": options.max_keys,
         "player": options.player,
         "max_step_deg": options.max_step_deg,
+        "optimal": options.optimal,
     }
 
 

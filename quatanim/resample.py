@@ -60,7 +60,8 @@ class ResampleOptions:
     (then each step is short enough that nlerp's own deviation fits in the tolerance).
     No step exceeds `max_step_deg` (at most `MAX_STEP_LIMIT_DEG`: a 180° step is ambiguous).
     `max_keys` places at most that many keys per channel with the smallest tolerance that
-    allows it.
+    allows it. `optimal` searches harder for fewer rotation keys (see `_certify`'s
+    lookahead; never more keys than without it, about 20 times the work).
     """
 
     method: str = "slerp"
@@ -72,6 +73,7 @@ class ResampleOptions:
     max_keys: int | None = None
     player: str = "slerp"
     max_step_deg: float = MAX_STEP_LIMIT_DEG
+    optimal: bool = False
 
     def tolerance_for(self, path: str) -> float:
         """Tolerance in kernel units: radians for rotations, else the path's own unit."""
@@ -300,10 +302,12 @@ def resample_track(
         err, where = _certify_output(proxy, times, values, track.path, nlerp)
     elif options.max_keys is not None:
         times, values, err, where = _best_under_key_budget(
-            proxy, track.path, options.max_keys, nlerp, max_step
+            proxy, track.path, options.max_keys, nlerp, max_step, options.optimal
         )
     else:
-        times, values, err, where = _greedy(proxy, track.path, max(budget, 0.0), nlerp, max_step)
+        times, values, err, where = _greedy(
+            proxy, track.path, max(budget, 0.0), nlerp, max_step, options.optimal
+        )
     err += proxy.error + (FLOAT32_MARGIN_RAD if rotation else 0.0)
     if (
         track.interpolation == "CUBICSPLINE"
@@ -356,15 +360,19 @@ def _stored_values(values: np.ndarray, rotation: bool) -> np.ndarray:
 
 
 def _greedy(
-    proxy: Proxy, path: str, tol: float, nlerp: bool, max_step: float
+    proxy: Proxy, path: str, tol: float, nlerp: bool, max_step: float, optimal: bool = False
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     from quatanim import _certify
 
     if path == "rotation":
         assert proxy.rates is not None
-        return _certify.greedy_rotation(
-            proxy.times, proxy.values, proxy.rates, tol, nlerp, max_step, BISECT_STEPS, True
-        )
+        args = (proxy.times, proxy.values, proxy.rates, tol, nlerp, max_step, BISECT_STEPS, True)
+        plain = _certify.greedy_rotation(*args)
+        if not optimal:
+            return plain
+        # The lookahead is a heuristic: keep whichever placement has fewer keys.
+        searched = _certify.greedy_rotation(*args, lookahead=True)
+        return min(plain, searched, key=lambda r: (r[0].shape[0], r[2]))
     return _certify.greedy_vector(proxy.times, proxy.values, tol, VECTOR_MODE[path], BISECT_STEPS)
 
 
@@ -391,16 +399,17 @@ def _certify_output(
 
 
 def _best_under_key_budget(
-    proxy: Proxy, path: str, max_keys: int, nlerp: bool, max_step: float
+    proxy: Proxy, path: str, max_keys: int, nlerp: bool, max_step: float, optimal: bool
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Smallest tolerance whose greedy placement needs at most `max_keys` keys (bisection)."""
-    best = _greedy(proxy, path, math.inf if path != "rotation" else math.pi, nlerp, max_step)
+    loosest = math.inf if path != "rotation" else math.pi
+    best = _greedy(proxy, path, loosest, nlerp, max_step, optimal)
     if best[0].shape[0] > max_keys:
         return best  # even the loosest placement needs more (e.g. the step cap)
     lo, hi = 0.0, max(best[2], 1e-12)
     for _ in range(40):
         mid = 0.5 * (lo + hi)
-        trial = _greedy(proxy, path, mid, nlerp, max_step)
+        trial = _greedy(proxy, path, mid, nlerp, max_step, optimal)
         if trial[0].shape[0] <= max_keys:
             best, hi = trial, mid
         else:

@@ -170,9 +170,7 @@ def test_dense_proxy_lies_on_the_curve_and_its_chords_stay_within_its_error(case
         miss = quat.angle_between(chords, sample(t))
     else:
         on_curve = np.linalg.norm(sample(proxy.times) - proxy.values, axis=1)
-        chords = np.stack(
-            [np.interp(t, proxy.times, proxy.values[:, c]) for c in range(3)], axis=1
-        )
+        chords = np.stack([np.interp(t, proxy.times, proxy.values[:, c]) for c in range(3)], axis=1)
         miss = np.linalg.norm(chords - sample(t), axis=1)
     assert on_curve.max() <= 1e-9
     assert np.all(np.diff(proxy.times) > 0)

@@ -91,9 +91,11 @@ def rotation_tracks(draw):
 
 
 @settings(max_examples=60, deadline=None)
-@given(rotation_tracks(), st.sampled_from([0.01, 0.05, 0.1, 0.5, 2.0]))
-def test_certified_bound_holds_at_every_instant(track, tolerance):
-    out, report = resample_track(track, ResampleOptions(tolerance_deg=tolerance), "a")
+@given(rotation_tracks(), st.sampled_from([0.01, 0.05, 0.1, 0.5, 2.0]), st.booleans())
+def test_certified_bound_holds_at_every_instant(track, tolerance, optimal):
+    out, report = resample_track(
+        track, ResampleOptions(tolerance_deg=tolerance, optimal=optimal), "a"
+    )
     measured = measured_error_deg(track, out)
     assert report.max_error <= tolerance + 1e-9
     # The dense independent measurement never exceeds the certificate (float32 slack).
@@ -104,6 +106,19 @@ def test_certified_bound_holds_at_every_instant(track, tolerance):
     assert np.all(out.times == out.times.astype(np.float32))
     steps = np.degrees(quat.angle_between(out.values[1:], out.values[:-1]))
     assert np.all(steps < 180.0)
+    assert np.all(_stored_dots(out) >= 1.5e-4)  # no player can take the other arc
+
+
+def test_optimal_never_keeps_more_keys_and_stays_certified():
+    clip = read_clips(load_gltf(ASSETS / "CesiumMan" / "CesiumMan.glb"))[0]
+    tracks = [t for t in clip.tracks if t.path == "rotation"]
+    plain = [resample_track(t, ResampleOptions(), "a")[0].key_count for t in tracks]
+    searched = [resample_track(t, ResampleOptions(optimal=True), "a") for t in tracks]
+    counts = [out.key_count for out, _ in searched]
+    assert all(c <= p for c, p in zip(counts, plain, strict=True))
+    assert sum(counts) < 0.98 * sum(plain)  # it pays on a real asset (584 -> 563 measured)
+    for track, (out, report) in zip(tracks, searched, strict=True):
+        assert measured_error_deg(track, out) <= report.max_error + 2e-4 <= 0.1 + 2e-4
 
 
 @settings(max_examples=30, deadline=None)
@@ -430,6 +445,23 @@ def test_usage_errors(tmp_path: Path):
     result = run("resample", src, "-o", tmp_path / "x.glb", "--tolerance", "0.1", "--fps", "30")
     assert result.exit_code == 2
     assert "--tolerance and --fps are exclusive" in result.output
+    result = run("resample", src, "-o", tmp_path / "x.glb", "--optimal", "--fps", "30")
+    assert result.exit_code == 2
+    assert "Error: --optimal places adaptive keys: it does not combine with --fps" in (
+        result.output
+    )
+    assert not (tmp_path / "x.glb").exists()
+
+
+@pytest.mark.gltf_baseline(ASSETS / "CesiumMan" / "CesiumMan.glb")
+def test_optimal_with_max_keys_and_in_the_report(tmp_path: Path):
+    src = ASSETS / "CesiumMan" / "CesiumMan.glb"
+    rep = tmp_path / "r.json"
+    args = ("resample", src, "-o", tmp_path / "o.glb", "--max-keys", "12", "--report", rep)
+    assert run(*args, "--optimal").exit_code == 0
+    report = json.loads(rep.read_text())
+    assert report["options"]["optimal"] is True
+    assert all(r["keys_after"] <= 12 for r in report["channels"])
 
 
 # -- retime ---------------------------------------------------------------------------------
