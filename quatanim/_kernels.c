@@ -989,118 +989,58 @@ done:
 }
 
 /* -- Python bindings ----------------------------------------------------------------------- */
-static int get_buffer(PyObject *obj, Py_buffer *view, int writable, const char *name) {
-    if (PyObject_GetBuffer(obj, view, writable ? PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS
-                                               : PyBUF_C_CONTIGUOUS) < 0)
-        return -1;
-    if (view->len % (Py_ssize_t)sizeof(double) != 0) {
-        PyErr_Format(PyExc_ValueError, "%s: expected float64 data", name);
-        PyBuffer_Release(view);
-        return -1;
+#define MAX_BUFFERS 6
+#define NDOUBLES(view) ((view).len / (Py_ssize_t)sizeof(double))
+
+/* The array arguments of one call, as C-contiguous float64 buffer views. */
+typedef struct {
+    Py_buffer view[MAX_BUFFERS];
+    int count;
+} Buffers;
+
+static void release(Buffers *B) {
+    for (int i = 0; i < B->count; i++) PyBuffer_Release(&B->view[i]);
+    B->count = 0;
+}
+
+/* Views of objs[0..count-1], writable where `writable` has a 'w'; on failure none is kept. */
+static int take(Buffers *B, int count, PyObject *const *objs, const char *writable) {
+    B->count = 0;
+    for (int i = 0; i < count; i++) {
+        int flags = PyBUF_C_CONTIGUOUS | (writable[i] == 'w' ? PyBUF_WRITABLE : 0);
+        if (PyObject_GetBuffer(objs[i], &B->view[i], flags) < 0) {
+            release(B);
+            return -1;
+        }
+        B->count++;
+        if (B->view[i].len % (Py_ssize_t)sizeof(double) != 0) {
+            PyErr_Format(PyExc_ValueError, "argument %d: expected float64 data", i + 1);
+            release(B);
+            return -1;
+        }
     }
     return 0;
 }
 
-#define NDOUBLES(view) ((view).len / (Py_ssize_t)sizeof(double))
+/* Release the views and raise ValueError(message) (or keep the pending error if NULL). */
+static PyObject *fail(Buffers *B, const char *message) {
+    if (message) PyErr_SetString(PyExc_ValueError, message);
+    release(B);
+    return NULL;
+}
 
-/* Fill a Source from (s, p, w) buffers; w may be None (vectors). Returns -1 on bad sizes. */
-static int make_source(Source *S, Py_buffer *s, Py_buffer *p, Py_buffer *w, Py_ssize_t width) {
+/* A Source over (s, p, w) views; w is NULL for vectors. Returns -1 on inconsistent sizes. */
+static int make_source(Source *S, const Py_buffer *s, const Py_buffer *p, const Py_buffer *w,
+                       Py_ssize_t width) {
     S->n = NDOUBLES(*s);
     S->width = width;
     S->s = (const double *)s->buf;
     S->p = (const double *)p->buf;
     S->w = w ? (const double *)w->buf : NULL;
-    if (S->n < 1 || width < 1 || NDOUBLES(*p) != S->n * width ||
-        (w && NDOUBLES(*w) != 3 * (S->n - 1))) {
-        PyErr_SetString(PyExc_ValueError, "source arrays: inconsistent sizes");
-        return -1;
-    }
-    return 0;
-}
-
-static PyObject *py_source_rates(PyObject *self, PyObject *args) {
-    PyObject *so, *po, *wo;
-    if (!PyArg_ParseTuple(args, "OOO", &so, &po, &wo)) return NULL;
-    Py_buffer s, p, w;
-    if (get_buffer(so, &s, 0, "s") < 0) return NULL;
-    if (get_buffer(po, &p, 0, "p") < 0) goto fail_s;
-    if (get_buffer(wo, &w, 1, "w") < 0) goto fail_p;
-    Py_ssize_t n = NDOUBLES(s);
-    if (NDOUBLES(p) != 4 * n || NDOUBLES(w) != 3 * (n > 0 ? n - 1 : 0)) {
-        PyErr_SetString(PyExc_ValueError, "source_rates: inconsistent sizes");
-        goto fail_w;
-    }
-    const double *sv = s.buf, *pv = p.buf;
-    double *wv = w.buf;
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t k = 0; k + 1 < n; k++)
-        rate(load_q(pv + 4 * k), load_q(pv + 4 * k + 4), sv[k + 1] - sv[k], wv + 3 * k,
-             wv + 3 * k + 1, wv + 3 * k + 2);
-    Py_END_ALLOW_THREADS
-    PyBuffer_Release(&w);
-    PyBuffer_Release(&p);
-    PyBuffer_Release(&s);
-    Py_RETURN_NONE;
-fail_w:
-    PyBuffer_Release(&w);
-fail_p:
-    PyBuffer_Release(&p);
-fail_s:
-    PyBuffer_Release(&s);
-    return NULL;
-}
-
-/* prepare_rotation(values, out) -> (flips, max |norm - 1|, ok): normalized, sign-continuous
- * keys into out (both (n, 4)); ok is False when a key is zero-length or not finite (the
- * caller then reports it with its own message). Flips follow quat.fix_signs: a key is negated
- * when its dot with the previous fixed key is < 0 (a dot of exactly 0 never flips). */
-static PyObject *py_prepare_rotation(PyObject *self, PyObject *args) {
-    PyObject *vo, *oo;
-    if (!PyArg_ParseTuple(args, "OO", &vo, &oo)) return NULL;
-    Py_buffer v, o;
-    if (get_buffer(vo, &v, 0, "values") < 0) return NULL;
-    if (get_buffer(oo, &o, 1, "out") < 0) {
-        PyBuffer_Release(&v);
-        return NULL;
-    }
-    if (NDOUBLES(v) != NDOUBLES(o) || NDOUBLES(v) % 4 != 0) {
-        PyErr_SetString(PyExc_ValueError, "prepare_rotation: inconsistent sizes");
-        PyBuffer_Release(&o);
-        PyBuffer_Release(&v);
-        return NULL;
-    }
-    Py_ssize_t n = NDOUBLES(v) / 4, flips = 0;
-    const double *in = v.buf;
-    double *out = o.buf;
-    double dev = 0.0;
-    int ok = 1;
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t i = 0; i < n && ok; i++) {
-        const double *q = in + 4 * i;
-        double nrm = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-        if (!(nrm >= 1e-12) || !isfinite(nrm)) {
-            ok = 0;
-            break;
-        }
-        double d = fabs(nrm - 1.0);
-        if (d > dev) dev = d;
-        double *r = out + 4 * i;
-        for (int c = 0; c < 4; c++) r[c] = q[c] / nrm;
-        if (i > 0) {
-            const double *prev = r - 4;
-            /* Raw dot of the unfixed keys times the previous key's sign: the rule of
-             * quat.hemisphere_signs, applied to the already fixed previous key. */
-            double dot = prev[0] * r[0] + prev[1] * r[1] + prev[2] * r[2] + prev[3] * r[3];
-            if (dot < 0) {
-                for (int c = 0; c < 4; c++) r[c] = -r[c];
-                flips++;
-            }
-        }
-    }
-    Py_END_ALLOW_THREADS
-    PyBuffer_Release(&o);
-    PyBuffer_Release(&v);
-    return Py_BuildValue("ndO", flips, dev, ok ? Py_True : Py_False);
+    return S->n < 1 || width < 1 || NDOUBLES(*p) != S->n * width ||
+                   (w && NDOUBLES(*w) != 3 * (S->n - 1))
+               ? -1
+               : 0;
 }
 
 static PyObject *placement_result(Placement *pl, Py_ssize_t width) {
@@ -1118,60 +1058,107 @@ static PyObject *placement_result(Placement *pl, Py_ssize_t width) {
     return Py_BuildValue("NNdd", t, v, pl->worst, pl->worst_t);
 }
 
+/* source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out. */
+static PyObject *py_source_rates(PyObject *self, PyObject *args) {
+    PyObject *objs[3];
+    if (!PyArg_ParseTuple(args, "OOO", &objs[0], &objs[1], &objs[2])) return NULL;
+    Buffers B;
+    if (take(&B, 3, objs, "--w") < 0) return NULL;
+    Py_ssize_t n = NDOUBLES(B.view[0]);
+    if (NDOUBLES(B.view[1]) != 4 * n || NDOUBLES(B.view[2]) != 3 * (n > 0 ? n - 1 : 0))
+        return fail(&B, "source_rates: inconsistent sizes");
+    const double *sv = B.view[0].buf, *pv = B.view[1].buf;
+    double *wv = B.view[2].buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k + 1 < n; k++)
+        rate(load_q(pv + 4 * k), load_q(pv + 4 * k + 4), sv[k + 1] - sv[k], wv + 3 * k,
+             wv + 3 * k + 1, wv + 3 * k + 2);
+    Py_END_ALLOW_THREADS
+    release(&B);
+    Py_RETURN_NONE;
+}
+
+/* prepare_rotation(values, out) -> (flips, max |norm - 1|, ok): normalized, sign-continuous
+ * keys into out (both (n, 4)); ok is False when a key is zero-length or not finite (the
+ * caller then reports it with its own message). Flips follow quat.fix_signs: a key is negated
+ * when its dot with the previous fixed key is < 0 (a dot of exactly 0 never flips). */
+static PyObject *py_prepare_rotation(PyObject *self, PyObject *args) {
+    PyObject *objs[2];
+    if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;
+    Buffers B;
+    if (take(&B, 2, objs, "-w") < 0) return NULL;
+    if (NDOUBLES(B.view[0]) != NDOUBLES(B.view[1]) || NDOUBLES(B.view[0]) % 4 != 0)
+        return fail(&B, "prepare_rotation: inconsistent sizes");
+    Py_ssize_t n = NDOUBLES(B.view[0]) / 4, flips = 0;
+    const double *in = B.view[0].buf;
+    double *out = B.view[1].buf;
+    double dev = 0.0;
+    int ok = 1;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double *q = in + 4 * i;
+        double nrm = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+        if (!(nrm >= 1e-12) || !isfinite(nrm)) {
+            ok = 0;
+            break;
+        }
+        double d = fabs(nrm - 1.0);
+        if (d > dev) dev = d;
+        double *r = out + 4 * i;
+        for (int c = 0; c < 4; c++) r[c] = q[c] / nrm;
+        if (i > 0) {
+            const double *prev = r - 4;
+            /* The rule of quat.hemisphere_signs, applied to the already fixed previous key. */
+            double dot = prev[0] * r[0] + prev[1] * r[1] + prev[2] * r[2] + prev[3] * r[3];
+            if (dot < 0) {
+                for (int c = 0; c < 4; c++) r[c] = -r[c];
+                flips++;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    release(&B);
+    return Py_BuildValue("ndO", flips, dev, ok ? Py_True : Py_False);
+}
+
 /* greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, nlerp_table
  *        [, lookahead]) -> (times bytes, values bytes, worst, where) */
 static PyObject *py_greedy(PyObject *self, PyObject *args) {
-    int kind, nlerp, bisect_steps, fit, mode;
+    int kind, nlerp, bisect_steps, fit, mode, lookahead = 0;
     Py_ssize_t width;
     double tol, max_step;
-    PyObject *so, *po, *wo, *to;
-    int lookahead = 0;
-    if (!PyArg_ParseTuple(args, "iOOOndpdipiO|p", &kind, &so, &po, &wo, &width, &tol, &nlerp,
-                          &max_step, &bisect_steps, &fit, &mode, &to, &lookahead))
+    PyObject *objs[4]; /* s, p, w, nlerp_table */
+    if (!PyArg_ParseTuple(args, "iOOOndpdipiO|p", &kind, &objs[0], &objs[1], &objs[2], &width,
+                          &tol, &nlerp, &max_step, &bisect_steps, &fit, &mode, &objs[3],
+                          &lookahead))
         return NULL;
     if ((kind != ROTATION && kind != VECTOR) || (kind == ROTATION && width != 4)) {
         PyErr_SetString(PyExc_ValueError, "greedy: bad kind or width");
         return NULL;
     }
-    Py_buffer s, p, w, table;
-    if (get_buffer(so, &s, 0, "s") < 0) return NULL;
-    if (get_buffer(po, &p, 0, "p") < 0) goto fail_s;
-    if (get_buffer(wo, &w, 0, "w") < 0) goto fail_p;
-    if (get_buffer(to, &table, 0, "nlerp_table") < 0) goto fail_w;
+    Buffers B;
+    if (take(&B, 4, objs, "----") < 0) return NULL;
     Source S;
-    if (make_source(&S, &s, &p, kind == ROTATION ? &w : NULL, width) < 0) goto fail_t;
-    if (nlerp && NDOUBLES(table) != 181) {
-        PyErr_SetString(PyExc_ValueError, "greedy: nlerp_table needs 181 entries");
-        goto fail_t;
-    }
+    if (make_source(&S, &B.view[0], &B.view[1], kind == ROTATION ? &B.view[2] : NULL, width))
+        return fail(&B, "greedy: source arrays of inconsistent sizes");
+    if (nlerp && NDOUBLES(B.view[3]) != 181)
+        return fail(&B, "greedy: nlerp_table needs 181 entries");
     double *scratch = malloc(2 * (size_t)width * sizeof(double));
     if (!scratch) {
         PyErr_NoMemory();
-        goto fail_t;
+        return fail(&B, NULL);
     }
-    Config C = {kind,         nlerp,    mode,      fit,    FIT_SHIFT, lookahead && fit,
-                bisect_steps, max_step, table.buf, scratch};
+    Config C = {kind,         nlerp,    mode,           fit,    FIT_SHIFT, lookahead && fit,
+                bisect_steps, max_step, B.view[3].buf, scratch};
     Placement pl;
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = greedy(&S, &C, tol, &pl);
     Py_END_ALLOW_THREADS
     free(scratch);
-    PyBuffer_Release(&table);
-    PyBuffer_Release(&w);
-    PyBuffer_Release(&p);
-    PyBuffer_Release(&s);
+    release(&B);
     if (rc < 0) return PyErr_NoMemory();
     return placement_result(&pl, width);
-fail_t:
-    PyBuffer_Release(&table);
-fail_w:
-    PyBuffer_Release(&w);
-fail_p:
-    PyBuffer_Release(&p);
-fail_s:
-    PyBuffer_Release(&s);
-    return NULL;
 }
 
 /* certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, nlerp_table)
@@ -1180,47 +1167,39 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
     int kind, nlerp, mode;
     Py_ssize_t width;
     double slack;
-    PyObject *so, *po, *wo, *tmo, *vo, *to;
-    if (!PyArg_ParseTuple(args, "iOOOnOOpdiO", &kind, &so, &po, &wo, &width, &tmo, &vo, &nlerp,
-                          &slack, &mode, &to))
+    PyObject *objs[6]; /* s, p, w, times, values, nlerp_table */
+    if (!PyArg_ParseTuple(args, "iOOOnOOpdiO", &kind, &objs[0], &objs[1], &objs[2], &width,
+                          &objs[3], &objs[4], &nlerp, &slack, &mode, &objs[5]))
         return NULL;
     if ((kind != ROTATION && kind != VECTOR) || (kind == ROTATION && width != 4)) {
         PyErr_SetString(PyExc_ValueError, "certify_output: bad kind or width");
         return NULL;
     }
-    Py_buffer s, p, w, tm, v, table;
-    if (get_buffer(so, &s, 0, "s") < 0) return NULL;
-    if (get_buffer(po, &p, 0, "p") < 0) goto fail_s;
-    if (get_buffer(wo, &w, 0, "w") < 0) goto fail_p;
-    if (get_buffer(tmo, &tm, 0, "times") < 0) goto fail_w;
-    if (get_buffer(vo, &v, 0, "values") < 0) goto fail_tm;
-    if (get_buffer(to, &table, 0, "nlerp_table") < 0) goto fail_v;
+    Buffers B;
+    if (take(&B, 6, objs, "------") < 0) return NULL;
     Source S;
-    if (make_source(&S, &s, &p, kind == ROTATION ? &w : NULL, width) < 0) goto fail_t;
-    Py_ssize_t m = NDOUBLES(tm);
-    if (m < 1 || NDOUBLES(v) != m * width || (nlerp && NDOUBLES(table) != 181)) {
-        PyErr_SetString(PyExc_ValueError, "certify_output: inconsistent sizes");
-        goto fail_t;
-    }
+    if (make_source(&S, &B.view[0], &B.view[1], kind == ROTATION ? &B.view[2] : NULL, width))
+        return fail(&B, "certify_output: source arrays of inconsistent sizes");
+    Py_ssize_t m = NDOUBLES(B.view[3]);
+    if (m < 1 || NDOUBLES(B.view[4]) != m * width || (nlerp && NDOUBLES(B.view[5]) != 181))
+        return fail(&B, "certify_output: output arrays of inconsistent sizes");
     double *scratch = malloc(2 * (size_t)width * sizeof(double));
     if (!scratch) {
         PyErr_NoMemory();
-        goto fail_t;
+        return fail(&B, NULL);
     }
-    const double *times = tm.buf, *vals = v.buf;
+    const double *times = B.view[3].buf, *vals = B.view[4].buf, *table = B.view[5].buf;
     double worst = 0.0, where = times[0];
     Py_BEGIN_ALLOW_THREADS
-    if (m == 1) {
-        if (kind == ROTATION) {
-            worst = certify_constant(&S, load_q(vals), &where);
-        } else {
-            where = S.s[0];
-            for (Py_ssize_t k = 0; k < S.n; k++) {
-                double e = vec_err(S.p + width * k, vals, width, mode);
-                if (e > worst) {
-                    worst = e;
-                    where = S.s[k];
-                }
+    if (m == 1 && kind == ROTATION) {
+        worst = certify_constant(&S, load_q(vals), &where);
+    } else if (m == 1) {
+        where = S.s[0];
+        for (Py_ssize_t k = 0; k < S.n; k++) {
+            double e = vec_err(S.p + width * k, vals, width, mode);
+            if (e > worst) {
+                worst = e;
+                where = S.s[k];
             }
         }
     } else {
@@ -1231,7 +1210,7 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
             if (kind == ROTATION)
                 e = certify_rotation(&S, times[i], load_q(vals + 4 * i), times[i + 1],
                                      load_q(vals + 4 * i + 4), ka, INFINITY, nlerp, INFINITY,
-                                     slack, table.buf, &at);
+                                     slack, table, &at);
             else
                 e = certify_vector(&S, times[i], vals + width * i, times[i + 1],
                                    vals + width * (i + 1), ka, mode, INFINITY, scratch, &at);
@@ -1243,68 +1222,40 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
     }
     Py_END_ALLOW_THREADS
     free(scratch);
-    PyBuffer_Release(&table);
-    PyBuffer_Release(&v);
-    PyBuffer_Release(&tm);
-    PyBuffer_Release(&w);
-    PyBuffer_Release(&p);
-    PyBuffer_Release(&s);
+    release(&B);
     return Py_BuildValue("dd", worst, where);
-fail_t:
-    PyBuffer_Release(&table);
-fail_v:
-    PyBuffer_Release(&v);
-fail_tm:
-    PyBuffer_Release(&tm);
-fail_w:
-    PyBuffer_Release(&w);
-fail_p:
-    PyBuffer_Release(&p);
-fail_s:
-    PyBuffer_Release(&s);
-    return NULL;
 }
 
 /* dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces)
- *   -> (times bytes, values bytes, worst miss) or None for a zero-length rotation. */
+ *   -> (times bytes, values bytes, worst miss, 0.0) or None for a zero-length rotation. */
 static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
     int kind, rotation;
     Py_ssize_t width, max_pieces;
     double miss;
-    PyObject *to, *co, *qo, *ao, *bo;
-    if (!PyArg_ParseTuple(args, "ipOnOOOOdn", &kind, &rotation, &to, &width, &co, &qo, &ao,
-                          &bo, &miss, &max_pieces))
+    PyObject *objs[5]; /* times, cubic, q, a, b */
+    if (!PyArg_ParseTuple(args, "ipOnOOOOdn", &kind, &rotation, &objs[0], &width, &objs[1],
+                          &objs[2], &objs[3], &objs[4], &miss, &max_pieces))
         return NULL;
-    Py_buffer t, c, q, a, b;
-    if (get_buffer(to, &t, 0, "times") < 0) return NULL;
-    if (get_buffer(co, &c, 0, "cubic") < 0) goto fail_t;
-    if (get_buffer(qo, &q, 0, "q") < 0) goto fail_c;
-    if (get_buffer(ao, &a, 0, "a") < 0) goto fail_q;
-    if (get_buffer(bo, &b, 0, "b") < 0) goto fail_a;
-    Py_ssize_t n = NDOUBLES(t);
+    Buffers B;
+    if (take(&B, 5, objs, "-----") < 0) return NULL;
+    const Py_buffer *V = B.view;
+    Py_ssize_t n = NDOUBLES(V[0]);
     int sizes_ok = n >= 2 && width >= 1 && max_pieces >= 1 && miss > 0;
     if (kind == CURVE_HERMITE)
-        sizes_ok = sizes_ok && NDOUBLES(c) == 3 * n * width && (!rotation || width == 4);
+        sizes_ok = sizes_ok && NDOUBLES(V[1]) == 3 * n * width && (!rotation || width == 4);
     else
-        sizes_ok = sizes_ok && kind == CURVE_SQUAD && width == 4 && NDOUBLES(q) == 4 * n &&
-                   NDOUBLES(a) == 4 * (n - 1) && NDOUBLES(b) == 4 * (n - 1);
-    if (!sizes_ok) {
-        PyErr_SetString(PyExc_ValueError, "dense_proxy: inconsistent sizes");
-        goto fail_b;
-    }
-    Curve C = {kind, kind == CURVE_SQUAD ? 1 : rotation, n, width, t.buf, c.buf, q.buf,
-               a.buf, b.buf};
+        sizes_ok = sizes_ok && kind == CURVE_SQUAD && width == 4 && NDOUBLES(V[2]) == 4 * n &&
+                   NDOUBLES(V[3]) == 4 * (n - 1) && NDOUBLES(V[4]) == 4 * (n - 1);
+    if (!sizes_ok) return fail(&B, "dense_proxy: inconsistent sizes");
+    Curve C = {kind,     kind == CURVE_SQUAD ? 1 : rotation, n, width, V[0].buf, V[1].buf,
+               V[2].buf, V[3].buf,                             V[4].buf};
     Growable g = {NULL, NULL, 0, 0};
     double worst = 0.0;
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = dense_proxy(&C, miss, max_pieces, &g, &worst);
     Py_END_ALLOW_THREADS
-    PyBuffer_Release(&b);
-    PyBuffer_Release(&a);
-    PyBuffer_Release(&q);
-    PyBuffer_Release(&c);
-    PyBuffer_Release(&t);
+    release(&B);
     if (rc < 0) {
         free(g.times);
         free(g.vals);
@@ -1313,17 +1264,6 @@ static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
     }
     Placement pl = {g.times, g.vals, g.m, worst, 0.0};
     return placement_result(&pl, width);
-fail_b:
-    PyBuffer_Release(&b);
-fail_a:
-    PyBuffer_Release(&a);
-fail_q:
-    PyBuffer_Release(&q);
-fail_c:
-    PyBuffer_Release(&c);
-fail_t:
-    PyBuffer_Release(&t);
-    return NULL;
 }
 
 static PyMethodDef methods[] = {
@@ -1332,8 +1272,8 @@ static PyMethodDef methods[] = {
     {"prepare_rotation", py_prepare_rotation, METH_VARARGS,
      "prepare_rotation(values, out) -> (flips, max |norm-1|, ok): unit sign-continuous keys."},
     {"greedy", py_greedy, METH_VARARGS,
-     "greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, table)"
-     " -> (times, values, worst, where)."},
+     "greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, table"
+     "[, lookahead]) -> (times, values, worst, where)."},
     {"certify_output", py_certify_output, METH_VARARGS,
      "certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, table)"
      " -> (worst, where)."},

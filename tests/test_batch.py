@@ -173,7 +173,7 @@ def test_single_output_folder_must_exist(tmp_path: Path):
 
 
 def test_resample_loads_only_what_it_needs(tmp_path: Path):
-    """resample runs on numpy, pygltflib and the C kernels: no scipy, numba or trimesh."""
+    """resample runs on numpy and the C kernels: no scipy, numba, trimesh or matplotlib."""
     out = tmp_path / "box.glb"
     code = (
         "import sys; from quatanim.cli import main\n"
