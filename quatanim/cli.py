@@ -766,6 +766,8 @@ def retime(
     )
     if report_path is not None and options is None:
         raise click.UsageError("--report needs --fps, --tolerance or --max-keys (a resample)")
+    if optimal and options is None:
+        raise click.UsageError("--optimal needs --tolerance or --max-keys (a resample)")
     planned = _plan(inputs, output_path, out_dir, out_ext)
     func = functools.partial(
         pipeline.retime_job,

@@ -453,6 +453,14 @@ def test_usage_errors(tmp_path: Path):
     assert not (tmp_path / "x.glb").exists()
 
 
+def test_retime_refuses_optimal_without_a_resample(tmp_path: Path):
+    out = tmp_path / "x.glb"
+    result = run("retime", ASSETS / "Fox" / "Fox.glb", "-o", out, "--speed", "2", "--optimal")
+    assert result.exit_code == 2
+    assert "Error: --optimal needs --tolerance or --max-keys (a resample)" in result.output
+    assert not out.exists()
+
+
 @pytest.mark.gltf_baseline(ASSETS / "CesiumMan" / "CesiumMan.glb")
 def test_optimal_with_max_keys_and_in_the_report(tmp_path: Path):
     src = ASSETS / "CesiumMan" / "CesiumMan.glb"
