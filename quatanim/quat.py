@@ -861,6 +861,8 @@ def slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike, *, shortest: bool = True) 
     * The result is renormalized, except at ``t == 0`` and ``t == 1`` where ``q0`` and
       (the possibly negated) ``q1`` are returned exactly.
     * ``t`` outside [0, 1] extrapolates along the same great circle.
+    * With ``shortest=False``, antipodal inputs (``q1 = -q0``) have no unique great circle:
+      strictly between the ends the result is undefined (NaN, or ``±q0`` by rounding).
 
     Parameters
     ----------

@@ -113,12 +113,13 @@ def test_slerp_near_180_degrees() -> None:
 @given(unit_quats, unit_quats, unit_quats, st.floats(min_value=0.0, max_value=1.0))
 def test_slerp_left_invariance(p: np.ndarray, q0: np.ndarray, q1: np.ndarray, t: float) -> None:
     pq0, pq1 = quat.multiply(p, q0), quat.multiply(p, q1)
-    # on the given arc the identity holds for every input
-    np.testing.assert_allclose(
-        quat.slerp(pq0, pq1, t, shortest=False),
-        quat.multiply(p, quat.slerp(q0, q1, t, shortest=False)),
-        atol=1e-12,
-    )
+    # on the given arc the identity holds for every input with a unique arc (not antipodal)
+    if q0 @ q1 > -1 + 1e-9:
+        np.testing.assert_allclose(
+            quat.slerp(pq0, pq1, t, shortest=False),
+            quat.multiply(p, quat.slerp(q0, q1, t, shortest=False)),
+            atol=1e-12,
+        )
     # the shortest-arc choice is ill-posed at a 180 degree step (dot ~ 0, rounding decides)
     assume(abs(q0 @ q1) > 1e-9)
     left = quat.slerp(pq0, pq1, t)
@@ -395,3 +396,4 @@ def test_angular_speed() -> None:
     rots = Rotation.from_quat(keys)
     ref = (rots[:-1].inv() * rots[1:]).magnitude() / np.diff(TIMES)
     np.testing.assert_allclose(speed, ref, atol=1e-12)
+
