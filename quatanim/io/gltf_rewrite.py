@@ -11,6 +11,7 @@ bytes of every other buffer view identical.
 from __future__ import annotations
 
 import copy
+import json
 from collections.abc import Sequence
 from typing import Any
 
@@ -55,6 +56,13 @@ COMPACTION_SAFE_EXTENSIONS = frozenset(
 )
 
 
+def copy_json(value: Any) -> Any:
+    """A deep copy of parsed JSON (dicts, lists, str, numbers, bools, None): a JSON round
+    trip, several times faster than copy.deepcopy on big documents. Floats survive exactly
+    (repr round-trips) and key order is kept."""
+    return json.loads(json.dumps(value, allow_nan=True))
+
+
 def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument:
     """A new document where each clip replaces the animation it was read from.
 
@@ -62,7 +70,7 @@ def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument
     with no clip are removed. The input document is not modified.
     """
     out = GltfDocument(
-        copy.deepcopy(doc.json),
+        copy_json(doc.json),
         list(doc.buffers),
         path=doc.path,
         base_dir=doc.base_dir,
