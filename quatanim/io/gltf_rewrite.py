@@ -10,7 +10,6 @@ bytes of every other buffer view identical.
 
 from __future__ import annotations
 
-import copy
 import json
 from collections.abc import Sequence
 from typing import Any
@@ -119,15 +118,15 @@ def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryW
         if ci in modeled and ci not in by_channel:
             continue  # the operation dropped this track
         found = by_channel.get(ci)
-        new_channel = copy.deepcopy(channel)
+        new_channel = copy_json(channel)
         if found is None or found.pristine:
             si = channel["sampler"]
             if si not in kept_sampler:
-                samplers.append(copy.deepcopy(old_samplers[si]))
+                samplers.append(copy_json(old_samplers[si]))
                 kept_sampler[si] = len(samplers) - 1
             new_channel["sampler"] = kept_sampler[si]
         else:
-            sampler = copy.deepcopy(old_samplers[channel["sampler"]])
+            sampler = copy_json(old_samplers[channel["sampler"]])
             sampler.update(
                 encode_sampler(
                     writer,
@@ -144,7 +143,7 @@ def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryW
         (encoded,) = encode_clips(out, [Clip(clip.name, [track])], {}, writer)
         samplers.append(encoded["samplers"][0])
         channels.append({"sampler": len(samplers) - 1, "target": encoded["channels"][0]["target"]})
-    animation = copy.deepcopy({k: v for k, v in old.items() if k not in ("channels", "samplers")})
+    animation = copy_json({k: v for k, v in old.items() if k not in ("channels", "samplers")})
     if clip.name is not None:
         animation["name"] = clip.name
     result = {}
