@@ -33,9 +33,6 @@ import numpy as np
 from quatanim import _kernels
 
 ROTATION, VECTOR = 0, 1
-#: Fraction of the on-curve chord's largest miss by which a fitted key moves off the curve
-#: (``FIT_SHIFT`` in _kernels.c).
-FIT_SHIFT = 0.5
 _NO_TABLE = np.zeros(181)
 _EMPTY_RATES = np.empty((0, 3))
 
