@@ -603,3 +603,21 @@ def test_dense_capture_like_track(seed: int):
     measured = measured_error_deg(track, out)
     assert measured <= report.max_error + 2e-4 and report.max_error <= 0.1
     assert out.key_count < track.key_count / 8
+
+
+@settings(max_examples=40, deadline=None)
+@given(rotation_tracks(), st.sampled_from([0.02, 0.1, 0.5]))
+def test_squad_source_bound_holds_densely(track, tolerance):
+    """Curved sources go through a dense proxy whose own error is in the bound: measured
+    against the squad curve itself (numpy evaluator), the output stays within it."""
+    out, report = resample_track(
+        track, ResampleOptions(method="squad", tolerance_deg=tolerance), "a"
+    )
+    t = dense_grid(track.times, out.times, per=60)
+    ref = Rotation.from_quat(interp.sample_squad(track.times, track.values, t))
+    measured = float(
+        np.degrees((ref.inv() * scipy_player(out.times, out.values, t)).magnitude().max())
+    )
+    assert report.bound == "proxy"
+    assert measured <= report.max_error + 2e-4, (measured, report.max_error)
+    assert report.max_error <= tolerance + 1e-9 or report.warning
