@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation, Slerp
 
@@ -619,5 +619,29 @@ def test_squad_source_bound_holds_densely(track, tolerance):
         np.degrees((ref.inv() * scipy_player(out.times, out.values, t)).magnitude().max())
     )
     assert report.bound == "proxy"
+    assert measured <= report.max_error + 2e-4, (measured, report.max_error)
+    assert report.max_error <= tolerance + 1e-9 or report.warning
+
+
+@settings(max_examples=40, deadline=None)
+@given(rotation_tracks(), st.integers(0, 2**32 - 1), st.sampled_from([0.1, 0.5, 2.0]))
+def test_cubicspline_source_bound_holds_densely(track, seed, tolerance):
+    rng = np.random.default_rng(seed)
+    keys = quat.fix_signs(quat.normalize(track.values))[0]
+    # Tangents near the finite-difference slope (an exporter's smooth curve), perturbed.
+    slope = np.gradient(keys, track.times, axis=0) if track.key_count > 1 else keys * 0
+    tangents = slope[:, None, :] * rng.uniform(0.5, 1.5, (track.key_count, 2, 1))
+    tangents += rng.normal(0, 0.05, tangents.shape)
+    cubic = np.stack([tangents[:, 0], keys, tangents[:, 1]], axis=1)
+    source = Track("n", "rotation", track.times, cubic, interpolation="CUBICSPLINE")
+    out, report = resample_track(source, ResampleOptions(tolerance_deg=tolerance), "a")
+    event(f"kept as CUBICSPLINE: {report.interpolation_out == 'CUBICSPLINE'}")
+    if report.interpolation_out == "CUBICSPLINE":
+        assert out is source  # kept: LINEAR would need as many values
+        return
+    t = dense_grid(track.times, out.times, per=60)
+    ref = interp.sample_track(track.times, cubic, "CUBICSPLINE", t, path="rotation")
+    got = scipy_player(out.times, out.values, t).as_quat()
+    measured = float(np.degrees(quat.angle_between(ref, got).max()))
     assert measured <= report.max_error + 2e-4, (measured, report.max_error)
     assert report.max_error <= tolerance + 1e-9 or report.warning
