@@ -37,13 +37,19 @@ import io
 import math
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import chain, repeat
+from operator import itemgetter, ne
+from typing import TypeVar
 
 import numpy as np
 
 from quatanim import convert, quat
 from quatanim.errors import InputError
 from quatanim.model import Clip, Track
+
+_T = TypeVar("_T")
 
 # Rotation groups: kind -> member columns, in the order they are read.
 ROTATION_GROUPS: dict[str, tuple[str, ...]] = {
@@ -95,12 +101,47 @@ class CsvOptions:
 
 @dataclass
 class _Table:
+    """The data rows, stored flat: cell ``c`` of row ``i`` is ``cells[i * width + c]``."""
+
     path: str
     header: list[str]
-    rows: list[list[str]]
+    cells: list[str]
     lines: list[int]  # physical 1-based line number of each row
     header_line: int
     directives: dict[str, tuple[str, int]]  # "Target.path" -> (interpolation, line)
+    #: False when no data cell contains '_' (so the numbers need no '_' check).
+    underscores: bool = True
+
+    @property
+    def width(self) -> int:
+        return len(self.header)
+
+    @property
+    def nrows(self) -> int:
+        return len(self.lines)
+
+    def row(self, i: int) -> list[str]:
+        w = len(self.header)
+        return self.cells[i * w : (i + 1) * w]
+
+    def column(self, c: int, ids: Sequence[int]) -> Sequence[str]:
+        """Cell `c` of rows `ids` (increasing), in order."""
+        return _take(self.cells, ids, len(self.header), c)
+
+    def take_lines(self, ids: Sequence[int]) -> list[int]:
+        return list(_take(self.lines, ids, 1, 0))
+
+
+def _take(seq: Sequence[_T], ids: Sequence[int], stride: int, offset: int) -> Sequence[_T]:
+    """``[seq[i * stride + offset] for i in ids]`` for increasing `ids`, at C speed."""
+    n = len(ids)
+    if n == 0:
+        return []
+    first, last = ids[0], ids[-1]
+    if last - first == n - 1:  # contiguous (ids strictly increase)
+        return seq[first * stride + offset : last * stride + offset + 1 : stride]
+    flat = (np.asarray(ids, dtype=np.int64) * stride + offset).tolist()
+    return itemgetter(*flat)(seq)
 
 
 @dataclass
@@ -180,6 +221,99 @@ def _tokenize(raw: bytes, path: str) -> _Table:
     if "\x00" in text:
         line = text[: text.index("\x00")].count("\n") + 1
         raise InputError(path, line, "contains a NUL byte; expected a UTF-8 text file")
+    table = _tokenize_plain(text, path)
+    return table if table is not None else _tokenize_csv(text, path)
+
+
+#: The characters `str.strip` removes (those whose ``str.isspace()``), as one string.
+_WHITESPACE = (
+    "\t\n\x0b\x0c\r\x1c\x1d\x1e\x1f \x85\xa0\u1680\u2000\u2001\u2002\u2003\u2004\u2005"
+    "\u2006\u2007\u2008\u2009\u200a\u2028\u2029\u202f\u205f\u3000"
+)
+#: A line starting with one of these may be blank, a comment or a row with an empty first
+#: cell: it is looked at cell by cell. Any other line is a row.
+_SPECIAL_FIRST = "#," + _WHITESPACE
+_ASCII_WHITESPACE = [c for c in _WHITESPACE if c.isascii() and c != "\n"]
+_ANY_WHITESPACE_RE = re.compile(r"\s")
+
+
+def _tokenize_plain(text: str, path: str) -> _Table | None:
+    """`_tokenize_csv` for text without quotes (then a record is a line and a cell is what
+    lies between commas), at C speed; None when the text needs the csv module."""
+    if '"' in text:
+        return None
+    if "\r" in text:
+        if text.count("\r") != text.count("\r\n"):
+            return None
+        text = text.replace("\r\n", "\n")  # one line break for the csv module too
+    lines = text.split("\n")
+    if max(map(len, lines)) >= csv.field_size_limit():
+        return None  # the csv module raises on a field this long
+    special = _SPECIAL_FIRST
+    skip: list[int] = []  # blank and comment lines (0-based)
+    directives: dict[str, tuple[str, int]] = {}
+    for i in [i for i, s in enumerate(lines) if not s or s[0] in special]:
+        cells = lines[i].split(",")
+        if all(not c.strip() for c in cells):
+            skip.append(i)
+            continue
+        if cells[0].lstrip().startswith("#"):
+            match = _DIRECTIVE_RE.match(lines[i].strip())
+            if match:
+                _parse_directive(match.group(1), path, i + 1, directives)
+            skip.append(i)
+    # Rows: the lines that are not skipped, in runs between skipped lines.
+    skip.append(len(lines))
+    runs: list[tuple[int, int]] = []
+    start = 0
+    for s in skip:
+        if s > start:
+            runs.append((start, s))
+        start = s + 1
+    if not runs:
+        raise InputError(path, None, "empty file; expected a header row such as 'time,qx,qy,qz,qw'")
+    first_run = runs[0]
+    header_at = first_run[0]
+    header = [c.strip() for c in lines[header_at].split(",")]
+    runs[0] = (first_run[0] + 1, first_run[1])
+    runs = [r for r in runs if r[1] > r[0]]
+    if not runs:
+        raise InputError(path, header_at + 1, "no keyframe rows after the header")
+    if len(runs) == 1:
+        rows = lines[runs[0][0] : runs[0][1]]
+        line_nos = list(range(runs[0][0] + 1, runs[0][1] + 1))
+    else:
+        rows = []
+        line_nos = []
+        for a, b in runs:
+            rows += lines[a:b]
+            line_nos += range(a + 1, b + 1)
+    del lines
+    commas = len(header) - 1
+    counts = list(map(str.count, rows, repeat(",")))
+    if counts.count(commas) != len(counts):
+        k = next(k for k, n in enumerate(counts) if n != commas)
+        raise InputError(
+            path,
+            line_nos[k],
+            f"row has {counts[k] + 1} cells, expected {len(header)} like the header",
+        )
+    del counts
+    body = ",".join(rows)
+    del rows
+    if body.isascii():
+        strip = any(c in body for c in _ASCII_WHITESPACE)
+    else:
+        strip = _ANY_WHITESPACE_RE.search(body) is not None
+    underscores = "_" in body
+    cells = body.split(",")
+    del body
+    if strip:
+        cells = list(map(str.strip, cells))
+    return _Table(path, header, cells, line_nos, header_at + 1, directives, underscores)
+
+
+def _tokenize_csv(text: str, path: str) -> _Table:
     header: list[str] | None = None
     header_line = 0
     rows: list[list[str]] = []
@@ -188,9 +322,11 @@ def _tokenize(raw: bytes, path: str) -> _Table:
     reader = csv.reader(io.StringIO(text, newline=""))
     for cells in reader:
         line_no = reader.line_num  # last physical line of this record
-        if not cells or all(not c.strip() for c in cells):
+        if not cells:
             continue
         first = cells[0].lstrip()
+        if not first and all(not c.strip() for c in cells):
+            continue
         if first.startswith("#"):
             match = _DIRECTIVE_RE.match(",".join(cells).strip())
             if match:
@@ -200,7 +336,7 @@ def _tokenize(raw: bytes, path: str) -> _Table:
             header = [c.strip() for c in cells]
             header_line = line_no
             continue
-        rows.append([c.strip() for c in cells])
+        rows.append(list(map(str.strip, cells)))
         lines.append(line_no)
     if header is None:
         raise InputError(path, None, "empty file; expected a header row such as 'time,qx,qy,qz,qw'")
@@ -211,7 +347,8 @@ def _tokenize(raw: bytes, path: str) -> _Table:
             raise InputError(
                 path, line, f"row has {len(cells)} cells, expected {len(header)} like the header"
             )
-    return _Table(path, header, rows, lines, header_line, directives)
+    flat = list(chain.from_iterable(rows))
+    return _Table(path, header, flat, lines, header_line, directives)
 
 
 def _parse_directive(body: str, path: str, line: int, out: dict[str, tuple[str, int]]) -> None:
@@ -399,22 +536,35 @@ class _Builder:
     # -- rows → tracks ----------------------------------------------------------------------
     def clips(self) -> list[Clip]:
         t = self.t
+        n = t.nrows
+        everything = range(n)
+        stem = os.path.splitext(os.path.basename(self.path))[0]
+        anims = t.column(self.anim_col, everything) if self.anim_col is not None else None
+        names = t.column(self.target_col, everything) if self.target_col is not None else None
+        # The first empty name, in row order (the animation before the target on a row).
+        bad_anim = anims.index("") if anims is not None and "" in anims else n
+        bad_name = names.index("") if names is not None and "" in names else n
+        if bad_anim < n and bad_anim <= bad_name:
+            raise self._fail(t.lines[bad_anim], "column 'animation': empty; expected a name")
+        if bad_name < n:
+            raise self._fail(t.lines[bad_name], "column 'target': empty; expected a node name")
+        # Rows grouped by (animation, target), in order of first appearance, run by run.
+        change = np.zeros(n, dtype=bool)
+        change[0] = True
+        for col in (anims, names):
+            if col is not None and n > 1:
+                change[1:] |= np.fromiter(map(ne, col[1:], col[:-1]), dtype=bool, count=n - 1)
+        starts = np.flatnonzero(change).tolist()
         order: dict[str, None] = {}
         keys: dict[tuple[str, str], list[int]] = {}  # (animation, target) -> row indices
-        stem = os.path.splitext(os.path.basename(self.path))[0]
-        for i, cells in enumerate(t.rows):
-            anim = cells[self.anim_col] if self.anim_col is not None else stem
-            if self.anim_col is not None and not anim:
-                raise self._fail(t.lines[i], "column 'animation': empty; expected a name")
+        for start, end in zip(starts, [*starts[1:], n], strict=True):
+            anim = anims[start] if anims is not None else stem
             order.setdefault(anim, None)
-            if self.target_col is not None:
-                name = cells[self.target_col]
-                if not name:
-                    raise self._fail(t.lines[i], "column 'target': empty; expected a node name")
-                keys.setdefault((anim, name), []).append(i)
+            if names is not None:
+                keys.setdefault((anim, names[start]), []).extend(range(start, end))
             else:
                 for target in self.targets:
-                    keys.setdefault((anim, target.name), []).append(i)
+                    keys.setdefault((anim, target.name), []).extend(range(start, end))
         template = self.targets[0]
         by_name = {tg.name: tg for tg in self.targets}
         clips = []
@@ -438,22 +588,11 @@ class _Builder:
         path = "rotation" if group.kind in ROTATION_GROUPS else _PATH_OF_KIND[group.kind]
         found: str | None = None
         if self.interp_col is not None:
-            for i in row_ids:
-                value = self.t.rows[i][self.interp_col].upper() or "LINEAR"
-                if value not in INTERPOLATIONS:
-                    raise self._fail(
-                        self.t.lines[i],
-                        "column 'interpolation': expected LINEAR, "
-                        f"STEP or CUBICSPLINE, got {self.t.rows[i][self.interp_col]!r}",
-                    )
-                if found is not None and value != found:
-                    raise self._fail(
-                        self.t.lines[i],
-                        f"target '{target.name}' {path}: "
-                        f"interpolation changes from {found} to {value}; expected "
-                        "one interpolation per channel",
-                    )
-                found = value
+            given = {v.upper() or "LINEAR" for v in set(self.t.column(self.interp_col, row_ids))}
+            if len(given) == 1 and not given.isdisjoint(INTERPOLATIONS):
+                found = given.pop()
+            else:
+                found = self._interpolation_rows(target, path, row_ids)
         directive = self.t.directives.get(f"{target.name}.{path}")
         if directive is not None:
             if found is not None and found != directive[0]:
@@ -472,34 +611,66 @@ class _Builder:
             )
         return found
 
+    def _interpolation_rows(self, target: _Target, path: str, row_ids: list[int]) -> str | None:
+        """The interpolation column of a channel, row by row: raises at the first bad row."""
+        assert self.interp_col is not None
+        found: str | None = None
+        for i in row_ids:
+            cell = self.t.row(i)[self.interp_col]
+            value = cell.upper() or "LINEAR"
+            if value not in INTERPOLATIONS:
+                raise self._fail(
+                    self.t.lines[i],
+                    f"column 'interpolation': expected LINEAR, STEP or CUBICSPLINE, got {cell!r}",
+                )
+            if found is not None and value != found:
+                raise self._fail(
+                    self.t.lines[i],
+                    f"target '{target.name}' {path}: "
+                    f"interpolation changes from {found} to {value}; expected "
+                    "one interpolation per channel",
+                )
+            found = value
+        return found
+
+    def _filled(self, columns: list[int], row_ids: list[int]) -> np.ndarray | None:
+        """(rows, columns) bool: which cells are non-empty; None when all of them are."""
+        cells = [self.t.column(c, row_ids) for c in columns]
+        if not any("" in col for col in cells):
+            return None
+        n = len(row_ids)
+        return np.stack([np.fromiter(map(bool, col), dtype=bool, count=n) for col in cells], 1)
+
     def _tracks(
         self, anim: str, target: _Target, group: _Group, row_ids: list[int], notes: list[str]
     ) -> list[Track]:
         t = self.t
-        rows = []
         if group.kind == "weights":
             group = self._weights_width(target, group, row_ids)
-        for i in row_ids:
-            cells = t.rows[i]
-            filled = [bool(cells[c]) for c in group.columns]
-            if any(filled):
-                if not all(filled):
-                    name = target.prefix + group.members[filled.index(False)]
-                    shown = (
-                        ",".join(group.members)
-                        if len(group.members) <= 9
-                        else (f"{group.members[0]}..{group.members[-1]}")
-                    )
-                    raise self._fail(
-                        t.lines[i],
-                        f"column {name!r} is empty while others of "
-                        f"{target.prefix}{shown} are set; expected all or none",
-                    )
-                rows.append(i)
+        filled = self._filled(group.columns, row_ids)
+        if filled is None:
+            rows = row_ids
+        else:
+            some = filled.any(axis=1)
+            partial = np.flatnonzero(some & ~filled.all(axis=1))
+            if partial.size:
+                k = int(partial[0])
+                name = target.prefix + group.members[int(np.argmin(filled[k]))]
+                shown = (
+                    ",".join(group.members)
+                    if len(group.members) <= 9
+                    else (f"{group.members[0]}..{group.members[-1]}")
+                )
+                raise self._fail(
+                    t.lines[row_ids[k]],
+                    f"column {name!r} is empty while others of "
+                    f"{target.prefix}{shown} are set; expected all or none",
+                )
+            rows = np.asarray(row_ids, dtype=np.int64)[some].tolist()
         if not rows:
             return []
         interpolation = self._interpolation(target, group, rows)
-        lines = [t.lines[i] for i in rows]
+        lines = t.take_lines(rows)
         path_name = "rotation" if group.kind in ROTATION_GROUPS else _PATH_OF_KIND[group.kind]
         self.key_lines[(anim, target.name, path_name)] = lines
         times = self._times(rows, target.name)
@@ -545,18 +716,23 @@ class _Builder:
     def _weights_width(self, target: _Target, group: _Group, row_ids: list[int]) -> _Group:
         """Weights columns are shared by targets with different morph target counts: a
         target's keys fill w0..w(k-1) and leave the rest empty, with one k per channel."""
-        width = 0
-        for i in row_ids:
-            cells = self.t.rows[i]
-            filled = [bool(cells[c]) for c in group.columns]
-            k = len(filled) - filled[::-1].index(True) if any(filled) else 0
-            if k and width and k != width:
+        filled = self._filled(group.columns, row_ids)
+        m = len(group.columns)
+        if filled is None:
+            width = m if row_ids else 0
+        else:
+            # k per row: one past the last filled cell (0 for an empty row).
+            counts = np.where(filled.any(axis=1), m - np.argmax(filled[:, ::-1], axis=1), 0)
+            keyed = np.flatnonzero(counts)
+            width = int(counts[keyed[0]]) if keyed.size else 0
+            other = keyed[counts[keyed] != width]
+            if other.size:
+                k = int(other[0])
                 raise self._fail(
-                    self.t.lines[i],
-                    f"target '{target.name}' has {k} weights here "
+                    self.t.lines[row_ids[k]],
+                    f"target '{target.name}' has {int(counts[k])} weights here "
                     f"but {width} before; expected the same count on every key",
                 )
-            width = width or k
         if not width or width == len(group.members):
             return group
         return _Group(
@@ -568,10 +744,34 @@ class _Builder:
         )
 
     def _times(self, rows: list[int], target: str) -> np.ndarray:
+        out = self._bulk_numbers(self.t.column(self.time_col, rows))
+        fps = self.options.fps
+        if out is not None and self.time_kind == "frame":
+            assert fps is not None
+            # Python divides a float by an int or float as numpy does, but raises on zero.
+            exact = type(fps) is float or (type(fps) is int and abs(fps) <= 2**53)
+            out = out / fps if exact and fps != 0 else None
+        if out is None or out.size and (out[0] < 0 or np.any(out[1:] <= out[:-1])):
+            out = self._times_rows(rows, target)  # raises for the first bad key
+        t32 = out.astype(np.float32)
+        dup = np.flatnonzero(np.diff(t32) <= 0)
+        if dup.size:
+            k = int(dup[0]) + 1
+            raise self._fail(
+                self.t.lines[rows[k]],
+                f"time {float(out[k])!r} s is the same as the "
+                f"previous key's {float(out[k - 1])!r} s once rounded to float32 as glTF stores it "
+                f"(target '{target}'); expected keys further apart",
+                "TIME_DUPLICATE_FLOAT32",
+            )
+        return out
+
+    def _times_rows(self, rows: list[int], target: str) -> np.ndarray:
+        """The key times, parsed and checked cell by cell."""
         t = self.t
         out = np.empty(len(rows))
         for k, i in enumerate(rows):
-            cell = t.rows[i][self.time_col]
+            cell = t.row(i)[self.time_col]
             value = _parse_number(cell, self.path, t.lines[i], self.time_kind)
             if self.time_kind == "frame":
                 assert self.options.fps is not None
@@ -591,26 +791,39 @@ class _Builder:
                     "TIME_NOT_INCREASING",
                 )
             out[k] = value
-        t32 = out.astype(np.float32)
-        dup = np.flatnonzero(np.diff(t32) <= 0)
-        if dup.size:
-            k = int(dup[0]) + 1
-            raise self._fail(
-                t.lines[rows[k]],
-                f"time {float(out[k])!r} s is the same as the "
-                f"previous key's {float(out[k - 1])!r} s once rounded to float32 as glTF stores it "
-                f"(target '{target}'); expected keys further apart",
-                "TIME_DUPLICATE_FLOAT32",
-            )
         return out
+
+    def _bulk_numbers(self, cells: Sequence[str]) -> np.ndarray | None:
+        """`_parse_number` of every cell, or None if any of them would raise."""
+        try:
+            values = np.fromiter(map(float, cells), dtype=np.float64, count=len(cells))
+        except (ValueError, OverflowError):
+            return None
+        if self.t.underscores and "_" in "".join(cells):
+            return None
+        if not np.isfinite(values).all():
+            return None
+        return values
 
     def _numbers(
         self, rows: list[int], columns: list[int], names: list[str] | tuple[str, ...], prefix: str
     ) -> np.ndarray:
+        out = np.empty((len(rows), len(columns)))
+        for j, c in enumerate(columns):
+            values = self._bulk_numbers(self.t.column(c, rows))
+            if values is None:
+                return self._numbers_rows(rows, columns, names, prefix)  # raises
+            out[:, j] = values
+        return out
+
+    def _numbers_rows(
+        self, rows: list[int], columns: list[int], names: list[str] | tuple[str, ...], prefix: str
+    ) -> np.ndarray:
+        """`_numbers` cell by cell, row by row: raises for the first bad cell."""
         t = self.t
         out = np.empty((len(rows), len(columns)))
         for k, i in enumerate(rows):
-            cells = t.rows[i]
+            cells = t.row(i)
             for j, (c, name) in enumerate(zip(columns, names, strict=True)):
                 out[k, j] = _parse_number(cells[c], self.path, t.lines[i], prefix + name)
         return out

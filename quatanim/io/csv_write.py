@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 from dataclasses import dataclass
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -139,12 +140,13 @@ def clips_to_csv(clips: list[Clip], options: CsvWriteOptions, *, float32: bool) 
     if options.wide:
         _write_wide(writer, out, clips, value_cols, tangent_cols, euler_seq, fmt)
     else:
-        _write_long(writer, clips, value_cols, tangent_cols, euler_seq, fmt)
+        _write_long(writer, out, clips, value_cols, tangent_cols, euler_seq, fmt)
     return out.getvalue()
 
 
 def _write_long(
     writer: Any,
+    out: io.StringIO,
     clips: list[Clip],
     value_cols: list[str],
     tangent_cols: list[str],
@@ -155,6 +157,10 @@ def _write_long(
     index = {c: i for i, c in enumerate(header)}
     writer.writerow(header)
     for clip in clips:
+        text = _long_text(clip, header, index, euler_seq, fmt)
+        if text is not None:
+            out.write(text)
+            continue
         rows: dict[tuple[str, str, float], list[str]] = {}
         targets = clip.targets
         for track in clip.tracks:
@@ -219,6 +225,10 @@ def _write_wide(
     index = {c: i for i, c in enumerate(header)}
     writer.writerow(header)
     for clip in clips:
+        text = _wide_text(clip, header, index, euler_seq, fmt)
+        if text is not None:
+            out.write(text)
+            continue
         rows: dict[float, list[str]] = {}
         for track in clip.tracks:
             cols = _channel_columns(track, euler_seq)
@@ -236,6 +246,178 @@ def _write_wide(
                         row[index[f"{track.target}.out_{c}"]] = fmt(tangents[1][k, j])
         for t in sorted(rows):
             writer.writerow(rows[t])
+
+
+# -- fast paths -----------------------------------------------------------------------------
+# The writers above build one row per key with `fmt` on every value. The functions below
+# give the same text column by column: each value formatted exactly as `fmt` does, each
+# text cell exactly as `csv.writer` writes it. They decline (None) whatever they do not
+# reproduce exactly; the row-by-row code then writes it.
+
+
+def _fmt32_array(values: np.ndarray) -> list[str]:
+    """`_fmt32` of every value of a 1-D array."""
+    return list(map(str.removesuffix, map(str, values.astype(np.float32)), repeat(".0")))
+
+
+def _fmt64_array(values: np.ndarray) -> list[str]:
+    """`_fmt64` of every value of a 1-D array."""
+    return list(map(str.removesuffix, map(repr, values.astype(np.float64).tolist()), repeat(".0")))
+
+
+_ARRAY_FORMATS: dict[Any, Any] = {_fmt32: _fmt32_array, _fmt64: _fmt64_array}
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+def _csv_cell(value: object) -> str:
+    """`value` as `csv.writer` writes it in a row (quoted if it must be)."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([value, "x"])
+    text = buf.getvalue()
+    assert text.endswith(",x\n")
+    return text[:-3]
+
+
+def _plain_tracks(tracks: list[Track]) -> bool:
+    """True when every track has float keys at strictly increasing times, no -0.0 time
+    (equal to 0.0 but written differently) and one value per time."""
+    for track in tracks:
+        times, values = track.times, track.values
+        if not isinstance(times, np.ndarray) or not isinstance(values, np.ndarray):
+            return False
+        if times.ndim != 1 or times.dtype not in _FLOATS or values.dtype not in _FLOATS:
+            return False
+        if values.ndim != (3 if track.interpolation == "CUBICSPLINE" else 2):
+            return False
+        if values.shape[0] != times.shape[0]:
+            return False
+        if np.isnan(times).any() or np.any(np.signbit(times) & (times == 0)):
+            return False
+        if times.shape[0] > 1 and not np.all(times[1:] > times[:-1]):
+            return False
+    return True
+
+
+def _key_times(tracks: list[Track]) -> np.ndarray:
+    """The distinct key times of `tracks`, increasing (float64)."""
+    first = tracks[0].times
+    if all(np.array_equal(tr.times, first) for tr in tracks[1:]):
+        return first.astype(np.float64)
+    return np.unique(np.concatenate([tr.times.astype(np.float64) for tr in tracks]))
+
+
+def _fill(
+    cells: np.ndarray,
+    times: np.ndarray,
+    track: Track,
+    columns: list[int],
+    tangent_columns: list[tuple[int, int]] | None,
+    euler_seq: str | None,
+    vfmt: Any,
+) -> None:
+    """Put the track's formatted values into rows `times` of `cells`, like the row code."""
+    values, tangents = _channel_values(track, euler_seq)
+    if values.shape[0] != track.times.shape[0]:
+        raise _Decline
+    same = times.shape == track.times.shape and np.array_equal(times, track.times)
+    rows: Any = slice(None) if same else np.searchsorted(times, track.times)
+    for j, col in enumerate(columns):
+        cells[rows, col] = vfmt(values[:, j])
+        if tangents is not None:
+            assert tangent_columns is not None
+            cells[rows, tangent_columns[j][0]] = vfmt(tangents[0][:, j])
+            cells[rows, tangent_columns[j][1]] = vfmt(tangents[1][:, j])
+
+
+class _Decline(Exception):
+    """A fast path cannot write this exactly."""
+
+
+def _lines(cells: np.ndarray) -> str:
+    if not cells.shape[0]:
+        return ""
+    return "\n".join(map(",".join, cells.tolist())) + "\n"
+
+
+def _time_texts(tracks: list[Track], vfmt: Any) -> tuple[np.ndarray, np.ndarray]:
+    """All distinct key times of a clip and their formatted text (each formatted once)."""
+    times = np.unique(np.concatenate([tr.times.astype(np.float64) for tr in tracks]))
+    return times, np.array(vfmt(times), dtype=object)
+
+
+def _long_text(
+    clip: Clip, header: list[str], index: dict[str, int], euler_seq: str | None, fmt: Any
+) -> str | None:
+    """The rows `_write_long` writes for `clip`, or None (see above)."""
+    vfmt = _ARRAY_FORMATS.get(fmt)
+    if vfmt is None or not clip.tracks or not _plain_tracks(clip.tracks):
+        return None
+    all_times, time_text = _time_texts(clip.tracks, vfmt)
+    label = _csv_cell(clip_label(clip))
+    groups: dict[tuple[str, str], list[Track]] = {}
+    for track in clip.tracks:
+        groups.setdefault((track.target, track.interpolation), []).append(track)
+    blocks: dict[str, list[tuple[np.ndarray, str, np.ndarray]]] = {}
+    try:
+        for (target, interpolation), tracks in groups.items():
+            times = _key_times(tracks)
+            cells = np.full((times.shape[0], len(header)), "", dtype=object)
+            cells[:, 0] = time_text[np.searchsorted(all_times, times)]
+            cells[:, 1] = label
+            cells[:, 2] = _csv_cell(target)
+            cells[:, 3] = _csv_cell(interpolation)
+            for track in tracks:
+                cols = _channel_columns(track, euler_seq)
+                tangent_cols = (
+                    [(index[f"in_{c}"], index[f"out_{c}"]) for c in cols]
+                    if track.interpolation == "CUBICSPLINE"
+                    else None
+                )
+                _fill(cells, times, track, [index[c] for c in cols], tangent_cols, euler_seq, vfmt)
+            blocks.setdefault(target, []).append((times, interpolation, cells))
+    except _Decline:
+        return None
+    order = {name: i for i, name in enumerate(clip.targets)}
+    parts = []
+    for target in sorted(blocks, key=order.__getitem__):
+        found = blocks[target]
+        if len(found) == 1:
+            parts.append(_lines(found[0][2]))
+            continue
+        # Rows of one target in (time, interpolation) order.
+        rank = {name: r for r, name in enumerate(sorted({f[1] for f in found}))}
+        times = np.concatenate([f[0] for f in found])
+        ranks = np.concatenate([np.full(f[0].shape[0], rank[f[1]]) for f in found])
+        cells = np.concatenate([f[2] for f in found])
+        parts.append(_lines(cells[np.lexsort((ranks, times))]))
+    return "".join(parts)
+
+
+def _wide_text(
+    clip: Clip, header: list[str], index: dict[str, int], euler_seq: str | None, fmt: Any
+) -> str | None:
+    """The rows `_write_wide` writes for `clip`, or None (see above)."""
+    vfmt = _ARRAY_FORMATS.get(fmt)
+    if vfmt is None or not clip.tracks or not _plain_tracks(clip.tracks):
+        return None
+    times, time_text = _time_texts(clip.tracks, vfmt)
+    cells = np.full((times.shape[0], len(header)), "", dtype=object)
+    cells[:, 0] = time_text
+    cells[:, 1] = _csv_cell(clip_label(clip))
+    try:
+        for track in clip.tracks:
+            cols = _channel_columns(track, euler_seq)
+            name = track.target
+            tangent_cols = (
+                [(index[f"{name}.in_{c}"], index[f"{name}.out_{c}"]) for c in cols]
+                if track.interpolation == "CUBICSPLINE"
+                else None
+            )
+            columns = [index[f"{name}.{c}"] for c in cols]
+            _fill(cells, times, track, columns, tangent_cols, euler_seq, vfmt)
+    except _Decline:
+        return None
+    return _lines(cells)
 
 
 def write_csv(
