@@ -1043,6 +1043,24 @@ static int make_source(Source *S, const Py_buffer *s, const Py_buffer *p, const 
                : 0;
 }
 
+/* The common start of greedy and certify_output: read-only views of objs (s, p, w first)
+ * and the Source over them. Returns -1 with an exception set and no view kept. */
+static int source_args(Buffers *B, int count, PyObject *const *objs, int kind,
+                       Py_ssize_t width, const char *who, Source *S) {
+    if ((kind != ROTATION && kind != VECTOR) || (kind == ROTATION && width != 4)) {
+        PyErr_Format(PyExc_ValueError, "%s: bad kind or width", who);
+        return -1;
+    }
+    if (take(B, count, objs, "------") < 0) return -1;
+    if (make_source(S, &B->view[0], &B->view[1], kind == ROTATION ? &B->view[2] : NULL,
+                    width) < 0) {
+        PyErr_Format(PyExc_ValueError, "%s: source arrays of inconsistent sizes", who);
+        release(B);
+        return -1;
+    }
+    return 0;
+}
+
 static PyObject *placement_result(Placement *pl, Py_ssize_t width) {
     PyObject *t = PyByteArray_FromStringAndSize((const char *)pl->times,
                                                 pl->m * (Py_ssize_t)sizeof(double));
@@ -1132,15 +1150,9 @@ static PyObject *py_greedy(PyObject *self, PyObject *args) {
                           &tol, &nlerp, &max_step, &bisect_steps, &fit, &mode, &objs[3],
                           &lookahead))
         return NULL;
-    if ((kind != ROTATION && kind != VECTOR) || (kind == ROTATION && width != 4)) {
-        PyErr_SetString(PyExc_ValueError, "greedy: bad kind or width");
-        return NULL;
-    }
     Buffers B;
-    if (take(&B, 4, objs, "----") < 0) return NULL;
     Source S;
-    if (make_source(&S, &B.view[0], &B.view[1], kind == ROTATION ? &B.view[2] : NULL, width))
-        return fail(&B, "greedy: source arrays of inconsistent sizes");
+    if (source_args(&B, 4, objs, kind, width, "greedy", &S) < 0) return NULL;
     if (nlerp && NDOUBLES(B.view[3]) != 181)
         return fail(&B, "greedy: nlerp_table needs 181 entries");
     double *scratch = malloc(2 * (size_t)width * sizeof(double));
@@ -1171,15 +1183,9 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "iOOOnOOpdiO", &kind, &objs[0], &objs[1], &objs[2], &width,
                           &objs[3], &objs[4], &nlerp, &slack, &mode, &objs[5]))
         return NULL;
-    if ((kind != ROTATION && kind != VECTOR) || (kind == ROTATION && width != 4)) {
-        PyErr_SetString(PyExc_ValueError, "certify_output: bad kind or width");
-        return NULL;
-    }
     Buffers B;
-    if (take(&B, 6, objs, "------") < 0) return NULL;
     Source S;
-    if (make_source(&S, &B.view[0], &B.view[1], kind == ROTATION ? &B.view[2] : NULL, width))
-        return fail(&B, "certify_output: source arrays of inconsistent sizes");
+    if (source_args(&B, 6, objs, kind, width, "certify_output", &S) < 0) return NULL;
     Py_ssize_t m = NDOUBLES(B.view[3]);
     if (m < 1 || NDOUBLES(B.view[4]) != m * width || (nlerp && NDOUBLES(B.view[5]) != 181))
         return fail(&B, "certify_output: output arrays of inconsistent sizes");
