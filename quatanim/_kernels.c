@@ -500,28 +500,39 @@ typedef struct {
     double t, e, where;
 } Found;
 
+/* Propose the key at tb (near source segment `hint`) for the segment from (ta, qa), into qb,
+ * and certify it within tol; if it passes, it becomes *good, its value copied to qt.
+ * Returns the certified error. */
+static double try_key(const Source *S, const Config *C, double ta, const double *qa,
+                      double tb, Py_ssize_t hint, Py_ssize_t ka, double tol, double *qb,
+                      double *qt, Found *good) {
+    double where;
+    propose(S, C, ta, tb, C->fit, hint, qa, qb);
+    double e = check(S, C, ta, qa, tb, qb, ka, tol, C->max_step, &where);
+    if (e <= tol) {
+        good->t = tb;
+        good->e = e;
+        good->where = where;
+        memcpy(qt, qb, (size_t)S->width * sizeof(double));
+    }
+    return e;
+}
+
 /* Dense sources: find the segment end in continuous time directly, from the previous
  * segment's length `guess`, with the error's power-law growth (e ~ L^k) as the model. At
  * most 4 certifications; returns whether a segment certified, with its value in qt. */
 static int continuous_search(const Source *S, const Config *C, double ta, const double *qa,
                              double guess, double end, double tol, Py_ssize_t ka, double *qb,
                              double *qt, Found *found) {
-    const size_t bytes = (size_t)S->width * sizeof(double);
     double lo_l = 0.0, lo_e = 0.0, hi_l = INFINITY, hi_e = INFINITY;
     double length = guess;
     int ok = 0;
     for (int it = 0; it < 4; it++) {
         double tb = next_time(ta, fmin(ta + length, end));
-        double where;
         length = tb - ta;
-        propose(S, C, ta, tb, C->fit, ka, qa, qb);
-        double e = check(S, C, ta, qa, tb, qb, ka, tol, C->max_step, &where);
+        double e = try_key(S, C, ta, qa, tb, ka, ka, tol, qb, qt, found);
         if (e <= tol) {
             ok = 1;
-            found->t = tb;
-            found->e = e;
-            found->where = where;
-            memcpy(qt, qb, bytes);
             lo_l = length;
             lo_e = e;
             if (tb >= end) break;
@@ -558,26 +569,19 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
                               Py_ssize_t ka, Py_ssize_t *span, double tol, double *qb,
                               double *qt, Found *found) {
     const Py_ssize_t n = S->n;
-    const size_t bytes = (size_t)S->width * sizeof(double);
     const double *s = S->s;
     Py_ssize_t j0 = ka + 1; /* the first breakpoint strictly after ta */
     while (j0 < n - 1 && s[j0] <= ta) j0++;
-    double good_t = -1.0, good_e = 0.0, good_where = ta, where;
+    Found good = {-1.0, 0.0, ta};
     Py_ssize_t j_ok = -1, j_fail = n;
     double e_fail = INFINITY;
     Py_ssize_t j = j0 + *span - 1;
     if (j > n - 1) j = n - 1;
     Py_ssize_t step = 1;
     for (;;) {
-        double tb = next_time(ta, s[j]);
-        propose(S, C, ta, tb, C->fit, j - 1, qa, qb);
-        double e = check(S, C, ta, qa, tb, qb, ka, tol, C->max_step, &where);
+        double e = try_key(S, C, ta, qa, next_time(ta, s[j]), j - 1, ka, tol, qb, qt, &good);
         if (e <= tol) {
             j_ok = j;
-            good_t = tb;
-            good_e = e;
-            good_where = where;
-            memcpy(qt, qb, bytes);
             if (j == n - 1 || j_fail < n) break;
             j = j + step < n - 1 ? j + step : n - 1;
         } else {
@@ -592,15 +596,10 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
         Py_ssize_t lo = j_ok, hi = j_fail;
         while (hi - lo > 1) {
             Py_ssize_t mid = (lo + hi) / 2;
-            double tb = next_time(ta, s[mid]);
-            propose(S, C, ta, tb, C->fit, mid - 1, qa, qb);
-            double e = check(S, C, ta, qa, tb, qb, ka, tol, C->max_step, &where);
+            double e =
+                try_key(S, C, ta, qa, next_time(ta, s[mid]), mid - 1, ka, tol, qb, qt, &good);
             if (e <= tol) {
                 lo = mid;
-                good_t = tb;
-                good_e = e;
-                good_where = where;
-                memcpy(qt, qb, bytes);
             } else {
                 hi = mid;
                 e_fail = e;
@@ -613,9 +612,9 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
          * so fewer steps when the segment already spans many. */
         int steps = (j_ok - j0 < 4) ? C->bisect_steps
                                     : (C->bisect_steps < 2 ? C->bisect_steps : 2);
-        double lo_t = j_ok >= 0 ? good_t : ta;
+        double lo_t = j_ok >= 0 ? good.t : ta;
         double hi_t = j_ok >= 0 ? s[j_ok + 1] : s[j0];
-        double e_lo = good_e, e_hi = e_fail;
+        double e_lo = good.e, e_hi = e_fail;
         for (int it = 0; it < steps; it++) {
             double frac = 0.5;
             if (it == 0 && j_ok >= 0 && e_hi > e_lo && e_lo > 0.0 && isfinite(e_hi)) {
@@ -629,30 +628,23 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
             }
             double mid_t = next_time(ta, lo_t + frac * (hi_t - lo_t));
             if (mid_t >= hi_t || mid_t <= lo_t) break;
-            propose(S, C, ta, mid_t, C->fit, ka, qa, qb);
-            double e = check(S, C, ta, qa, mid_t, qb, ka, tol, C->max_step, &where);
+            double e = try_key(S, C, ta, qa, mid_t, ka, ka, tol, qb, qt, &good);
             if (e <= tol) {
                 lo_t = mid_t;
-                good_t = mid_t;
-                good_e = e;
-                good_where = where;
-                memcpy(qt, qb, bytes);
                 e_lo = e;
             } else {
                 hi_t = mid_t;
                 e_hi = e;
             }
         }
-        if (good_t <= ta) {
+        if (good.t <= ta) {
             /* Nothing certified: the next breakpoint, on the source. */
-            good_t = next_time(ta, s[j0]);
-            propose(S, C, ta, good_t, 0, j0 - 1, qa, qt);
-            good_e = check(S, C, ta, qa, good_t, qt, ka, INFINITY, INFINITY, &good_where);
+            good.t = next_time(ta, s[j0]);
+            propose(S, C, ta, good.t, 0, j0 - 1, qa, qt);
+            good.e = check(S, C, ta, qa, good.t, qt, ka, INFINITY, INFINITY, &good.where);
         }
     }
-    found->t = good_t;
-    found->e = good_e;
-    found->where = good_where;
+    *found = good;
     *span = j_ok >= 0 ? (j_ok - j0 + 1 > 1 ? j_ok - j0 + 1 : 1) : 1;
 }
 
