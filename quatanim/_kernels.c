@@ -243,7 +243,7 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
     double ox, oy, oz;
     double seg_angle = rate(qa, qb, tb - ta, &ox, &oy, &oz);
     *where = ta;
-    if (seg_angle > max_step) return INFINITY;
+    if (!(seg_angle <= max_step)) return INFINITY; /* also a NaN angle: nothing certifies */
     double extra = 0.0;
     if (nlerp) {
         int deg = (int)ceil(seg_angle * (180.0 / M_PI));
@@ -253,6 +253,7 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
     const Py_ssize_t n = S->n;
     Py_ssize_t k = seg_of(S, ta, ka);
     double e_prev = angle_between(ref_at(S, ta, k), qa);
+    if (isnan(e_prev)) return INFINITY; /* a NaN never certifies */
     double worst = e_prev, lower = e_prev;
     double tau_prev = ta;
     while (tau_prev < tb) {
@@ -290,6 +291,10 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
             bound = piece_bound(S, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner,
                                 slack, &lower, &at);
         }
+        if (isnan(bound)) {
+            *where = at;
+            return INFINITY;
+        }
         if (bound > worst) {
             worst = bound;
             *where = at;
@@ -308,11 +313,13 @@ static double certify_constant(const Source *S, Quat q, double *where) {
     double worst = 0.0;
     *where = S->s[0];
     double e_prev = angle_between(src_q(S, 0), q);
+    if (isnan(e_prev)) return INFINITY;
     for (Py_ssize_t k = 0; k + 1 < S->n; k++) {
         Quat a = src_q(S, k), b = src_q(S, k + 1);
         double e = angle_between(b, q);
         double bound = 0.5 * (e_prev + e + angle_between(a, b));
         if (bound < e) bound = e;
+        if (isnan(bound)) return INFINITY;
         if (bound > worst) {
             worst = bound;
             *where = 0.5 * (S->s[k] + S->s[k + 1]);
@@ -442,6 +449,7 @@ static double certify_vector(const Source *S, double ta, const double *va, doubl
         double u = (tau - ta) / (tb - ta);
         for (Py_ssize_t c = 0; c < wd; c++) out[c] = va[c] + u * (vb[c] - va[c]);
         double e = vec_err(ref, out, wd, mode);
+        if (isnan(e)) return INFINITY;
         if (e > worst) {
             worst = e;
             *where = tau;
@@ -488,6 +496,7 @@ static double constant_error(const Source *S, const Config *C, const double *q, 
     *where = S->s[0];
     for (Py_ssize_t k = 0; k < S->n; k++) {
         double e = vec_err(S->p + S->width * k, q, S->width, C->mode);
+        if (isnan(e)) return INFINITY;
         if (e > worst) {
             worst = e;
             *where = S->s[k];
@@ -1195,6 +1204,7 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
         where = S.s[0];
         for (Py_ssize_t k = 0; k < S.n; k++) {
             double e = vec_err(S.p + width * k, vals, width, mode);
+            if (isnan(e)) e = INFINITY;
             if (e > worst) {
                 worst = e;
                 where = S.s[k];

@@ -11,9 +11,9 @@ import os
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from quatanim.errors import InputError, OutputError
+from quatanim.errors import InputError, OutputError, UnsupportedError
 from quatanim.io.atomic import same_file
-from quatanim.model import Clip
+from quatanim.model import Clip, Track
 
 if TYPE_CHECKING:
     from quatanim.batch import Job
@@ -167,7 +167,7 @@ def resample(
     Writes `report_path` (JSON, one row per channel) when given."""
     import time
 
-    from quatanim.resample import resample_clip
+    from quatanim.resample import SourceCurveError, resample_clip
     from quatanim.retime import retime_clip
 
     started = time.perf_counter()
@@ -183,7 +183,10 @@ def resample(
     if options is not None:
         resampled = []
         for clip in clips:
-            new, rows = resample_clip(clip, options)
+            try:
+                new, rows = resample_clip(clip, options)
+            except SourceCurveError as exc:
+                raise UnsupportedError(input_path, _track_pointer(exc.track), str(exc)) from None
             resampled.append(new)
             result.reports.extend(rows)
             result.warnings.extend(f"{input_path}: {r.warning}" for r in rows if r.warning)
@@ -196,6 +199,12 @@ def resample(
     result.count(clips)
     result.seconds = time.perf_counter() - started
     return result
+
+
+def _track_pointer(track: Track) -> str | None:
+    """The JSON pointer of a glTF track's channel (None for CSV tracks)."""
+    src = track.source
+    return None if src is None else f"/animations/{src.animation}/channels/{src.channel}"
 
 
 def retime(

@@ -53,6 +53,51 @@ VECTOR_MODE = {"translation": 0, "scale": 1, "weights": 2}
 UNITS = {"rotation": "deg", "translation": "units", "scale": "relative", "weights": "weight"}
 
 
+class SourceCurveError(ValueError):
+    """The chosen source curve is undefined somewhere on a track: squad through keys 180°
+    apart can pass through opposite quaternions, where no arc between them is defined.
+
+    Attributes: `track` (the track) and `time` (s, the first such time found).
+    """
+
+    def __init__(self, track: Track, time: float, message: str) -> None:
+        super().__init__(message)
+        self.track = track
+        self.time = time
+
+
+def _check_curve(track: Track, method: str, times: np.ndarray, values: np.ndarray) -> None:
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad.size:
+        at = float(times[bad[0]])
+        raise SourceCurveError(
+            track,
+            at,
+            f"{track.target} {track.path}: the {method} curve is undefined at {at:.9g} s "
+            "(keys 180° apart there make it pass through opposite points); expected keys "
+            "less than 180° apart, or use --method slerp",
+        )
+
+
+def _check_squad_steps(track: Track, keys: np.ndarray) -> None:
+    """Squad's control points come from the logarithms of consecutive key steps; at a step
+    of 180° (the two arcs tie) they can put the curve through opposite points, where it is
+    undefined. Such steps are refused, as output steps are (`MAX_STEP_LIMIT_DEG`)."""
+    dots = np.sum(keys[1:] * keys[:-1], axis=1)
+    bad = np.flatnonzero(dots < math.cos(math.radians(MAX_STEP_LIMIT_DEG) / 2))
+    if bad.size:
+        i = int(bad[0])
+        angle = math.degrees(2 * math.acos(min(max(float(dots[i]), 0.0), 1.0)))
+        raise SourceCurveError(
+            track,
+            float(track.times[i]),
+            f"{track.target} {track.path}: keys at {track.times[i]:.9g} s and "
+            f"{track.times[i + 1]:.9g} s are {angle:.6g}° apart, where squad is undefined; "
+            f"expected consecutive keys less than {MAX_STEP_LIMIT_DEG}° apart, or use "
+            "--method slerp",
+        )
+
+
 @dataclass(frozen=True)
 class ResampleOptions:
     """How to resample (see the module docstring).
@@ -239,6 +284,7 @@ def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Pr
     miss = 0.5 * eps
     if method == "squad" and rotation:
         keys, _ = quat.fix_signs(quat.normalize(track.key_values))
+        _check_squad_steps(track, keys)
         a, b = interp.squad_control_points(track.times, keys)
         result = _certify.dense_proxy(track.times, squad=(keys, a, b), miss=miss)
     else:
@@ -251,6 +297,7 @@ def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Pr
         source_sampler(track, method)(track.times)
         raise AssertionError("unreachable")
     grid, values, worst = result
+    _check_curve(track, method, grid, values)
     return Proxy(grid, values, error=float(2 * worst), exact=False)
 
 
@@ -294,10 +341,14 @@ def resample_track(
     budget = tol - proxy.error - (FLOAT32_MARGIN_RAD if rotation else 0.0)
     if budget <= 0 and options.fps is None and options.max_keys is None:
         shown = math.degrees(proxy.error) if rotation else proxy.error
+        cause, kept = (
+            ("non-unit keys", "keys kept at the source keys")
+            if proxy.exact or track.interpolation == "LINEAR" and options.method == "slerp"
+            else ("a curved source's proxy", "a key at every point of the proxy")
+        )
         report.warning = (
             f"{track.target} {track.path}: the tolerance is below the source's own "
-            f"uncertainty ({shown:.3g} {UNITS[track.path]}: non-unit keys or a curved "
-            "source's proxy); keys kept at the source keys"
+            f"uncertainty ({shown:.3g} {UNITS[track.path]}: {cause}); {kept}"
         )
     if options.fps is not None:
         times, values = _uniform_keys(track, options, proxy, rotation, max_step)
@@ -341,6 +392,7 @@ def _uniform_keys(
     sample = source_sampler(track, options.method)
     times = uniform_times(proxy.times[0], proxy.times[-1], options.fps)
     values = _stored_values(sample(times), rotation)
+    _check_curve(track, options.method, times, values)
     for _ in range(60):
         if not rotation or len(times) < 2:
             break

@@ -396,4 +396,3 @@ def test_angular_speed() -> None:
     rots = Rotation.from_quat(keys)
     ref = (rots[:-1].inv() * rots[1:]).magnitude() / np.diff(TIMES)
     np.testing.assert_allclose(speed, ref, atol=1e-12)
-

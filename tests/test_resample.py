@@ -645,3 +645,39 @@ def test_cubicspline_source_bound_holds_densely(track, seed, tolerance):
     measured = float(np.degrees(quat.angle_between(ref, got).max()))
     assert measured <= report.max_error + 2e-4, (measured, report.max_error)
     assert report.max_error <= tolerance + 1e-9 or report.warning
+
+
+def test_squad_through_opposite_points_is_a_clear_error(tmp_path: Path):
+    """Keys flipping 180° at uneven spacing make squad pass through opposite quaternions,
+    where it is undefined: a one-line error naming the file and the keys, no output."""
+    times = [0.3, 0.3001, 0.6001, 0.9001, 0.9002, 0.9102, 0.9103, 1.2103, 1.5103, 1.5104]
+    rows = ["time,target,qx,qy,qz,qw"] + [
+        f"{t},arm,{'0,1,0,0' if i % 2 == 0 else '0,0,0,1'}" for i, t in enumerate(times)
+    ]
+    src = tmp_path / "flip.csv"
+    src.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "out.glb"
+    result = run("resample", src, "-o", out, "--method", "squad", "--tolerance", "0.01")
+    assert result.exit_code == 1
+    assert result.output == (
+        f"Error: {src}: arm rotation: keys at 0.3 s and 0.3001 s are 180° apart, where squad "
+        "is undefined; expected consecutive keys less than 179.98° apart, or use --method "
+        "slerp\n"
+    )
+    assert not out.exists()
+    assert run("resample", src, "-o", out, "--method", "slerp").exit_code == 0
+
+
+@pytest.mark.parametrize("nlerp", [False, True])
+def test_kernels_survive_non_finite_sources(nlerp):
+    """A NaN reaching the kernels (a bug upstream) must not crash the process."""
+    from quatanim import _certify
+
+    s = np.array([0.0, 1.0, 2.0])
+    p = np.array([[0, 0, 0, 1.0], [np.nan] * 4, [0, 0, 0, 1.0]])
+    w = _certify.source_rates(s, p)
+    times, values, _, _ = _certify.greedy_rotation(s, p, w, 1e-3, nlerp, 3.0, 8, True)
+    assert values.shape == (len(times), 4) and times[0] == 0.0
+    two = np.array([[0, 0, 0, 1.0], [0, 0, 0.5, 0.8660254037844386]])
+    bound, _ = _certify.certify_output_rotation(s, p, w, s[[0, 2]], two, nlerp, 1e-6)
+    assert not bound <= 1e-3  # nothing is certified on a NaN
