@@ -681,3 +681,33 @@ def test_kernels_survive_non_finite_sources(nlerp):
     two = np.array([[0, 0, 0, 1.0], [0, 0, 0.5, 0.8660254037844386]])
     bound, _ = _certify.certify_output_rotation(s, p, w, s[[0, 2]], two, nlerp, 1e-6)
     assert not bound <= 1e-3  # nothing is certified on a NaN
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    rotation_tracks(),
+    st.sampled_from(["slerp", "squad"]),
+    st.sampled_from(["slerp", "nlerp"]),
+    st.sampled_from([179.98, 90.0, 5.0]),
+    st.sampled_from(
+        [{"tolerance_deg": 1e-4}, {"tolerance_deg": 5.0}, {"fps": 7.0}, {"max_keys": 3}]
+    ),
+    st.booleans(),
+)
+def test_any_option_mix_gives_finite_unambiguous_keys(track, method, player, step, mode, opt):
+    options = ResampleOptions(
+        method=method,
+        player=player,
+        max_step_deg=step,
+        optimal=opt and "fps" not in mode,
+        **mode,
+    )
+    try:
+        out, report = resample_track(track, options, "a")
+    except ValueError as exc:  # squad refuses keys 180° apart, naming them
+        assert method == "squad" and "squad is undefined" in str(exc)
+        return
+    assert np.all(np.isfinite(out.values)) and np.isfinite(report.max_error)
+    if out.key_count > 1:
+        assert np.all(_stored_dots(out) >= 1.5e-4)
+        assert np.all(np.diff(out.times) > 0)
