@@ -11,7 +11,7 @@ import os
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from quatanim.errors import InputError, OutputError, UnsupportedError
+from quatanim.errors import InputError, OutputError, QuatanimError, UnsupportedError
 from quatanim.io.atomic import same_file
 from quatanim.model import Clip, Track
 
@@ -179,7 +179,10 @@ def resample(
     result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
     result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
     if retime is not None:
-        clips = [retime_clip(c, retime) for c in clips]
+        try:
+            clips = [retime_clip(c, retime) for c in clips]
+        except QuatanimError as exc:
+            raise InputError(input_path, None, str(exc)) from None
     if options is not None:
         resampled = []
         for clip in clips:

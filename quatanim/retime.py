@@ -103,6 +103,16 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
                 f"animation {clip.name!r}: {track.target} {track.path} would "
                 f"start at {times[0]:g} s; expected times >= 0 (use --offset)"
             )
+        t32 = times.astype(np.float32)
+        collapsed = np.flatnonzero(np.diff(t32) <= 0)
+        if collapsed.size:
+            i = int(collapsed[0])
+            raise QuatanimError(
+                f"animation {clip.name!r}: {track.target} {track.path}: keys at "
+                f"{float(track.times[i])!r} s and {float(track.times[i + 1])!r} s would both "
+                f"land at {float(t32[i])!r} s once rounded to float32 as glTF stores times; "
+                "expected a longer --duration, a lower --speed or a smaller --offset"
+            )
         values = track.values
         if track.interpolation == "CUBICSPLINE" and factor != 1.0:
             values = values.copy()

@@ -437,8 +437,8 @@ def check_keys(
             add(
                 Finding(
                     "TIME_DUPLICATE_FLOAT32",
-                    f"key {i} time {float64_times[i]!r} s equals "
-                    f"the previous key's {float64_times[i - 1]!r} s in float32",
+                    f"key {i} time {float(float64_times[i])!r} s equals "
+                    f"the previous key's {float(float64_times[i - 1])!r} s in float32",
                     file,
                     **loc("input", i),
                 )

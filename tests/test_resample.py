@@ -577,10 +577,22 @@ def test_retime_trim_outside_the_animation_is_an_error(tmp_path: Path):
     src = ASSETS / "Fox" / "Fox.glb"
     result = run("retime", src, "-o", tmp_path / "x.glb", "--start", "10", "--end", "20")
     assert result.exit_code == 1
-    assert "Error: animation 'Survey': trim range 10-20 s is outside its keys (0-3.41" in (
+    assert f"Error: {src}: animation 'Survey': trim range 10-20 s is outside its keys (0-3.41" in (
         result.output
     )
     assert not (tmp_path / "x.glb").exists()
+
+
+def test_retime_refuses_keys_that_float32_would_merge(tmp_path: Path):
+    src = ASSETS / "BoxAnimated" / "BoxAnimated.glb"
+    out = tmp_path / "x.glb"
+    result = run("retime", src, "-o", out, "--duration", "1e-9", "--offset", "1000")
+    assert result.exit_code == 1
+    line = result.output.strip()
+    assert line.startswith(f"Error: {src}: animation ") and "\n" not in line
+    assert "once rounded to float32 as glTF stores times; expected a longer --duration" in line
+    assert "np.float64" not in line
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("seed", [1, 2])

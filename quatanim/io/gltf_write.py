@@ -107,12 +107,13 @@ def float32_times(track: Track, where: str) -> np.ndarray:
     """Key times as float32, checked strictly increasing after rounding and >= 0."""
     t32 = track.times.astype(np.float32)
     if t32.size and t32[0] < 0:
-        raise QuatanimError(f"{where}: first key time {track.times[0]!r} s is negative")
+        raise QuatanimError(f"{where}: first key time {float(track.times[0])!r} s is negative")
     collapsed = np.flatnonzero(np.diff(t32) <= 0)
     if collapsed.size:
         i = int(collapsed[0]) + 1
         raise QuatanimError(
-            f"{where}: key times {track.times[i - 1]!r} s and {track.times[i]!r} s are equal "
+            f"{where}: key times {float(track.times[i - 1])!r} s and {float(track.times[i])!r} s "
+            "are equal "
             "once rounded to float32 as glTF stores them; expected keys further apart"
         )
     return t32
