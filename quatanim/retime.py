@@ -31,7 +31,10 @@ class RetimeOptions:
 
 
 def _cubic_derivative(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """d/dt of the glTF CUBICSPLINE Hermite (before any normalization), shape (m, k)."""
+    """d/dt of the glTF CUBICSPLINE Hermite (before any normalization), shape (m, k); a
+    single key is a constant (derivative 0)."""
+    if len(times) < 2:
+        return np.zeros((len(t), values.shape[-1]))
     i, u = interp.segment_index(times, t)
     td = (times[i + 1] - times[i])[:, None]
     u = u[:, None]

@@ -22,7 +22,7 @@ from quatanim import interp, quat
 from quatanim.cli import main
 from quatanim.io.gltf_doc import load_gltf
 from quatanim.io.gltf_read import read_clips
-from quatanim.model import Track
+from quatanim.model import Clip, Track
 from quatanim.resample import ResampleOptions, resample_track, uniform_times
 
 from .conftest import ASSETS
@@ -723,3 +723,17 @@ def test_any_option_mix_gives_finite_unambiguous_keys(track, method, player, ste
     if out.key_count > 1:
         assert np.all(_stored_dots(out) >= 1.5e-4)
         assert np.all(np.diff(out.times) > 0)
+
+
+def test_trimming_a_single_key_cubic_track_keeps_its_value():
+    from quatanim.retime import RetimeOptions, retime_clip
+
+    one = np.array([[[0.0, 0, 0], [1.0, 2.0, 3.0], [0.0, 0, 0]]])
+    moving = Track("b", "translation", np.array([0.0, 2.0]), np.array([[0.0, 0, 0], [2.0, 0, 0]]))
+    clip = Clip("c", [Track("a", "translation", np.array([0.5]), one, "CUBICSPLINE"), moving])
+    out = retime_clip(clip, RetimeOptions(start=0.25, end=1.0))
+    kept = out.tracks[0]
+    np.testing.assert_allclose(kept.times, [0.0, 0.25, 0.75])  # cuts at 0.25 and 1.0, key 0.5
+    np.testing.assert_array_equal(kept.values[:, 1], np.tile([1.0, 2.0, 3.0], (3, 1)))
+    np.testing.assert_array_equal(kept.values[:, [0, 2]], 0.0)
+    np.testing.assert_allclose(out.tracks[1].values, [[0.25, 0, 0], [1.0, 0, 0]])
