@@ -54,8 +54,9 @@ UNITS = {"rotation": "deg", "translation": "units", "scale": "relative", "weight
 
 
 class SourceCurveError(ValueError):
-    """The chosen source curve is undefined somewhere on a track: squad through keys 180°
-    apart can pass through opposite quaternions, where no arc between them is defined.
+    """The chosen source curve is undefined somewhere on a track: squad's two inner slerps
+    can meet at opposite quaternions (keys flipping back and forth by 180°), where no arc
+    between them is defined.
 
     Attributes: `track` (the track) and `time` (s, the first such time found).
     """
@@ -76,25 +77,6 @@ def _check_curve(track: Track, method: str, times: np.ndarray, values: np.ndarra
             f"{track.target} {track.path}: the {method} curve is undefined at {at:.9g} s "
             "(keys 180° apart there make it pass through opposite points); expected keys "
             "less than 180° apart, or use --method slerp",
-        )
-
-
-def _check_squad_steps(track: Track, keys: np.ndarray) -> None:
-    """Squad's control points come from the logarithms of consecutive key steps; at a step
-    of 180° (the two arcs tie) they can put the curve through opposite points, where it is
-    undefined. Such steps are refused, as output steps are (`MAX_STEP_LIMIT_DEG`)."""
-    dots = np.sum(keys[1:] * keys[:-1], axis=1)
-    bad = np.flatnonzero(dots < math.cos(math.radians(MAX_STEP_LIMIT_DEG) / 2))
-    if bad.size:
-        i = int(bad[0])
-        angle = math.degrees(2 * math.acos(min(max(float(dots[i]), 0.0), 1.0)))
-        raise SourceCurveError(
-            track,
-            float(track.times[i]),
-            f"{track.target} {track.path}: keys at {track.times[i]:.9g} s and "
-            f"{track.times[i + 1]:.9g} s are {angle:.6g}° apart, where squad is undefined; "
-            f"expected consecutive keys less than {MAX_STEP_LIMIT_DEG}° apart, or use "
-            "--method slerp",
         )
 
 
@@ -284,7 +266,6 @@ def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Pr
     miss = 0.5 * eps
     if method == "squad" and rotation:
         keys, _ = quat.fix_signs(quat.normalize(track.key_values))
-        _check_squad_steps(track, keys)
         a, b = interp.squad_control_points(track.times, keys)
         result = _certify.dense_proxy(track.times, squad=(keys, a, b), miss=miss)
     else:

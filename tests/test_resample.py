@@ -660,24 +660,42 @@ def test_cubicspline_source_bound_holds_densely(track, seed, tolerance):
 
 
 def test_squad_through_opposite_points_is_a_clear_error(tmp_path: Path):
-    """Keys flipping 180° at uneven spacing make squad pass through opposite quaternions,
-    where it is undefined: a one-line error naming the file and the keys, no output."""
+    """Keys flipping 180° back and forth at uneven spacing: at the middle of one interval
+    squad's inner slerps meet at opposite quaternions, where it is undefined. A one-line
+    error naming the file and the time, no output."""
     times = [0.3, 0.3001, 0.6001, 0.9001, 0.9002, 0.9102, 0.9103, 1.2103, 1.5103, 1.5104]
     rows = ["time,target,qx,qy,qz,qw"] + [
-        f"{t},arm,{'0,1,0,0' if i % 2 == 0 else '0,0,0,1'}" for i, t in enumerate(times)
+        f"{float(np.float32(t))!r},arm,{'0,1,0,0' if i % 2 == 0 else '0,0,0,1'}"
+        for i, t in enumerate(times)
     ]
     src = tmp_path / "flip.csv"
     src.write_text("\n".join(rows) + "\n")
     out = tmp_path / "out.glb"
     result = run("resample", src, "-o", out, "--method", "squad", "--tolerance", "0.01")
     assert result.exit_code == 1
-    assert result.output == (
-        f"Error: {src}: arm rotation: keys at 0.3 s and 0.3001 s are 180° apart, where squad "
-        "is undefined; expected consecutive keys less than 179.98° apart, or use --method "
-        "slerp\n"
+    assert result.output.startswith(
+        f"Error: {src}: arm rotation: the squad curve is undefined at 0.9052"
     )
+    assert "or use --method slerp\n" in result.output and result.output.count("\n") == 1
     assert not out.exists()
     assert run("resample", src, "-o", out, "--method", "slerp").exit_code == 0
+
+
+def test_squad_through_exact_180_degree_turns_is_smooth():
+    """AnimatedCube's keys (360° about y in two exact 180° steps): squad is well defined
+    (the stored signs give each step its axis) and passes through the keys."""
+    times = np.array([0.0, 1.0, 2.0])
+    q = np.array([[0, 0, 0, 1.0], [0, 1, 0, -4.37113883e-08], [0, -8.74227766e-08, 0, -1.0]])
+    out, report = resample_track(
+        Track("n", "rotation", times, q), ResampleOptions(method="squad"), "a"
+    )
+    assert report.max_error <= 0.1 and report.warning is None
+    t = dense_grid(times, out.times)
+    ref = Rotation.from_quat(interp.sample_squad(times, q, t))
+    assert (
+        np.degrees((ref.inv() * scipy_player(out.times, out.values, t)).magnitude().max())
+        <= 0.1 + 2e-4
+    )
 
 
 @pytest.mark.parametrize("nlerp", [False, True])
@@ -716,8 +734,8 @@ def test_any_option_mix_gives_finite_unambiguous_keys(track, method, player, ste
     )
     try:
         out, report = resample_track(track, options, "a")
-    except ValueError as exc:  # squad refuses keys 180° apart, naming them
-        assert method == "squad" and "squad is undefined" in str(exc)
+    except ValueError as exc:  # squad through opposite points: refused, naming the time
+        assert method == "squad" and "squad curve is undefined" in str(exc)
         return
     assert np.all(np.isfinite(out.values)) and np.isfinite(report.max_error)
     if out.key_count > 1:
