@@ -75,8 +75,9 @@ def _check_curve(track: Track, method: str, times: np.ndarray, values: np.ndarra
             track,
             at,
             f"{track.target} {track.path}: the {method} curve is undefined at {at:.9g} s "
-            "(keys 180° apart there make it pass through opposite points); expected keys "
-            "less than 180° apart, or use --method slerp",
+            "(its inner arcs meet at opposite points there, as keys flipping 180° back and "
+            "forth can make them); expected keys that do not flip back and forth, or use "
+            "--method slerp",
         )
 
 
