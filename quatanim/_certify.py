@@ -85,6 +85,23 @@ def prepare_rotation(values: np.ndarray) -> tuple[np.ndarray, int, float] | None
     return (out, flips, deviation) if ok else None
 
 
+class CurveUndefinedError(ValueError):
+    """A curved source has no value at `time` (s): squad through opposite points, or a
+    CUBICSPLINE rotation through zero length (glTF players cannot normalize it)."""
+
+    def __init__(self, time: float) -> None:
+        super().__init__(f"the curve is undefined at {time!r} s")
+        self.time = time
+
+
+def _keys(times: bytearray, values: bytearray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Key times (m,) and values (m, width) from the kernels' float64 byte buffers."""
+    return (
+        np.frombuffer(times, dtype=np.float64),
+        np.frombuffer(values, dtype=np.float64).reshape(-1, width),
+    )
+
+
 def dense_proxy(
     times: np.ndarray,
     *,
@@ -93,7 +110,7 @@ def dense_proxy(
     squad: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     miss: float,
     max_pieces: int = 4096,
-) -> tuple[np.ndarray, np.ndarray, float] | None:
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Points on a curved source, dense enough that each chord between consecutive points
     misses the curve at its midpoint by at most `miss` (rad for rotations, else units).
 
@@ -102,8 +119,12 @@ def dense_proxy(
     control points ``squad = (keys (n, 4), a (n-1, 4), b (n-1, 4))``. Each key interval
     starts with 4 uniform pieces and grows (at least doubling) until its chords are within
     `miss`, up to `max_pieces`. Point times are float32; rotations come out unit and
-    sign-continuous. Returns (times (m,), values (m, k), largest midpoint miss kept), or
-    None when a CUBICSPLINE rotation passes through zero length.
+    sign-continuous. Returns (times (m,), values (m, k), largest midpoint miss kept).
+
+    Raises
+    ------
+    CurveUndefinedError
+        Where squad passes through opposite points or a CUBICSPLINE rotation through zero.
     """
     empty = np.empty(0)
     if squad is not None:
@@ -116,14 +137,10 @@ def dense_proxy(
     result = _kernels.dense_proxy(
         kind, rotation, _f64(times), width, data, keys, a, b, miss, max_pieces
     )
-    if result is None:
-        return None
+    if isinstance(result, float):
+        raise CurveUndefinedError(result)
     grid, values, worst, _ = result
-    return (
-        np.frombuffer(grid, dtype=np.float64),
-        np.frombuffer(values, dtype=np.float64).reshape(-1, width),
-        worst,
-    )
+    return (*_keys(grid, values, width), worst)
 
 
 def _greedy(
@@ -155,12 +172,7 @@ def _greedy(
         _table(nlerp),
         lookahead,
     )
-    return (
-        np.frombuffer(times, dtype=np.float64),
-        np.frombuffer(values, dtype=np.float64).reshape(-1, width),
-        worst,
-        where,
-    )
+    return (*_keys(times, values, width), worst, where)
 
 
 def greedy_rotation(

@@ -822,7 +822,8 @@ static inline Quat slerp_stored(Quat a, Quat b, double u) {
 }
 
 /* The curve at time t, from key interval i or its neighbour holding t (clamped at the
- * ends, as glTF does). Returns 0, or -1 for a
+ * ends, as glTF does). Returns 0, or -1 where it is undefined: squad through opposite
+ * points, or a
  * rotation of zero length (the caller reports it). */
 static int curve_eval(const Curve *C, Py_ssize_t i, double t, double *out) {
     /* A float32-rounded time may fall just outside interval i: use the interval holding it. */
@@ -840,7 +841,8 @@ static int curve_eval(const Curve *C, Py_ssize_t i, double t, double *out) {
         out[1] = r.y;
         out[2] = r.z;
         out[3] = r.w;
-        return 0;
+        /* p and c opposite (keys flipping 180 degrees back and forth): no arc between them. */
+        return isfinite(r.x + r.y + r.z + r.w) ? 0 : -1;
     }
     const Py_ssize_t wd = C->width;
     const double *k0 = C->cubic + 3 * wd * i, *k1 = k0 + 3 * wd;
@@ -913,10 +915,11 @@ static int grow_push(Growable *g, double t, const double *v, Py_ssize_t wd) {
  * chord misses the curve at its midpoint by more than `miss`, m grows (at least doubling,
  * or straight to the count the h^2 growth of chord error predicts), up to `max_pieces`.
  * Point times are float32 (as output keys are) and the curve is evaluated at those times;
- * rotations come out unit and sign-continuous. Returns 0, -1 out of memory, -2 zero-length
- * rotation; *worst is the largest midpoint miss kept. */
+ * rotations come out unit and sign-continuous. Returns 0, -1 out of memory, or -2 where the
+ * curve is undefined (see curve_eval), that time in *undefined_at; *worst is the largest
+ * midpoint miss kept. */
 static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growable *out,
-                       double *worst) {
+                       double *worst, double *undefined_at) {
     const Py_ssize_t wd = C->width;
     double *pts = malloc((size_t)(max_pieces + 1) * (size_t)wd * sizeof(double));
     double *ts = malloc((size_t)(max_pieces + 1) * sizeof(double));
@@ -929,6 +932,7 @@ static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growa
     }
     double t0 = (double)(float)C->t[0];
     if (curve_eval(C, 0, t0, pts) < 0) {
+        *undefined_at = t0;
         rc = -2;
         goto done;
     }
@@ -953,6 +957,7 @@ static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growa
                 if (t <= ts[count - 1]) continue;
                 ts[count] = t;
                 if (curve_eval(C, i, t, pts + wd * count) < 0) {
+                    *undefined_at = t;
                     rc = -2;
                     goto done;
                 }
@@ -961,7 +966,9 @@ static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growa
             }
             dev = 0.0;
             for (Py_ssize_t j = 0; j + 1 < count; j++) {
-                if (curve_eval(C, i, 0.5 * (ts[j] + ts[j + 1]), mid) < 0) {
+                double tm = 0.5 * (ts[j] + ts[j + 1]);
+                if (curve_eval(C, i, tm, mid) < 0) {
+                    *undefined_at = tm;
                     rc = -2;
                     goto done;
                 }
@@ -1235,7 +1242,8 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
 }
 
 /* dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces)
- *   -> (times bytes, values bytes, worst miss, 0.0) or None for a zero-length rotation. */
+ *   -> (times bytes, values bytes, worst miss, 0.0), or the time (float) where the curve is
+ *   undefined (see curve_eval). */
 static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
     int kind, rotation;
     Py_ssize_t width, max_pieces;
@@ -1258,17 +1266,17 @@ static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
     Curve C = {kind,     kind == CURVE_SQUAD ? 1 : rotation, n, width, V[0].buf, V[1].buf,
                V[2].buf, V[3].buf,                             V[4].buf};
     Growable g = {NULL, NULL, 0, 0};
-    double worst = 0.0;
+    double worst = 0.0, undefined_at = 0.0;
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = dense_proxy(&C, miss, max_pieces, &g, &worst);
+    rc = dense_proxy(&C, miss, max_pieces, &g, &worst, &undefined_at);
     Py_END_ALLOW_THREADS
     release(&B);
     if (rc < 0) {
         free(g.times);
         free(g.vals);
         if (rc == -1) return PyErr_NoMemory();
-        Py_RETURN_NONE;
+        return PyFloat_FromDouble(undefined_at);
     }
     Placement pl = {g.times, g.vals, g.m, worst, 0.0};
     return placement_result(&pl, width);
@@ -1287,7 +1295,7 @@ static PyMethodDef methods[] = {
      " -> (worst, where)."},
     {"dense_proxy", py_dense_proxy, METH_VARARGS,
      "dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces)"
-     " -> (times, values, worst miss, 0.0) or None."},
+     " -> (times, values, worst miss, 0.0), or the time where the curve is undefined."},
     {NULL, NULL, 0, NULL},
 };
 

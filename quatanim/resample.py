@@ -54,31 +54,56 @@ UNITS = {"rotation": "deg", "translation": "units", "scale": "relative", "weight
 
 
 class SourceCurveError(ValueError):
-    """The chosen source curve is undefined somewhere on a track: squad's two inner slerps
-    can meet at opposite quaternions (keys flipping back and forth by 180°), where no arc
-    between them is defined.
+    """The source curve of a track cannot be evaluated somewhere: a rotation key of zero
+    length, squad's two inner slerps meeting at opposite quaternions (keys flipping back and
+    forth by 180°: no arc between them), or a CUBICSPLINE rotation through zero length
+    (players cannot normalize it).
 
     Attributes: `track` (the track) and `time` (s, the first such time found).
     """
 
     def __init__(self, track: Track, time: float, message: str) -> None:
-        super().__init__(message)
+        super().__init__(f"{track.target} {track.path}: {message}")
         self.track = track
         self.time = time
 
+    @classmethod
+    def undefined_curve(cls, track: Track, method: str, time: float) -> SourceCurveError:
+        if method == "squad":
+            return cls(
+                track,
+                time,
+                f"the squad curve is undefined at {time:.9g} s (its inner arcs meet at "
+                "opposite points there, as keys flipping 180° back and forth can make "
+                "them); expected keys that do not flip back and forth, or use --method slerp",
+            )
+        return cls(
+            track,
+            time,
+            f"the CUBICSPLINE curve passes through zero length at {time:.9g} s, where players "
+            "cannot normalize it; expected tangents that keep it away from zero",
+        )
 
-def _check_curve(track: Track, method: str, times: np.ndarray, values: np.ndarray) -> None:
-    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+
+def _check_rotation_keys(track: Track) -> None:
+    """Refuse rotation keys that are no rotation (zero length or not finite)."""
+    norms = np.linalg.norm(track.key_values, axis=1)
+    bad = np.flatnonzero(~(norms >= 1e-12) | ~np.isfinite(norms))
     if bad.size:
-        at = float(times[bad[0]])
+        i = int(bad[0])
         raise SourceCurveError(
             track,
-            at,
-            f"{track.target} {track.path}: the {method} curve is undefined at {at:.9g} s "
-            "(its inner arcs meet at opposite points there, as keys flipping 180° back and "
-            "forth can make them); expected keys that do not flip back and forth, or use "
-            "--method slerp",
+            float(track.times[i]),
+            f"key {i} at {float(track.times[i]):.9g} s has zero length or is not finite; "
+            "expected a rotation quaternion",
         )
+
+
+def _check_curve(track: Track, method: str, times: np.ndarray, values: np.ndarray) -> None:
+    """Refuse non-finite samples of the source curve (see `SourceCurveError`)."""
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad.size:
+        raise SourceCurveError.undefined_curve(track, method, float(times[bad[0]]))
 
 
 @dataclass(frozen=True)
@@ -206,6 +231,8 @@ def build_proxy(track: Track, method: str, tolerance: float) -> Proxy:
     """The piecewise-geodesic (rotation) or piecewise-linear (vector) source curve."""
     from quatanim import _certify
 
+    if track.path == "rotation":
+        _check_rotation_keys(track)
     times = _f32(track.times)
     exact = (
         track.interpolation == "LINEAR"
@@ -219,9 +246,7 @@ def build_proxy(track: Track, method: str, tolerance: float) -> Proxy:
         error = 0.0
         if track.path == "rotation":
             prepared = _certify.prepare_rotation(values)
-            if prepared is None:
-                quat.normalize(values)  # raises, naming the zero or non-finite keys
-                raise AssertionError("unreachable")
+            assert prepared is not None, "keys checked by _check_rotation_keys"
             values, flips, norm_deviation = prepared
             if norm_deviation > 1e-6:
                 error = non_unit_deviation(track.times, track.key_values)
@@ -265,21 +290,22 @@ def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Pr
 
     rotation = track.path == "rotation"
     miss = 0.5 * eps
-    if method == "squad" and rotation:
-        keys, _ = quat.fix_signs(quat.normalize(track.key_values))
-        a, b = interp.squad_control_points(track.times, keys)
-        result = _certify.dense_proxy(track.times, squad=(keys, a, b), miss=miss)
-    else:
-        if method == "squad" and track.path in ("translation", "scale"):
-            cubic = hermite_values(track.times, track.key_values)
-        else:  # CUBICSPLINE as the spec evaluates it
-            cubic = track.values
-        result = _certify.dense_proxy(track.times, cubic=cubic, rotation=rotation, miss=miss)
-    if result is None:  # a cubic rotation through zero length: report it as the sampler does
-        source_sampler(track, method)(track.times)
-        raise AssertionError("unreachable")
-    grid, values, worst = result
-    _check_curve(track, method, grid, values)
+    squad = method == "squad" and rotation
+    try:
+        if squad:
+            keys, _ = quat.fix_signs(quat.normalize(track.key_values))
+            a, b = interp.squad_control_points(track.times, keys)
+            grid, values, worst = _certify.dense_proxy(track.times, squad=(keys, a, b), miss=miss)
+        else:
+            if method == "squad" and track.path in ("translation", "scale"):
+                cubic = hermite_values(track.times, track.key_values)
+            else:  # CUBICSPLINE as the spec evaluates it
+                cubic = track.values
+            grid, values, worst = _certify.dense_proxy(
+                track.times, cubic=cubic, rotation=rotation, miss=miss
+            )
+    except _certify.CurveUndefinedError as exc:
+        raise SourceCurveError.undefined_curve(track, method, exc.time) from None
     return Proxy(grid, values, error=float(2 * worst), exact=False)
 
 

@@ -23,7 +23,7 @@ from quatanim.cli import main
 from quatanim.io.gltf_doc import load_gltf
 from quatanim.io.gltf_read import read_clips
 from quatanim.model import Clip, Track
-from quatanim.resample import ResampleOptions, resample_track, uniform_times
+from quatanim.resample import ResampleOptions, SourceCurveError, resample_track, uniform_times
 
 from .conftest import ASSETS
 
@@ -755,3 +755,66 @@ def test_trimming_a_single_key_cubic_track_keeps_its_value():
     np.testing.assert_array_equal(kept.values[:, 1], np.tile([1.0, 2.0, 3.0], (3, 1)))
     np.testing.assert_array_equal(kept.values[:, [0, 2]], 0.0)
     np.testing.assert_allclose(out.tracks[1].values, [[0.25, 0, 0], [1.0, 0, 0]])
+
+
+@pytest.mark.gltf_invalid_ok
+def test_zero_rotation_key_is_a_clear_error(tmp_path: Path):
+    """A glTF whose rotation output holds a zero quaternion: one line naming the file, the
+    channel and the key, no traceback, no output."""
+    import base64
+
+    times = np.array([0, 1], np.float32)
+    quats = np.array([[0, 0, 0, 1], [0, 0, 0, 0]], np.float32)
+    blob = times.tobytes() + quats.tobytes()
+    doc = {
+        "asset": {"version": "2.0"},
+        "nodes": [{"name": "arm"}],
+        "scenes": [{"nodes": [0]}],
+        "buffers": [
+            {
+                "byteLength": len(blob),
+                "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode(),
+            }
+        ],
+        "bufferViews": [
+            {"buffer": 0, "byteLength": 8},
+            {"buffer": 0, "byteOffset": 8, "byteLength": 32},
+        ],
+        "accessors": [
+            {
+                "bufferView": 0,
+                "componentType": 5126,
+                "count": 2,
+                "type": "SCALAR",
+                "min": [0],
+                "max": [1],
+            },
+            {"bufferView": 1, "componentType": 5126, "count": 2, "type": "VEC4"},
+        ],
+        "animations": [
+            {
+                "channels": [{"sampler": 0, "target": {"node": 0, "path": "rotation"}}],
+                "samplers": [{"input": 0, "output": 1}],
+            }
+        ],
+    }
+    src = tmp_path / "zero.gltf"
+    src.write_text(json.dumps(doc))
+    out = tmp_path / "out.glb"
+    for method in ("slerp", "squad"):
+        result = run("resample", src, "-o", out, "--method", method)
+        assert result.exit_code == 1
+        assert result.output == (
+            f"Error: {src}: /animations/0/channels/0: arm rotation: key 1 at 1 s has zero "
+            "length or is not finite; expected a rotation quaternion\n"
+        )
+        assert not out.exists()
+
+
+def test_cubicspline_rotation_through_zero_length_is_refused():
+    q0 = np.array([0, 0, 0, 1.0])
+    key0, key1 = np.stack([-2 * q0, q0, -2 * q0]), np.stack([-2 * q0, -q0, -2 * q0])
+    track = Track("arm", "rotation", np.array([0.0, 1.0]), np.stack([key0, key1]), "CUBICSPLINE")
+    for options in (ResampleOptions(), ResampleOptions(fps=10)):
+        with pytest.raises(SourceCurveError, match="passes through zero length at 0.5 s"):
+            resample_track(track, options, "a")
