@@ -16,7 +16,7 @@ import numpy as np
 
 from quatanim import interp
 from quatanim.errors import QuatanimError
-from quatanim.model import Clip, Track
+from quatanim.model import Clip, Track, float32_collision
 
 
 @dataclass(frozen=True)
@@ -106,14 +106,13 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
                 f"animation {clip.name!r}: {track.target} {track.path} would "
                 f"start at {times[0]:g} s; expected times >= 0 (use --offset)"
             )
-        t32 = times.astype(np.float32)
-        collapsed = np.flatnonzero(np.diff(t32) <= 0)
-        if collapsed.size:
-            i = int(collapsed[0])
+        k = float32_collision(times)
+        if k is not None:
             raise QuatanimError(
                 f"animation {clip.name!r}: {track.target} {track.path}: keys at "
-                f"{float(track.times[i])!r} s and {float(track.times[i + 1])!r} s would both "
-                f"land at {float(t32[i])!r} s once rounded to float32 as glTF stores times; "
+                f"{float(track.times[k - 1])!r} s and {float(track.times[k])!r} s would both "
+                f"land at {float(np.float32(times[k]))!r} s once rounded to float32 as glTF "
+                "stores times; "
                 "expected a longer --duration, a lower --speed or a smaller --offset"
             )
         values = track.values

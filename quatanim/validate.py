@@ -20,7 +20,7 @@ import numpy as np
 
 from quatanim import quat
 from quatanim.errors import InputError, QuatanimError
-from quatanim.model import PATH_WIDTH, PATHS
+from quatanim.model import PATH_WIDTH, PATHS, float32_collision
 
 ERROR, WARNING, INFO = "error", "warning", "info"
 
@@ -431,16 +431,15 @@ def check_keys(
             )
         )
     elif float64_times is not None:
-        dup = np.flatnonzero(np.diff(float64_times.astype(np.float32)) <= 0)
-        if dup.size:
-            i = int(dup[0]) + 1
+        k = float32_collision(float64_times)
+        if k is not None:
             add(
                 Finding(
                     "TIME_DUPLICATE_FLOAT32",
-                    f"key {i} time {float(float64_times[i])!r} s equals "
-                    f"the previous key's {float(float64_times[i - 1])!r} s in float32",
+                    f"key {k} time {float(float64_times[k])!r} s equals "
+                    f"the previous key's {float(float64_times[k - 1])!r} s in float32",
                     file,
-                    **loc("input", i),
+                    **loc("input", k),
                 )
             )
     n = len(times)

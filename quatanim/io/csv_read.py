@@ -47,7 +47,7 @@ import numpy as np
 
 from quatanim import convert, quat
 from quatanim.errors import InputError
-from quatanim.model import Clip, Track
+from quatanim.model import Clip, Track, float32_collision
 
 _T = TypeVar("_T")
 
@@ -753,10 +753,8 @@ class _Builder:
             out = out / fps if exact and fps != 0 else None
         if out is None or out.size and (out[0] < 0 or np.any(out[1:] <= out[:-1])):
             out = self._times_rows(rows, target)  # raises for the first bad key
-        t32 = out.astype(np.float32)
-        dup = np.flatnonzero(np.diff(t32) <= 0)
-        if dup.size:
-            k = int(dup[0]) + 1
+        k = float32_collision(out)
+        if k is not None:
             raise self._fail(
                 self.t.lines[rows[k]],
                 f"time {float(out[k])!r} s is the same as the "

@@ -15,7 +15,7 @@ import numpy as np
 
 from quatanim.errors import QuatanimError
 from quatanim.io.gltf_doc import FLOAT, GltfDocument
-from quatanim.model import Clip, Track
+from quatanim.model import Clip, Track, float32_collision
 
 _TYPE_OF_WIDTH = {1: "SCALAR", 3: "VEC3", 4: "VEC4"}
 
@@ -108,13 +108,11 @@ def float32_times(track: Track, where: str) -> np.ndarray:
     t32 = track.times.astype(np.float32)
     if t32.size and t32[0] < 0:
         raise QuatanimError(f"{where}: first key time {float(track.times[0])!r} s is negative")
-    collapsed = np.flatnonzero(np.diff(t32) <= 0)
-    if collapsed.size:
-        i = int(collapsed[0]) + 1
+    i = float32_collision(track.times)
+    if i is not None:
         raise QuatanimError(
             f"{where}: key times {float(track.times[i - 1])!r} s and {float(track.times[i])!r} s "
-            "are equal "
-            "once rounded to float32 as glTF stores them; expected keys further apart"
+            "are equal once rounded to float32 as glTF stores them; expected keys further apart"
         )
     return t32
 
