@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python bench/bench_resample.py [--quick]`` (``make bench`` runs it).
 
-For every animated asset in ../shared/assets and a generated large clip (100 nodes x 20,000
+For every animated asset in tests/assets and a generated large clip (100 nodes x 20,000
 keys at 1 kHz, noisy, capture-like), in one run:
 
 - quatanim ``resample --tolerance 0.1``;
@@ -40,7 +40,7 @@ from quatanim.io.gltf_read import read_clips  # noqa: E402
 from quatanim.io.gltf_write import encode_clips  # noqa: E402
 from quatanim.model import Clip, Track  # noqa: E402
 
-ASSETS = ROOT.parent / "shared" / "assets"
+ASSETS = ROOT / "tests" / "assets"
 BIN = ROOT / "node_modules" / ".bin"
 QUATANIM = [str(ROOT / ".venv" / "bin" / "quatanim")]
 TOLERANCE_DEG = 0.1

@@ -9,8 +9,10 @@ Khronos glTF-Validator (npm `gltf-validator`, installed by `make install`) after
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 from collections import Counter
@@ -21,8 +23,28 @@ from hypothesis import HealthCheck, settings
 
 ROOT = Path(__file__).resolve().parent.parent
 VALIDATOR_JS = ROOT / "tools" / "gltf_validate.cjs"
-ASSETS = (ROOT.parent / "shared" / "assets").resolve()
+#: The Khronos sample assets the tests and benchmarks use, kept in the repository.
+ASSETS = ROOT / "tests" / "assets"
 SAMPLES = ROOT / "samples"
+
+
+def _asset_manifest() -> dict[str, tuple[int, str]]:
+    """Every file tests/assets/INDEX.md lists: relative path -> (bytes, sha256 prefix)."""
+    rows = re.findall(
+        r"^\| `([^`]+)` \| (\d+) \| ([0-9a-f]{16}) \|$", (ASSETS / "INDEX.md").read_text(), re.M
+    )
+    return {path: (int(size), sha) for path, size, sha in rows}
+
+
+#: The asset index: the list every "all assets" suite runs over (never a glob, so a missing
+#: file fails its test instead of silently shrinking the suite).
+ASSET_MANIFEST = _asset_manifest()
+#: Every glTF/GLB file of the index, sorted.
+GLTF_ASSETS = sorted(ASSETS / p for p in ASSET_MANIFEST if p.endswith((".gltf", ".glb")))
+
+
+def asset_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 settings.register_profile(
     "default", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow]

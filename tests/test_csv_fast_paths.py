@@ -162,8 +162,7 @@ def _synthetic_clips(seed: int) -> list[list[Clip]]:
 def test_writer_fast_paths_match_row_by_row(monkeypatch: pytest.MonkeyPatch):
     sources = _synthetic_clips(0)
     for path in ("BoxAnimated/BoxAnimated.glb", "InterpolationTest/InterpolationTest.gltf"):
-        if (ASSETS / path).exists():
-            sources.append(read_clips(load_gltf(str(ASSETS / path))))
+        sources.append(read_clips(load_gltf(str(ASSETS / path))))
     options = [
         csv_write.CsvWriteOptions(),
         csv_write.CsvWriteOptions(wide=True),

@@ -16,9 +16,9 @@ from quatanim.io.gltf_doc import load_gltf
 from quatanim.io.gltf_read import read_clips
 from quatanim.io.gltf_rewrite import replace_animations
 
-from .conftest import ASSETS
+from .conftest import ASSETS, GLTF_ASSETS
 
-ASSET_FILES = sorted(p for p in ASSETS.rglob("*") if p.suffix in (".gltf", ".glb"))
+ASSET_FILES = GLTF_ASSETS
 ANIMATED = [p for p in ASSET_FILES if "MorphPrimitivesTest" not in p.parts]
 
 

@@ -17,7 +17,7 @@ from click.testing import CliRunner
 from quatanim.cli import main
 from quatanim.validate import REGISTRY
 
-from .conftest import ASSETS, ROOT
+from .conftest import ASSETS, GLTF_ASSETS, ROOT
 
 HERE = Path(__file__).resolve().parent
 
@@ -225,9 +225,7 @@ def test_ignore_and_unknown_codes(tmp_path: Path):
     assert bad.exit_code == 2 and "unknown code NOT_A_CODE" in bad.output
 
 
-@pytest.mark.parametrize(
-    "path", sorted(p for p in ASSETS.rglob("*") if p.suffix in (".gltf", ".glb"))
-)
+@pytest.mark.parametrize("path", GLTF_ASSETS, ids=lambda p: p.name)
 def test_every_asset_validates_without_crashing(path: Path):
     result = run(path, "--format", "json")
     assert result.exit_code in (0, 1)
