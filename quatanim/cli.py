@@ -210,132 +210,108 @@ def _csv_input_options(func: F) -> F:
 def _csv_options(
     order: str | None, radians: bool, fps: float | None, matrix_tolerance: float, **extra: Any
 ) -> Any:
+    from quatanim.errors import OptionError
     from quatanim.io.csv_read import CsvOptions
 
-    return CsvOptions(
-        order=order or "xyz", radians=radians, fps=fps, matrix_tolerance=matrix_tolerance, **extra
-    )
+    try:
+        return CsvOptions(
+            order=order or "xyz",
+            radians=radians,
+            fps=fps,
+            matrix_tolerance=matrix_tolerance,
+            **extra,
+        )
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
+def _click_type(spec: Any) -> Any:
+    if spec.choices is not None:
+        return click.Choice(list(spec.choices))
+    if spec.minimum is None and spec.maximum is None:
+        return spec.kind
+    bounds = dict(min=spec.minimum, max=spec.maximum, min_open=spec.minimum_open)
+    return click.IntRange(**bounds) if spec.kind is int else click.FloatRange(**bounds)
+
+
+def _options_from(cls: Any, into: str, build: Callable[[dict[str, Any]], Any]) -> Callable[[F], F]:
+    """Click options for every field of the options dataclass `cls` (flags, help, types and
+    ranges from its declaration, `quatanim.options`), collected into one object: the
+    command receives ``build(values)`` as the keyword `into`; an `OptionError` it raises
+    becomes a usage error (exit code 2)."""
+    from quatanim.options import specs
+
+    fields = specs(cls)
+
+    def decorate(func: F) -> F:
+        @functools.wraps(func)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            from quatanim.errors import OptionError
+
+            values = {name: kwargs.pop(name) for name, _, _ in fields}
+            try:
+                kwargs[into] = build(values)
+            except OptionError as exc:
+                raise click.UsageError(str(exc)) from None
+            return func(*args, **kwargs)
+
+        for name, default, spec in reversed(fields):
+            if spec.kind is bool:
+                option = click.option(spec.flag, name, is_flag=True, help=spec.help)
+            else:
+                help_text = spec.help
+                if spec.default_text:
+                    help_text += f" [default: {spec.default_text}]"
+                option = click.option(
+                    spec.flag,
+                    name,
+                    type=_click_type(spec),
+                    default=default,
+                    show_default=default is not None,
+                    help=help_text,
+                )
+            wrapper = option(wrapper)
+        return wrapper  # type: ignore[return-value]
+
+    return decorate
+
+
+def _report_option(func: F) -> F:
+    return click.option(
+        "--report",
+        "report_path",
+        type=click.Path(dir_okay=False),
+        help="Write a JSON report: per channel keys before/after, max error and "
+        "where, sign flips fixed, constant tracks collapsed.",
+    )(func)
 
 
 def _resample_options(func: F) -> F:
-    """Options that choose the source curve and where the output keys go."""
-    options = [
-        click.option(
-            "--method",
-            type=click.Choice(["slerp", "squad"]),
-            default="slerp",
-            show_default=True,
-            help="Source curve: 'slerp' = the input as a glTF player shows it; "
-            "'squad' = Shoemake's C1 spherical curve through the keys.",
-        ),
-        click.option(
-            "--tolerance",
-            "tolerance_deg",
-            type=click.FloatRange(min=0, min_open=True),
-            help="Adaptive keys: certified max rotation error in degrees at every "
-            "instant [default: 0.1 unless --fps].",
-        ),
-        click.option(
-            "--fps",
-            type=click.FloatRange(min=0, min_open=True),
-            help="Uniform keys at this rate from the first to the last key.",
-        ),
-        click.option(
-            "--max-keys",
-            type=click.IntRange(min=1),
-            help="At most this many keys per channel, placed for the smallest error.",
-        ),
-        click.option(
-            "--translation-tolerance",
-            type=click.FloatRange(min=0, min_open=True),
-            default=1e-4,
-            show_default=True,
-            help="Max translation error, scene units.",
-        ),
-        click.option(
-            "--scale-tolerance",
-            type=click.FloatRange(min=0, min_open=True),
-            default=1e-4,
-            show_default=True,
-            help="Max scale error, relative per component.",
-        ),
-        click.option(
-            "--weights-tolerance",
-            type=click.FloatRange(min=0, min_open=True),
-            default=1e-4,
-            show_default=True,
-            help="Max morph weight error.",
-        ),
-        click.option(
-            "--player",
-            type=click.Choice(["slerp", "nlerp"]),
-            default="slerp",
-            show_default=True,
-            help="Rotation interpolation the certificate assumes: slerp (the glTF spec) "
-            "or nlerp (normalized lerp, used by some engines: steps are then kept short "
-            "enough that nlerp also stays within the tolerance).",
-        ),
-        click.option(
-            "--max-step",
-            "max_step_deg",
-            type=click.FloatRange(min=1, max=179.98),
-            default=179.98,
-            show_default=True,
-            help="Largest rotation between consecutive output keys, degrees (below 180°, "
-            "where the two arcs tie and players may turn either way).",
-        ),
-        click.option(
-            "--optimal",
-            is_flag=True,
-            help="Search harder for fewer rotation keys (with --tolerance or --max-keys): "
-            "each key tries 9 fits and keeps the one the next segment reaches furthest "
-            "from; about 20x slower, typically 2-4% fewer keys, never more.",
-        ),
-        click.option(
-            "--report",
-            "report_path",
-            type=click.Path(dir_okay=False),
-            help="Write a JSON report: per channel keys before/after, max error and "
-            "where, sign flips fixed, constant tracks collapsed.",
-        ),
-    ]
-    for option in reversed(options):
-        func = option(func)
-    return func
-
-
-def _build_resample_options(
-    method: str,
-    tolerance_deg: float | None,
-    fps: float | None,
-    max_keys: int | None,
-    translation_tolerance: float,
-    scale_tolerance: float,
-    weights_tolerance: float,
-    player: str,
-    max_step_deg: float,
-    optimal: bool,
-) -> Any:
+    """Options that choose the source curve and where the output keys go (all of
+    `ResampleOptions`), given to the command as ``options``."""
     from quatanim.resample import ResampleOptions
 
-    if tolerance_deg is not None and fps is not None:
-        raise click.UsageError("--tolerance and --fps are exclusive: adaptive or uniform keys")
-    if max_keys is not None and fps is not None:
-        raise click.UsageError("--max-keys and --fps are exclusive")
-    if optimal and fps is not None:
-        raise click.UsageError("--optimal places adaptive keys: it does not combine with --fps")
-    return ResampleOptions(
-        method=method,
-        tolerance_deg=tolerance_deg,
-        fps=fps,
-        translation_tolerance=translation_tolerance,
-        scale_tolerance=scale_tolerance,
-        weights_tolerance=weights_tolerance,
-        max_keys=max_keys,
-        player=player,
-        max_step_deg=max_step_deg,
-        optimal=optimal,
+    return _report_option(
+        _options_from(ResampleOptions, "options", lambda v: ResampleOptions(**v))(func)
     )
+
+
+def _optional_resample_options(func: F) -> F:
+    """`_resample_options` for commands that resample only when asked (a placement option
+    given): ``resample_options`` is then None."""
+    from quatanim.resample import ResampleOptions
+
+    return _report_option(
+        _options_from(
+            ResampleOptions, "resample_options", lambda v: ResampleOptions.if_requested(**v)
+        )(func)
+    )
+
+
+def _retime_options(func: F) -> F:
+    from quatanim.retime import RetimeOptions
+
+    return _options_from(RetimeOptions, "timing", lambda v: RetimeOptions(**v))(func)
 
 
 # -- batch plumbing -------------------------------------------------------------------------
@@ -577,16 +553,7 @@ def resample(
     jobs: int,
     embed: bool,
     in_place: bool,
-    method: str,
-    tolerance_deg: float | None,
-    fps: float | None,
-    max_keys: int | None,
-    translation_tolerance: float,
-    scale_tolerance: float,
-    weights_tolerance: float,
-    player: str,
-    max_step_deg: float,
-    optimal: bool,
+    options: Any,
     report_path: str | None,
     order: str | None,
     radians: bool,
@@ -613,18 +580,6 @@ def resample(
     """
     from quatanim import pipeline
 
-    options = _build_resample_options(
-        method,
-        tolerance_deg,
-        fps,
-        max_keys,
-        translation_tolerance,
-        scale_tolerance,
-        weights_tolerance,
-        player,
-        max_step_deg,
-        optimal,
-    )
     planned = _plan(inputs, output_path, out_dir, out_ext)
     func = functools.partial(
         pipeline.resample_job,
@@ -659,35 +614,8 @@ def _print_notes_verbose(result: Any) -> None:
 @main.command(context_settings=CONTEXT_SETTINGS)
 @click.argument("inputs", metavar="INPUT...", nargs=-1, required=True)
 @_outputs
-@click.option(
-    "--speed",
-    type=click.FloatRange(min=0, min_open=True),
-    help="Play this many times faster (2 = half the duration).",
-)
-@click.option(
-    "--duration",
-    type=click.FloatRange(min=0, min_open=True),
-    help="Scale each animation to last this many seconds.",
-)
-@click.option(
-    "--offset",
-    type=float,
-    default=0.0,
-    show_default=True,
-    help="Shift all times by this many seconds (after scaling).",
-)
-@click.option(
-    "--start",
-    type=click.FloatRange(min=0),
-    help="Trim: keep from this source time (s), with an exact key there; the "
-    "trimmed animation starts at --offset.",
-)
-@click.option(
-    "--end",
-    type=click.FloatRange(min=0),
-    help="Trim: keep up to this source time (s), with an exact key there.",
-)
-@_resample_options
+@_retime_options
+@_optional_resample_options
 @_csv_input_options
 @click.option(
     "--mesh",
@@ -705,21 +633,8 @@ def retime(
     jobs: int,
     embed: bool,
     in_place: bool,
-    speed: float | None,
-    duration: float | None,
-    offset: float,
-    start: float | None,
-    end: float | None,
-    method: str,
-    tolerance_deg: float | None,
-    fps: float | None,
-    max_keys: int | None,
-    translation_tolerance: float,
-    scale_tolerance: float,
-    weights_tolerance: float,
-    player: str,
-    max_step_deg: float,
-    optimal: bool,
+    timing: Any,
+    resample_options: Any,
     report_path: str | None,
     order: str | None,
     radians: bool,
@@ -740,34 +655,10 @@ def retime(
       quatanim retime in.glb -o out.glb --start 0.5 --end 1.5 --fps 30
     """
     from quatanim import pipeline
-    from quatanim.retime import RetimeOptions
 
-    if speed is not None and duration is not None:
-        raise click.UsageError("--speed and --duration are exclusive")
-    if start is not None and end is not None and end < start:
-        raise click.UsageError("--end must not be before --start")
-    timing = RetimeOptions(speed=speed, duration=duration, offset=offset, start=start, end=end)
-    wants_resample = tolerance_deg is not None or fps is not None or max_keys is not None
-    options = (
-        _build_resample_options(
-            method,
-            tolerance_deg,
-            fps,
-            max_keys,
-            translation_tolerance,
-            scale_tolerance,
-            weights_tolerance,
-            player,
-            max_step_deg,
-            optimal,
-        )
-        if wants_resample
-        else None
-    )
+    options = resample_options
     if report_path is not None and options is None:
         raise click.UsageError("--report needs --fps, --tolerance or --max-keys (a resample)")
-    if optimal and options is None:
-        raise click.UsageError("--optimal needs --tolerance or --max-keys (a resample)")
     planned = _plan(inputs, output_path, out_dir, out_ext)
     func = functools.partial(
         pipeline.retime_job,
@@ -935,24 +826,25 @@ def validate(
     """
     from quatanim import validate as v
     from quatanim.batch import expand_inputs
-    from quatanim.errors import QuatanimError
+    from quatanim.checks import KeyRules
+    from quatanim.errors import OptionError, QuatanimError
     from quatanim.validate_report import exit_code, render
 
     codes = {c.strip() for c in ignore.split(",") if c.strip()}
-    unknown = sorted(codes - set(v.REGISTRY))
-    if unknown:
-        raise click.UsageError(f"--ignore: unknown code {unknown[0]}; see docs/VALIDATION.md")
-    options = v.ValidateOptions(
-        unit_tolerance=unit_tolerance,
-        max_angular_speed=max_angular_speed,
-        loop=loop,
-        loop_tolerance_deg=loop_tolerance,
-        gimbal_tolerance_deg=gimbal_tolerance,
-        order=order or "xyz",
-        radians=radians,
-        fps=input_fps,
-        ignore=frozenset(codes),
-    )
+    try:
+        options = v.ValidateOptions(
+            rules=KeyRules(
+                unit_tolerance=unit_tolerance,
+                max_angular_speed_deg=max_angular_speed,
+                loop=loop,
+                loop_tolerance_deg=loop_tolerance,
+            ),
+            gimbal_tolerance_deg=gimbal_tolerance,
+            csv=_csv_options(order, radians, input_fps, matrix_tolerance, densify=False),
+            ignore=frozenset(codes),
+        )
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
     try:
         files = [path for path, _ in expand_inputs(inputs)]
     except QuatanimError as exc:

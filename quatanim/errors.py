@@ -53,5 +53,15 @@ class UnsupportedError(InputError):
     """Valid input that quatanim cannot process (e.g. EXT_meshopt_compression animation data)."""
 
 
+class OptionError(QuatanimError):
+    """Options that contradict each other or are out of range: a usage error (exit code 2).
+
+    The message names the options as the command line spells them (``--fps``), since that
+    is where users set them; the library raises it from the option objects themselves.
+    """
+
+    exit_code = 2
+
+
 class OutputError(QuatanimError):
     """The output could not be written (or would overwrite an input without --in-place)."""

@@ -31,16 +31,17 @@ from typing import Any
 
 import numpy as np
 
-from quatanim import quat
+from quatanim import checks
 from quatanim.model import Clip, Track
 
-#: Consecutive keys at least this far apart (degrees) count as a 180° step: the direction a
-#: player slerps is then decided by float noise (|dot| <= 8.7e-5).
-STEP_180_DEG = 179.99
+#: Re-exported for callers of this module (the rule lives in quatanim.checks).
+STEP_180_DEG = checks.STEP_180_DEG
 
 
 def channel_stats(track: Track) -> dict[str, Any]:
-    """The per-channel figures of the JSON schema above (without channel/target/node)."""
+    """The per-channel figures of the JSON schema above (without channel/target/node):
+    `quatanim.checks.measure_rotation` for rotations, the same measurements `validate`
+    checks."""
     n = track.key_count
     span = float(track.times[-1] - track.times[0]) if n else 0.0
     stats: dict[str, Any] = {
@@ -55,40 +56,24 @@ def channel_stats(track: Track) -> dict[str, Any]:
         "max_unit_deviation": None,
         "steps_180": None,
     }
-    if track.path == "rotation":
-        keys = track.key_values
-        stats["max_unit_deviation"] = float(np.max(np.abs(quat.norm(keys) - 1.0)))
-        if n > 1:
-            dots = quat.dot(keys[1:], keys[:-1]) / (quat.norm(keys[1:]) * quat.norm(keys[:-1]))
-            stats["sign_flips"] = int(np.count_nonzero(dots < 0))
-            steps = np.degrees(quat.angle_between(keys[1:], keys[:-1]))
-            stats["steps_180"] = int(np.count_nonzero(steps >= STEP_180_DEG))
-            stats["max_angular_speed"] = float(np.degrees(max_angular_speed(track)))
-        else:
-            stats["sign_flips"] = stats["steps_180"] = 0
-            stats["max_angular_speed"] = 0.0
+    keys = track.key_values
+    if (
+        track.path == "rotation"
+        and bool(np.isfinite(keys).all())
+        and checks.zero_quat_problem(keys) is None
+    ):
+        m = checks.measure_rotation(track)
+        stats["max_unit_deviation"] = m.max_unit_deviation
+        stats["sign_flips"] = int(m.flips.size)
+        stats["steps_180"] = int(m.steps_180.size)
+        stats["max_angular_speed"] = float(np.degrees(m.max_angular_speed))
     return stats
 
 
 def max_angular_speed(track: Track) -> float:
-    """Largest angular speed (rad/s) of a rotation track as a glTF player plays it.
-
-    LINEAR: slerp turns each segment at constant speed angle/Δt. STEP: 0 (it jumps).
-    CUBICSPLINE: measured on a dense grid (64 samples per segment) of the spec's curve.
-    """
-    if track.interpolation == "STEP":
-        return 0.0
-    keys = track.key_values
-    if track.interpolation == "LINEAR":
-        angles = quat.angle_between(keys[:-1], keys[1:])
-        return float(np.max(angles / np.diff(track.times)))
-    from quatanim import interp
-
-    u = np.linspace(0.0, 1.0, 65)
-    t = (track.times[:-1, None] + np.diff(track.times)[:, None] * u).reshape(-1)
-    q = interp.sample_track(track.times, track.values, track.interpolation, t, path="rotation")
-    speeds = quat.angle_between(q[:-1], q[1:]) / np.maximum(np.diff(t), 1e-12)
-    return float(np.max(np.where(np.diff(t) > 0, speeds, 0.0)))
+    """Largest angular speed (rad/s) of a rotation track as a glTF player plays it (see
+    `quatanim.checks.angular_speeds`)."""
+    return checks.max_angular_speed(track)[0]
 
 
 def describe(path: str, clips: list[Clip]) -> dict[str, Any]:

@@ -22,13 +22,6 @@ import numpy as np
 PATHS = ("rotation", "translation", "scale", "weights")
 
 
-def float32_collision(times: np.ndarray) -> int | None:
-    """Index k of the first key whose time, rounded to float32 as glTF stores times, is not
-    after key k - 1's; None when the float32 times are strictly increasing."""
-    bad = np.flatnonzero(np.diff(np.asarray(times).astype(np.float32)) <= 0)
-    return int(bad[0]) + 1 if bad.size else None
-
-
 INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 #: Components per key for each path (weights: one per morph target, so not fixed).
 PATH_WIDTH = {"rotation": 4, "translation": 3, "scale": 3}

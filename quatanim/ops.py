@@ -41,3 +41,27 @@ def fix_clip_signs(clip: Clip) -> Clip:
             )
         tracks.append(fixed)
     return Clip(clip.name, tracks, clip.source_index, notes)
+
+
+def normalize_clip_rotations(clip: Clip) -> Clip:
+    """Rotation keys (LINEAR and STEP) scaled to unit length, as glTF players expect; notes
+    the channels whose keys were more than 1e-3 off. CUBICSPLINE keys are left as they are
+    (their tangents are derivatives of the unnormalized curve, which players normalize).
+    Zero keys must have been refused before (`quatanim.checks.zero_quat_problem`)."""
+    tracks = []
+    notes = list(clip.notes)
+    for track in clip.tracks:
+        if track.path != "rotation" or track.interpolation == "CUBICSPLINE":
+            tracks.append(track)
+            continue
+        norms = quat.norm(track.values)
+        if np.all(norms == 1.0):
+            tracks.append(track)
+            continue
+        worst = float(np.max(np.abs(norms - 1.0)))
+        if worst > 1e-3:
+            notes.append(
+                f"{track.target}: normalized quaternions (largest | |q| - 1 | = {worst:.3g})"
+            )
+        tracks.append(track.with_keys(track.times, track.values / norms[:, None]))
+    return Clip(clip.name, tracks, clip.source_index, notes)

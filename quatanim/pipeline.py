@@ -69,8 +69,12 @@ def read_clips(path: str, csv_options: CsvOptions | None = None) -> tuple[list[C
     kind = file_kind(path)
     if kind == "csv":
         from quatanim.io.csv_read import read_csv
+        from quatanim.ops import fix_clip_signs, normalize_clip_rotations
 
-        return read_csv(path, csv_options), None
+        # CSV rotations are written by people and tools with any norm and sign: unit
+        # length and shortest arcs between keys, as glTF expects.
+        clips = read_csv(path, csv_options)
+        return [fix_clip_signs(normalize_clip_rotations(c)) for c in clips], None
     if kind == "gltf":
         from quatanim.io.gltf_doc import load_gltf
         from quatanim.io.gltf_read import read_clips as read_gltf_clips
@@ -235,21 +239,6 @@ def _check_kinds(input_path: str, output_path: str) -> None:
         )
 
 
-def _options_dict(options: ResampleOptions) -> dict[str, Any]:
-    return {
-        "method": options.method,
-        "tolerance_deg": options.tolerance_deg,
-        "fps": options.fps,
-        "translation_tolerance": options.translation_tolerance,
-        "scale_tolerance": options.scale_tolerance,
-        "weights_tolerance": options.weights_tolerance,
-        "max_keys": options.max_keys,
-        "player": options.player,
-        "max_step_deg": options.max_step_deg,
-        "optimal": options.optimal,
-    }
-
-
 def write_report(
     path: str,
     input_path: str,
@@ -265,7 +254,7 @@ def write_report(
     document = {
         "input": input_path,
         "output": output_path,
-        "options": _options_dict(options),
+        "options": options.as_dict(),
         "channels": [r.as_dict() for r in rows],
     }
     text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
@@ -363,7 +352,7 @@ def write_batch_report(
     from quatanim.io.atomic import write_files_atomically
 
     document = {
-        "options": _options_dict(options),
+        "options": options.as_dict(),
         "files": [
             {
                 "input": job.input,

@@ -41,10 +41,9 @@ def _curve(track: Track, t: np.ndarray) -> np.ndarray:
 
 
 def _speed(track: Track, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    q = _curve(track, t)
-    dt = np.diff(t)
-    speed = np.degrees(quat.angle_between(q[1:], q[:-1])) / np.where(dt > 0, dt, np.inf)
-    return 0.5 * (t[1:] + t[:-1]), speed
+    """Angular speed (deg/s) of the curve between consecutive samples at times `t`
+    (strictly increasing), at the midpoints."""
+    return 0.5 * (t[1:] + t[:-1]), np.degrees(interp.angular_speed(t, _curve(track, t)))
 
 
 def output_paths(output: str, clips: list[Clip]) -> list[str]:
@@ -111,6 +110,7 @@ def plot_clips(
         end = max(float(t.times[-1]) for t in tracks)
         n = int(min(MAX_SAMPLES, max(200, (end - start) * SAMPLES_PER_SECOND)))
         grid = np.linspace(start, end, n) if end > start else np.array([start, start + 1e-3])
+        grid = np.unique(grid)  # a long time line at float precision may repeat samples
         for ax, track in zip(axes.flat, tracks, strict=False):
             mid, speed = _speed(track, grid)
             ax.plot(mid, speed, color="tab:blue", lw=1.0, label="angular speed (deg/s)")

@@ -18,11 +18,15 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
-from quatanim import interp, quat
+from quatanim import checks, interp, quat
+from quatanim.errors import OptionError
 from quatanim.model import Clip, Track
+from quatanim.options import as_dict as options_dict
+from quatanim.options import check_fields, option
 
 #: Default rotation tolerance (degrees) when neither fps nor tolerance is given.
 DEFAULT_TOLERANCE_DEG = 0.1
@@ -86,11 +90,12 @@ class SourceCurveError(ValueError):
 
 
 def _check_rotation_keys(track: Track) -> None:
-    """Refuse rotation keys that are no rotation (zero length or not finite)."""
-    norms = np.linalg.norm(track.key_values, axis=1)
-    bad = np.flatnonzero(~(norms >= 1e-12) | ~np.isfinite(norms))
-    if bad.size:
-        i = int(bad[0])
+    """Refuse rotation keys that are no rotation (`checks`: not finite, or zero)."""
+    keys = track.key_values
+    problem = checks.value_finiteness_problem(keys) or checks.zero_quat_problem(keys)
+    if problem is not None:
+        assert problem.key is not None
+        i = problem.key
         raise SourceCurveError(
             track,
             float(track.times[i]),
@@ -108,7 +113,8 @@ def _check_curve(track: Track, method: str, times: np.ndarray, values: np.ndarra
 
 @dataclass(frozen=True)
 class ResampleOptions:
-    """How to resample (see the module docstring).
+    """How to resample (see the module docstring); each field's flag, help and range are
+    declared once here and enforced on construction (`OptionError`).
 
     `tolerance_deg` and `fps` are exclusive; with neither, tolerance 0.1°. `player` is the
     interpolation the certificate assumes for rotations: "slerp" (the spec) or "nlerp"
@@ -119,16 +125,114 @@ class ResampleOptions:
     lookahead; never more keys than without it, about 20 times the work).
     """
 
-    method: str = "slerp"
-    tolerance_deg: float | None = None
-    fps: float | None = None
-    translation_tolerance: float = DEFAULT_TRANSLATION_TOLERANCE
-    scale_tolerance: float = DEFAULT_SCALE_TOLERANCE
-    weights_tolerance: float = DEFAULT_WEIGHTS_TOLERANCE
-    max_keys: int | None = None
-    player: str = "slerp"
-    max_step_deg: float = MAX_STEP_LIMIT_DEG
-    optimal: bool = False
+    method: str = option(
+        "--method",
+        "Source curve: 'slerp' = the input as a glTF player shows it; "
+        "'squad' = Shoemake's C1 spherical curve through the keys.",
+        "slerp",
+        kind=str,
+        choices=("slerp", "squad"),
+    )
+    tolerance_deg: float | None = option(
+        "--tolerance",
+        "Adaptive keys: certified max rotation error in degrees at every instant.",
+        None,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+        default_text="0.1 unless --fps",
+    )
+    fps: float | None = option(
+        "--fps",
+        "Uniform keys at this rate from the first to the last key.",
+        None,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    translation_tolerance: float = option(
+        "--translation-tolerance",
+        "Max translation error, scene units.",
+        DEFAULT_TRANSLATION_TOLERANCE,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    scale_tolerance: float = option(
+        "--scale-tolerance",
+        "Max scale error, relative per component.",
+        DEFAULT_SCALE_TOLERANCE,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    weights_tolerance: float = option(
+        "--weights-tolerance",
+        "Max morph weight error.",
+        DEFAULT_WEIGHTS_TOLERANCE,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    max_keys: int | None = option(
+        "--max-keys",
+        "At most this many keys per channel, placed for the smallest error.",
+        None,
+        kind=int,
+        minimum=1,
+    )
+    player: str = option(
+        "--player",
+        "Rotation interpolation the certificate assumes: slerp (the glTF spec) or nlerp "
+        "(normalized lerp, used by some engines: steps are then kept short enough that "
+        "nlerp also stays within the tolerance).",
+        "slerp",
+        kind=str,
+        choices=("slerp", "nlerp"),
+    )
+    max_step_deg: float = option(
+        "--max-step",
+        "Largest rotation between consecutive output keys, degrees (below 180°, where the "
+        "two arcs tie and players may turn either way).",
+        MAX_STEP_LIMIT_DEG,
+        kind=float,
+        minimum=1.0,
+        maximum=MAX_STEP_LIMIT_DEG,
+    )
+    optimal: bool = option(
+        "--optimal",
+        "Search harder for fewer rotation keys (with --tolerance or --max-keys): each key "
+        "tries 9 fits and keeps the one the next segment reaches furthest from; about 20x "
+        "slower, typically 2-4% fewer keys, never more.",
+        False,
+        kind=bool,
+    )
+
+    #: The fields that say where keys go: a resample is asked for when one of them is set.
+    PLACEMENT: ClassVar[tuple[str, ...]] = ("tolerance_deg", "fps", "max_keys")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if self.tolerance_deg is not None and self.fps is not None:
+            raise OptionError("--tolerance and --fps are exclusive: adaptive or uniform keys")
+        if self.max_keys is not None and self.fps is not None:
+            raise OptionError("--max-keys and --fps are exclusive")
+        if self.optimal and self.fps is not None:
+            raise OptionError("--optimal places adaptive keys: it does not combine with --fps")
+
+    @classmethod
+    def if_requested(cls, **values: Any) -> ResampleOptions | None:
+        """The options, or None when none of `PLACEMENT` is set (no resample asked for, as
+        in a plain retime); `optimal` without a placement is an `OptionError`."""
+        if all(values.get(name) is None for name in cls.PLACEMENT):
+            if values.get("optimal"):
+                raise OptionError("--optimal needs --tolerance or --max-keys (a resample)")
+            return None
+        return cls(**values)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options by field name, for reports (stable order)."""
+        return options_dict(self)
 
     def tolerance_for(self, path: str) -> float:
         """Tolerance in kernel units: radians for rotations, else the path's own unit."""

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from quatanim.errors import InputError
-from quatanim.io import csv_read, csv_write
+from quatanim.io import csv_read, csv_table, csv_write
 from quatanim.io.gltf_doc import load_gltf
 from quatanim.io.gltf_read import read_clips
 from quatanim.model import Clip, Track
@@ -83,7 +83,7 @@ def _table(text: str, tokenize) -> object:
 
 def _clips(raw: bytes, options: csv_read.CsvOptions) -> object:
     try:
-        builder = csv_read._Builder(csv_read._tokenize(raw, "v.csv"), options)
+        builder = csv_read._Builder(csv_table.tokenize(raw, "v.csv"), options)
         clips = builder.clips()
     except InputError as exc:
         return _error(exc)
@@ -93,27 +93,26 @@ def _clips(raw: bytes, options: csv_read.CsvOptions) -> object:
         for c in clips
         for t in c.tracks
     ]
-    quats = sorted((k, v.tobytes()) for k, v in builder.raw_quats.items())
-    return tracks, builder.key_lines, builder.gimbal, quats
+    return tracks, builder.key_lines, builder.gimbal
 
 
 def test_whitespace_is_what_strip_removes():
-    assert "".join(c for c in map(chr, range(0x110000)) if c.isspace()) == csv_read._WHITESPACE
+    assert "".join(c for c in map(chr, range(0x110000)) if c.isspace()) == csv_table.WHITESPACE
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_plain_tokenizer_matches_the_csv_module(seed: int):
     for text in _variants(seed, 60):
-        plain = _table(text, csv_read._tokenize_plain)
+        plain = _table(text, csv_table.tokenize_plain)
         if plain is not None:
-            assert plain == _table(text, csv_read._tokenize_csv), repr(text)
+            assert plain == _table(text, csv_table.tokenize_csv), repr(text)
 
 
 def test_plain_tokenizer_leaves_quotes_and_lone_cr_to_the_csv_module():
-    assert csv_read._tokenize_plain('time,qx\n"0",1\n', "v.csv") is None
-    assert csv_read._tokenize_plain("time,qx\r0,1\n", "v.csv") is None
+    assert csv_table.tokenize_plain('time,qx\n"0",1\n', "v.csv") is None
+    assert csv_table.tokenize_plain("time,qx\r0,1\n", "v.csv") is None
     long_cell = "time,qx,qy,qz,qw\n0,0,0,0," + "1" * 200_000 + "\n"
-    assert csv_read._tokenize_plain(long_cell, "v.csv") is None
+    assert csv_table.tokenize_plain(long_cell, "v.csv") is None
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -139,7 +139,12 @@ class GltfDocument:
             values = self._apply_sparse(values, sparse, count, width, dtype, normalized, ptr)
         if dtype.kind == "f" and not np.all(np.isfinite(values)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
-            raise InputError(self.path, ptr, f"element {bad} is NaN or infinite; expected finite")
+            raise InputError(
+                self.path,
+                ptr,
+                f"element {bad} is NaN or infinite; expected finite",
+                code="VALUE_NOT_FINITE",
+            )
         return values
 
     def _read_view_elements(

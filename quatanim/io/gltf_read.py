@@ -1,41 +1,35 @@
 """glTF animations → `Clip`s, with every sampler checked against the spec.
 
-Channels quatanim does not model (KHR_animation_pointer's ``pointer`` path, channels without
-a node) are not turned into tracks; the writer keeps them exactly as they were.
+This is the only code that turns glTF animation accessors into keys. One walk over the
+document serves two callers:
+
+- `read_clips` (every command): raises `InputError` (with its `quatanim.checks` code) on
+  the first problem that makes an animation unreadable;
+- `read_clips_collecting` (`quatanim validate`): records every problem, with its JSON
+  pointer, channel and key time, and leaves out the channels it cannot read.
+
+The rules themselves live in `quatanim.checks`. Channels quatanim does not model
+(KHR_animation_pointer's ``pointer`` path, channels without a node) are not turned into
+tracks; the writer keeps them exactly as they were.
 """
 
 from __future__ import annotations
 
+import contextlib
+import math
 from collections import Counter
-from typing import Any
+from typing import Any, NoReturn
 
-import numpy as np
-
+from quatanim import checks
+from quatanim.checks import Located, Problem
 from quatanim.errors import InputError
-from quatanim.io.gltf_doc import FLOAT, GltfDocument
-from quatanim.model import INTERPOLATIONS, PATH_WIDTH, PATHS, Clip, Track, TrackSource
-
-#: Component types allowed for sampler outputs per path (glTF 2.0 + KHR_mesh_quantization).
-OUTPUT_COMPONENT_TYPES = {
-    "rotation": (5126, 5120, 5122),
-    "translation": (5126, 5120, 5121, 5122, 5123),
-    "scale": (5126, 5120, 5121, 5122, 5123),
-    "weights": (5126, 5120, 5121, 5122, 5123),
-}
-_OUTPUT_TYPE = {"rotation": "VEC4", "translation": "VEC3", "scale": "VEC3", "weights": "SCALAR"}
+from quatanim.io.gltf_doc import GltfDocument
+from quatanim.model import PATHS, Clip, Track, TrackSource
 
 
 def target_label(nodes: list[dict[str, Any]], index: int) -> str:
     """The name a track of node `index` goes by: its name when unique, else ``#<index>``."""
-    name = nodes[index].get("name") if 0 <= index < len(nodes) else None
-    if (
-        isinstance(name, str)
-        and name
-        and not name.startswith("#")
-        and sum(1 for n in nodes if n.get("name") == name) == 1
-    ):
-        return name
-    return f"#{index}"
+    return _TargetLabels(nodes)(index)
 
 
 class _TargetLabels:
@@ -50,10 +44,11 @@ class _TargetLabels:
 
     def __call__(self, index: int) -> str:
         nodes = self._nodes
-        name = nodes[index].get("name") if 0 <= index < len(nodes) else None
+        node = nodes[index] if 0 <= index < len(nodes) else None
+        name = node.get("name") if isinstance(node, dict) else None
         if isinstance(name, str) and name and not name.startswith("#"):
             if self._counts is None:
-                names = (n.get("name") for n in nodes)
+                names = (n.get("name") for n in nodes if isinstance(n, dict))
                 self._counts = Counter(n for n in names if isinstance(n, str))
             if self._counts[name] == 1:
                 return name
@@ -63,153 +58,259 @@ class _TargetLabels:
 def read_clips(doc: GltfDocument, *, check_times: bool = True) -> list[Clip]:
     """Every animation of `doc` as a `Clip` (in document order), tracks in channel order.
 
-    Raises `InputError` with a JSON pointer for dangling indices, wrong accessor types or
-    counts, NaN/inf, and (with `check_times`) sampler inputs that are negative or not
-    strictly increasing.
+    Raises `InputError` with a JSON pointer (and a `quatanim.checks` code) for dangling
+    indices, wrong accessor types or counts, NaN/inf, unknown interpolations and (with
+    `check_times`) sampler inputs that are negative or not strictly increasing.
     """
+    return _Walk(doc, None, check_times).clips()
+
+
+def read_clips_collecting(doc: GltfDocument) -> tuple[list[Clip], list[Located]]:
+    """`read_clips` that records every problem instead of stopping at the first.
+
+    Returns the clips (without the channels that could not be read) and the problems, each
+    with its JSON pointer, channel (node label, path) and key time. Problems that do not
+    stop reading are recorded too: sampler inputs without min/max, two channels of one
+    animation on the same node and path, and every key time rule.
+    """
+    found: list[Located] = []
+    clips = _Walk(doc, found, True).clips()
+    return clips, found
+
+
+def read_hierarchy(doc: GltfDocument) -> list[int | None]:
+    """The parent of every node (None for roots), after checking that the nodes form a
+    forest; raises `InputError` (NODE_LOOP, NODE_PARENT_MULTIPLE, NODE_CHILD_MISSING) for
+    the first place that breaks it. Every world-space computation goes through here."""
     nodes = doc.items("nodes")
-    labels = _TargetLabels(nodes)
-    # Input accessors whose key times passed the checks (None: no checks).
-    checked_inputs: set[int] | None = set() if check_times else None
-    clips = []
-    for ai, anim in enumerate(doc.items("animations")):
-        aptr = f"/animations/{ai}"
-        if not isinstance(anim, dict):
-            raise InputError(doc.path, aptr, "expected an object")
-        samplers = anim.get("samplers", [])
-        channels = anim.get("channels", [])
-        if not isinstance(samplers, list) or not isinstance(channels, list):
-            raise InputError(doc.path, aptr, "expected arrays 'channels' and 'samplers'")
-        tracks = []
-        for ci, channel in enumerate(channels):
-            cptr = f"{aptr}/channels/{ci}"
-            if not isinstance(channel, dict) or not isinstance(channel.get("target"), dict):
-                raise InputError(doc.path, cptr, "expected an object with a 'target'")
-            target = channel["target"]
-            path = target.get("path")
-            node = target.get("node")
-            if path not in PATHS or node is None:
-                continue  # e.g. KHR_animation_pointer: kept untouched by the writer
+    problem = checks.first_error(checks.node_problems(nodes))
+    if problem is not None:
+        raise InputError(doc.path, problem.pointer, problem.message, code=problem.code)
+    parents: list[int | None] = [None] * len(nodes)
+    for i, node in enumerate(nodes):
+        for child in node.get("children", []) if isinstance(node, dict) else []:
+            parents[child] = i
+    return parents
+
+
+class _SkipChannel(Exception):
+    """Collecting: the channel cannot be read; go on with the next one."""
+
+
+class _Walk:
+    """One pass over the animations; `found` is None to raise, else where problems go."""
+
+    def __init__(self, doc: GltfDocument, found: list[Located] | None, check_times: bool):
+        self.doc = doc
+        self.found = found
+        self.check_times = check_times
+        self.nodes = doc.items("nodes")
+        self.labels = _TargetLabels(self.nodes)
+        #: Key time problems per input accessor (each input is checked once).
+        self.time_checks: dict[int, list[Problem]] = {}
+
+    def fail(
+        self, problem: Problem, pointer: str | None, channel: tuple[str, str] | None = None
+    ) -> NoReturn:
+        """A problem that stops reading: raised (reading), or recorded and the channel left
+        out (collecting)."""
+        if self.found is None:
+            raise InputError(self.doc.path, pointer, problem.message, code=problem.code)
+        self.note(problem, pointer, channel)
+        raise _SkipChannel
+
+    def note(
+        self,
+        problem: Problem,
+        pointer: str | None,
+        channel: tuple[str, str] | None = None,
+        times: Any = None,
+    ) -> None:
+        """A problem that does not stop reading: recorded when collecting, else ignored."""
+        if self.found is None:
+            return
+        node, path = channel if channel else (None, None)
+        time = None
+        if problem.key is not None and times is not None and problem.part == "input":
+            value = float(times[problem.key])
+            time = value if math.isfinite(value) else None
+        self.found.append(Located(problem, pointer, None, node, path, time))
+
+    def failed(
+        self, exc: InputError, code: str, pointer: str, channel: tuple[str, str] | None
+    ) -> NoReturn:
+        """An `InputError` raised by the document (a dangling index, an accessor that cannot
+        be decoded) as the problem `code` (unless it has a code of its own). Reading raises
+        it as it is; collecting records it at `pointer` (the reference that led there),
+        naming the place inside the accessor in the message."""
+        if exc.code is None:
+            exc.code = code
+        if self.found is None:
+            raise exc
+        where = str(exc.where) if exc.where else ""
+        message = exc.message if where in ("", pointer) else f"{where}: {exc.message}"
+        self.fail(Problem(exc.code, message), pointer, channel)
+
+    def clips(self) -> list[Clip]:
+        doc = self.doc
+        clips = []
+        for ai, anim in enumerate(doc.items("animations")):
+            aptr = f"/animations/{ai}"
+            if not isinstance(anim, dict):
+                self._structure(aptr, "expected an object")
+                continue
+            samplers = anim.get("samplers", [])
+            channels = anim.get("channels", [])
+            if not isinstance(samplers, list) or not isinstance(channels, list):
+                self._structure(aptr, "expected arrays 'channels' and 'samplers'")
+                continue
+            tracks = []
+            seen: dict[tuple[int, str], int] = {}
+            for ci, channel in enumerate(channels):
+                try:
+                    track = self._channel(ai, ci, channel, samplers, seen)
+                except _SkipChannel:
+                    continue
+                if track is not None:
+                    tracks.append(track)
+            name = anim.get("name")
+            clips.append(
+                Clip(name=name if isinstance(name, str) else None, tracks=tracks, source_index=ai)
+            )
+        return clips
+
+    def _structure(self, pointer: str, message: str) -> None:
+        with contextlib.suppress(_SkipChannel):
+            self.fail(Problem("ANIMATION_INVALID", message), pointer)
+
+    def _channel(
+        self,
+        ai: int,
+        ci: int,
+        channel: Any,
+        samplers: list[Any],
+        seen: dict[tuple[int, str], int],
+    ) -> Track | None:
+        doc = self.doc
+        cptr = f"/animations/{ai}/channels/{ci}"
+        if not isinstance(channel, dict) or not isinstance(channel.get("target"), dict):
+            self.fail(Problem("ANIMATION_INVALID", "expected an object with a 'target'"), cptr)
+        target = channel["target"]
+        path = target.get("path")
+        node = target.get("node")
+        if path not in PATHS or node is None:
+            return None  # e.g. KHR_animation_pointer: kept untouched by the writer
+        try:
             doc.get("nodes", node, f"{cptr}/target/node")
-            si: Any = channel.get("sampler")
-            sampler = _get_sampler(doc, samplers, si, f"{cptr}/sampler")  # validates si
-            tracks.append(_read_track(doc, ai, ci, si, sampler, path, node, labels, checked_inputs))
-        name = anim.get("name")
-        clips.append(
-            Clip(name=name if isinstance(name, str) else None, tracks=tracks, source_index=ai)
-        )
-    return clips
-
-
-def _get_sampler(doc: GltfDocument, samplers: list[Any], index: Any, ptr: str) -> dict[str, Any]:
-    if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(samplers):
-        raise InputError(
-            doc.path, ptr, f"sampler {index!r} does not exist (the animation has {len(samplers)})"
-        )
-    sampler = samplers[index]
-    if not isinstance(sampler, dict):
-        raise InputError(doc.path, ptr, "expected a sampler object")
-    return sampler
-
-
-def _read_track(
-    doc: GltfDocument,
-    ai: int,
-    ci: int,
-    si: int,
-    sampler: dict[str, Any],
-    path: str,
-    node: int,
-    labels: _TargetLabels,
-    checked_inputs: set[int] | None,
-) -> Track:
-    """One channel's track; `checked_inputs` is None to skip the key time checks."""
-    sptr = f"/animations/{ai}/samplers/{si}"
-    interpolation = sampler.get("interpolation", "LINEAR")
-    if interpolation not in INTERPOLATIONS:
-        raise InputError(
-            doc.path,
-            f"{sptr}/interpolation",
-            f"unknown interpolation {interpolation!r}; expected LINEAR, STEP or CUBICSPLINE",
-        )
-    in_index: Any = sampler.get("input")
-    out_index: Any = sampler.get("output")
-    in_acc = doc.get("accessors", in_index, f"{sptr}/input")
-    out_acc = doc.get("accessors", out_index, f"{sptr}/output")
-    if in_acc.get("type") != "SCALAR" or in_acc.get("componentType") != FLOAT:
-        raise InputError(
-            doc.path,
-            f"{sptr}/input",
-            f"accessor {in_index} is {in_acc.get('type')}/"
-            f"{in_acc.get('componentType')}; expected SCALAR float (5126) times",
-        )
-    want_type = _OUTPUT_TYPE[path]
-    if (
-        out_acc.get("type") != want_type
-        or (out_acc.get("componentType") not in OUTPUT_COMPONENT_TYPES[path])
-        or (
-            out_acc.get("componentType") != FLOAT
-            and not out_acc.get("normalized", False)
-            and path == "rotation"
-        )
-    ):
-        raise InputError(
-            doc.path,
-            f"{sptr}/output",
-            f"accessor {out_index} is {out_acc.get('type')}/"
-            f"{out_acc.get('componentType')}; expected {want_type} float or "
-            f"normalized integer for {path}",
-        )
-    times = doc.read_accessor(in_index, f"{sptr}/input")[:, 0]
-    n = times.shape[0]
-    if checked_inputs is not None and in_index not in checked_inputs:
-        if times[0] < 0:
-            raise InputError(
-                doc.path, f"{sptr}/input", f"first key time {times[0]:g} is negative; expected >= 0"
+        except InputError as exc:
+            self.failed(exc, "TARGET_NODE_MISSING", f"{cptr}/target/node", (f"#{node}", path))
+        label = self.labels(node)
+        where = (label, path)
+        if (node, path) in seen:
+            self.note(
+                Problem("DUPLICATE_TARGET", f"also targeted by channel {seen[(node, path)]}"),
+                cptr,
+                where,
             )
-        bad = np.flatnonzero(np.diff(times) <= 0)
-        if bad.size:
-            i = int(bad[0]) + 1
-            raise InputError(
-                doc.path,
+        seen[(node, path)] = ci
+        si: Any = channel.get("sampler")
+        sptr = f"{cptr}/sampler"
+        if not isinstance(si, int) or isinstance(si, bool) or not 0 <= si < len(samplers):
+            self.fail(
+                Problem(
+                    "SAMPLER_MISSING",
+                    f"sampler {si!r} does not exist (the animation has {len(samplers)})",
+                ),
+                sptr,
+                where,
+            )
+        sampler = samplers[si]
+        if not isinstance(sampler, dict):
+            self.fail(
+                Problem("ANIMATION_INVALID", "expected a sampler object"),
+                sptr,
+                where,
+            )
+        return self._track(ai, ci, si, sampler, path, node, where)
+
+    def _track(
+        self,
+        ai: int,
+        ci: int,
+        si: int,
+        sampler: dict[str, Any],
+        path: str,
+        node: int,
+        where: tuple[str, str],
+    ) -> Track:
+        doc = self.doc
+        sptr = f"/animations/{ai}/samplers/{si}"
+        interpolation = sampler.get("interpolation", "LINEAR")
+        bad = checks.interpolation_problem(interpolation)
+        if bad is not None:
+            self.fail(bad, f"{sptr}/interpolation", where)
+        in_index: Any = sampler.get("input")
+        out_index: Any = sampler.get("output")
+        try:
+            in_acc = doc.get("accessors", in_index, f"{sptr}/input")
+        except InputError as exc:
+            self.failed(exc, "ACCESSOR_INVALID", f"{sptr}/input", where)
+        try:
+            out_acc = doc.get("accessors", out_index, f"{sptr}/output")
+        except InputError as exc:
+            self.failed(exc, "ACCESSOR_INVALID", f"{sptr}/output", where)
+        if "min" not in in_acc or "max" not in in_acc:
+            self.note(
+                Problem("INPUT_WITHOUT_BOUNDS", f"input accessor {in_index} has no min/max"),
                 f"{sptr}/input",
-                f"key {i} time {times[i]:g} is not after key {i - 1} time "
-                f"{times[i - 1]:g}; expected strictly increasing times",
+                where,
             )
-        checked_inputs.add(in_index)  # shared inputs are checked once (same array, same result)
-    flat = doc.owned_accessor(out_index, f"{sptr}/output")  # the track keeps it: no copy
-    per_key = 3 if interpolation == "CUBICSPLINE" else 1
-    count = flat.shape[0]
-    if path == "weights":
-        if count % (n * per_key):
-            raise InputError(
-                doc.path,
-                f"{sptr}/output",
-                f"{count} weights are not a multiple of {n * per_key} "
-                f"({n} keys{' x 3 for CUBICSPLINE' if per_key == 3 else ''})",
-            )
-        width = count // (n * per_key)
-        values = flat.reshape(n, per_key, width)
-    else:
-        if count != n * per_key:
-            raise InputError(
-                doc.path,
-                f"{sptr}/output",
-                f"{count} values for {n} keys; expected {n * per_key}"
-                f"{' (in-tangent, value, out-tangent per key)' if per_key == 3 else ''}",
-            )
-        values = flat.reshape(n, per_key, PATH_WIDTH[path])
-    values = values[:, 0, :] if per_key == 1 else values
-    source = TrackSource(
-        animation=ai, channel=ci, sampler=si, input_accessor=in_index, output_accessor=out_index
-    )
-    return Track(
-        target=labels(node),
-        path=path,
-        times=times,
-        values=values,
-        interpolation=interpolation,
-        node=node,
-        source=source,
-        pristine=True,
-    )
+        for problem in (
+            checks.input_type_problem(in_acc, in_index),
+            checks.output_type_problem(path, out_acc, out_index),
+        ):
+            if problem is not None:
+                self.fail(problem, f"{sptr}/{problem.part}", where)
+        try:
+            times = doc.read_accessor(in_index, f"{sptr}/input")[:, 0]
+        except InputError as exc:
+            self.failed(exc, "ACCESSOR_INVALID", f"{sptr}/input", where)
+        self._check_times(in_index, times, f"{sptr}/input", where)
+        try:
+            flat = doc.owned_accessor(out_index, f"{sptr}/output")  # the track keeps it
+        except InputError as exc:
+            self.failed(exc, "ACCESSOR_INVALID", f"{sptr}/output", where)
+        n = times.shape[0]
+        width, mismatch = checks.output_width(path, interpolation, n, flat.shape[0])
+        if mismatch is not None:
+            self.fail(mismatch, f"{sptr}/output", where)
+        shape = (n, 3, width) if interpolation == "CUBICSPLINE" else (n, width)
+        values = flat.reshape(shape)
+        source = TrackSource(
+            animation=ai, channel=ci, sampler=si, input_accessor=in_index, output_accessor=out_index
+        )
+        return Track(
+            target=where[0],
+            path=path,
+            times=times,
+            values=values,
+            interpolation=interpolation,
+            node=node,
+            source=source,
+            pristine=True,
+        )
+
+    def _check_times(self, index: int, times: Any, pointer: str, where: tuple[str, str]) -> None:
+        if not self.check_times:
+            return
+        problems = self.time_checks.get(index)
+        if problems is None:
+            # Shared inputs are checked once (same array, same result).
+            problems = self.time_checks[index] = checks.time_problems(times)
+        for problem in problems:
+            # Reading stops at the first; collecting records every channel's (its values
+            # are still checked).
+            if self.found is None:
+                raise InputError(self.doc.path, pointer, problem.message, code=problem.code)
+            self.note(problem, pointer, where, times)
+

@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from quatanim import checks
 from quatanim.errors import QuatanimError
 from quatanim.io.gltf_doc import FLOAT, GltfDocument
-from quatanim.model import Clip, Track, float32_collision
+from quatanim.model import Clip, Track
 
 _TYPE_OF_WIDTH = {1: "SCALAR", 3: "VEC3", 4: "VEC4"}
 
@@ -104,17 +105,23 @@ def _json_number(v: Any) -> float | int:
 
 
 def float32_times(track: Track, where: str) -> np.ndarray:
-    """Key times as float32, checked strictly increasing after rounding and >= 0."""
-    t32 = track.times.astype(np.float32)
-    if t32.size and t32[0] < 0:
-        raise QuatanimError(f"{where}: first key time {float(track.times[0])!r} s is negative")
-    i = float32_collision(track.times)
-    if i is not None:
-        raise QuatanimError(
-            f"{where}: key times {float(track.times[i - 1])!r} s and {float(track.times[i])!r} s "
-            "are equal once rounded to float32 as glTF stores them; expected keys further apart"
-        )
-    return t32
+    """Key times as float32, checked by `checks.time_problems` (>= 0, strictly increasing
+    once rounded to float32)."""
+    problem = checks.first_error(checks.time_problems(track.times))
+    if problem is not None:
+        k = problem.key if problem.key is not None else 0
+        if problem.code == "TIME_NEGATIVE":
+            message = f"first key time {float(track.times[0])!r} s is negative"
+        elif problem.code == "TIME_DUPLICATE_FLOAT32":
+            message = (
+                f"key times {float(track.times[k - 1])!r} s and {float(track.times[k])!r} s "
+                "are equal once rounded to float32 as glTF stores them; expected keys "
+                "further apart"
+            )
+        else:
+            message = problem.message
+        raise QuatanimError(f"{where}: {message}")
+    return track.times.astype(np.float32)
 
 
 def track_output_array(track: Track) -> tuple[np.ndarray, str]:

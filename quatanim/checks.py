@@ -1,0 +1,692 @@
+"""The rules about keys and animation structure, each written once, with its code.
+
+Every rule here has an UPPER_SNAKE code from `REGISTRY` (its severity and meaning, listed
+in docs/VALIDATION.md). The same functions serve three callers:
+
+- readers (CSV, glTF) raise `InputError` on the first problem that makes a file unreadable;
+- `quatanim validate` collects every problem of every channel;
+- `quatanim info` reports the same measurements (`RotationMeasures`).
+
+A `Problem` says which key it is about (an index, and whether it is the key's time or its
+value); callers turn that into a place (a CSV line, a JSON pointer). Nothing here reads
+files: checks take arrays and parsed glTF JSON.
+
+Conventions: key times in seconds (float64, as read); rotation keys ``(x, y, z, w)``, any
+norm; angles in degrees where a name says ``_deg``, radians otherwise; speeds in rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from quatanim import quat
+from quatanim.model import PATH_WIDTH, Track
+
+ERROR, WARNING, INFO = "error", "warning", "info"
+
+#: The Khronos glTF-Validator's unit-length threshold for animation quaternions
+#: ("slightly greater than the maximum error from signed 8-bit quantization").
+KHRONOS_UNIT_THRESHOLD = 0.00769
+#: Consecutive rotation keys at least this far apart (degrees) count as a 180° step: the
+#: direction a player slerps is then decided by float noise (|dot| <= 8.7e-5).
+STEP_180_DEG = 179.99
+#: Quaternions shorter than this are the zero quaternion (no rotation at all).
+ZERO_QUAT_NORM = 1e-12
+#: Samples per key interval where a curve's angular speed is measured (CUBICSPLINE).
+SPEED_SAMPLES_PER_INTERVAL = 64
+#: Keys this close in angle (degrees) count as equal for CONSTANT_TRACK / NO_EFFECT_TRACK.
+CONSTANT_ANGLE_DEG = 1e-6
+
+
+@dataclass(frozen=True)
+class IssueType:
+    code: str
+    severity: str
+    description: str
+
+
+REGISTRY: dict[str, IssueType] = {
+    t.code: t
+    for t in [
+        IssueType("FILE_UNREADABLE", ERROR, "The file could not be read or parsed (exit code 2)."),
+        IssueType(
+            "ANIMATION_INVALID",
+            ERROR,
+            "An animation, channel or sampler is not a well-formed object.",
+        ),
+        IssueType(
+            "INTERPOLATION_INVALID",
+            ERROR,
+            "A sampler's interpolation is not LINEAR, STEP or CUBICSPLINE.",
+        ),
+        IssueType(
+            "ACCESSOR_INVALID",
+            ERROR,
+            "An animation accessor cannot be decoded (range, type, dangling index).",
+        ),
+        IssueType("VALUE_NOT_FINITE", ERROR, "A key time or value is NaN or infinite."),
+        IssueType("TIME_NEGATIVE", ERROR, "A key time is negative."),
+        IssueType(
+            "TIME_NOT_INCREASING", ERROR, "Key times are not strictly increasing (or repeat)."
+        ),
+        IssueType(
+            "TIME_DUPLICATE_FLOAT32",
+            ERROR,
+            "Two key times become equal once rounded to float32, as glTF stores them.",
+        ),
+        IssueType("INPUT_WITHOUT_BOUNDS", ERROR, "A sampler input accessor has no min/max."),
+        IssueType(
+            "OUTPUT_COUNT_MISMATCH",
+            ERROR,
+            "A sampler output has the wrong number of values for its keys "
+            "(CUBICSPLINE needs three per key).",
+        ),
+        IssueType(
+            "OUTPUT_TYPE_INVALID",
+            ERROR,
+            "A sampler input or output accessor has the wrong type for its use.",
+        ),
+        IssueType("TARGET_NODE_MISSING", ERROR, "A channel targets a node that does not exist."),
+        IssueType("SAMPLER_MISSING", ERROR, "A channel names a sampler that does not exist."),
+        IssueType(
+            "DUPLICATE_TARGET",
+            ERROR,
+            "Two channels of one animation target the same node and path.",
+        ),
+        IssueType(
+            "NODE_LOOP",
+            ERROR,
+            "The node hierarchy has a cycle (a node among its own descendants): no world "
+            "transform can be computed.",
+        ),
+        IssueType(
+            "NODE_PARENT_MULTIPLE",
+            ERROR,
+            "A node is the child of more than one node (glTF nodes form strict trees).",
+        ),
+        IssueType("NODE_CHILD_MISSING", ERROR, "A node lists a child that does not exist."),
+        IssueType(
+            "QUAT_NON_UNIT", ERROR, "A rotation key is not unit length (beyond the threshold)."
+        ),
+        IssueType("QUAT_ZERO", ERROR, "A rotation key is the zero quaternion."),
+        IssueType(
+            "SIGN_FLIP",
+            WARNING,
+            "Consecutive rotation keys are on opposite hemispheres (dot < 0): nlerp "
+            "players that do not pick the short arc turn the long way.",
+        ),
+        IssueType(
+            "STEP_180",
+            WARNING,
+            "Consecutive rotation keys are 180° apart: which way a player turns is "
+            "decided by float noise.",
+        ),
+        IssueType(
+            "GIMBAL_PROXIMITY", WARNING, "Euler keys (CSV) near gimbal lock for the given order."
+        ),
+        IssueType("ANGULAR_SPEED", WARNING, "Angular speed above --max-angular-speed."),
+        IssueType("LOOP_SEAM", WARNING, "With --loop: the last key differs from the first."),
+        IssueType("CONSTANT_TRACK", INFO, "All keys of a channel are equal."),
+        IssueType(
+            "NO_EFFECT_TRACK",
+            INFO,
+            "A constant channel equal to the node's rest pose: it changes nothing.",
+        ),
+    ]
+}
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One broken rule.
+
+    Attributes
+    ----------
+    code : str
+        A `REGISTRY` code.
+    message : str
+        What is wrong and what was expected (no place: callers add it).
+    key : int or None
+        The key it is about (index into the track's keys), if one.
+    part : str or None
+        ``"input"`` when it is about key times, ``"output"`` for key values (the sampler
+        accessor it lives in); None for a whole channel.
+    pointer : str or None
+        For glTF structure problems: the JSON pointer of the offending value.
+    """
+
+    code: str
+    message: str
+    key: int | None = None
+    part: str | None = None
+    pointer: str | None = None
+
+    @property
+    def severity(self) -> str:
+        return REGISTRY[self.code].severity
+
+
+def first_error(problems: Iterable[Problem]) -> Problem | None:
+    """The first error-severity problem, or None."""
+    return next((p for p in problems if p.severity == ERROR), None)
+
+
+# -- key times ----------------------------------------------------------------------------
+def float32_collision(times: np.ndarray) -> int | None:
+    """Index k of the first key whose time, rounded to float32 as glTF stores times, is not
+    after key k - 1's; None when the float32 times are strictly increasing."""
+    with np.errstate(over="ignore"):
+        bad = np.flatnonzero(np.diff(np.asarray(times).astype(np.float32)) <= 0)
+    return int(bad[0]) + 1 if bad.size else None
+
+
+def time_problems(times: np.ndarray) -> list[Problem]:
+    """The rules for key times: finite, the first >= 0, strictly increasing, and still
+    strictly increasing once rounded to float32 (as glTF stores them).
+
+    Stops at the first non-finite time. At most one problem per rule (the first key that
+    breaks it); the float32 rule is checked only when the times increase.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(times))
+    if bad.size:
+        k = int(bad[0])
+        return [Problem("VALUE_NOT_FINITE", f"key {k} time is {times[k]}", k, "input")]
+    out = []
+    if times.size and times[0] < 0:
+        out.append(
+            Problem(
+                "TIME_NEGATIVE",
+                f"first key time {times[0]:g} is negative; expected >= 0",
+                0,
+                "input",
+            )
+        )
+    back = np.flatnonzero(np.diff(times) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        out.append(
+            Problem(
+                "TIME_NOT_INCREASING",
+                f"key {k} time {times[k]:g} is not after key {k - 1} time "
+                f"{times[k - 1]:g}; expected strictly increasing times",
+                k,
+                "input",
+            )
+        )
+        return out
+    collision = float32_collision(times)
+    if collision is not None:
+        k = collision
+        out.append(
+            Problem(
+                "TIME_DUPLICATE_FLOAT32",
+                f"key {k} time {float(times[k])!r} s equals the previous key's "
+                f"{float(times[k - 1])!r} s in float32",
+                k,
+                "input",
+            )
+        )
+    return out
+
+
+def value_finiteness_problem(values: np.ndarray) -> Problem | None:
+    """VALUE_NOT_FINITE for the first key (row of `values`, shape (n, ...)) holding a NaN or
+    infinity."""
+    flat = np.asarray(values).reshape(len(values), -1)
+    bad = np.flatnonzero(~np.all(np.isfinite(flat), axis=1))
+    if not bad.size:
+        return None
+    k = int(bad[0])
+    return Problem("VALUE_NOT_FINITE", f"key {k} value is {flat[k].tolist()}", k, "output")
+
+
+# -- rotation keys ------------------------------------------------------------------------
+def sign_flips(keys: np.ndarray) -> np.ndarray:
+    """Indices i where consecutive rotation keys i and i + 1 have a negative dot (opposite
+    hemispheres: the stored signs disagree with the shortest arc), shape (m,)."""
+    keys = np.asarray(keys)
+    if len(keys) < 2:
+        return np.zeros(0, dtype=np.intp)
+    return np.flatnonzero(np.einsum("ij,ij->i", keys[1:], keys[:-1]) < 0)
+
+
+@dataclass(frozen=True)
+class RotationMeasures:
+    """What `info` shows and `validate` checks about a rotation track's keys.
+
+    Attributes
+    ----------
+    max_unit_deviation : float
+        Largest | |q| - 1 | over the keys.
+    worst_unit_key : int
+        The key where it occurs.
+    flips : ndarray of int
+        `sign_flips` of the keys.
+    steps_180 : ndarray of int
+        Indices i where keys i and i + 1 are `STEP_180_DEG` or more apart.
+    max_angular_speed : float
+        Largest angular speed of the curve a glTF player shows, rad/s (0 for STEP or one
+        key): per segment for LINEAR (slerp turns at a constant rate), measured on
+        `SPEED_SAMPLES_PER_INTERVAL` samples per interval for CUBICSPLINE.
+    fastest_segment : int
+        The key interval where it occurs (its first key).
+    """
+
+    max_unit_deviation: float
+    worst_unit_key: int
+    flips: np.ndarray
+    steps_180: np.ndarray
+    max_angular_speed: float
+    fastest_segment: int
+
+
+def zero_quat_problem(keys: np.ndarray) -> Problem | None:
+    """QUAT_ZERO for the first key shorter than `ZERO_QUAT_NORM`."""
+    zero = np.flatnonzero(quat.norm(keys) < ZERO_QUAT_NORM)
+    if not zero.size:
+        return None
+    k = int(zero[0])
+    return Problem("QUAT_ZERO", f"key {k} is the zero quaternion", k, "output")
+
+
+def measure_rotation(track: Track) -> RotationMeasures:
+    """`RotationMeasures` of a rotation track whose keys are finite and nonzero."""
+    keys = track.key_values
+    off = np.abs(quat.norm(keys) - 1.0)
+    worst = int(np.argmax(off))
+    if track.key_count > 1:
+        steps = np.degrees(quat.angle_between(keys[1:], keys[:-1]))
+        half = np.flatnonzero(steps >= STEP_180_DEG)
+    else:
+        half = np.zeros(0, dtype=np.intp)
+    speed, segment = max_angular_speed(track)
+    return RotationMeasures(float(off[worst]), worst, sign_flips(keys), half, speed, segment)
+
+
+def angular_speeds(track: Track) -> tuple[np.ndarray, np.ndarray]:
+    """The angular speed (rad/s) of a rotation track's curve as a glTF player shows it.
+
+    Returns ``(segments, speeds)``: for LINEAR one speed per key interval (slerp turns at a
+    constant rate: angle / Δt); for CUBICSPLINE `SPEED_SAMPLES_PER_INTERVAL` per interval,
+    measured between samples of the spec's normalized Hermite, each with the interval it lies
+    in; STEP (and one key) turns at no finite rate between its jumps: empty arrays.
+    Intervals of zero or negative length (broken input) count as infinitely fast.
+    """
+    n = track.key_count
+    if track.interpolation == "STEP" or n < 2:
+        return np.zeros(0, dtype=np.intp), np.zeros(0)
+    from quatanim import interp
+
+    dt = np.diff(track.times)
+    if not np.all(dt > 0):
+        return np.arange(n - 1), np.where(dt > 0, 0.0, np.inf)
+    if track.interpolation == "LINEAR":
+        return np.arange(n - 1), interp.angular_speed(track.times, track.key_values)
+    # Samples per interval, the last one shared with the next interval's first.
+    m = SPEED_SAMPLES_PER_INTERVAL
+    u = np.arange(m) / m
+    t = np.append((track.times[:-1, None] + dt[:, None] * u).reshape(-1), track.times[-1])
+    t = np.unique(t)  # float rounding may merge samples of a very short interval
+    q = interp.sample_track(track.times, track.values, track.interpolation, t, path="rotation")
+    speeds = interp.angular_speed(t, q)
+    segments = np.searchsorted(track.times, t[:-1], side="right") - 1
+    return np.minimum(segments, n - 2), speeds
+
+
+def max_angular_speed(track: Track) -> tuple[float, int]:
+    """Largest `angular_speeds` value (rad/s) and the key interval it lies in (0, 0 when the
+    track never turns continuously)."""
+    segments, speeds = angular_speeds(track)
+    if not speeds.size:
+        return 0.0, 0
+    i = int(np.argmax(speeds))
+    return float(speeds[i]), int(segments[i])
+
+
+def rotation_problems(
+    track: Track,
+    *,
+    unit_tolerance: float = KHRONOS_UNIT_THRESHOLD,
+    max_angular_speed_deg: float | None = None,
+    times_ok: bool = True,
+) -> list[Problem]:
+    """QUAT_ZERO (then nothing else), QUAT_NON_UNIT, SIGN_FLIP, STEP_180 and, with
+    `max_angular_speed_deg` (deg/s) and increasing times (`times_ok`), ANGULAR_SPEED."""
+    zero = zero_quat_problem(track.key_values)
+    if zero is not None:
+        return [zero]
+    m = measure_rotation(track)
+    out = []
+    if m.max_unit_deviation > unit_tolerance:
+        count = int(np.count_nonzero(np.abs(quat.norm(track.key_values) - 1.0) > unit_tolerance))
+        out.append(
+            Problem(
+                "QUAT_NON_UNIT",
+                f"{count} keys off unit length, worst key {m.worst_unit_key}: | |q| - 1 | = "
+                f"{m.max_unit_deviation:.3g} > {unit_tolerance:g}",
+                m.worst_unit_key,
+                "output",
+            )
+        )
+    if m.flips.size:
+        i = int(m.flips[0])
+        out.append(
+            Problem(
+                "SIGN_FLIP",
+                f"{m.flips.size} consecutive key pairs with dot < 0, "
+                f"first between keys {i} and {i + 1}",
+                i + 1,
+                "output",
+            )
+        )
+    if m.steps_180.size:
+        i = int(m.steps_180[0])
+        out.append(
+            Problem(
+                "STEP_180",
+                f"{m.steps_180.size} steps of 180° between keys, first between "
+                f"keys {i} and {i + 1}",
+                i + 1,
+                "output",
+            )
+        )
+    if max_angular_speed_deg is not None and times_ok:
+        speed = math.degrees(m.max_angular_speed)
+        if speed > max_angular_speed_deg:
+            i = m.fastest_segment
+            out.append(
+                Problem(
+                    "ANGULAR_SPEED",
+                    f"{speed:.4g} deg/s between keys {i} and {i + 1} "
+                    f"(limit {max_angular_speed_deg:g})",
+                    i + 1,
+                    "output",
+                )
+            )
+    return out
+
+
+# -- whole channels -----------------------------------------------------------------------
+def default_rest(path: str, width: int) -> np.ndarray:
+    """The value of a node property that no channel and no node field sets (glTF)."""
+    if path == "rotation":
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    if path == "scale":
+        return np.ones(3)
+    return np.zeros(width)
+
+
+def loop_seam_problem(track: Track, tolerance_deg: float) -> Problem | None:
+    """LOOP_SEAM when the last key differs from the first (rotations: by more than
+    `tolerance_deg`; other paths: beyond 1e-6 absolute and relative)."""
+    keys = track.key_values
+    n = track.key_count
+    if n < 2:
+        return None
+    if track.path == "rotation":
+        seam = float(np.degrees(quat.angle_between(keys[0], keys[-1])))
+        if seam > tolerance_deg:
+            return Problem("LOOP_SEAM", f"last key is {seam:.4g}° from the first", n - 1, "output")
+        return None
+    if not np.allclose(keys[0], keys[-1], atol=1e-6, rtol=1e-6):
+        return Problem(
+            "LOOP_SEAM",
+            f"last key {keys[-1].tolist()} differs from the first {keys[0].tolist()}",
+            n - 1,
+            "output",
+        )
+    return None
+
+
+def constancy_problem(track: Track, rest: Any = None) -> Problem | None:
+    """NO_EFFECT_TRACK for a constant channel equal to the node's `rest` value (None: the
+    glTF default), CONSTANT_TRACK for any other constant channel of 2 keys or more."""
+    keys = track.key_values
+    n = track.key_count
+    if n < 2:
+        return None
+    default = default_rest(track.path, keys.shape[1])
+    rest_value = np.asarray(rest if rest is not None else default, dtype=float)
+    if track.path == "rotation":
+        unit = quat.normalize(keys)
+        constant = bool(np.all(np.degrees(quat.angle_between(unit, unit[0])) < CONSTANT_ANGLE_DEG))
+        effect = (
+            constant
+            and rest_value.shape == (4,)
+            and float(np.degrees(quat.angle_between(unit[0], rest_value))) < CONSTANT_ANGLE_DEG
+        )
+    else:
+        constant = bool(np.all(keys == keys[0]))
+        effect = (
+            constant
+            and rest_value.shape == keys[0].shape
+            and bool(np.allclose(keys[0], rest_value, atol=1e-9))
+        )
+    if effect:
+        return Problem("NO_EFFECT_TRACK", f"all {n} keys equal the node's rest {track.path}")
+    if constant:
+        return Problem("CONSTANT_TRACK", f"all {n} keys are equal")
+    return None
+
+
+@dataclass(frozen=True)
+class KeyRules:
+    """The thresholds of the key checks (`quatanim validate`'s options)."""
+
+    unit_tolerance: float = KHRONOS_UNIT_THRESHOLD
+    max_angular_speed_deg: float | None = None  # deg/s
+    loop: bool = False
+    loop_tolerance_deg: float = 0.1
+
+
+def value_problems(
+    track: Track, rules: KeyRules = KeyRules(), *, rest: Any = None, times_ok: bool = True
+) -> list[Problem]:
+    """The rules on one channel's key values: finite, rotation keys (`rotation_problems`),
+    loop seam (with `rules.loop`) and constancy (`constancy_problem` against `rest`). A
+    non-finite value or a zero quaternion stops the checks. `times_ok` says the key times
+    broke no rule (angular speed is not measured otherwise)."""
+    values = value_finiteness_problem(track.key_values)
+    if values is not None:
+        return [values]
+    out = []
+    if track.path == "rotation":
+        out = rotation_problems(
+            track,
+            unit_tolerance=rules.unit_tolerance,
+            max_angular_speed_deg=rules.max_angular_speed_deg,
+            times_ok=times_ok,
+        )
+        if any(p.code == "QUAT_ZERO" for p in out):
+            return out
+    if rules.loop:
+        seam = loop_seam_problem(track, rules.loop_tolerance_deg)
+        if seam is not None:
+            out.append(seam)
+    constant = constancy_problem(track, rest)
+    if constant is not None:
+        out.append(constant)
+    return out
+
+
+def track_problems(
+    track: Track, rules: KeyRules = KeyRules(), *, rest: Any = None
+) -> list[Problem]:
+    """Every key rule on one channel: `time_problems`, then `value_problems` (unless a time
+    is not finite)."""
+    out = time_problems(track.times)
+    if any(p.code == "VALUE_NOT_FINITE" for p in out):
+        return out
+    return out + value_problems(track, rules, rest=rest, times_ok=not out)
+
+
+@dataclass(frozen=True)
+class Located:
+    """A `Problem` with its place: a JSON pointer (glTF) or a line (CSV), the channel
+    (node name, path) and the key time when it is about a key."""
+
+    problem: Problem
+    pointer: str | None = None
+    line: int | None = None
+    node: str | None = None
+    path: str | None = None
+    time: float | None = None
+
+
+# -- glTF structure -----------------------------------------------------------------------
+#: The accessor type of a sampler output, per target path.
+OUTPUT_TYPE = {"rotation": "VEC4", "translation": "VEC3", "scale": "VEC3", "weights": "SCALAR"}
+#: Component types allowed for sampler outputs per path (glTF 2.0 + KHR_mesh_quantization).
+OUTPUT_COMPONENT_TYPES = {
+    "rotation": (5126, 5120, 5122),
+    "translation": (5126, 5120, 5121, 5122, 5123),
+    "scale": (5126, 5120, 5121, 5122, 5123),
+    "weights": (5126, 5120, 5121, 5122, 5123),
+}
+FLOAT = 5126
+
+
+def input_type_problem(accessor: dict[str, Any], index: Any) -> Problem | None:
+    """OUTPUT_TYPE_INVALID unless a sampler input is SCALAR float (key times)."""
+    if accessor.get("type") == "SCALAR" and accessor.get("componentType") == FLOAT:
+        return None
+    return Problem(
+        "OUTPUT_TYPE_INVALID",
+        f"accessor {index} is {accessor.get('type')}/{accessor.get('componentType')}; "
+        "expected SCALAR float (5126) times",
+        part="input",
+    )
+
+
+def output_type_problem(path: str, accessor: dict[str, Any], index: Any) -> Problem | None:
+    """OUTPUT_TYPE_INVALID unless a sampler output has the type and component type its
+    target path allows (rotations: float or normalized integers)."""
+    ctype = accessor.get("componentType")
+    if (
+        accessor.get("type") == OUTPUT_TYPE[path]
+        and ctype in OUTPUT_COMPONENT_TYPES[path]
+        and (ctype == FLOAT or accessor.get("normalized", False) or path != "rotation")
+    ):
+        return None
+    return Problem(
+        "OUTPUT_TYPE_INVALID",
+        f"accessor {index} is {accessor.get('type')}/{ctype}; expected "
+        f"{OUTPUT_TYPE[path]} float or normalized integer for {path}",
+        part="output",
+    )
+
+
+def output_width(
+    path: str, interpolation: str, keys: int, count: int
+) -> tuple[int, Problem | None]:
+    """Components per key of a sampler output of `count` elements for `keys` key times, or
+    OUTPUT_COUNT_MISMATCH (CUBICSPLINE holds in-tangent, value, out-tangent per key;
+    weights hold one element per morph target per value)."""
+    per_key = 3 if interpolation == "CUBICSPLINE" else 1
+    if path == "weights":
+        if count % (keys * per_key):
+            return 0, Problem(
+                "OUTPUT_COUNT_MISMATCH",
+                f"{count} weights are not a multiple of {keys * per_key} "
+                f"({keys} keys{' x 3 for CUBICSPLINE' if per_key == 3 else ''})",
+                part="output",
+            )
+        return count // (keys * per_key), None
+    if count != keys * per_key:
+        return 0, Problem(
+            "OUTPUT_COUNT_MISMATCH",
+            f"{count} values for {keys} keys; expected {keys * per_key}"
+            f"{' (in-tangent, value, out-tangent per key)' if per_key == 3 else ''}",
+            part="output",
+        )
+    return PATH_WIDTH[path], None
+
+
+def interpolation_problem(interpolation: Any) -> Problem | None:
+    if interpolation in ("LINEAR", "STEP", "CUBICSPLINE"):
+        return None
+    return Problem(
+        "INTERPOLATION_INVALID",
+        f"unknown interpolation {interpolation!r}; expected LINEAR, STEP or CUBICSPLINE",
+    )
+
+
+def node_problems(nodes: Sequence[Any]) -> list[Problem]:
+    """The node hierarchy must be a forest: every child index exists (NODE_CHILD_MISSING),
+    no node is listed as a child twice (NODE_PARENT_MULTIPLE), and no node is its own
+    descendant (NODE_LOOP, once per edge that closes a cycle). Pointers name the offending
+    ``children`` entry. Linear in the number of nodes and children."""
+    out: list[Problem] = []
+    count = len(nodes)
+    listed: dict[int, int] = {}  # child -> the node that listed it first
+    edges: list[list[tuple[int, int]]] = [[] for _ in range(count)]  # (child, position)
+    for i, node in enumerate(nodes):
+        children = node.get("children", []) if isinstance(node, dict) else []
+        if not isinstance(children, list):
+            continue
+        for j, child in enumerate(children):
+            ptr = f"/nodes/{i}/children/{j}"
+            if not isinstance(child, int) or isinstance(child, bool) or not 0 <= child < count:
+                out.append(
+                    Problem(
+                        "NODE_CHILD_MISSING",
+                        f"child {child!r} does not exist ({count} nodes)",
+                        pointer=ptr,
+                    )
+                )
+                continue
+            if child in listed:
+                first = listed[child]
+                out.append(
+                    Problem(
+                        "NODE_PARENT_MULTIPLE",
+                        f"node {child} is listed twice among node {i}'s children"
+                        if first == i
+                        else f"node {child} is already a child of node {first}",
+                        pointer=ptr,
+                    )
+                )
+            else:
+                listed[child] = i
+            edges[i].append((child, j))
+    # Cycles: an iterative depth-first walk over the child edges; an edge to a node on the
+    # current path closes a cycle.
+    state = [0] * count  # 0 unvisited, 1 on the current path, 2 done
+    for root in range(count):
+        if state[root]:
+            continue
+        path: list[int] = [root]
+        position: list[int] = [0]
+        state[root] = 1
+        while path:
+            node = path[-1]
+            if position[-1] == len(edges[node]):
+                state[node] = 2
+                path.pop()
+                position.pop()
+                continue
+            child, j = edges[node][position[-1]]
+            position[-1] += 1
+            if state[child] == 0:
+                state[child] = 1
+                path.append(child)
+                position.append(0)
+            elif state[child] == 1:
+                loop = path[path.index(child) :] + [child]
+                out.append(
+                    Problem(
+                        "NODE_LOOP",
+                        f"node {child} is its own child"
+                        if child == node
+                        else f"nodes {' -> '.join(map(str, loop))} form a cycle; "
+                        "expected a tree",
+                        pointer=f"/nodes/{node}/children/{j}",
+                    )
+                )
+    return out

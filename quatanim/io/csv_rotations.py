@@ -1,0 +1,234 @@
+"""CSV keyframe files, step 3: a rotation group's numbers → quaternion keys.
+
+One function per representation, each over all keys of one channel at once:
+
+- `quaternions`: ``qx,qy,qz,qw`` as written (zero is an error; normalizing is an
+  operation, `quatanim.ops.normalize_clip_rotations`);
+- `angles_to_quaternions`: Euler angles (``rx,ry,rz`` in any order, ``e1,e2,e3``),
+  the lecture's heading-pitch-roll, and axis-angle, densified in angle space first where
+  consecutive keys are 180° or more apart (so the keyed spin survives slerp);
+- `matrices_to_quaternions`: 3×3 rotations or 4×4 affine transforms, projected to the
+  nearest rotation within a tolerance.
+
+Errors are `RowError`s naming the key (the caller knows its line). Nothing here reads files.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from quatanim import convert, quat
+
+#: Default largest ‖MᵀM − I‖_F accepted before a matrix is called "not a rotation".
+DEFAULT_MATRIX_TOLERANCE = 1e-2
+#: Consecutive angle keys whose angle-space path (sum of |Δangle|) is at least this long ...
+DENSIFY_THRESHOLD_DEG = 180.0
+#: ... are split into pieces no longer than this, so slerp between them keeps the direction.
+DENSIFY_PIECE_DEG = 90.0
+
+
+class RowError(ValueError):
+    """A rotation group's numbers are not a rotation at key `key` (None: not one key's
+    fault, e.g. the Euler order); `code` is its `quatanim.checks` code, if any."""
+
+    def __init__(self, key: int | None, message: str, code: str | None = None) -> None:
+        super().__init__(message)
+        self.key = key
+        self.message = message
+        self.code = code
+
+
+@dataclass
+class Decoded:
+    """A rotation channel decoded: key times (densified ones included), quaternions
+    (x, y, z, w; shape (n, 4)), and what a user should hear about (`notes`); for 4×4
+    matrices also the translation (n, 3); for Euler keys the distance (degrees) of every
+    written key from gimbal lock (`gimbal`, one per input key)."""
+
+    times: np.ndarray
+    quats: np.ndarray
+    translation: np.ndarray | None = None
+    gimbal: np.ndarray | None = None
+    added: int = 0
+    notes: tuple[str, ...] = ()
+
+
+def quaternions(values: np.ndarray, prefix: str = "") -> np.ndarray:
+    """``qx,qy,qz,qw`` keys (n, 4) as written, refusing the zero quaternion."""
+    bad = np.flatnonzero(quat.norm(values) < 1e-12)
+    if bad.size:
+        raise RowError(
+            int(bad[0]),
+            f"{prefix}qx,qy,qz,qw is the zero quaternion; expected a rotation (nonzero)",
+            "QUAT_ZERO",
+        )
+    return values
+
+
+def angles_to_quaternions(
+    kind: str,
+    times: np.ndarray,
+    values: np.ndarray,
+    *,
+    seq: str,
+    order: str,
+    radians: bool,
+    densify: bool,
+    interpolation: str,
+    prefix: str = "",
+) -> Decoded:
+    """Euler (``kind`` "euler": rx,ry,rz; "euler-seq": e1,e2,e3), heading-pitch-roll
+    ("hpr": Rz(h)·Rx(p)·Ry(r), intrinsic ZXY) or axis-angle ("axis-angle": ax,ay,az,angle)
+    keys, shape (n, 3) or (n, 4), degrees unless `radians` → quaternions.
+
+    `seq` is the resolved Euler sequence of `order` (as the user wrote it, for messages).
+    With `densify` and LINEAR keys, intervals whose angle-space path is
+    `DENSIFY_THRESHOLD_DEG` or longer get keys every `DENSIFY_PIECE_DEG` (see
+    `densify_angles`).
+    """
+    if kind == "axis-angle":
+        axes = values[:, :3]
+        axis_norm = np.linalg.norm(axes, axis=1)
+        angles = values[:, 3] if radians else np.radians(values[:, 3])
+        bad = np.flatnonzero((axis_norm < 1e-12) & (angles != 0))
+        if bad.size:
+            raise RowError(
+                int(bad[0]),
+                f"{prefix}ax,ay,az is the zero vector with a nonzero angle; expected an axis",
+            )
+        safe = np.where(axis_norm[:, None] < 1e-12, [[1.0, 0.0, 0.0]], axes)
+        # Rotation vectors: linear interpolation between them keeps a fixed axis.
+        params = safe / np.linalg.norm(safe, axis=1)[:, None] * angles[:, None]
+        seq = ""
+    elif kind == "hpr":
+        params = values if radians else np.radians(values)
+        seq = "ZXY"
+    else:
+        params = values if radians else np.radians(values)
+        if kind == "euler":
+            if len(set(seq.lower())) != 3:
+                raise RowError(
+                    None,
+                    f"--order {order!r} repeats an axis; rx,ry,rz need three different axes "
+                    "(use e1,e2,e3 columns for proper Euler sequences)",
+                )
+            # rx,ry,rz are angles about x, y, z: reorder them into the sequence's order.
+            params = params[:, ["xyz".index(a) for a in seq.lower()]]
+    gimbal = gimbal_distance_deg(seq, params) if kind != "axis-angle" else None
+    added = 0
+    if densify and interpolation == "LINEAR" and len(times) > 1:
+        times, params, added = densify_angles(times, params)
+    if kind == "axis-angle":
+        quats = convert.quat_from_rotvec(params)
+    else:
+        quats = convert.quat_from_euler(params, seq)
+    return Decoded(times, quats, gimbal=gimbal, added=added)
+
+
+def gimbal_distance_deg(seq: str, params: np.ndarray) -> np.ndarray:
+    """Distance (degrees) of each key's middle angle (radians, shape (n, 3) in the order of
+    `seq`) from the sequence's gimbal lock: ±90° for Tait-Bryan sequences (xyz...), 0° and
+    180° for proper ones (zxz...)."""
+    middle = np.degrees(np.abs(np.asarray(params)[:, 1])) % 360.0
+    middle = np.minimum(middle, 360.0 - middle)  # fold into [0, 180]
+    if seq[0].lower() == seq[2].lower():
+        return np.minimum(middle, 180.0 - middle)
+    return np.abs(90.0 - middle)
+
+
+def matrices_to_quaternions(
+    flat: np.ndarray,
+    *,
+    four: bool,
+    tolerance: float,
+    label: str,
+    lines: Sequence[int] | None = None,
+) -> Decoded:
+    """Row-major 3×3 (``four`` False: shape (n, 9)) or 4×4 affine (n, 16) matrices →
+    quaternions of their nearest rotations, and for 4×4 the translation column.
+
+    A matrix whose ‖MᵀM − I‖ exceeds `tolerance`, with a determinant <= 0, or a 4×4 whose
+    bottom row is not 0,0,0,1, is an error; a projection beyond 1e-9 is noted (`label`
+    names the channel there, `lines` the CSV line of each key)."""
+    n = flat.shape[0]
+    if four:
+        m4 = flat.reshape(n, 4, 4)
+        bottom = m4[:, 3, :]
+        bad = np.flatnonzero(np.max(np.abs(bottom - [0.0, 0.0, 0.0, 1.0]), axis=1) > 1e-6)
+        if bad.size:
+            row = ",".join(f"{v:g}" for v in bottom[bad[0]])
+            raise RowError(
+                int(bad[0]), f"m30..m33 is {row}; expected 0,0,0,1 (an affine transform)"
+            )
+        m3, trans = m4[:, :3, :3], m4[:, :3, 3].copy()
+    else:
+        m3, trans = flat.reshape(n, 3, 3), np.zeros((n, 3))
+    try:
+        nearest = convert.nearest_rotation(m3)
+    except convert.MatrixError as exc:
+        key = int(exc.index[0]) if exc.index else 0
+        raise RowError(key, f"{exc}; expected a rotation matrix") from None
+    residual = np.asarray(nearest.residual).reshape(-1)
+    worst = int(np.argmax(residual))
+    if residual[worst] > tolerance:
+        raise RowError(
+            worst,
+            f"matrix is not orthonormal (‖MᵀM − I‖ = {residual[worst]:.3g} > {tolerance:g}); "
+            "expected a rotation matrix (raise --matrix-tolerance to project it)",
+        )
+    notes: tuple[str, ...] = ()
+    if residual[worst] > 1e-9:
+        angle = float(np.degrees(np.max(nearest.correction_angle)))
+        where = f"line {lines[worst]}" if lines is not None else f"key {worst}"
+        notes = (
+            f"{label}: projected matrices to the nearest rotation (largest residual "
+            f"{residual[worst]:.3g} at {where}, largest correction {angle:.3g}°)",
+        )
+    quats = convert.quat_from_matrix(nearest.matrix)
+    return Decoded(np.empty(0), quats, translation=trans, notes=notes)
+
+
+def densify_angles(times: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Subdivide key intervals whose angle-space path is 180° or longer.
+
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        Key times, seconds.
+    params : ndarray, shape (n, 3)
+        Euler angles or rotation vectors, radians.
+
+    Returns
+    -------
+    times, params, added
+        The densified keys (original keys kept bit-exact) and how many were added.
+
+    Notes
+    -----
+    The linear path between two keys in angle space turns at most sum |Δangle|, so pieces
+    of at most DENSIFY_PIECE_DEG (90°) each turn less than 180°: slerp between consecutive
+    keys then follows the direction the author keyed (0 → 270 → 540 stays one way round).
+    """
+    steps = np.abs(np.diff(params, axis=0)).sum(axis=1)
+    pieces = np.where(
+        steps >= math.radians(DENSIFY_THRESHOLD_DEG),
+        np.ceil(steps / math.radians(DENSIFY_PIECE_DEG)).astype(int),
+        1,
+    )
+    if np.all(pieces == 1):
+        return times, params, 0
+    out_t = [times[:1]]
+    out_p = [params[:1]]
+    for i, m in enumerate(pieces):
+        u = np.arange(1, m + 1, dtype=np.float64) / m
+        seg_t = times[i] + u * (times[i + 1] - times[i])
+        seg_p = params[i] + u[:, None] * (params[i + 1] - params[i])
+        seg_t[-1], seg_p[-1] = times[i + 1], params[i + 1]
+        out_t.append(seg_t)
+        out_p.append(seg_p)
+    new_t = np.concatenate(out_t)
+    return new_t, np.concatenate(out_p), int(new_t.shape[0] - times.shape[0])
