@@ -289,7 +289,7 @@ def _report_option(func: F) -> F:
 def _resample_options(func: F) -> F:
     """Options that choose the source curve and where the output keys go (all of
     `ResampleOptions`), given to the command as ``options``."""
-    from quatanim.resample import ResampleOptions
+    from quatanim.options import ResampleOptions
 
     return _report_option(
         _options_from(ResampleOptions, "options", lambda v: ResampleOptions(**v))(func)
@@ -299,7 +299,7 @@ def _resample_options(func: F) -> F:
 def _optional_resample_options(func: F) -> F:
     """`_resample_options` for commands that resample only when asked (a placement option
     given): ``resample_options`` is then None."""
-    from quatanim.resample import ResampleOptions
+    from quatanim.options import ResampleOptions
 
     return _report_option(
         _options_from(
@@ -309,7 +309,7 @@ def _optional_resample_options(func: F) -> F:
 
 
 def _retime_options(func: F) -> F:
-    from quatanim.retime import RetimeOptions
+    from quatanim.options import RetimeOptions
 
     return _options_from(RetimeOptions, "timing", lambda v: RetimeOptions(**v))(func)
 

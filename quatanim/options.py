@@ -1,18 +1,20 @@
 """Option objects that state and enforce their own rules.
 
-An options dataclass (`quatanim.resample.ResampleOptions`, `quatanim.retime.RetimeOptions`)
-declares each field with `option`: its command-line flag, help text, type and range. That
-one declaration serves the library (`check_fields`, called from ``__post_init__``, raises
-`OptionError` for a value out of range) and the command line (`quatanim.cli` builds its
-click options from `specs`). Rules between fields (options that exclude each other) live
-in the dataclass's own ``__post_init__``.
+An options dataclass (`ResampleOptions`, `RetimeOptions`, used by `quatanim.resample` and
+`quatanim.retime`) declares each field with `option`: its command-line flag, help text,
+type and range. That one declaration serves the library (`check_fields`, called from
+``__post_init__``, raises `OptionError` for a value out of range) and the command line
+(`quatanim.cli` builds its click options from `specs`). Rules between fields (options that
+exclude each other) live in the dataclass's own ``__post_init__``. This module imports no
+numpy: the command line reads these declarations at start-up.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from quatanim.errors import OptionError
 
@@ -103,3 +105,204 @@ def check_fields(obj: Any) -> None:
 def as_dict(obj: Any) -> dict[str, Any]:
     """The option fields of `obj` by name (stable order: the declaration's)."""
     return {name: getattr(obj, name) for name, _, _ in specs(type(obj))}
+
+
+#: Default rotation tolerance (degrees) when neither fps nor tolerance is given.
+DEFAULT_TOLERANCE_DEG = 0.1
+#: Default translation tolerance (scene units; 0.1 mm for metres).
+DEFAULT_TRANSLATION_TOLERANCE = 1e-4
+#: Default scale tolerance (relative, per component).
+DEFAULT_SCALE_TOLERANCE = 1e-4
+#: Default morph-weight tolerance (absolute).
+DEFAULT_WEIGHTS_TOLERANCE = 1e-4
+#: Largest rotation (degrees) between consecutive output keys. A step of exactly 180° is
+#: ambiguous (the two arcs are equally short); at 179.98° the quaternion dot is
+#: cos(89.99°) ≈ 1.7e-4, about 700 times what float32 storage and a float32 dot product can
+#: move it, so every player takes the same arc. Sources with exact 180° steps get keys
+#: pulled back 0.02° along the motion when the tolerance allows (see `_certify`).
+MAX_STEP_LIMIT_DEG = 179.98
+
+@dataclass(frozen=True)
+class ResampleOptions:
+    """How to resample (see the module docstring); each field's flag, help and range are
+    declared once here and enforced on construction (`OptionError`).
+
+    `tolerance_deg` and `fps` are exclusive; with neither, tolerance 0.1°. `player` is the
+    interpolation the certificate assumes for rotations: "slerp" (the spec) or "nlerp"
+    (then each step is short enough that nlerp's own deviation fits in the tolerance).
+    No step exceeds `max_step_deg` (at most `MAX_STEP_LIMIT_DEG`: a 180° step is ambiguous).
+    `max_keys` places at most that many keys per channel with the smallest tolerance that
+    allows it. `optimal` searches harder for fewer rotation keys (see `_certify`'s
+    lookahead; never more keys than without it, about 20 times the work).
+    """
+
+    method: str = option(
+        "--method",
+        "Source curve: 'slerp' = the input as a glTF player shows it; "
+        "'squad' = Shoemake's C1 spherical curve through the keys.",
+        "slerp",
+        kind=str,
+        choices=("slerp", "squad"),
+    )
+    tolerance_deg: float | None = option(
+        "--tolerance",
+        "Adaptive keys: certified max rotation error in degrees at every instant.",
+        None,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+        default_text="0.1 unless --fps",
+    )
+    fps: float | None = option(
+        "--fps",
+        "Uniform keys at this rate from the first to the last key.",
+        None,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    translation_tolerance: float = option(
+        "--translation-tolerance",
+        "Max translation error, scene units.",
+        DEFAULT_TRANSLATION_TOLERANCE,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    scale_tolerance: float = option(
+        "--scale-tolerance",
+        "Max scale error, relative per component.",
+        DEFAULT_SCALE_TOLERANCE,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    weights_tolerance: float = option(
+        "--weights-tolerance",
+        "Max morph weight error.",
+        DEFAULT_WEIGHTS_TOLERANCE,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    max_keys: int | None = option(
+        "--max-keys",
+        "At most this many keys per channel, placed for the smallest error.",
+        None,
+        kind=int,
+        minimum=1,
+    )
+    player: str = option(
+        "--player",
+        "Rotation interpolation the certificate assumes: slerp (the glTF spec) or nlerp "
+        "(normalized lerp, used by some engines: steps are then kept short enough that "
+        "nlerp also stays within the tolerance).",
+        "slerp",
+        kind=str,
+        choices=("slerp", "nlerp"),
+    )
+    max_step_deg: float = option(
+        "--max-step",
+        "Largest rotation between consecutive output keys, degrees (below 180°, where the "
+        "two arcs tie and players may turn either way).",
+        MAX_STEP_LIMIT_DEG,
+        kind=float,
+        minimum=1.0,
+        maximum=MAX_STEP_LIMIT_DEG,
+    )
+    optimal: bool = option(
+        "--optimal",
+        "Search harder for fewer rotation keys (with --tolerance or --max-keys): each key "
+        "tries 9 fits and keeps the one the next segment reaches furthest from; about 20x "
+        "slower, typically 2-4% fewer keys, never more.",
+        False,
+        kind=bool,
+    )
+
+    #: The fields that say where keys go: a resample is asked for when one of them is set.
+    PLACEMENT: ClassVar[tuple[str, ...]] = ("tolerance_deg", "fps", "max_keys")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if self.tolerance_deg is not None and self.fps is not None:
+            raise OptionError("--tolerance and --fps are exclusive: adaptive or uniform keys")
+        if self.max_keys is not None and self.fps is not None:
+            raise OptionError("--max-keys and --fps are exclusive")
+        if self.optimal and self.fps is not None:
+            raise OptionError("--optimal places adaptive keys: it does not combine with --fps")
+
+    @classmethod
+    def if_requested(cls, **values: Any) -> ResampleOptions | None:
+        """The options, or None when none of `PLACEMENT` is set (no resample asked for, as
+        in a plain retime); `optimal` without a placement is an `OptionError`."""
+        if all(values.get(name) is None for name in cls.PLACEMENT):
+            if values.get("optimal"):
+                raise OptionError("--optimal needs --tolerance or --max-keys (a resample)")
+            return None
+        return cls(**values)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options by field name, for reports (stable order)."""
+        return as_dict(self)
+
+    def tolerance_for(self, path: str) -> float:
+        """Tolerance in kernel units: radians for rotations, else the path's own unit."""
+        if path == "rotation":
+            deg = self.tolerance_deg if self.tolerance_deg is not None else DEFAULT_TOLERANCE_DEG
+            return math.radians(deg)
+        return {
+            "translation": self.translation_tolerance,
+            "scale": self.scale_tolerance,
+            "weights": self.weights_tolerance,
+        }[path]
+
+
+
+@dataclass(frozen=True)
+class RetimeOptions:
+    """How to retime; `speed` and `duration` are exclusive, `start`/`end` trim (source
+    seconds, `end` not before `start`). Enforced on construction (`OptionError`)."""
+
+    speed: float | None = option(
+        "--speed",
+        "Play this many times faster (2 = half the duration).",
+        None,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    duration: float | None = option(
+        "--duration",
+        "Scale each animation to last this many seconds.",
+        None,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+    )
+    offset: float = option(
+        "--offset", "Shift all times by this many seconds (after scaling).", 0.0, kind=float
+    )
+    start: float | None = option(
+        "--start",
+        "Trim: keep from this source time (s), with an exact key there; the trimmed "
+        "animation starts at --offset.",
+        None,
+        kind=float,
+        minimum=0.0,
+    )
+    end: float | None = option(
+        "--end",
+        "Trim: keep up to this source time (s), with an exact key there.",
+        None,
+        kind=float,
+        minimum=0.0,
+    )
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if self.speed is not None and self.duration is not None:
+            raise OptionError("--speed and --duration are exclusive")
+        if self.start is not None and self.end is not None and self.end < self.start:
+            raise OptionError("--end must not be before --start")
+
+

@@ -10,63 +10,13 @@ derivative of the Hermite at the cut, so the kept part plays exactly as before. 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from quatanim import interp
 from quatanim.checks import float32_collision
-from quatanim.errors import OptionError, QuatanimError
+from quatanim.errors import QuatanimError
 from quatanim.model import Clip, Track
-from quatanim.options import check_fields, option
-
-
-@dataclass(frozen=True)
-class RetimeOptions:
-    """How to retime; `speed` and `duration` are exclusive, `start`/`end` trim (source
-    seconds, `end` not before `start`). Enforced on construction (`OptionError`)."""
-
-    speed: float | None = option(
-        "--speed",
-        "Play this many times faster (2 = half the duration).",
-        None,
-        kind=float,
-        minimum=0.0,
-        minimum_open=True,
-    )
-    duration: float | None = option(
-        "--duration",
-        "Scale each animation to last this many seconds.",
-        None,
-        kind=float,
-        minimum=0.0,
-        minimum_open=True,
-    )
-    offset: float = option(
-        "--offset", "Shift all times by this many seconds (after scaling).", 0.0, kind=float
-    )
-    start: float | None = option(
-        "--start",
-        "Trim: keep from this source time (s), with an exact key there; the trimmed "
-        "animation starts at --offset.",
-        None,
-        kind=float,
-        minimum=0.0,
-    )
-    end: float | None = option(
-        "--end",
-        "Trim: keep up to this source time (s), with an exact key there.",
-        None,
-        kind=float,
-        minimum=0.0,
-    )
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        if self.speed is not None and self.duration is not None:
-            raise OptionError("--speed and --duration are exclusive")
-        if self.start is not None and self.end is not None and self.end < self.start:
-            raise OptionError("--end must not be before --start")
+from quatanim.options import RetimeOptions  # noqa: F401  (declared with the others)
 
 
 def _cubic_derivative(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -109,3 +109,10 @@ def test_readers_and_writers_do_not_import_commands(name: str):
 def test_this_test_sees_imports_inside_functions():
     found = imports(MODULES["quatanim.pipeline"])
     assert "quatanim.io.gltf_doc" in found  # imported inside read_clips
+
+
+def test_option_declarations_are_cheap_to_import():
+    """The CLI builds its options from `quatanim.options` at start-up: no numpy there."""
+    found = imports(MODULES["quatanim.options"])
+    assert _third_party(found) == set()
+    assert _first_party(found) <= {"quatanim.errors", "quatanim"}
