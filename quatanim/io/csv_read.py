@@ -37,6 +37,7 @@ import io
 import math
 import os
 import re
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import chain, repeat
@@ -45,7 +46,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from quatanim import convert, quat
+from quatanim import convert, limits, quat
 from quatanim.errors import InputError
 from quatanim.model import Clip, Track, float32_collision
 
@@ -163,11 +164,18 @@ class _Target:
     groups: list[_Group] = field(default_factory=list)
 
 
-def read_csv(path: str | os.PathLike[str], options: CsvOptions | None = None) -> list[Clip]:
+def read_csv(
+    path: str | os.PathLike[str],
+    options: CsvOptions | None = None,
+    *,
+    budget: limits.KeyBudget | None = None,
+) -> list[Clip]:
     """Read keyframes from a CSV file: one `Clip` per animation (one, named after the file,
     when there is no ``animation`` column).
 
-    Raises `InputError` naming the file and line for anything malformed.
+    Raises `InputError` naming the file and line for anything malformed, or for keys
+    densification would add beyond `quatanim.limits` (counted in `budget`, the file's key
+    budget, when given: the reader adds the file's keys to it).
     """
     spath = os.fspath(path)
     try:
@@ -175,13 +183,15 @@ def read_csv(path: str | os.PathLike[str], options: CsvOptions | None = None) ->
             raw = f.read()
     except OSError as exc:
         raise InputError(spath, None, f"cannot read file: {exc.strerror}") from exc
-    return parse_csv(raw, spath, options or CsvOptions())
+    return parse_csv(raw, spath, options or CsvOptions(), budget=budget)
 
 
-def parse_csv(raw: bytes, path: str, options: CsvOptions) -> list[Clip]:
+def parse_csv(
+    raw: bytes, path: str, options: CsvOptions, *, budget: limits.KeyBudget | None = None
+) -> list[Clip]:
     """Parse CSV bytes (the body of `read_csv`); `path` names the file in messages."""
     table = _tokenize(raw, path)
-    return _Builder(table, options).clips()
+    return _Builder(table, options, budget).clips()
 
 
 @dataclass
@@ -385,10 +395,14 @@ def _parse_number(cell: str, path: str, line: int, column: str) -> float:
 
 # -- building -----------------------------------------------------------------------------
 class _Builder:
-    def __init__(self, table: _Table, options: CsvOptions) -> None:
+    def __init__(
+        self, table: _Table, options: CsvOptions, budget: limits.KeyBudget | None = None
+    ) -> None:
         self.t = table
         self.path = table.path
         self.options = options
+        #: Keys densification may add (quatanim.limits); the file's keys are added in clips().
+        self.budget = budget if budget is not None else limits.KeyBudget(table.path)
         #: (animation, target, path) -> CSV line of each key (before densification).
         self.key_lines: dict[tuple[str, str, str], list[int]] = {}
         #: (animation, target) -> quaternion keys as written in the file (before sign fixing).
@@ -567,6 +581,10 @@ class _Builder:
                     keys.setdefault((anim, target.name), []).extend(range(start, end))
         template = self.targets[0]
         by_name = {tg.name: tg for tg in self.targets}
+        # The file's keys (at most: a row may leave a group empty) size its key budget.
+        self.budget.add_input(
+            sum(len(ids) * len(by_name.get(k[1], template).groups) for k, ids in keys.items())
+        )
         clips = []
         for anim in order:
             notes: list[str] = []
@@ -898,7 +916,9 @@ class _Builder:
             self._record_gimbal(target.name, seq, params, lines)
         added = 0
         if self.options.densify and interpolation == "LINEAR" and len(times) > 1:
-            times, params, added = densify_angles(times, params)
+            pieces = densify_pieces(params)
+            self._check_densify(target, kind, seq, params, pieces, lines)
+            times, params, added = densify_angles(times, params, pieces)
         quats = (
             convert.quat_from_rotvec(params)
             if kind == "axis-angle"
@@ -910,6 +930,65 @@ class _Builder:
                 "more apart (densified in angle space so the keyed spin is kept)"
             )
         return self._rotation(target.name, times, quats, interpolation, target.name, notes)
+
+    def _check_densify(
+        self,
+        target: _Target,
+        kind: str,
+        seq: str,
+        params: np.ndarray,
+        pieces: np.ndarray,
+        lines: list[int],
+    ) -> None:
+        """Densifying into `pieces` per key interval stays within `quatanim.limits`: per
+        interval, and for the file (its key budget, which this takes from)."""
+        added = float(np.sum(pieces - 1.0))
+        if not added:
+            return
+
+        def column(i: int) -> str:
+            """The column whose step dominates key interval i."""
+            if kind == "axis-angle":
+                return f"column '{target.prefix}angle'"
+            members = ROTATION_GROUPS[kind]
+            if kind == "euler":  # params are in the sequence's order
+                members = tuple(f"r{a}" for a in seq.lower())
+            with np.errstate(over="ignore"):
+                j = int(np.argmax(np.abs(params[i + 1] - params[i])))
+            return f"column '{target.prefix}{members[j]}'"
+
+        instead = "use `convert --no-densify` to join the keys by the shortest arc instead"
+        over = np.flatnonzero(~(pieces <= limits.MAX_INTERVAL_KEYS))
+        if over.size:
+            i = int(over[0])
+            with np.errstate(over="ignore"):
+                step = float(np.abs(params[i + 1] - params[i]).sum())
+            radians = self.options.radians
+            if not math.isfinite(step):
+                shown = f"more than {sys.float_info.max:.6g}"
+            else:
+                shown = f"{step if radians else math.degrees(step):.6g}"
+            shown += " rad" if radians else "°"
+            turns = limits.MAX_INTERVAL_KEYS * DENSIFY_PIECE_DEG / 360
+            limits.check_count(
+                float(pieces[i]),
+                limits.MAX_INTERVAL_KEYS,
+                path=self.path,
+                where=lines[i + 1],
+                what=f"{column(i)}: the step of {shown} from line {lines[i]}, densified "
+                f"into pieces of at most {DENSIFY_PIECE_DEG:g}°,",
+                limit_text=f"{limits.interval_limit_text()} (a spin of {turns:,.0f} turns)",
+                instead=instead,
+            )
+        budget = self.budget
+        where: int | None = None
+        what = f"densifying target '{target.name}'"
+        if budget.used + added > budget.limit:
+            # Name the key interval where the file's budget runs out.
+            i = int(np.argmax(budget.used + np.cumsum(pieces - 1.0) > budget.limit))
+            where = lines[i + 1]
+            what = f"{column(i)}: {what} (up to the step from line {lines[i]})"
+        budget.take(added, where=where, what=what, instead=instead)
 
     def _record_gimbal(self, target: str, seq: str, params: np.ndarray, lines: list[int]) -> None:
         """Distance (degrees) of each key's middle angle from the sequence's gimbal lock:
@@ -963,7 +1042,23 @@ class _Builder:
         return convert.quat_from_matrix(nearest.matrix), trans
 
 
-def densify_angles(times: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+def densify_pieces(params: np.ndarray) -> np.ndarray:
+    """Pieces each key interval is split into by `densify_angles`, as float64: 1 where the
+    angle-space path (sum of |Δangle|) is under DENSIFY_THRESHOLD_DEG, else
+    ceil(path / DENSIFY_PIECE_DEG). Computed in float, so huge angles give huge (or
+    infinite) counts rather than wrapped integers: check them before densifying."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = np.abs(np.diff(params, axis=0)).sum(axis=1)
+        return np.where(
+            steps >= math.radians(DENSIFY_THRESHOLD_DEG),
+            np.ceil(steps / math.radians(DENSIFY_PIECE_DEG)),
+            1.0,
+        )
+
+
+def densify_angles(
+    times: np.ndarray, params: np.ndarray, pieces: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Subdivide key intervals whose angle-space path is 180° or longer.
 
     Parameters
@@ -972,11 +1067,19 @@ def densify_angles(times: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, n
         Key times, seconds.
     params : ndarray, shape (n, 3)
         Euler angles or rotation vectors, radians.
+    pieces : ndarray, shape (n - 1,), optional
+        `densify_pieces(params)`, when the caller has it (and has checked it).
 
     Returns
     -------
     times, params, added
         The densified keys (original keys kept bit-exact) and how many were added.
+
+    Raises
+    ------
+    ValueError
+        When an interval would take more than `quatanim.limits.MAX_INTERVAL_KEYS` pieces
+        (the CSV reader reports that as an `InputError` with its line before calling this).
 
     Notes
     -----
@@ -984,22 +1087,23 @@ def densify_angles(times: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, n
     of at most DENSIFY_PIECE_DEG (90°) each turn less than 180°: slerp between consecutive
     keys then follows the direction the author keyed (0 → 270 → 540 stays one way round).
     """
-    steps = np.abs(np.diff(params, axis=0)).sum(axis=1)
-    pieces = np.where(
-        steps >= math.radians(DENSIFY_THRESHOLD_DEG),
-        np.ceil(steps / math.radians(DENSIFY_PIECE_DEG)).astype(int),
-        1,
-    )
-    if np.all(pieces == 1):
+    if pieces is None:
+        pieces = densify_pieces(params)
+    if not np.all(pieces <= limits.MAX_INTERVAL_KEYS):
+        raise ValueError(
+            f"a key interval would be densified into more than {limits.interval_limit_text()}"
+        )
+    counts = pieces.astype(np.int64)
+    if np.all(counts == 1):
         return times, params, 0
-    out_t = [times[:1]]
-    out_p = [params[:1]]
-    for i, m in enumerate(pieces):
-        u = np.arange(1, m + 1, dtype=np.float64) / m
-        seg_t = times[i] + u * (times[i + 1] - times[i])
-        seg_p = params[i] + u[:, None] * (params[i + 1] - params[i])
-        seg_t[-1], seg_p[-1] = times[i + 1], params[i + 1]
-        out_t.append(seg_t)
-        out_p.append(seg_p)
-    new_t = np.concatenate(out_t)
-    return new_t, np.concatenate(out_p), int(new_t.shape[0] - times.shape[0])
+    # Key j = 1..m of interval i (m pieces) sits at u = j / m along it; its last key is the
+    # interval's end key, copied exactly.
+    ends = np.cumsum(counts)
+    interval = np.repeat(np.arange(counts.size), counts)
+    j = np.arange(1, int(ends[-1]) + 1) - np.repeat(ends - counts, counts)
+    u = j / counts[interval].astype(np.float64)
+    seg_t = times[interval] + u * (times[interval + 1] - times[interval])
+    seg_p = params[interval] + u[:, None] * (params[interval + 1] - params[interval])
+    seg_t[ends - 1], seg_p[ends - 1] = times[1:], params[1:]
+    new_t = np.concatenate([times[:1], seg_t])
+    return new_t, np.concatenate([params[:1], seg_p]), int(new_t.shape[0] - times.shape[0])
