@@ -771,6 +771,15 @@ class _Builder:
             out = out / fps if exact and fps != 0 else None
         if out is None or out.size and (out[0] < 0 or np.any(out[1:] <= out[:-1])):
             out = self._times_rows(rows, target)  # raises for the first bad key
+        k = limits.first_beyond_float32(out)
+        if k is not None:
+            raise self._fail(
+                self.t.lines[rows[k]],
+                f"column '{self.time_kind}': time {float(out[k])!r} s is outside the times "
+                f"glTF can store (up to {limits.FLOAT32_MAX:.8g} s, float32); expected a "
+                "smaller time",
+                "VALUE_NOT_FINITE",
+            )
         k = float32_collision(out)
         if k is not None:
             raise self._fail(
@@ -845,7 +854,7 @@ class _Builder:
         return out
 
     def _check_nonzero(self, values: np.ndarray, lines: list[int], prefix: str) -> np.ndarray:
-        norms = np.linalg.norm(values, axis=1)
+        norms = _row_norms(values)
         bad = np.flatnonzero(norms < 1e-12)
         if bad.size:
             raise self._fail(
@@ -883,7 +892,7 @@ class _Builder:
         radians = self.options.radians
         if kind == "axis-angle":
             axes = values[:, :3]
-            axis_norm = np.linalg.norm(axes, axis=1)
+            axis_norm = _row_norms(axes)
             angles = values[:, 3] if radians else np.radians(values[:, 3])
             bad = np.flatnonzero((axis_norm < 1e-12) & (angles != 0))
             if bad.size:
@@ -894,7 +903,7 @@ class _Builder:
                 )
             safe = np.where(axis_norm[:, None] < 1e-12, [[1.0, 0.0, 0.0]], axes)
             # Rotation vectors: linear interpolation between them keeps a fixed axis.
-            params = safe / np.linalg.norm(safe, axis=1)[:, None] * angles[:, None]
+            params = safe / _row_norms(safe)[:, None] * angles[:, None]
             seq = ""
         elif kind == "hpr":
             params = values if radians else np.radians(values)
@@ -1040,6 +1049,18 @@ class _Builder:
                 f"{angle:.3g}°)"
             )
         return convert.quat_from_matrix(nearest.matrix), trans
+
+
+def _row_norms(a: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each row, also for components so large that their squares
+    overflow (1e200): those rows are scaled by their largest component first."""
+    with np.errstate(over="ignore"):
+        norms = np.linalg.norm(a, axis=1)
+    big = ~np.isfinite(norms)
+    if big.any():
+        scale = np.max(np.abs(a[big]), axis=1)
+        norms[big] = scale * np.linalg.norm(a[big] / scale[:, None], axis=1)
+    return norms
 
 
 def densify_pieces(params: np.ndarray) -> np.ndarray:

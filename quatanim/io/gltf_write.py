@@ -15,6 +15,7 @@ import numpy as np
 
 from quatanim.errors import QuatanimError
 from quatanim.io.gltf_doc import FLOAT, GltfDocument
+from quatanim.limits import FLOAT32_MAX, first_beyond_float32
 from quatanim.model import Clip, Track, float32_collision
 
 _TYPE_OF_WIDTH = {1: "SCALAR", 3: "VEC3", 4: "VEC4"}
@@ -104,7 +105,14 @@ def _json_number(v: Any) -> float | int:
 
 
 def float32_times(track: Track, where: str) -> np.ndarray:
-    """Key times as float32, checked strictly increasing after rounding and >= 0."""
+    """Key times as float32, checked strictly increasing after rounding, >= 0 and within
+    float32's range (readers and retime check that first, naming the place)."""
+    k = first_beyond_float32(track.times)
+    if k is not None:
+        raise QuatanimError(
+            f"{where}: key time {float(track.times[k])!r} s is outside the times glTF can "
+            f"store (up to {FLOAT32_MAX:.8g} s, float32)"
+        )
     t32 = track.times.astype(np.float32)
     if t32.size and t32[0] < 0:
         raise QuatanimError(f"{where}: first key time {float(track.times[0])!r} s is negative")
