@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quatanim import _kernels
+from quatanim import _kernels, limits
 
 ROTATION, VECTOR = 0, 1
 _NO_TABLE = np.zeros(181)
@@ -94,6 +94,17 @@ class CurveUndefinedError(ValueError):
         self.time = time
 
 
+class ProxyLimitError(ValueError):
+    """A dense proxy would need more than its `max_points` points: `time` (s) is the start
+    of the key interval where they ran out, `points` how many were placed before it."""
+
+    def __init__(self, time: float, points: int, max_points: int) -> None:
+        super().__init__(f"more than {max_points} proxy points needed from {time!r} s")
+        self.time = time
+        self.points = points
+        self.max_points = max_points
+
+
 def _keys(times: bytearray, values: bytearray, width: int) -> tuple[np.ndarray, np.ndarray]:
     """Key times (m,) and values (m, width) from the kernels' float64 byte buffers."""
     return (
@@ -109,7 +120,8 @@ def dense_proxy(
     rotation: bool = False,
     squad: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     miss: float,
-    max_pieces: int = 4096,
+    max_pieces: int = limits.MAX_INTERVAL_KEYS,
+    max_points: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Points on a curved source, dense enough that each chord between consecutive points
     misses the curve at its midpoint by at most `miss` (rad for rotations, else units).
@@ -120,11 +132,15 @@ def dense_proxy(
     starts with 4 uniform pieces and grows (at least doubling) until its chords are within
     `miss`, up to `max_pieces`. Point times are float32; rotations come out unit and
     sign-continuous. Returns (times (m,), values (m, k), largest midpoint miss kept).
+    At most `max_points` points in all (default: no limit beyond `max_pieces` per interval);
+    nothing beyond them is allocated.
 
     Raises
     ------
     CurveUndefinedError
         Where squad passes through opposite points or a CUBICSPLINE rotation through zero.
+    ProxyLimitError
+        When more than `max_points` points would be needed.
     """
     empty = np.empty(0)
     if squad is not None:
@@ -134,11 +150,17 @@ def dense_proxy(
         assert cubic is not None
         width, kind, data = cubic.shape[-1], 0, _f64(cubic)
         keys = a = b = empty
+    n = len(times)
+    cap = max(n - 1, 1) * max_pieces + 1
+    points = cap if max_points is None else max(min(max_points, cap), 1)
     result = _kernels.dense_proxy(
-        kind, rotation, _f64(times), width, data, keys, a, b, miss, max_pieces
+        kind, rotation, _f64(times), width, data, keys, a, b, miss, max_pieces, points
     )
     if isinstance(result, float):
         raise CurveUndefinedError(result)
+    if len(result) == 2:
+        time, placed = result
+        raise ProxyLimitError(float(time), int(placed), points)
     grid, values, worst, _ = result
     return (*_keys(grid, values, width), worst)
 

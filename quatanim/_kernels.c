@@ -892,11 +892,13 @@ static inline void hemisphere(double *q, const double *ref) {
 typedef struct {
     double *times, *vals;
     Py_ssize_t m, cap;
+    Py_ssize_t limit; /* most points ever held (capacity never grows past it) */
 } Growable;
 
 static int grow_push(Growable *g, double t, const double *v, Py_ssize_t wd) {
     if (g->m >= g->cap) {
-        Py_ssize_t cap = g->cap * 2 + 16;
+        if (g->m >= g->limit) return -1;
+        Py_ssize_t cap = g->cap < g->limit / 2 - 8 ? g->cap * 2 + 16 : g->limit;
         double *nt = realloc(g->times, (size_t)cap * sizeof(double));
         if (!nt) return -1;
         g->times = nt;
@@ -915,9 +917,10 @@ static int grow_push(Growable *g, double t, const double *v, Py_ssize_t wd) {
  * chord misses the curve at its midpoint by more than `miss`, m grows (at least doubling,
  * or straight to the count the h^2 growth of chord error predicts), up to `max_pieces`.
  * Point times are float32 (as output keys are) and the curve is evaluated at those times;
- * rotations come out unit and sign-continuous. Returns 0, -1 out of memory, or -2 where the
- * curve is undefined (see curve_eval), that time in *undefined_at; *worst is the largest
- * midpoint miss kept. */
+ * rotations come out unit and sign-continuous. Returns 0, -1 out of memory, -2 where the
+ * curve is undefined (see curve_eval), that time in *undefined_at, or -3 when the points
+ * would exceed out->limit (nothing beyond it is allocated), the start of the key interval
+ * that would exceed it in *undefined_at; *worst is the largest midpoint miss kept. */
 static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growable *out,
                        double *worst, double *undefined_at) {
     const Py_ssize_t wd = C->width;
@@ -983,6 +986,11 @@ static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growa
             m = next < max_pieces ? next : max_pieces;
         }
         if (dev > *worst) *worst = dev;
+        if (count - 1 > out->limit - out->m) {
+            *undefined_at = ta;
+            rc = -3;
+            goto done;
+        }
         for (Py_ssize_t j = 1; j < count; j++)
             if (grow_push(out, ts[j], pts + wd * j, wd) < 0) {
                 rc = -1;
@@ -1241,22 +1249,23 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
     return Py_BuildValue("dd", worst, where);
 }
 
-/* dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces)
+/* dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces, max_points)
  *   -> (times bytes, values bytes, worst miss, 0.0), or the time (float) where the curve is
- *   undefined (see curve_eval). */
+ *   undefined (see curve_eval), or (time, points) when more than max_points points would be
+ *   needed: the start of the key interval where they run out and the points placed before. */
 static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
     int kind, rotation;
-    Py_ssize_t width, max_pieces;
+    Py_ssize_t width, max_pieces, max_points;
     double miss;
     PyObject *objs[5]; /* times, cubic, q, a, b */
-    if (!PyArg_ParseTuple(args, "ipOnOOOOdn", &kind, &rotation, &objs[0], &width, &objs[1],
-                          &objs[2], &objs[3], &objs[4], &miss, &max_pieces))
+    if (!PyArg_ParseTuple(args, "ipOnOOOOdnn", &kind, &rotation, &objs[0], &width, &objs[1],
+                          &objs[2], &objs[3], &objs[4], &miss, &max_pieces, &max_points))
         return NULL;
     Buffers B;
     if (take(&B, 5, objs, "-----") < 0) return NULL;
     const Py_buffer *V = B.view;
     Py_ssize_t n = NDOUBLES(V[0]);
-    int sizes_ok = n >= 2 && width >= 1 && max_pieces >= 1 && miss > 0;
+    int sizes_ok = n >= 2 && width >= 1 && max_pieces >= 1 && max_points >= 1 && miss > 0;
     if (kind == CURVE_HERMITE)
         sizes_ok = sizes_ok && NDOUBLES(V[1]) == 3 * n * width && (!rotation || width == 4);
     else
@@ -1265,7 +1274,7 @@ static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
     if (!sizes_ok) return fail(&B, "dense_proxy: inconsistent sizes");
     Curve C = {kind,     kind == CURVE_SQUAD ? 1 : rotation, n, width, V[0].buf, V[1].buf,
                V[2].buf, V[3].buf,                             V[4].buf};
-    Growable g = {NULL, NULL, 0, 0};
+    Growable g = {NULL, NULL, 0, 0, max_points};
     double worst = 0.0, undefined_at = 0.0;
     int rc;
     Py_BEGIN_ALLOW_THREADS
@@ -1273,9 +1282,11 @@ static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
     Py_END_ALLOW_THREADS
     release(&B);
     if (rc < 0) {
+        Py_ssize_t placed = g.m;
         free(g.times);
         free(g.vals);
         if (rc == -1) return PyErr_NoMemory();
+        if (rc == -3) return Py_BuildValue("dn", undefined_at, placed);
         return PyFloat_FromDouble(undefined_at);
     }
     Placement pl = {g.times, g.vals, g.m, worst, 0.0};
@@ -1294,8 +1305,9 @@ static PyMethodDef methods[] = {
      "certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, table)"
      " -> (worst, where)."},
     {"dense_proxy", py_dense_proxy, METH_VARARGS,
-     "dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces)"
-     " -> (times, values, worst miss, 0.0), or the time where the curve is undefined."},
+     "dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces, max_points)"
+     " -> (times, values, worst miss, 0.0), the time where the curve is undefined, or"
+     " (time, points) where more than max_points points would be needed."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -47,4 +47,5 @@ def dense_proxy(
     b: Buffer,
     miss: float,
     max_pieces: int,
-) -> tuple[bytearray, bytearray, float, float] | float: ...
+    max_points: int,
+) -> tuple[bytearray, bytearray, float, float] | tuple[float, int] | float: ...
