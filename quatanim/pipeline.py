@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from quatanim.io.csv_read import CsvOptions
     from quatanim.io.csv_write import CsvWriteOptions
     from quatanim.io.gltf_doc import GltfDocument
+    from quatanim.limits import KeyBudget
     from quatanim.resample import ChannelReport, ResampleOptions
     from quatanim.retime import RetimeOptions
 
@@ -64,19 +65,26 @@ def check_output(inputs: list[str], output: str, *, in_place: bool = False) -> N
             )
 
 
-def read_clips(path: str, csv_options: CsvOptions | None = None) -> tuple[list[Clip], object]:
-    """Read any supported input: (clips, the glTF document or None for CSV)."""
+def read_clips(
+    path: str, csv_options: CsvOptions | None = None, *, budget: KeyBudget | None = None
+) -> tuple[list[Clip], object]:
+    """Read any supported input: (clips, the glTF document or None for CSV). The keys read
+    are added to `budget` (the file's `quatanim.limits.KeyBudget`), when given; CSV
+    densification takes from it."""
     kind = file_kind(path)
     if kind == "csv":
         from quatanim.io.csv_read import read_csv
 
-        return read_csv(path, csv_options), None
+        return read_csv(path, csv_options, budget=budget), None
     if kind == "gltf":
         from quatanim.io.gltf_doc import load_gltf
         from quatanim.io.gltf_read import read_clips as read_gltf_clips
 
         doc = load_gltf(path)
-        return read_gltf_clips(doc), doc
+        clips = read_gltf_clips(doc)
+        if budget is not None:
+            budget.add_input(sum(t.key_count for c in clips for t in c.tracks))
+        return clips, doc
     raise InputError(path, None, f"unsupported input type {kind}; expected .csv, .glb or .gltf")
 
 
@@ -167,6 +175,7 @@ def resample(
     Writes `report_path` (JSON, one row per channel) when given."""
     import time
 
+    from quatanim.limits import KeyBudget
     from quatanim.resample import SourceCurveError, resample_clip
     from quatanim.retime import retime_clip
 
@@ -175,7 +184,9 @@ def resample(
     check_output([input_path], output_path, in_place=in_place)
     if report_path is not None:
         check_output([input_path], report_path, in_place=False)
-    clips, doc = read_clips(input_path, csv_options)
+    # One budget for everything that makes keys from this file's values (quatanim.limits).
+    budget = KeyBudget(input_path)
+    clips, doc = read_clips(input_path, csv_options, budget=budget)
     result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
     result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
     if retime is not None:
@@ -187,7 +198,7 @@ def resample(
         resampled = []
         for clip in clips:
             try:
-                new, rows = resample_clip(clip, options)
+                new, rows = resample_clip(clip, options, budget=budget)
             except SourceCurveError as exc:
                 raise UnsupportedError(input_path, _track_pointer(exc.track), str(exc)) from None
             resampled.append(new)
@@ -206,8 +217,9 @@ def resample(
 
 def _track_pointer(track: Track) -> str | None:
     """The JSON pointer of a glTF track's channel (None for CSV tracks)."""
-    src = track.source
-    return None if src is None else f"/animations/{src.animation}/channels/{src.channel}"
+    from quatanim.limits import track_where
+
+    return track_where(track)
 
 
 def retime(

@@ -11,6 +11,10 @@ player interpolates it* stays within the tolerance of the source at every instan
 `quatanim._certify` for the certificate (rigorous for piecewise-slerp / piecewise-linear
 sources; for CUBICSPLINE and squad sources the source is first replaced by a dense
 piecewise-geodesic proxy whose own deviation, estimated at piece midpoints, is added).
+
+The keys a file's values ask for (``--fps`` grids, proxy points, keys added in steps over
+180°) are bounded by `quatanim.limits`: `resample_clip` takes them from the file's
+`limits.KeyBudget` and raises `InputError` beyond it.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quatanim import interp, quat
+from quatanim import interp, limits, quat
 from quatanim.model import Clip, Track
 
 #: Default rotation tolerance (degrees) when neither fps nor tolerance is given.
@@ -227,8 +231,12 @@ def _f32(t: np.ndarray) -> np.ndarray:
     return np.asarray(t, dtype=np.float32).astype(np.float64)
 
 
-def build_proxy(track: Track, method: str, tolerance: float) -> Proxy:
-    """The piecewise-geodesic (rotation) or piecewise-linear (vector) source curve."""
+def build_proxy(
+    track: Track, method: str, tolerance: float, *, max_points: int | None = None
+) -> Proxy:
+    """The piecewise-geodesic (rotation) or piecewise-linear (vector) source curve; a dense
+    proxy (curved sources) has at most `max_points` points (default: the limit of a file of
+    this one track, `quatanim.limits.KeyBudget`), else `ChannelLimit`."""
     from quatanim import _certify
 
     if track.path == "rotation":
@@ -258,7 +266,9 @@ def build_proxy(track: Track, method: str, tolerance: float) -> Proxy:
             exact=error == 0.0,
         )
     else:
-        proxy = _dense_proxy(track, method, times, tolerance * PROXY_SHARE)
+        if max_points is None:
+            max_points = track.key_count + limits.KeyBudget("", track.key_count).limit
+        proxy = _dense_proxy(track, method, times, tolerance * PROXY_SHARE, max_points)
     if track.path == "rotation":
         proxy.rates = _certify.source_rates(proxy.times, proxy.values)
     return proxy
@@ -282,7 +292,24 @@ def non_unit_deviation(times: np.ndarray, keys: np.ndarray) -> float:
     return 1.25 * float(quat.angle_between(raw, unit).max())
 
 
-def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Proxy:
+class ChannelLimit(ValueError):
+    """Work found while resampling a channel (a curved source's proxy points, keys added in
+    --fps steps over `max_step`) would go beyond what it may make (see `quatanim.limits`);
+    `resample_clip` reports it as an `InputError` naming the file and the channel.
+
+    Attributes: `track`, `what` (what would be made) and `instead` (what to do).
+    """
+
+    def __init__(self, track: Track, what: str, instead: str) -> None:
+        super().__init__(f"{track.target} {track.path}: {what}")
+        self.track = track
+        self.what = str(self)
+        self.instead = instead
+
+
+def _dense_proxy(
+    track: Track, method: str, times: np.ndarray, eps: float, max_points: int
+) -> Proxy:
     """The curved source (CUBICSPLINE, or squad) sampled per key interval, dense enough that
     each piece's chord is within `eps`/2 of the curve at the piece midpoints (see
     `_certify.dense_proxy`); the proxy's error is taken as twice the largest miss."""
@@ -295,17 +322,28 @@ def _dense_proxy(track: Track, method: str, times: np.ndarray, eps: float) -> Pr
         if squad:
             keys, _ = quat.fix_signs(quat.normalize(track.key_values))
             a, b = interp.squad_control_points(track.times, keys)
-            grid, values, worst = _certify.dense_proxy(track.times, squad=(keys, a, b), miss=miss)
+            grid, values, worst = _certify.dense_proxy(
+                track.times, squad=(keys, a, b), miss=miss, max_points=max_points
+            )
         else:
             if method == "squad" and track.path in ("translation", "scale"):
                 cubic = hermite_values(track.times, track.key_values)
             else:  # CUBICSPLINE as the spec evaluates it
                 cubic = track.values
             grid, values, worst = _certify.dense_proxy(
-                track.times, cubic=cubic, rotation=rotation, miss=miss
+                track.times, cubic=cubic, rotation=rotation, miss=miss, max_points=max_points
             )
     except _certify.CurveUndefinedError as exc:
         raise SourceCurveError.undefined_curve(track, method, exc.time) from None
+    except _certify.ProxyLimitError as exc:
+        curve = "squad" if squad or method == "squad" else track.interpolation
+        raise ChannelLimit(
+            track,
+            f"the dense proxy of its {curve} curve would need more than {max_points:,} points "
+            f"(from the key interval at {exc.time:.9g} s on)",
+            "use a larger --tolerance (a proxy within it needs fewer points)"
+            + (", or --method slerp" if method == "squad" else ""),
+        ) from None
     return Proxy(grid, values, error=float(2 * worst), exact=False)
 
 
@@ -321,9 +359,17 @@ def uniform_times(start: float, end: float, fps: float) -> np.ndarray:
 
 
 def resample_track(
-    track: Track, options: ResampleOptions, animation: str | None
+    track: Track, options: ResampleOptions, animation: str | None, *, share: int | None = None
 ) -> tuple[Track, ChannelReport]:
-    """Resample one track; returns the new track and its report row."""
+    """Resample one track; returns the new track and its report row.
+
+    `share`: how many keys beyond its own the track may make in work whose size is found
+    while it is done (a curved source's proxy points, keys added in --fps steps over
+    `max_step`); default: the limit of a file of this one track (`quatanim.limits`).
+    Beyond it, `ChannelLimit`. The --fps grid itself is checked by `resample_clip`.
+    """
+    if share is None:
+        share = limits.KeyBudget("", track.key_count).limit
 
     report = ChannelReport(
         animation,
@@ -340,7 +386,7 @@ def resample_track(
     if track.interpolation == "STEP":
         return _resample_step(track, report)
     tol = options.tolerance_for(track.path)
-    proxy = build_proxy(track, options.method, tol)
+    proxy = build_proxy(track, options.method, tol, max_points=track.key_count + share)
     report.sign_flips_fixed = proxy.flips
     report.bound = "rigorous" if proxy.exact else "proxy"
     rotation = track.path == "rotation"
@@ -359,7 +405,7 @@ def resample_track(
             f"uncertainty ({shown:.3g} {UNITS[track.path]}: {cause}); {kept}"
         )
     if options.fps is not None:
-        times, values = _uniform_keys(track, options, proxy, rotation, max_step)
+        times, values = _uniform_keys(track, options, proxy, rotation, max_step, share)
         err, where = _certify_output(proxy, times, values, track.path, nlerp)
     elif options.max_keys is not None:
         times, values, err, where = _best_under_key_budget(
@@ -391,16 +437,22 @@ def resample_track(
 
 
 def _uniform_keys(
-    track: Track, options: ResampleOptions, proxy: Proxy, rotation: bool, max_step: float
+    track: Track,
+    options: ResampleOptions,
+    proxy: Proxy,
+    rotation: bool,
+    max_step: float,
+    share: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The --fps grid sampled on the source, with a midpoint added in every rotation step
     that would exceed `max_step` (a grid too coarse for a fast turn, or an exact 180° key
-    step falling on the grid)."""
+    step falling on the grid): at most `share` of them (else `ChannelLimit`)."""
     assert options.fps is not None
     sample = source_sampler(track, options.method)
     times = uniform_times(proxy.times[0], proxy.times[-1], options.fps)
     values = _stored_values(sample(times), rotation)
     _check_curve(track, options.method, times, values)
+    most = times.size + share
     for _ in range(60):
         if not rotation or len(times) < 2:
             break
@@ -409,6 +461,13 @@ def _uniform_keys(
         mids = mids[(mids > times[long]) & (mids < times[long + 1])]
         if mids.size == 0:
             break
+        if times.size + mids.size > most:
+            raise ChannelLimit(
+                track,
+                f"the --fps {options.fps:g} grid's steps over "
+                f"{math.degrees(max_step):.6g}° would need more than {most:,} keys",
+                "use --tolerance to place keys where the motion needs them",
+            )
         times = np.union1d(times, mids)
         values = _stored_values(sample(times), rotation)
     return times, values
@@ -495,18 +554,77 @@ def _resample_step(track: Track, report: ChannelReport) -> tuple[Track, ChannelR
 
 
 def resample_clip(
-    clip: Clip, options: ResampleOptions, *, threads: int | None = None
+    clip: Clip,
+    options: ResampleOptions,
+    *,
+    threads: int | None = None,
+    budget: limits.KeyBudget | None = None,
 ) -> tuple[Clip, list[ChannelReport]]:
     """Resample every track of `clip`; tracks run on `threads` threads (default: one per
-    CPU; the compiled kernels release the GIL). The result does not depend on it."""
+    CPU; the compiled kernels release the GIL). The result does not depend on it.
+
+    Keys made beyond the input's come from `budget`, the file's `limits.KeyBudget`
+    (default: one for this clip alone): --fps grids are counted before anything is
+    allocated, and each channel may use its share of what is left for work whose size is
+    only found while it is done (proxy points, keys added in steps over `max_step`).
+    Raises `InputError` (naming `budget.path` and the channel) beyond it.
+    """
+    if budget is None:
+        keys = sum(t.key_count for t in clip.tracks)
+        budget = limits.KeyBudget(f"animation {clip.name!r}", keys)
+    reserved = _reserve_grids(clip, options, budget)
+    total = sum(t.key_count for t in clip.tracks)
+    shares = [budget.share(t.key_count, total) for t in clip.tracks]
+
+    def run(i: int) -> tuple[Track, ChannelReport]:
+        try:
+            return resample_track(clip.tracks[i], options, clip.name, share=shares[i])
+        except ChannelLimit as exc:
+            raise limits.exceeded(
+                budget.path,
+                limits.track_where(exc.track),
+                exc.what,
+                budget.share_text(shares[i]),
+                exc.instead,
+            ) from None
+
     workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
     if workers > 1 and len(clip.tracks) > 1:
         from concurrent.futures import ThreadPoolExecutor
 
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            done = list(pool.map(lambda t: resample_track(t, options, clip.name), clip.tracks))
+            done = list(pool.map(run, range(len(clip.tracks))))
     else:
-        done = [resample_track(t, options, clip.name) for t in clip.tracks]
+        done = [run(i) for i in range(len(clip.tracks))]
     tracks = [t for t, _ in done]
     reports = [r for _, r in done]
+    made = sum(
+        max(new.key_count - old.key_count, 0) for new, old in zip(tracks, clip.tracks, strict=True)
+    )
+    budget.settle(reserved, made)
     return Clip(clip.name, tracks, clip.source_index, list(clip.notes)), reports
+
+
+def _reserve_grids(clip: Clip, options: ResampleOptions, budget: limits.KeyBudget) -> int:
+    """Take the keys the --fps grids of `clip` add (beyond each track's own) from `budget`,
+    counted in float before any grid is made; returns how many were taken."""
+    fps = options.fps
+    if fps is None:
+        return 0
+    taken = 0
+    for track in clip.tracks:
+        if track.interpolation == "STEP" or track.key_count < 2:
+            continue  # STEP channels keep their keys; one key is constant
+        start, end = (float(np.float32(t)) for t in (track.times[0], track.times[-1]))
+        with np.errstate(over="ignore", invalid="ignore"):
+            keys = (end - start) * fps + 1.0
+        extra = keys - track.key_count
+        if extra > 0 or not math.isfinite(extra):
+            taken += budget.take(
+                extra,
+                where=limits.track_where(track),
+                what=f"{track.target} {track.path}: --fps {fps:g} from {start:.6g} s to "
+                f"{end:.6g} s",
+                instead=limits.FPS_INSTEAD,
+            )
+    return taken
