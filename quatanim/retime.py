@@ -6,6 +6,10 @@ plain scaling keeps time 0 at 0). Trimming to [start, end] inserts exact boundar
 evaluated on the source curve: LINEAR and STEP values, and for CUBICSPLINE the value and
 derivative of the Hermite at the cut, so the kept part plays exactly as before. Tangents
 (units per second) are divided by ``factor``.
+
+Retimed times (and CUBICSPLINE tangents) must stay within float32, as glTF stores them
+(`quatanim.limits.FLOAT32_MAX`), and distinct once rounded to it: anything else is an error
+before a key is written.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quatanim import interp
+from quatanim import interp, limits
 from quatanim.errors import QuatanimError
 from quatanim.model import Clip, Track, float32_collision
 
@@ -100,11 +104,20 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
     origin = start if options.start is not None else 0.0
     out = []
     for track in tracks:
-        times = options.offset + (track.times - origin) * factor
+        with np.errstate(over="ignore", invalid="ignore"):  # checked below
+            times = options.offset + (track.times - origin) * factor
         if times[0] < 0:
             raise QuatanimError(
                 f"animation {clip.name!r}: {track.target} {track.path} would "
                 f"start at {times[0]:g} s; expected times >= 0 (use --offset)"
+            )
+        k = limits.first_beyond_float32(times)
+        if k is not None:
+            raise QuatanimError(
+                f"animation {clip.name!r}: {track.target} {track.path}: the key at "
+                f"{float(track.times[k])!r} s would land at {float(times[k]):.6g} s, outside the "
+                f"times glTF can store (up to {limits.FLOAT32_MAX:.8g} s, float32); "
+                "expected a higher --speed, a shorter --duration or a smaller --offset"
             )
         k = float32_collision(times)
         if k is not None:
@@ -118,7 +131,17 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
         values = track.values
         if track.interpolation == "CUBICSPLINE" and factor != 1.0:
             values = values.copy()
-            values[:, 0] /= factor
-            values[:, 2] /= factor
+            with np.errstate(over="ignore", invalid="ignore"):  # checked below
+                values[:, 0] /= factor
+                values[:, 2] /= factor
+            k = limits.first_beyond_float32(values)
+            if k is not None:
+                raise QuatanimError(
+                    f"animation {clip.name!r}: {track.target} {track.path}: the CUBICSPLINE "
+                    f"tangents of the key at {float(track.times[k])!r} s would be "
+                    f"{float(np.max(np.abs(values[k, ::2]))):.6g} per second, outside the values "
+                    f"glTF can store (up to {limits.FLOAT32_MAX:.8g}, float32); expected a "
+                    "lower --speed or a longer --duration"
+                )
         out.append(track.with_keys(times, values))
     return Clip(clip.name, out, clip.source_index, list(clip.notes))
