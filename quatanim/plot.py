@@ -14,12 +14,13 @@ from typing import Any
 
 import numpy as np
 
-from quatanim import interp, quat
+from quatanim import interp, limits, quat
 from quatanim.errors import QuatanimError
 from quatanim.model import Clip, Track
 
-SAMPLES_PER_SECOND = 600
-MAX_SAMPLES = 20000
+#: Curve samples per second of animation, and at most (see `quatanim.limits`).
+SAMPLES_PER_SECOND = limits.PLOT_SAMPLES_PER_SECOND
+MAX_SAMPLES = limits.PLOT_MAX_SAMPLES
 
 
 def _matplotlib() -> Any:
@@ -109,7 +110,7 @@ def plot_clips(
         )
         start = min(float(t.times[0]) for t in tracks)
         end = max(float(t.times[-1]) for t in tracks)
-        n = int(min(MAX_SAMPLES, max(200, (end - start) * SAMPLES_PER_SECOND)))
+        n = limits.plot_samples(end - start)
         grid = np.linspace(start, end, n) if end > start else np.array([start, start + 1e-3])
         for ax, track in zip(axes.flat, tracks, strict=False):
             mid, speed = _speed(track, grid)
