@@ -35,13 +35,15 @@ if TYPE_CHECKING:
 #: keys: a few hundred turns is plausible, 10^9 degrees is not), and the pieces a curved
 #: source's dense proxy (CUBICSPLINE, squad) puts in one key interval.
 MAX_INTERVAL_KEYS = 4096
-#: Keys one file may generate, whatever its size: 2**21 = 2,097,152 (a --fps 1000 grid over
-#: 35 minutes, or 120 fps over 4.8 hours, from two keys). Every generated key costs about
-#: 150-250 bytes at peak (float64 times and values, the float32 copy written, temporaries),
-#: so this keeps a small input well under 1 GB (measured: README "Limits").
-MAX_GENERATED_KEYS = 2**21
-#: ... or this many per key of the input, for inputs above 131,072 keys: a large capture may
-#: be upsampled 16 times or given a proxy of 16 points per key (real proxies use 4-8).
+#: Keys one file may generate, whatever its size: 2**20 = 1,048,576 (a --fps 1000 grid over
+#: 17 minutes, or 60 fps over 4.8 hours, from two keys). A generated key costs about 180
+#: bytes at peak when written as glTF and about 700 as CSV (float64 times and values, the
+#: copies written, temporaries), so a small input stays under about 200 MB (glTF) or 750 MB
+#: (CSV) whatever its values (measured: README "Limits").
+MAX_GENERATED_KEYS = 2**20
+#: ... or this many per key of the input, for inputs of more than 65,536 keys: a large
+#: capture may be upsampled 16 times, or given a proxy of 16 points per key (real ones need
+#: 4-8), with work proportional to its size.
 GENERATED_PER_INPUT_KEY = 16
 #: The largest time (s) and value glTF can store: float32's largest finite number. A time or
 #: value beyond it would be written as infinity (not even valid JSON).
@@ -158,8 +160,12 @@ class KeyBudget:
         so the shares sum to at most `remaining` whatever order (or threads) they run in."""
         return self.remaining * keys // max(total, 1)
 
-    def share_text(self, share: int) -> str:
-        return f"{share:,} for this channel (its share of {self.limit_text()})"
+    def share_text(self, keys: int, share: int) -> str:
+        """The limit of a channel with `keys` keys and `share` (see `share`), for messages."""
+        return (
+            f"{keys + share:,} for this channel: its {keys:,} keys and {share:,} more, its "
+            f"share of the {self.limit:,} keys this file may generate"
+        )
 
     def settle(self, reserved: int, made: int) -> None:
         """Replace keys `reserved` by `take` with the `made` keys (beyond the input's)

@@ -584,7 +584,7 @@ def resample_clip(
                 budget.path,
                 limits.track_where(exc.track),
                 exc.what,
-                budget.share_text(shares[i]),
+                budget.share_text(clip.tracks[i].key_count, shares[i]),
                 exc.instead,
             ) from None
 
