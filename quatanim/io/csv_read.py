@@ -925,9 +925,7 @@ class _Builder:
             self._record_gimbal(target.name, seq, params, lines)
         added = 0
         if self.options.densify and interpolation == "LINEAR" and len(times) > 1:
-            pieces = densify_pieces(params)
-            self._check_densify(target, kind, seq, params, pieces, lines)
-            times, params, added = densify_angles(times, params, pieces)
+            times, params, added = self._densify(target, kind, seq, times, params, lines)
         quats = (
             convert.quat_from_rotvec(params)
             if kind == "axis-angle"
@@ -940,20 +938,21 @@ class _Builder:
             )
         return self._rotation(target.name, times, quats, interpolation, target.name, notes)
 
-    def _check_densify(
+    def _densify(
         self,
         target: _Target,
         kind: str,
         seq: str,
+        times: np.ndarray,
         params: np.ndarray,
-        pieces: np.ndarray,
         lines: list[int],
-    ) -> None:
-        """Densifying into `pieces` per key interval stays within `quatanim.limits`: per
-        interval, and for the file (its key budget, which this takes from)."""
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """`densify_angles`, within `quatanim.limits` (per key interval, and the file's key
+        budget, which this takes from) and with key times float32 can still tell apart."""
+        pieces = densify_pieces(params)
         added = float(np.sum(pieces - 1.0))
         if not added:
-            return
+            return times, params, 0
 
         def column(i: int) -> str:
             """The column whose step dominates key interval i."""
@@ -998,6 +997,19 @@ class _Builder:
             where = lines[i + 1]
             what = f"{column(i)}: {what} (up to the step from line {lines[i]})"
         budget.take(added, where=where, what=what, instead=instead)
+        new_t, new_p, n_added = densify_angles(times, params, pieces)
+        k = float32_collision(new_t)
+        if k is not None:
+            ends = np.cumsum(pieces)  # index in new_t of each interval's end key
+            i = int(np.searchsorted(ends, k))
+            raise self._fail(
+                lines[i + 1],
+                f"{column(i)}: densifying the step from line {lines[i]} into "
+                f"{int(pieces[i]):,} pieces puts keys {(times[i + 1] - times[i]) / pieces[i]:.3g} "
+                f"s apart, closer than float32 (as glTF stores times) can tell apart near "
+                f"{float(new_t[k]):.6g} s; {instead}",
+            )
+        return new_t, new_p, n_added
 
     def _record_gimbal(self, target: str, seq: str, params: np.ndarray, lines: list[int]) -> None:
         """Distance (degrees) of each key's middle angle from the sequence's gimbal lock:
