@@ -35,6 +35,8 @@ KHRONOS_UNIT_THRESHOLD = 0.00769
 #: Consecutive rotation keys at least this far apart (degrees) count as a 180° step: the
 #: direction a player slerps is then decided by float noise (|dot| <= 8.7e-5).
 STEP_180_DEG = 179.99
+#: The largest time (s) and value glTF can store: float32's largest finite number.
+FLOAT32_MAX = 3.4028234663852886e38
 #: Quaternions shorter than this are the zero quaternion (no rotation at all).
 ZERO_QUAT_NORM = 1e-12
 #: Samples per key interval where a curve's angular speed is measured (CUBICSPLINE).
@@ -186,17 +188,30 @@ def float32_collision(times: np.ndarray) -> int | None:
 
 
 def time_problems(times: np.ndarray) -> list[Problem]:
-    """The rules for key times: finite, the first >= 0, strictly increasing, and still
-    strictly increasing once rounded to float32 (as glTF stores them).
+    """The rules for key times: finite and within float32's range (glTF stores float32), the
+    first >= 0, strictly increasing, and still strictly increasing once rounded to float32.
 
-    Stops at the first non-finite time. At most one problem per rule (the first key that
-    breaks it); the float32 rule is checked only when the times increase.
+    Stops at the first time that is not finite or beyond float32 (VALUE_NOT_FINITE). At most
+    one problem per rule (the first key that breaks it); the float32 rule is checked only
+    when the times increase.
     """
     times = np.asarray(times, dtype=np.float64)
     bad = np.flatnonzero(~np.isfinite(times))
     if bad.size:
         k = int(bad[0])
         return [Problem("VALUE_NOT_FINITE", f"key {k} time is {times[k]}", k, "input")]
+    beyond = np.flatnonzero(np.abs(times) > FLOAT32_MAX)
+    if beyond.size:
+        k = int(beyond[0])
+        return [
+            Problem(
+                "VALUE_NOT_FINITE",
+                f"key {k} time {float(times[k])!r} s is outside the times glTF can store "
+                f"(up to {FLOAT32_MAX:.8g} s, float32)",
+                k,
+                "input",
+            )
+        ]
     out = []
     if times.size and times[0] < 0:
         out.append(

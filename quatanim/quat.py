@@ -355,6 +355,9 @@ def dot(p: ArrayLike, q: ArrayLike) -> FloatArray:
 def norm(q: ArrayLike) -> FloatArray:
     """Euclidean norm ``|q| = sqrt(x^2 + y^2 + z^2 + w^2)``.
 
+    Finite quaternions whose squared norm overflows (components beyond about 1e154) are
+    scaled by their largest component first, so their norm is finite too.
+
     Parameters
     ----------
     q : array_like, shape (..., 4)
@@ -364,7 +367,14 @@ def norm(q: ArrayLike) -> FloatArray:
     ndarray, shape (...)
     """
     q = as_quat_array(q)
-    return np.sqrt(np.einsum("...i,...i->...", q, q))
+    with np.errstate(over="ignore"):
+        out = np.sqrt(np.einsum("...i,...i->...", q, q))
+    if np.isinf(out).any():  # one cheap pass; the rescue below is for huge components only
+        out = np.array(out)
+        big = np.isinf(out) & np.isfinite(q).all(axis=-1)
+        rows = q[big] / np.max(np.abs(q[big]), axis=-1)[:, None]
+        out[big] = np.max(np.abs(q[big]), axis=-1) * np.sqrt(np.einsum("ij,ij->i", rows, rows))
+    return out
 
 
 def normalize(q: ArrayLike) -> FloatArray:

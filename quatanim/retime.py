@@ -6,14 +6,17 @@ plain scaling keeps time 0 at 0). Trimming to [start, end] inserts exact boundar
 evaluated on the source curve: LINEAR and STEP values, and for CUBICSPLINE the value and
 derivative of the Hermite at the cut, so the kept part plays exactly as before. Tangents
 (units per second) are divided by ``factor``.
+
+Retimed times (and CUBICSPLINE tangents) must stay within float32, as glTF stores them
+(`quatanim.limits.FLOAT32_MAX`), and distinct once rounded to it: anything else is an error
+before a key is written.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from quatanim import interp
-from quatanim.checks import float32_collision
+from quatanim import checks, interp, limits
 from quatanim.errors import QuatanimError
 from quatanim.model import Clip, Track
 from quatanim.options import RetimeOptions  # noqa: F401  (declared with the others)
@@ -58,6 +61,35 @@ def trim_track(track: Track, start: float, end: float) -> Track:
     return track.with_keys(new_times, values)
 
 
+def _check_times(clip: Clip, track: Track, times: np.ndarray) -> None:
+    """The retimed key times of `track` by `checks.time_problems`, each problem said in
+    terms of the options that caused it."""
+    problem = checks.first_error(checks.time_problems(times))
+    if problem is None:
+        return
+    k = problem.key if problem.key is not None else 0
+    where = f"animation {clip.name!r}: {track.target} {track.path}"
+    if problem.code == "VALUE_NOT_FINITE":
+        message = (
+            f"{where}: the key at {float(track.times[k])!r} s would land at "
+            f"{float(times[k]):.6g} s, outside the times glTF can store (up to "
+            f"{checks.FLOAT32_MAX:.8g} s, float32); expected a higher --speed, a shorter "
+            "--duration or a smaller --offset"
+        )
+    elif problem.code == "TIME_NEGATIVE":
+        message = (
+            f"{where} would start at {times[0]:g} s; expected times >= 0 (use --offset)"
+        )
+    else:  # TIME_DUPLICATE_FLOAT32 (scaling by a positive factor keeps the order)
+        message = (
+            f"{where}: keys at {float(track.times[k - 1])!r} s and {float(track.times[k])!r} s "
+            f"would both land at {float(np.float32(times[k]))!r} s once rounded to float32 "
+            "as glTF stores times; expected a longer --duration, a lower --speed or a "
+            "smaller --offset"
+        )
+    raise QuatanimError(message)
+
+
 def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
     """Retime every track of `clip` together (see the module docstring)."""
     if not clip.tracks:
@@ -89,25 +121,23 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
     origin = start if options.start is not None else 0.0
     out = []
     for track in tracks:
-        times = options.offset + (track.times - origin) * factor
-        if times[0] < 0:
-            raise QuatanimError(
-                f"animation {clip.name!r}: {track.target} {track.path} would "
-                f"start at {times[0]:g} s; expected times >= 0 (use --offset)"
-            )
-        k = float32_collision(times)
-        if k is not None:
-            raise QuatanimError(
-                f"animation {clip.name!r}: {track.target} {track.path}: keys at "
-                f"{float(track.times[k - 1])!r} s and {float(track.times[k])!r} s would both "
-                f"land at {float(np.float32(times[k]))!r} s once rounded to float32 as glTF "
-                "stores times; "
-                "expected a longer --duration, a lower --speed or a smaller --offset"
-            )
+        with np.errstate(over="ignore", invalid="ignore"):  # checked below
+            times = options.offset + (track.times - origin) * factor
+        _check_times(clip, track, times)
         values = track.values
         if track.interpolation == "CUBICSPLINE" and factor != 1.0:
             values = values.copy()
-            values[:, 0] /= factor
-            values[:, 2] /= factor
+            with np.errstate(over="ignore", invalid="ignore"):  # checked below
+                values[:, 0] /= factor
+                values[:, 2] /= factor
+            k = limits.first_beyond_float32(values)
+            if k is not None:
+                raise QuatanimError(
+                    f"animation {clip.name!r}: {track.target} {track.path}: the CUBICSPLINE "
+                    f"tangents of the key at {float(track.times[k])!r} s would be "
+                    f"{float(np.max(np.abs(values[k, ::2]))):.6g} per second, outside the values "
+                    f"glTF can store (up to {limits.FLOAT32_MAX:.8g}, float32); expected a "
+                    "lower --speed or a longer --duration"
+                )
         out.append(track.with_keys(times, values))
     return Clip(clip.name, out, clip.source_index, list(clip.notes))

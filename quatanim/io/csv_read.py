@@ -45,7 +45,7 @@ from operator import ne
 
 import numpy as np
 
-from quatanim import checks, convert
+from quatanim import checks, convert, limits
 from quatanim.errors import InputError, OptionError
 from quatanim.io.csv_layout import (
     PATH_OF_KIND,
@@ -95,14 +95,21 @@ class CsvOptions:
             raise OptionError(f"--matrix-tolerance {self.matrix_tolerance!r}: expected >= 0")
 
 
-def read_csv(path: str | os.PathLike[str], options: CsvOptions | None = None) -> list[Clip]:
+def read_csv(
+    path: str | os.PathLike[str],
+    options: CsvOptions | None = None,
+    *,
+    budget: limits.KeyBudget | None = None,
+) -> list[Clip]:
     """Read keyframes from a CSV file: one `Clip` per animation (one, named after the file,
     when there is no ``animation`` column).
 
-    Raises `InputError` naming the file and line for anything malformed.
+    Raises `InputError` naming the file and line for anything malformed, or for keys
+    densification would add beyond `quatanim.limits` (counted in `budget`, the file's key
+    budget, when given: the reader adds the file's keys to it).
     """
     spath = os.fspath(path)
-    return parse_csv(_read_bytes(spath), spath, options or CsvOptions())
+    return parse_csv(_read_bytes(spath), spath, options or CsvOptions(), budget=budget)
 
 
 def _read_bytes(path: str) -> bytes:
@@ -113,9 +120,11 @@ def _read_bytes(path: str) -> bytes:
         raise InputError(path, None, f"cannot read file: {exc.strerror}") from exc
 
 
-def parse_csv(raw: bytes, path: str, options: CsvOptions) -> list[Clip]:
+def parse_csv(
+    raw: bytes, path: str, options: CsvOptions, *, budget: limits.KeyBudget | None = None
+) -> list[Clip]:
     """Parse CSV bytes (the body of `read_csv`); `path` names the file in messages."""
-    return _Builder(tokenize(raw, path), options).clips()
+    return _Builder(tokenize(raw, path), options, budget).clips()
 
 
 @dataclass
@@ -137,10 +146,14 @@ def read_csv_with_details(path: str, options: CsvOptions) -> tuple[list[Clip], C
 
 # -- rows → tracks ------------------------------------------------------------------------
 class _Builder:
-    def __init__(self, table: Table, options: CsvOptions) -> None:
+    def __init__(
+        self, table: Table, options: CsvOptions, budget: limits.KeyBudget | None = None
+    ) -> None:
         self.t = table
         self.path = table.path
         self.options = options
+        #: Keys densification may add (quatanim.limits); the file's keys are added in clips().
+        self.budget = budget if budget is not None else limits.KeyBudget(table.path)
         #: (animation, target, path) -> CSV line of each key (before densification).
         self.key_lines: dict[tuple[str, str, str], list[int]] = {}
         #: (target, line, degrees from gimbal lock) for every Euler key.
@@ -193,6 +206,10 @@ class _Builder:
                     keys.setdefault((anim, target.name), []).extend(range(start, end))
         template = self.targets[0]
         by_name = {tg.name: tg for tg in self.targets}
+        # The file's keys (at most: a row may leave a group empty) size its key budget.
+        self.budget.add_input(
+            sum(len(ids) * len(by_name.get(k[1], template).groups) for k, ids in keys.items())
+        )
         clips = []
         for anim in order:
             notes: list[str] = []
@@ -358,6 +375,9 @@ class _Builder:
             densify=self.options.densify,
             interpolation=interpolation,
             prefix=prefix,
+            target=name,
+            budget=self.budget,
+            lines=lines,
         )
         if decoded.gimbal is not None:
             distances = decoded.gimbal.tolist()
@@ -416,7 +436,13 @@ class _Builder:
         assert problem.key is not None
         k = problem.key
         line = self.t.lines[rows[k]]
-        if problem.code == "TIME_NEGATIVE":
+        if problem.code == "VALUE_NOT_FINITE":  # beyond float32 (cells are finite)
+            message = (
+                f"column '{self.time_kind}': time {float(out[k])!r} s is outside the times "
+                f"glTF can store (up to {checks.FLOAT32_MAX:.8g} s, float32); expected a "
+                "smaller time"
+            )
+        elif problem.code == "TIME_NEGATIVE":
             cell = self.t.row(rows[k])[self.time_col]
             message = f"column '{self.time_kind}': negative time {cell}; expected >= 0"
         elif problem.code == "TIME_NOT_INCREASING":

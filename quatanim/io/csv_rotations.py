@@ -16,12 +16,15 @@ Errors are `RowError`s naming the key (the caller knows its line). Nothing here 
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from quatanim import convert, quat
+from quatanim import convert, limits, quat
+from quatanim.checks import float32_collision
+from quatanim.io.csv_layout import ROTATION_GROUPS
 
 #: Default largest ‖MᵀM − I‖_F accepted before a matrix is called "not a rotation".
 DEFAULT_MATRIX_TOLERANCE = 1e-2
@@ -80,6 +83,9 @@ def angles_to_quaternions(
     densify: bool,
     interpolation: str,
     prefix: str = "",
+    target: str = "",
+    budget: limits.KeyBudget | None = None,
+    lines: Sequence[int] | None = None,
 ) -> Decoded:
     """Euler (``kind`` "euler": rx,ry,rz; "euler-seq": e1,e2,e3), heading-pitch-roll
     ("hpr": Rz(h)·Rx(p)·Ry(r), intrinsic ZXY) or axis-angle ("axis-angle": ax,ay,az,angle)
@@ -88,11 +94,12 @@ def angles_to_quaternions(
     `seq` is the resolved Euler sequence of `order` (as the user wrote it, for messages).
     With `densify` and LINEAR keys, intervals whose angle-space path is
     `DENSIFY_THRESHOLD_DEG` or longer get keys every `DENSIFY_PIECE_DEG` (see
-    `densify_angles`).
+    `densify_angles`), within `quatanim.limits` (per key interval, and the file's key
+    `budget`, which this takes from; `lines` are the CSV lines of the keys, for messages).
     """
     if kind == "axis-angle":
         axes = values[:, :3]
-        axis_norm = np.linalg.norm(axes, axis=1)
+        axis_norm = row_norms(axes)
         angles = values[:, 3] if radians else np.radians(values[:, 3])
         bad = np.flatnonzero((axis_norm < 1e-12) & (angles != 0))
         if bad.size:
@@ -102,7 +109,7 @@ def angles_to_quaternions(
             )
         safe = np.where(axis_norm[:, None] < 1e-12, [[1.0, 0.0, 0.0]], axes)
         # Rotation vectors: linear interpolation between them keeps a fixed axis.
-        params = safe / np.linalg.norm(safe, axis=1)[:, None] * angles[:, None]
+        params = safe / row_norms(safe)[:, None] * angles[:, None]
         seq = ""
     elif kind == "hpr":
         params = values if radians else np.radians(values)
@@ -121,12 +128,105 @@ def angles_to_quaternions(
     gimbal = gimbal_distance_deg(seq, params) if kind != "axis-angle" else None
     added = 0
     if densify and interpolation == "LINEAR" and len(times) > 1:
-        times, params, added = densify_angles(times, params)
+        times, params, added = _densify(
+            kind, seq, prefix, target, radians, times, params, budget, lines
+        )
     if kind == "axis-angle":
         quats = convert.quat_from_rotvec(params)
     else:
         quats = convert.quat_from_euler(params, seq)
     return Decoded(times, quats, gimbal=gimbal, added=added)
+
+
+def _densify(
+    kind: str,
+    seq: str,
+    prefix: str,
+    target: str,
+    radians: bool,
+    times: np.ndarray,
+    params: np.ndarray,
+    budget: limits.KeyBudget | None,
+    lines: Sequence[int] | None,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """`densify_angles`, within `quatanim.limits` (per key interval, and the file's key
+    budget, which this takes from) and with key times float32 can still tell apart."""
+    pieces = densify_pieces(params)
+    added = float(np.sum(pieces - 1.0))
+    if not added:
+        return times, params, 0
+
+    def where(i: int) -> str:
+        """Where key interval i starts: its CSV line, else its key."""
+        return f"line {lines[i]}" if lines is not None else f"key {i}"
+
+    def column(i: int) -> str:
+        """The column whose step dominates key interval i."""
+        if kind == "axis-angle":
+            return f"column '{prefix}angle'"
+        members = ROTATION_GROUPS[kind]
+        if kind == "euler":  # params are in the sequence's order
+            members = tuple(f"r{a}" for a in seq.lower())
+        with np.errstate(over="ignore"):
+            j = int(np.argmax(np.abs(params[i + 1] - params[i])))
+        return f"column '{prefix}{members[j]}'"
+
+    instead = "use `convert --no-densify` to join the keys by the shortest arc instead"
+    over = np.flatnonzero(~(pieces <= limits.MAX_INTERVAL_KEYS))
+    if over.size:
+        i = int(over[0])
+        with np.errstate(over="ignore"):
+            step = float(np.abs(params[i + 1] - params[i]).sum())
+        if not math.isfinite(step):
+            shown = f"more than {sys.float_info.max:.6g}"
+        else:
+            shown = f"{step if radians else math.degrees(step):.6g}"
+        shown += " rad" if radians else "°"
+        turns = limits.MAX_INTERVAL_KEYS * DENSIFY_PIECE_DEG / 360
+        error = limits.exceeded(
+            "",
+            None,
+            f"{column(i)}: the step of {shown} from {where(i)}, densified into pieces of at "
+            f"most {DENSIFY_PIECE_DEG:g}°, would make {limits.format_count(pieces[i])} keys",
+            f"{limits.interval_limit_text()} (a spin of {turns:,.0f} turns)",
+            instead,
+        )
+        raise RowError(i + 1, error.message)
+    if budget is None:
+        budget = limits.KeyBudget("")
+    line: int | None = None
+    what = f"densifying target '{target}'"
+    if budget.used + added > budget.limit:
+        # Name the key interval where the file's budget runs out.
+        i = int(np.argmax(budget.used + np.cumsum(pieces - 1.0) > budget.limit))
+        line = lines[i + 1] if lines is not None else None
+        what = f"{column(i)}: {what} (up to the step from {where(i)})"
+    budget.take(added, where=line, what=what, instead=instead)
+    new_t, new_p, n_added = densify_angles(times, params, pieces)
+    k = float32_collision(new_t)
+    if k is not None:
+        ends = np.cumsum(pieces)  # index in new_t of each interval's end key
+        i = int(np.searchsorted(ends, k))
+        raise RowError(
+            i + 1,
+            f"{column(i)}: densifying the step from {where(i)} into "
+            f"{int(pieces[i]):,} pieces puts keys {(times[i + 1] - times[i]) / pieces[i]:.3g} "
+            f"s apart, closer than float32 (as glTF stores times) can tell apart near "
+            f"{float(new_t[k]):.6g} s; {instead}",
+        )
+    return new_t, new_p, n_added
+
+
+def row_norms(a: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each row, also for components so large that their squares
+    overflow (1e200): those rows are scaled by their largest component first."""
+    with np.errstate(over="ignore"):
+        norms = np.linalg.norm(a, axis=1)
+    big = ~np.isfinite(norms) & np.isfinite(a).all(axis=1)
+    if big.any():
+        scale = np.max(np.abs(a[big]), axis=1)
+        norms[big] = scale * np.linalg.norm(a[big] / scale[:, None], axis=1)
+    return norms
 
 
 def gimbal_distance_deg(seq: str, params: np.ndarray) -> np.ndarray:
@@ -192,7 +292,23 @@ def matrices_to_quaternions(
     return Decoded(np.empty(0), quats, translation=trans, notes=notes)
 
 
-def densify_angles(times: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+def densify_pieces(params: np.ndarray) -> np.ndarray:
+    """Pieces each key interval is split into by `densify_angles`, as float64: 1 where the
+    angle-space path (sum of |Δangle|) is under DENSIFY_THRESHOLD_DEG, else
+    ceil(path / DENSIFY_PIECE_DEG). Computed in float, so huge angles give huge (or
+    infinite) counts rather than wrapped integers: check them before densifying."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = np.abs(np.diff(params, axis=0)).sum(axis=1)
+        return np.where(
+            steps >= math.radians(DENSIFY_THRESHOLD_DEG),
+            np.ceil(steps / math.radians(DENSIFY_PIECE_DEG)),
+            1.0,
+        )
+
+
+def densify_angles(
+    times: np.ndarray, params: np.ndarray, pieces: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Subdivide key intervals whose angle-space path is 180° or longer.
 
     Parameters
@@ -201,11 +317,19 @@ def densify_angles(times: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, n
         Key times, seconds.
     params : ndarray, shape (n, 3)
         Euler angles or rotation vectors, radians.
+    pieces : ndarray, shape (n - 1,), optional
+        `densify_pieces(params)`, when the caller has it (and has checked it).
 
     Returns
     -------
     times, params, added
         The densified keys (original keys kept bit-exact) and how many were added.
+
+    Raises
+    ------
+    ValueError
+        When an interval would take more than `quatanim.limits.MAX_INTERVAL_KEYS` pieces
+        (the CSV reader reports that as an `InputError` with its line before calling this).
 
     Notes
     -----
@@ -213,22 +337,23 @@ def densify_angles(times: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, n
     of at most DENSIFY_PIECE_DEG (90°) each turn less than 180°: slerp between consecutive
     keys then follows the direction the author keyed (0 → 270 → 540 stays one way round).
     """
-    steps = np.abs(np.diff(params, axis=0)).sum(axis=1)
-    pieces = np.where(
-        steps >= math.radians(DENSIFY_THRESHOLD_DEG),
-        np.ceil(steps / math.radians(DENSIFY_PIECE_DEG)).astype(int),
-        1,
-    )
-    if np.all(pieces == 1):
+    if pieces is None:
+        pieces = densify_pieces(params)
+    if not np.all(pieces <= limits.MAX_INTERVAL_KEYS):
+        raise ValueError(
+            f"a key interval would be densified into more than {limits.interval_limit_text()}"
+        )
+    counts = pieces.astype(np.int64)
+    if np.all(counts == 1):
         return times, params, 0
-    out_t = [times[:1]]
-    out_p = [params[:1]]
-    for i, m in enumerate(pieces):
-        u = np.arange(1, m + 1, dtype=np.float64) / m
-        seg_t = times[i] + u * (times[i + 1] - times[i])
-        seg_p = params[i] + u[:, None] * (params[i + 1] - params[i])
-        seg_t[-1], seg_p[-1] = times[i + 1], params[i + 1]
-        out_t.append(seg_t)
-        out_p.append(seg_p)
-    new_t = np.concatenate(out_t)
-    return new_t, np.concatenate(out_p), int(new_t.shape[0] - times.shape[0])
+    # Key j = 1..m of interval i (m pieces) sits at u = j / m along it; its last key is the
+    # interval's end key, copied exactly.
+    ends = np.cumsum(counts)
+    interval = np.repeat(np.arange(counts.size), counts)
+    j = np.arange(1, int(ends[-1]) + 1) - np.repeat(ends - counts, counts)
+    u = j / counts[interval].astype(np.float64)
+    seg_t = times[interval] + u * (times[interval + 1] - times[interval])
+    seg_p = params[interval] + u[:, None] * (params[interval + 1] - params[interval])
+    seg_t[ends - 1], seg_p[ends - 1] = times[1:], params[1:]
+    new_t = np.concatenate([times[:1], seg_t])
+    return new_t, np.concatenate([params[:1], seg_p]), int(new_t.shape[0] - times.shape[0])

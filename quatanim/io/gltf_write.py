@@ -105,12 +105,18 @@ def _json_number(v: Any) -> float | int:
 
 
 def float32_times(track: Track, where: str) -> np.ndarray:
-    """Key times as float32, checked by `checks.time_problems` (>= 0, strictly increasing
-    once rounded to float32)."""
+    """Key times as float32, checked by `checks.time_problems` (within float32's range, >= 0,
+    strictly increasing once rounded to float32; readers and retime check that first,
+    naming the place)."""
     problem = checks.first_error(checks.time_problems(track.times))
     if problem is not None:
         k = problem.key if problem.key is not None else 0
-        if problem.code == "TIME_NEGATIVE":
+        if problem.code == "VALUE_NOT_FINITE":
+            message = (
+                f"key time {float(track.times[k])!r} s is outside the times glTF can "
+                f"store (up to {checks.FLOAT32_MAX:.8g} s, float32)"
+            )
+        elif problem.code == "TIME_NEGATIVE":
             message = f"first key time {float(track.times[0])!r} s is negative"
         elif problem.code == "TIME_DUPLICATE_FLOAT32":
             message = (
