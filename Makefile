@@ -1,6 +1,6 @@
 # quatanim developer entry points. Everything installs into the project folder:
-# Python packages into .venv/, npm tools (Khronos glTF-Validator, gltf-transform, gltfpack)
-# into node_modules/. Nothing is installed system-wide.
+# Python packages into .venv/, npm tools (Khronos glTF-Validator, gltf-transform, gltfpack,
+# meshoptimizer, three) into node_modules/. Nothing is installed system-wide.
 
 PYTHON ?= python3
 VENV := .venv
