@@ -50,7 +50,7 @@ class InputError(QuatanimError):
 
 
 class UnsupportedError(InputError):
-    """Valid input that quatanim cannot process (e.g. EXT_meshopt_compression animation data)."""
+    """Valid input that quatanim cannot process (e.g. a squad curve that is undefined)."""
 
 
 class OutputError(QuatanimError):

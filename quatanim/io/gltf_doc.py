@@ -5,6 +5,11 @@ objects, so everything it does not change (extensions, extras, unknown propertie
 order) is written back exactly. Binary data is bounds-checked against the real bytes before
 any array is created: a small hostile file cannot make it allocate much, read outside the
 asset's folder, or reach the network.
+
+Buffer views compressed with EXT_meshopt_compression or KHR_meshopt_compression are decoded
+on first use (`quatanim.io.gltf_meshopt`) and read exactly like plain views; a buffer that is
+only their fallback may have no data at all (``buffers[i] is None``). Written back, every
+compressed view keeps its compressed bytes and its extension object.
 """
 
 from __future__ import annotations
@@ -21,8 +26,16 @@ from urllib.parse import unquote
 
 import numpy as np
 
-from quatanim.errors import InputError, OutputError, UnsupportedError
+from quatanim.errors import InputError, OutputError
 from quatanim.io.atomic import write_files_atomically
+from quatanim.io.gltf_meshopt import (
+    COMPRESSION_EXTENSIONS,
+    MAX_RATIO,
+    decode_view,
+    fallback_buffers,
+    fallback_name,
+    view_compression,
+)
 
 GLB_MAGIC = b"glTF"
 CHUNK_JSON = 0x4E4F534A
@@ -39,24 +52,33 @@ COMPONENT_DTYPES: dict[int, np.dtype[Any]] = {
 TYPE_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 FLOAT = 5126
 
-#: Extensions that compress buffer views: their data cannot be decoded by plain reads.
-COMPRESSION_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression")
-
 
 @dataclass
 class GltfDocument:
-    """A loaded glTF: `json` is the parsed document, `buffers[i]` the bytes of buffer i.
+    """A loaded glTF: `json` is the parsed document, `buffers[i]` the bytes of buffer i
+    (None for a compression fallback buffer that has no data).
 
     `path` is the file it came from (for messages) and `base_dir` the folder relative URIs
     resolve against.
     """
 
     json: dict[str, Any]
-    buffers: list[bytes]
+    buffers: list[bytes | None]
     path: str = "<memory>"
     base_dir: str = "."
     is_glb: bool = False
     _cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+    #: Decoded bytes of compressed buffer views, by view index.
+    _views: dict[int, bytes] = field(default_factory=dict, repr=False)
+
+    def clear_caches(self) -> None:
+        """Forget decoded accessors and views (after accessor or view indices changed)."""
+        self._cache.clear()
+        self._views.clear()
+
+    def share_caches(self, other: GltfDocument) -> None:
+        """Reuse `other`'s decoded views: for a copy whose views are still `other`'s."""
+        self._views = dict(other._views)
 
     # -- access helpers -------------------------------------------------------------------
     def items(self, key: str) -> list[dict[str, Any]]:
@@ -153,14 +175,6 @@ class GltfDocument:
     ) -> np.ndarray:
         view = self.get("bufferViews", view_index, f"{ptr}/bufferView")
         vptr = f"/bufferViews/{view_index}"
-        for ext in COMPRESSION_EXTENSIONS:
-            if ext in view.get("extensions", {}):
-                raise UnsupportedError(
-                    self.path,
-                    vptr,
-                    f"buffer view is compressed with {ext}, which quatanim cannot decode; "
-                    "decompress it first (e.g. gltf-transform copy)",
-                )
         data = self.buffer_view_bytes(view_index)
         if not isinstance(byte_offset, int) or byte_offset < 0:
             raise InputError(self.path, f"{ptr}/byteOffset", f"invalid byteOffset {byte_offset!r}")
@@ -244,11 +258,15 @@ class GltfDocument:
         return out
 
     def buffer_view_bytes(self, view_index: int) -> memoryview:
-        """The bytes of one buffer view, after checking it lies inside its buffer."""
+        """The bytes of one buffer view, after checking it lies inside its buffer.
+
+        A compressed view (EXT_/KHR_meshopt_compression) gives its decoded bytes, decoded
+        on first use and kept.
+        """
         vptr = f"/bufferViews/{view_index}"
         view = self.get("bufferViews", view_index, vptr)
         buf_index = view.get("buffer")
-        self.get("buffers", buf_index, f"{vptr}/buffer")  # checks it is a valid index
+        buf = self.get("buffers", buf_index, f"{vptr}/buffer")  # checks it is a valid index
         data = self.buffers[buf_index]  # type: ignore[index]  # validated just above
         offset = view.get("byteOffset", 0)
         length = view.get("byteLength")
@@ -256,14 +274,34 @@ class GltfDocument:
             raise InputError(self.path, f"{vptr}/byteOffset", f"invalid byteOffset {offset!r}")
         if not isinstance(length, int) or length < 1:
             raise InputError(self.path, f"{vptr}/byteLength", f"invalid byteLength {length!r}")
-        if offset + length > len(data):
+        size = len(data) if data is not None else buf.get("byteLength")
+        if not isinstance(size, int) or offset + length > size:
             raise InputError(
                 self.path,
                 vptr,
-                f"bytes {offset}..{offset + length} are outside buffer {buf_index} "
-                f"({len(data)} bytes)",
+                f"bytes {offset}..{offset + length} are outside buffer {buf_index} ({size} bytes)",
+            )
+        compression = view_compression(self, view_index, view)
+        if compression is not None:
+            return memoryview(self._decoded_view(view_index, view, *compression))
+        if data is None:
+            name = fallback_name(self.json, buf_index)  # type: ignore[arg-type]
+            raise InputError(
+                self.path,
+                f"{vptr}/buffer",
+                f"buffer {buf_index} has no data: it is a fallback buffer of {name}, for "
+                f"compressed views only, and this buffer view has no {name} to decode",
             )
         return memoryview(data)[offset : offset + length]
+
+    def _decoded_view(self, index: int, view: dict[str, Any], ext: str, spec: Any) -> bytes:
+        if index not in self._views:
+            # Every view decoded so far counts against one budget, so views that share
+            # compressed bytes cannot multiply what a small file decodes to.
+            total = sum(len(b) for b in self.buffers if b is not None)
+            budget = MAX_RATIO * total - sum(len(v) for v in self._views.values())
+            self._views[index] = decode_view(self, index, view, ext, spec, budget)
+        return self._views[index]
 
     # -- saving ---------------------------------------------------------------------------
     def to_bytes(self, path: str, *, embed: bool = False) -> list[tuple[str, bytes]]:
@@ -355,25 +393,58 @@ def _without(d: dict[str, Any], key: str) -> dict[str, Any]:
     return {k: v for k, v in d.items() if k != key}
 
 
-def _merge_buffers(doc: dict[str, Any], buffers: list[bytes]) -> bytes:
-    """Concatenate every buffer into buffer 0 and repoint the buffer views at it."""
+def _merge_buffers(doc: dict[str, Any], buffers: list[bytes | None]) -> bytes:
+    """Concatenate every buffer with data into buffer 0 and repoint the buffer views (and
+    the compressed ranges of EXT_/KHR_meshopt_compression views) at it.
+
+    Fallback buffers without data stay buffers of their own, after buffer 0, with their
+    JSON as it was; the views that use them keep their offsets in them.
+    """
     if not buffers:
         doc.pop("buffers", None)
         return b""
-    starts = []
+    starts: dict[int, int] = {}
     out = bytearray()
-    for data in buffers:
-        out.extend(b"\0" * (-len(out) % 16))
-        starts.append(len(out))
-        out.extend(data)
+    for i, data in enumerate(buffers):
+        if data is not None:
+            out.extend(b"\0" * (-len(out) % 16))
+            starts[i] = len(out)
+            out.extend(data)
     out.extend(b"\0" * (-len(out) % 4))
+    empty = [i for i, data in enumerate(buffers) if data is None]
+    first = 1 if starts else 0
+    index = {i: 0 for i in starts} | {b: first + k for k, b in enumerate(empty)}
+
+    def repoint(holder: dict[str, Any], default: int | None) -> None:
+        b = holder.get("buffer", default)
+        if b in starts:
+            if starts[b]:
+                holder["byteOffset"] = holder.get("byteOffset", 0) + starts[b]
+            holder["buffer"] = 0
+        elif b in index:
+            holder["buffer"] = index[b]
+
     for view in doc.get("bufferViews", []):
-        b = view.get("buffer", 0)
-        if starts[b]:
-            view["byteOffset"] = view.get("byteOffset", 0) + starts[b]
-        view["buffer"] = 0
-    doc["buffers"] = [doc["buffers"][0]]
+        repoint(view, 0)
+        exts = view.get("extensions")
+        for name in COMPRESSION_EXTENSIONS:
+            if isinstance(exts, dict) and isinstance(exts.get(name), dict):
+                repoint(exts[name], None)
+    old = doc["buffers"]
+    merged = [_not_fallback(old[min(starts)])] if starts else []
+    doc["buffers"] = merged + [old[b] for b in empty]
     return bytes(out)
+
+
+def _not_fallback(buffer: dict[str, Any]) -> dict[str, Any]:
+    """A buffer's JSON without compression fallback tags (the merged buffer holds data that
+    compressed views read, so it cannot be a fallback)."""
+    exts = buffer.get("extensions")
+    if not isinstance(exts, dict) or not any(n in exts for n in COMPRESSION_EXTENSIONS):
+        return buffer
+    rest = {k: v for k, v in exts.items() if k not in COMPRESSION_EXTENSIONS}
+    out = _without(buffer, "extensions")
+    return out | {"extensions": rest} if rest else out
 
 
 def _encode_json(doc: dict[str, Any], indent: bool = False) -> bytes:
@@ -536,11 +607,12 @@ def _parse_glb(data: bytes, path: str) -> tuple[Any, bytes | None]:
 
 def _load_buffers(
     doc: dict[str, Any], bin_chunk: bytes | None, path: str, base: str
-) -> list[bytes]:
+) -> list[bytes | None]:
     raw_buffers = doc.get("buffers", [])
     if not isinstance(raw_buffers, list):
         raise InputError(path, "/buffers", "expected an array")
-    out: list[bytes] = []
+    out: list[bytes | None] = []
+    fallbacks: set[int] | None = None
     for i, buf in enumerate(raw_buffers):
         ptr = f"/buffers/{i}"
         if not isinstance(buf, dict):
@@ -550,9 +622,15 @@ def _load_buffers(
             raise InputError(path, f"{ptr}/byteLength", f"expected a length >= 1, got {length!r}")
         uri = buf.get("uri")
         if uri is None:
-            if i != 0 or bin_chunk is None:
-                raise InputError(path, ptr, "buffer has no uri and there is no GLB BIN chunk")
-            data = bin_chunk
+            if i == 0 and bin_chunk is not None:
+                data = bin_chunk
+            else:
+                if fallbacks is None:
+                    fallbacks = fallback_buffers(doc)
+                if i in fallbacks:
+                    out.append(None)  # a compression fallback: no data, none needed
+                    continue
+                raise InputError(path, ptr, _no_uri_message(i, bin_chunk is not None))
         else:
             data = _read_uri(uri, path, base, f"{ptr}/uri")
         if len(data) < length:
@@ -563,6 +641,17 @@ def _load_buffers(
             )
         out.append(bytes(data[:length]))
     return out
+
+
+def _no_uri_message(index: int, glb_bin: bool) -> str:
+    if index == 0 and not glb_bin:
+        what, want = "there is no GLB BIN chunk", "a uri (file or data:) or a GLB BIN chunk"
+    else:
+        what, want = "only buffer 0 can be a GLB's BIN chunk", "a uri (file or data:)"
+    return (
+        f"buffer has no uri and {what}; expected {want} (a buffer without data is allowed "
+        "only as the fallback of EXT_meshopt_compression or KHR_meshopt_compression views)"
+    )
 
 
 def _read_uri(uri: Any, path: str, base: str, ptr: str) -> bytes:

@@ -6,6 +6,10 @@ channel (the channel's extras and extensions kept); channels quatanim does not m
 (KHR_animation_pointer, ...) stay as they were. Then `compact` removes the animation
 accessors and buffer views nothing references any more and packs the buffers, leaving the
 bytes of every other buffer view identical.
+
+New data is written uncompressed. A buffer view compressed with EXT_/KHR_meshopt_compression
+keeps its extension object and its compressed bytes, and its fallback buffer stays as it
+was; when no view uses the extension any more, it leaves extensionsUsed/extensionsRequired.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from quatanim.io.gltf_doc import GltfDocument
+from quatanim.io.gltf_doc import COMPRESSION_EXTENSIONS, GltfDocument
 from quatanim.io.gltf_write import BinaryWriter, encode_clips, encode_sampler, float32_times
 from quatanim.model import PATHS, Clip, Track
 
@@ -51,6 +55,9 @@ COMPACTION_SAFE_EXTENSIONS = frozenset(
         "EXT_texture_webp",
         "EXT_texture_avif",
         "EXT_lights_image_based",
+        # Hold buffer indices and byte ranges only, which `_pack_buffers` rewrites.
+        "EXT_meshopt_compression",
+        "KHR_meshopt_compression",
     }
 )
 
@@ -75,6 +82,7 @@ def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument
         base_dir=doc.base_dir,
         is_glb=doc.is_glb,
     )
+    out.share_caches(doc)  # same buffer views until `compact`
     old_animations = doc.items("animations")
     first_new_accessor = len(out.json.get("accessors", []))
     first_new_view = len(out.json.get("bufferViews", []))
@@ -97,7 +105,26 @@ def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument
         first_new_accessor=first_new_accessor,
         first_new_view=first_new_view,
     )
+    drop_unused_compression(out.json)
     return out
+
+
+def drop_unused_compression(doc: dict[str, Any]) -> None:
+    """Take EXT_/KHR_meshopt_compression out of extensionsUsed and extensionsRequired when
+    no buffer view or buffer uses it any more."""
+    for name in COMPRESSION_EXTENSIONS:
+        if any(
+            name in (item.get("extensions") or {})
+            for key in ("bufferViews", "buffers")
+            for item in doc.get(key, [])
+        ):
+            continue
+        for key in ("extensionsUsed", "extensionsRequired"):
+            listed = doc.get(key)
+            if isinstance(listed, list) and name in listed:
+                listed.remove(name)
+                if not listed:
+                    del doc[key]
 
 
 def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryWriter) -> dict:
@@ -243,8 +270,11 @@ def compact(
     used = set(doc.json.get("extensionsUsed", []))
     if used - COMPACTION_SAFE_EXTENSIONS:
         return
-    if any(v.get("extensions") for v in doc.json.get("bufferViews", [])):
-        return  # e.g. EXT_meshopt_compression: views point into other buffers
+    if any(
+        set(v.get("extensions") or {}) - set(COMPRESSION_EXTENSIONS)
+        for v in doc.json.get("bufferViews", [])
+    ):
+        return  # a view extension that may point into buffers in ways not known here
     accessors = doc.json.get("accessors", [])
     acc_sites, _ = _reference_sites(doc.json)
     referenced = {obj[key] for obj, key in acc_sites}
@@ -281,7 +311,7 @@ def compact(
         else:
             doc.json.pop("bufferViews", None)
         _pack_buffers(doc)
-    doc._cache.clear()
+    doc.clear_caches()
 
 
 def _reuse_slots(items: list[Any], dead: set[int], first_new: int) -> tuple[list[Any], dict]:
@@ -310,30 +340,57 @@ def _reuse_slots(items: list[Any], dead: set[int], first_new: int) -> tuple[list
 
 
 def _pack_buffers(doc: GltfDocument) -> None:
-    """Rebuild each buffer from the views that remain, in their original byte order.
+    """Rebuild each buffer from the byte ranges that remain, in their original byte order.
 
-    A view's new offset keeps its old offset modulo 16, so every accessor stays aligned.
-    A buffer no view uses any more is dropped.
+    The ranges are the views' own, and the compressed ranges of EXT_/KHR_meshopt_compression
+    views (in the buffer their extension names). A range's new offset keeps its old offset
+    modulo 16, so every accessor stays aligned. A fallback buffer without data keeps its
+    JSON and the views their offsets in it. A buffer nothing uses any more is dropped.
     """
     views = doc.json.get("bufferViews", [])
     buffers = doc.json.get("buffers", [])
-    new_data: list[bytearray] = [bytearray() for _ in buffers]
-    for view in sorted(views, key=lambda v: (v.get("buffer", 0), v.get("byteOffset", 0))):
+    ranges: list[tuple[int, int, int, dict[str, Any]]] = []
+    referenced: set[int] = set()
+    for view in views:
         b = view.get("buffer", 0)
-        start = view.get("byteOffset", 0)
-        chunk = doc.buffers[b][start : start + view["byteLength"]]
-        out = new_data[b]
+        referenced.add(b)
+        if doc.buffers[b] is not None:
+            ranges.append((b, view.get("byteOffset", 0), view["byteLength"], view))
+        for spec in _compressed_ranges(view):
+            referenced.add(spec["buffer"])
+            ranges.append((spec["buffer"], spec.get("byteOffset", 0), spec["byteLength"], spec))
+    new_data: list[bytearray | None] = [
+        None if data is None else bytearray() for data in doc.buffers
+    ]
+    for b, start, length, holder in sorted(ranges, key=lambda r: (r[0], r[1])):
+        source, out = doc.buffers[b], new_data[b]
+        assert source is not None and out is not None  # ranges are only in buffers with data
+        chunk = source[start : start + length]
         out.extend(b"\0" * ((start - len(out)) % 16))
-        if len(out) or "byteOffset" in view:
-            view["byteOffset"] = len(out)
+        if len(out) or "byteOffset" in holder:
+            holder["byteOffset"] = len(out)
         out.extend(chunk)
-    keep = [i for i, data in enumerate(new_data) if data]
+    keep = [i for i, data in enumerate(new_data) if data or (data is None and i in referenced)]
     remap = {old: new for new, old in enumerate(keep)}
     for view in views:
         view["buffer"] = remap[view.get("buffer", 0)]
-    doc.buffers = [bytes(new_data[i]) for i in keep]
-    new_buffers = [dict(buffers[i], byteLength=len(new_data[i])) for i in keep]
+        for spec in _compressed_ranges(view):
+            spec["buffer"] = remap[spec["buffer"]]
+    doc.buffers = []
+    new_buffers = []
+    for i in keep:
+        data = new_data[i]
+        doc.buffers.append(None if data is None else bytes(data))
+        new_buffers.append(
+            dict(buffers[i]) if data is None else dict(buffers[i], byteLength=len(data))
+        )
     if new_buffers:
         doc.json["buffers"] = new_buffers
     else:
         doc.json.pop("buffers", None)
+
+
+def _compressed_ranges(view: dict[str, Any]) -> list[dict[str, Any]]:
+    """The EXT_/KHR_meshopt_compression objects of a view (each names a compressed range)."""
+    exts = view.get("extensions") or {}
+    return [exts[n] for n in COMPRESSION_EXTENSIONS if isinstance(exts.get(n), dict)]

@@ -1,8 +1,15 @@
 """Build the corpus of malformed glTF files in this folder (deterministic).
 
-Run: python tests/malformed/make_corpus.py. Each case is a file plus the exact error line
-quatanim must print for it (after ``Error: ``), listed in ``cases.json``:
+Run: .venv/bin/python tests/malformed/make_corpus.py. Each case is a file plus the exact
+error line quatanim must print for it (after ``Error: ``), listed in ``cases.json``:
 ``{"file": ..., "error": ..., "what": ...}``. ``{f}`` in an error stands for the file path.
+`readable` lists the files here that are unusual but valid (meshopt-compressed animation
+data), which every command must read.
+
+The compressed cases (``meshopt_*``) hold the rotation keys as gltfpack writes them: the
+QUATERNION filter at 12 bits over meshoptimizer's attribute codec (encoded with the `meshopt`
+package, which is deterministic), in a buffer view whose own buffer is a fallback buffer
+with no data.
 """
 
 from __future__ import annotations
@@ -53,6 +60,58 @@ def base_document() -> tuple[dict, bytes]:
         ],
     }
     return doc, data
+
+
+EXT = "EXT_meshopt_compression"
+KHR = "KHR_meshopt_compression"
+
+
+def compressed_document(ext: str = EXT, version: int = 0) -> tuple[dict, bytes]:
+    """`base_document` with its rotation keys compressed (view 1, accessor 1 normalized
+    shorts): times, then the compressed stream, in buffer 0; buffer 1 is the fallback."""
+    import meshopt
+
+    doc, data = base_document()
+    times = data[:12]
+    quats = np.frombuffer(data[12:], dtype=np.float32).reshape(3, 4)
+    stream = meshopt.encode_gltf_buffer(
+        meshopt.encode_filter_quat(quats, 8, 12), "ATTRIBUTES", version=version
+    )
+    payload = times + stream
+    doc["extensionsUsed"] = [ext]
+    doc["extensionsRequired"] = [ext]
+    doc["buffers"] = [
+        {"byteLength": len(payload)},
+        {"byteLength": 24, "extensions": {ext: {"fallback": True}}},
+    ]
+    doc["bufferViews"][1] = {
+        "buffer": 1,
+        "byteOffset": 0,
+        "byteLength": 24,
+        "extensions": {
+            ext: {
+                "buffer": 0,
+                "byteOffset": 12,
+                "byteLength": len(stream),
+                "byteStride": 8,
+                "mode": "ATTRIBUTES",
+                "filter": "QUATERNION",
+                "count": 3,
+            }
+        },
+    }
+    doc["accessors"][1].update(componentType=5122, normalized=True)
+    return doc, payload
+
+
+def readable() -> list[tuple[str, bytes, str]]:
+    """Valid files every command reads: (name, bytes, what)."""
+    out = []
+    for ext, version, name in ((EXT, 0, "meshopt_animation"), (KHR, 1, "meshopt_animation_khr")):
+        doc, payload = compressed_document(ext, version)
+        what = f"rotation keys compressed with {ext} (attribute codec v{version}, QUATERNION)"
+        out.append((name + ".gltf", embedded(doc, payload), what))
+    return out
 
 
 def embedded(doc: dict, data: bytes) -> bytes:
@@ -252,27 +311,7 @@ def cases() -> list[tuple[str, bytes, str, str]]:
             "data URI without base64",
         )
     )
-    d = copy.deepcopy(doc)
-    d["extensionsUsed"] = ["EXT_meshopt_compression"]
-    d["bufferViews"][1]["extensions"] = {
-        "EXT_meshopt_compression": {
-            "buffer": 0,
-            "byteOffset": 12,
-            "byteLength": 48,
-            "byteStride": 16,
-            "count": 3,
-            "mode": "ATTRIBUTES",
-        }
-    }
-    out.append(
-        (
-            "meshopt_animation.gltf",
-            embedded(d, data),
-            "{f}: /bufferViews/1: buffer view is compressed with EXT_meshopt_compression, "
-            "which quatanim cannot decode; decompress it first (e.g. gltf-transform copy)",
-            "animation data compressed with EXT_meshopt_compression",
-        )
-    )
+    out.extend(compressed_cases())
     mutated(
         "bad_interpolation",
         lambda d: d["animations"][0]["samplers"][0].update(interpolation="BEZIER"),
@@ -289,11 +328,166 @@ def cases() -> list[tuple[str, bytes, str, str]]:
     return out
 
 
+def compressed_cases() -> list[tuple[str, bytes, str, str]]:
+    """Broken EXT_meshopt_compression views (and buffers without data), each one line."""
+    doc, payload = compressed_document()
+    spec = doc["bufferViews"][1]["extensions"][EXT]
+    stream_len = spec["byteLength"]
+    eptr = "/bufferViews/1/extensions/EXT_meshopt_compression"
+    out: list[tuple[str, bytes, str, str]] = []
+
+    def mutated(name: str, change, error: str, what: str, data: bytes = payload) -> None:
+        d = copy.deepcopy(doc)
+        change(d, d["bufferViews"][1]["extensions"][EXT])
+        out.append(("meshopt_" + name + ".gltf", embedded(d, data), error, what))
+
+    mutated(
+        "truncated",
+        lambda d, e: (d["buffers"][0].update(byteLength=12 + 30), e.update(byteLength=30)),
+        f"{{f}}: {eptr}: byteLength 30 is too short for 3 elements of 8 bytes (ATTRIBUTES "
+        "needs at least 41); the compressed data is truncated",
+        "compressed stream cut short",
+        payload[: 12 + 30],
+    )
+    mutated(
+        "truncated_tail",
+        lambda d, e: (
+            d["buffers"][0].update(byteLength=len(payload) - 4),
+            e.update(byteLength=stream_len - 4),
+        ),
+        f"{{f}}: {eptr}: cannot decode the compressed data: the data does not end where "
+        "the elements do (wrong count or byteStride, or bytes left over)",
+        "compressed stream missing its last bytes",
+        payload[:-4],
+    )
+    mutated(
+        "bad_header",
+        lambda d, e: None,
+        f"{{f}}: {eptr}: bad header byte 0x00 for ATTRIBUTES; expected 0xa0",
+        "compressed stream with a wrong header byte",
+        payload[:12] + b"\0" + payload[13:],
+    )
+    mutated(
+        "v1_in_ext",
+        lambda d, e: None,
+        f"{{f}}: {eptr}: bad header byte 0xa1 for ATTRIBUTES (version 1 of the attribute "
+        "codec is only allowed with KHR_meshopt_compression); expected 0xa0",
+        "attribute codec version 1 under the EXT name",
+        payload[:12] + b"\xa1" + payload[13:],
+    )
+    mutated(
+        "wrong_count",
+        lambda d, e: e.update(count=4),
+        f"{{f}}: {eptr}: count 4 x byteStride 8 = 32 bytes, but the buffer view's "
+        "byteLength is 24",
+        "compressed count that does not fill the buffer view",
+    )
+    mutated(
+        "count_mismatch",
+        lambda d, e: (
+            e.update(count=100),
+            d["bufferViews"][1].update(byteLength=800),
+            d["buffers"][1].update(byteLength=800),
+        ),
+        f"{{f}}: {eptr}: cannot decode the compressed data: the data ends before all "
+        "elements are decoded (truncated, or count too large)",
+        "a count larger than the stream holds",
+    )
+    mutated(
+        "huge_count",
+        lambda d, e: (
+            e.update(count=2_000_000_000),
+            d["bufferViews"][1].update(byteLength=16_000_000_000),
+            d["buffers"][1].update(byteLength=16_000_000_000),
+        ),
+        f"{{f}}: {eptr}: byteLength {stream_len} is too short for 2000000000 elements of 8 "
+        "bytes (ATTRIBUTES needs at least 250000033); the compressed data is truncated",
+        "a compressed view claiming 16 GB (refused before anything is allocated)",
+    )
+    mutated(
+        "wrong_stride",
+        lambda d, e: (e.update(byteStride=12, count=2),),
+        f"{{f}}: {eptr}/byteStride: byteStride 12 for the QUATERNION filter; expected 8",
+        "QUATERNION filter with a 12-byte stride",
+    )
+    mutated(
+        "odd_stride",
+        lambda d, e: (e.update(byteStride=6, count=4, filter="NONE"),),
+        f"{{f}}: {eptr}/byteStride: byteStride 6 for ATTRIBUTES; expected a multiple of 4 "
+        "from 4 to 256",
+        "attribute stride not a multiple of 4",
+    )
+    mutated(
+        "unknown_filter",
+        lambda d, e: e.update(filter="WAVELET"),
+        f"{{f}}: {eptr}/filter: unknown filter 'WAVELET' for EXT_meshopt_compression; "
+        "expected NONE, OCTAHEDRAL, QUATERNION or EXPONENTIAL",
+        "unknown compression filter",
+    )
+    mutated(
+        "color_in_ext",
+        lambda d, e: e.update(filter="COLOR"),
+        f"{{f}}: {eptr}/filter: unknown filter 'COLOR' for EXT_meshopt_compression (COLOR is "
+        "KHR_meshopt_compression's); expected NONE, OCTAHEDRAL, QUATERNION or EXPONENTIAL",
+        "the KHR-only COLOR filter under the EXT name",
+    )
+    mutated(
+        "unknown_mode",
+        lambda d, e: e.update(mode="QUADS"),
+        f"{{f}}: {eptr}/mode: unknown mode 'QUADS'; expected ATTRIBUTES, TRIANGLES or INDICES",
+        "unknown compression mode",
+    )
+    mutated(
+        "filter_on_indices",
+        lambda d, e: e.update(mode="INDICES"),
+        f"{{f}}: {eptr}/filter: mode INDICES takes no filter, got 'QUATERNION'",
+        "a filter on index data",
+    )
+    mutated(
+        "outside_buffer",
+        lambda d, e: e.update(byteLength=5000),
+        f"{{f}}: {eptr}: compressed bytes 12..5012 are outside buffer 0 ({len(payload)} bytes)",
+        "compressed range past the end of its buffer",
+    )
+    mutated(
+        "from_fallback",
+        lambda d, e: e.update(buffer=1),
+        f"{{f}}: {eptr}/buffer: buffer 1 is a fallback buffer with no data; expected the "
+        "buffer that holds the compressed bytes",
+        "compressed data read from the data-less fallback buffer",
+    )
+    mutated(
+        "fallback_used",
+        lambda d, e: d["bufferViews"][0].update(buffer=1),
+        "{f}: /bufferViews/0/buffer: buffer 1 has no data: it is a fallback buffer of "
+        "EXT_meshopt_compression, for compressed views only, and this buffer view has no "
+        "EXT_meshopt_compression to decode",
+        "an uncompressed view reading the fallback buffer directly",
+    )
+    plain, data = base_document()
+    plain = copy.deepcopy(plain)
+    plain["buffers"].append({"byteLength": 4})
+    plain["bufferViews"][0]["buffer"] = 1
+    out.append(
+        (
+            "no_uri.gltf",
+            embedded(plain, data),
+            "{f}: /buffers/1: buffer has no uri and only buffer 0 can be a GLB's BIN chunk; "
+            "expected a uri (file or data:) (a buffer without data is allowed only as the "
+            "fallback of EXT_meshopt_compression or KHR_meshopt_compression views)",
+            "a plain buffer without a uri",
+        )
+    )
+    return out
+
+
 def main() -> None:
     listing = []
     for name, data, error, what in cases():
         (HERE / name).write_bytes(data)
         listing.append({"file": name, "error": error, "what": what})
+    for name, data, _ in readable():
+        (HERE / name).write_bytes(data)
     (HERE / "cases.json").write_text(json.dumps(listing, indent=1) + "\n")
 
 
