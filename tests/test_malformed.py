@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import random
 import shutil
 import struct
 from pathlib import Path
+from unittest import mock
 
 import pytest
 from click.testing import CliRunner
@@ -16,13 +18,24 @@ from hypothesis import strategies as st
 
 from quatanim.cli import main
 from quatanim.errors import QuatanimError
-from quatanim.io.gltf_doc import parse_gltf
+from quatanim.io.gltf_doc import COMPRESSION_EXTENSIONS, parse_gltf
+from quatanim.io.gltf_meshopt import MAX_RATIO
 from quatanim.io.gltf_read import read_clips
 
 from .conftest import ASSETS
 
 HERE = Path(__file__).resolve().parent / "malformed"
 CASES = json.loads((HERE / "cases.json").read_text())
+
+
+def importlib_corpus():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_corpus", HERE / "make_corpus.py")
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.mark.gltf_invalid_ok
@@ -50,6 +63,26 @@ def test_corpus_is_current(tmp_path: Path):
     for name, data, error, _ in module.cases():
         assert (HERE / name).read_bytes() == data, name
         assert any(c["file"] == name and c["error"] == error for c in CASES)
+    for name, data, _ in module.readable():
+        assert (HERE / name).read_bytes() == data, name
+    listed = {c["file"] for c in CASES} | {name for name, _, _ in module.readable()}
+    assert {p.name for p in HERE.iterdir() if p.suffix in (".gltf", ".glb")} == listed
+
+
+@pytest.mark.parametrize("name", [n for n, _, _ in importlib_corpus().readable()])
+def test_readable_corpus_files_read(tmp_path: Path, name: str):
+    """Unusual but valid (meshopt-compressed keys): every reading command succeeds."""
+    src = tmp_path / name
+    shutil.copy(HERE / name, src)
+    for args in (
+        ["info", src],
+        ["validate", src],
+        ["convert", src, "-o", tmp_path / "out.glb"],
+        ["convert", src, "-o", tmp_path / "out.csv"],
+        ["resample", src, "-o", tmp_path / "resampled.gltf", "--tolerance", "0.1"],
+    ):
+        result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+        assert result.exit_code == 0, (args[0], result.output)
 
 
 def _seed_bytes() -> bytes:
@@ -88,6 +121,60 @@ def test_mutated_glb_loads_or_raises_own_error(data):
         pass
 
 
+@contextlib.contextmanager
+def bounded_decoder():
+    """meshopt's decoder, refusing (as a test failure) any call that could allocate more
+    than MAX_RATIO times the compressed bytes it is given."""
+    import meshopt
+
+    real = meshopt.decode_gltf_buffer
+
+    def checked(source, count, size, mode, filter=None):
+        assert count * size <= MAX_RATIO * len(source), (count, size, len(source))
+        return real(source, count, size, mode, filter)
+
+    with mock.patch.object(meshopt, "decode_gltf_buffer", checked):
+        yield
+
+
+def _read_everything(blob: bytes, name: str) -> None:
+    """Parse, read every animation, and decode every compressed view."""
+    doc = parse_gltf(blob, name, base_dir=str(HERE))
+    for clip in read_clips(doc):
+        for track in clip.tracks:
+            assert track.values.shape[0] == track.times.shape[0]
+    for i, view in enumerate(doc.json.get("bufferViews") or []):
+        exts = view.get("extensions") if isinstance(view, dict) else None
+        if isinstance(exts, dict) and any(n in exts for n in COMPRESSION_EXTENSIONS):
+            doc.buffer_view_bytes(i)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_mutated_compressed_data_loads_or_raises_own_error(data):
+    """Random byte changes in a compressed stream (EXT v0 or KHR v1), or a cut, give a
+    clean decode or a QuatanimError: never another exception, never a large allocation."""
+    corpus = importlib_corpus()
+    ext, version = data.draw(st.sampled_from([(corpus.EXT, 0), (corpus.KHR, 1)]))
+    doc, payload = corpus.compressed_document(ext, version)
+    blob = bytearray(payload)
+    start = 12  # the compressed stream follows the 12 bytes of key times
+    kind = data.draw(st.sampled_from(["flip", "flip", "truncate"]))
+    if kind == "flip":
+        for _ in range(data.draw(st.integers(1, 6))):
+            i = data.draw(st.integers(start, len(blob) - 1))
+            blob[i] = data.draw(st.integers(0, 255))
+    else:
+        cut = data.draw(st.integers(start + 1, len(blob) - 1))
+        blob = blob[:cut]
+        doc["buffers"][0]["byteLength"] = cut
+        doc["bufferViews"][1]["extensions"][ext]["byteLength"] = cut - start
+    as_glb = data.draw(st.booleans())
+    encoded = corpus.glb(doc, bytes(blob)) if as_glb else corpus.embedded(doc, bytes(blob))
+    with bounded_decoder(), contextlib.suppress(QuatanimError):
+        _read_everything(encoded, "fuzz.glb" if as_glb else "fuzz.gltf")
+
+
 def _json_paths(node, prefix=()):
     yield prefix
     if isinstance(node, dict):
@@ -123,9 +210,16 @@ WEIRD_VALUES = [
 @settings(max_examples=400, deadline=None)
 @given(st.data())
 def test_mutated_json_loads_or_raises_own_error(data):
-    """Any JSON value replaced by anything: the reader loads or raises QuatanimError."""
+    """Any JSON value replaced by anything: the reader loads or raises QuatanimError (also
+    in a document with a meshopt-compressed view and a fallback buffer without data, where
+    no count, stride or length may make the decoder allocate much)."""
     spec = importlib_corpus()
-    doc, payload = spec.base_document()
+    base = data.draw(st.sampled_from(["plain", "EXT", "KHR"]))
+    if base == "plain":
+        doc, payload = spec.base_document()
+    else:
+        ext = spec.EXT if base == "EXT" else spec.KHR
+        doc, payload = spec.compressed_document(ext, 0 if base == "EXT" else 1)
     as_glb = data.draw(st.booleans())
     if not as_glb:
         doc = json.loads(spec.embedded(doc, payload))
@@ -140,18 +234,5 @@ def test_mutated_json_loads_or_raises_own_error(data):
         except (KeyError, IndexError, TypeError):
             continue
     blob = spec.glb(doc, payload) if as_glb else json.dumps(doc).encode()
-    try:
-        parsed = parse_gltf(blob, "fuzz.gltf", base_dir=str(HERE))
-        read_clips(parsed)
-    except QuatanimError:
-        pass
-
-
-def importlib_corpus():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("make_corpus", HERE / "make_corpus.py")
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    with bounded_decoder(), contextlib.suppress(QuatanimError):
+        _read_everything(blob, "fuzz.gltf")
