@@ -417,6 +417,8 @@ def _merge_buffers(doc: dict[str, Any], buffers: list[bytes | None]) -> bytes:
 
     def repoint(holder: dict[str, Any], default: int | None) -> None:
         b = holder.get("buffer", default)
+        if not isinstance(b, int):
+            return
         if b in starts:
             if starts[b]:
                 holder["byteOffset"] = holder.get("byteOffset", 0) + starts[b]
@@ -425,6 +427,8 @@ def _merge_buffers(doc: dict[str, Any], buffers: list[bytes | None]) -> bytes:
             holder["buffer"] = index[b]
 
     for view in doc.get("bufferViews", []):
+        if not isinstance(view, dict):
+            continue
         repoint(view, 0)
         exts = view.get("extensions")
         for name in COMPRESSION_EXTENSIONS:

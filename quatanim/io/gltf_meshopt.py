@@ -98,7 +98,7 @@ def fallback_buffers(doc_json: dict[str, Any]) -> set[int]:
         ]
         buf = view.get("buffer")
         (as_fallback if specs else as_other).add(buf if isinstance(buf, int) else None)
-        as_other.update(s.get("buffer") for s in specs)
+        as_other.update(s.get("buffer") for s in specs if isinstance(s.get("buffer"), int))
     return out | {b for b in as_fallback - as_other if isinstance(b, int)}
 
 

@@ -114,9 +114,10 @@ def drop_unused_compression(doc: dict[str, Any]) -> None:
     no buffer view or buffer uses it any more."""
     for name in COMPRESSION_EXTENSIONS:
         if any(
-            name in (item.get("extensions") or {})
+            name in _extensions(item)
             for key in ("bufferViews", "buffers")
-            for item in doc.get(key, [])
+            if isinstance(doc.get(key), list)
+            for item in doc[key]
         ):
             continue
         for key in ("extensionsUsed", "extensionsRequired"):
@@ -125,6 +126,11 @@ def drop_unused_compression(doc: dict[str, Any]) -> None:
                 listed.remove(name)
                 if not listed:
                     del doc[key]
+
+
+def _extensions(item: Any) -> dict[str, Any]:
+    exts = item.get("extensions") if isinstance(item, dict) else None
+    return exts if isinstance(exts, dict) else {}
 
 
 def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryWriter) -> dict:
@@ -271,8 +277,7 @@ def compact(
     if used - COMPACTION_SAFE_EXTENSIONS:
         return
     if any(
-        set(v.get("extensions") or {}) - set(COMPRESSION_EXTENSIONS)
-        for v in doc.json.get("bufferViews", [])
+        set(_extensions(v)) - set(COMPRESSION_EXTENSIONS) for v in doc.json.get("bufferViews", [])
     ):
         return  # a view extension that may point into buffers in ways not known here
     accessors = doc.json.get("accessors", [])
@@ -352,13 +357,20 @@ def _pack_buffers(doc: GltfDocument) -> None:
     ranges: list[tuple[int, int, int, dict[str, Any]]] = []
     referenced: set[int] = set()
     for view in views:
-        b = view.get("buffer", 0)
-        referenced.add(b)
-        if doc.buffers[b] is not None:
-            ranges.append((b, view.get("byteOffset", 0), view["byteLength"], view))
+        b = view.get("buffer", 0) if isinstance(view, dict) else None
+        holders = [(b, view)]
         for spec in _compressed_ranges(view):
-            referenced.add(spec["buffer"])
-            ranges.append((spec["buffer"], spec.get("byteOffset", 0), spec["byteLength"], spec))
+            holders.append((spec.get("buffer"), spec))
+        for buf, holder in holders:
+            if not isinstance(buf, int) or not 0 <= buf < len(doc.buffers):
+                return  # a view that was never read and is not sound: leave all as it is
+            referenced.add(buf)
+            if doc.buffers[buf] is None and holder is view:
+                continue  # a fallback buffer without data: offsets in it stay
+            start, length = holder.get("byteOffset", 0), holder.get("byteLength")
+            if not (_has_data(doc, buf) and _is_count(start) and _is_count(length)):
+                return  # a range that was never read and is not sound: leave all as it is
+            ranges.append((buf, start, length, holder))
     new_data: list[bytearray | None] = [
         None if data is None else bytearray() for data in doc.buffers
     ]
@@ -390,7 +402,17 @@ def _pack_buffers(doc: GltfDocument) -> None:
         doc.json.pop("buffers", None)
 
 
-def _compressed_ranges(view: dict[str, Any]) -> list[dict[str, Any]]:
+def _has_data(doc: GltfDocument, index: Any) -> bool:
+    return (
+        isinstance(index, int) and 0 <= index < len(doc.buffers) and doc.buffers[index] is not None
+    )
+
+
+def _is_count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _compressed_ranges(view: Any) -> list[dict[str, Any]]:
     """The EXT_/KHR_meshopt_compression objects of a view (each names a compressed range)."""
-    exts = view.get("extensions") or {}
+    exts = _extensions(view)
     return [exts[n] for n in COMPRESSION_EXTENSIONS if isinstance(exts.get(n), dict)]

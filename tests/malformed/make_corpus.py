@@ -378,8 +378,7 @@ def compressed_cases() -> list[tuple[str, bytes, str, str]]:
     mutated(
         "wrong_count",
         lambda d, e: e.update(count=4),
-        f"{{f}}: {eptr}: count 4 x byteStride 8 = 32 bytes, but the buffer view's "
-        "byteLength is 24",
+        f"{{f}}: {eptr}: count 4 x byteStride 8 = 32 bytes, but the buffer view's byteLength is 24",
         "compressed count that does not fill the buffer view",
     )
     mutated(
