@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import functools
 import json
 import shutil
 import struct
@@ -850,6 +851,29 @@ def test_untouched_compressed_views_pass_through(tmp_path: Path, name: str, comm
     empty = [i for i, d in enumerate(b.buffers) if d is None]
     assert empty == ([] if name.startswith("fox_cf") else [len(b.buffers) - 1])
     assert all(b.json["buffers"][i].get("uri") is None for i in empty)
+    # three.js loads the output and finds every animation and channel.
+    assert three_track_counts(out) == three_track_counts(src)
+
+
+def test_fallback_buffer_first(tmp_path: Path):
+    """A data-less fallback as buffer 0 of a .gltf: it reads, and written as GLB the data
+    becomes buffer 0 (the BIN chunk) and the fallback buffer 1, views repointed."""
+    doc = json.loads((ROOT / "tests" / "malformed" / "meshopt_animation.gltf").read_text())
+    doc["buffers"].reverse()
+    for view in doc["bufferViews"]:
+        view["buffer"] = 1 - view["buffer"]
+        for spec in view.get("extensions", {}).values():
+            spec["buffer"] = 1 - spec["buffer"]
+    src = tmp_path / "first.gltf"
+    src.write_text(json.dumps(doc))
+    before = read_clips(load_gltf(src))
+    out = tmp_path / "out.glb"
+    assert run("convert", src, "-o", out).exit_code == 0
+    back = load_gltf(out)
+    assert back.buffers[0] is not None and back.buffers[1] is None
+    assert back.json["buffers"][1] == doc["buffers"][0]
+    after = read_clips(back)
+    assert np.array_equal(after[0].tracks[0].values, before[0].tracks[0].values)
 
 
 def test_views_no_longer_used_are_dropped_and_the_extension_with_them(tmp_path: Path):
@@ -886,6 +910,12 @@ def run_three(path: Path, times: list[float] | None = None) -> dict:
     )
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
+
+
+@functools.cache
+def three_track_counts(path: Path) -> list[int]:
+    """How many KeyframeTracks three.js makes for each animation of a file."""
+    return [len(c["tracks"]) for c in run_three(path)["clips"]]
 
 
 _THREE_PROPERTY = {
