@@ -28,6 +28,8 @@ error is piecewise linear between breakpoints and its maximum is at a breakpoint
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from quatanim import _kernels, limits
@@ -35,6 +37,79 @@ from quatanim import _kernels, limits
 ROTATION, VECTOR = 0, 1
 _NO_TABLE = np.zeros(181)
 _EMPTY_RATES = np.empty((0, 3))
+
+#: Value codecs of the kernels (how a key is stored, hence what a player decodes).
+FLOAT32, SNORM16, SNORM8, QUAT, EXP, UNORM16, UNORM8 = range(7)
+
+
+@dataclass(frozen=True)
+class Codec:
+    """How output keys are stored, so that the greedy and the certificate work on what a
+    player decodes.
+
+    `value`: FLOAT32 (keys are float32 values, rotations normalized: the default), SNORM16 /
+    SNORM8 / UNORM16 / UNORM8 (normalized integers: c / 32767, c / 127, c / 65535, c / 255),
+    QUAT (meshopt's QUATERNION filter at `bits`, 4..16, decoded to 4 x snorm16) or EXP
+    (meshopt's EXPONENTIAL filter: integer mantissas times `steps`, one power of two per
+    component). Keys of an integer codec are held as their codes (the integers as stored:
+    QUATERNION filter input for QUAT, mantissas for EXP). `time_step`: keys at multiples of
+    this power of two (seconds), except the source's first and last times; 0 for any float32
+    time. `time_snap`: each key time moves back by at most this share of its segment to the
+    dyadic with the fewest significant bits (float32 times that compress well). Rotation keys that do not decode to unit length are certified with the deviation
+    of slerp between them as decoded (see ``nonunit_margin`` in _kernels.c).
+    """
+
+    value: int = FLOAT32
+    bits: int = 0
+    steps: tuple[float, ...] | None = None
+    time_step: float = 0.0
+    time_snap: float = 0.0
+
+    def arg(self) -> tuple[int, int, np.ndarray | None, float, float] | None:
+        if self == _PLAIN:
+            return None
+        steps = None if self.steps is None else np.array(self.steps, dtype=np.float64)
+        return (self.value, self.bits, steps, self.time_step, self.time_snap)
+
+    @property
+    def plain(self) -> bool:
+        """Float32 keys at any float32 time (the kernels' behaviour without a codec)."""
+        return self == _PLAIN
+
+
+_PLAIN = Codec()
+
+
+def _codec_table(nlerp: bool, codec: Codec | None) -> np.ndarray:
+    """The nlerp table: needed by nlerp certificates and by every integer codec (players may
+    lerp close keys: see nonunit_margin)."""
+    return nlerp_table() if nlerp or (codec is not None and not codec.plain) else _NO_TABLE
+
+
+def encode_keys(kind: int, values: np.ndarray, codec: Codec) -> np.ndarray:
+    """Codes (n, k) of keys `values` (n, k) (unit rotations, or vectors) stored with `codec`,
+    as the greedy stores a proposed key."""
+    values = _f64(values)
+    width = values.shape[1]
+    out = _kernels.encode_keys(kind, width, values, codec.arg())
+    return np.frombuffer(out, dtype=np.float64).reshape(-1, width).copy()
+
+
+def decode_keys(
+    kind: int, codes: np.ndarray, codec: Codec
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What a player decodes from stored `codes` (n, k): the values (rotations as decoded,
+    not normalized), for rotations their lengths (1 for vectors), and how far apart (4-D
+    chord, relative) decoders may place each key (QUATERNION filter keys with a product on
+    a rounding tie; 0 otherwise)."""
+    codes = _f64(codes)
+    width = codes.shape[1]
+    vals, lens, spreads = _kernels.decode_keys(kind, width, codes, codec.arg())
+    return (
+        np.frombuffer(vals, dtype=np.float64).reshape(-1, width).copy(),
+        np.frombuffer(lens, dtype=np.float64).copy(),
+        np.frombuffer(spreads, dtype=np.float64).copy(),
+    )
 
 
 def nlerp_deviation_table(steps: int = 181) -> np.ndarray:
@@ -177,9 +252,10 @@ def _greedy(
     fit: bool,
     mode: int,
     lookahead: bool = False,
+    codec: Codec | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     width = p.shape[1]
-    times, values, worst, where = _kernels.greedy(
+    args = [
         kind,
         _f64(s),
         _f64(p),
@@ -191,9 +267,12 @@ def _greedy(
         bisect_steps,
         fit,
         mode,
-        _table(nlerp),
+        _codec_table(nlerp, codec),
         lookahead,
-    )
+    ]
+    if codec is not None and not codec.plain:
+        args.append(codec.arg())
+    times, values, worst, where = _kernels.greedy(*args)
     return (*_keys(times, values, width), worst, where)
 
 
@@ -207,6 +286,7 @@ def greedy_rotation(
     bisect_steps: int,
     fit: bool,
     lookahead: bool = False,
+    codec: Codec | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Fewest-keys greedy placement of a rotation channel's output keys in continuous time.
 
@@ -224,18 +304,29 @@ def greedy_rotation(
     With `lookahead` (and `fit`), each key tries 9 fits (0 to 1.5 times the chord's miss)
     and keeps the one from which the following plain step reaches furthest: about 20 times
     the work, typically a few percent fewer keys.
-    Returns (times (m,), values (m, 4), max certified error (rad), where it peaks (s)).
+    With a `codec`, keys are stored (and certified) as it stores them, at its time lattice.
+    Returns (times (m,), values (m, 4) (the codec's codes with one), max certified error
+    (rad), where it peaks (s)).
     """
-    return _greedy(ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0, lookahead)
+    return _greedy(
+        ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0, lookahead, codec
+    )
 
 
 def greedy_vector(
-    s: np.ndarray, v: np.ndarray, tol: float, mode: int, bisect_steps: int
+    s: np.ndarray,
+    v: np.ndarray,
+    tol: float,
+    mode: int,
+    bisect_steps: int,
+    codec: Codec | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Greedy key placement for a linear vector channel (n, k): as `greedy_rotation`, with
     the exact piecewise-linear error in `mode` (0 Euclidean, 1 max relative per component,
     2 max absolute per component)."""
-    return _greedy(VECTOR, s, v, _EMPTY_RATES, tol, False, np.inf, bisect_steps, False, mode)
+    return _greedy(
+        VECTOR, s, v, _EMPTY_RATES, tol, False, np.inf, bisect_steps, False, mode, False, codec
+    )
 
 
 def certify_output_rotation(
@@ -246,11 +337,13 @@ def certify_output_rotation(
     quats: np.ndarray,
     nlerp: bool,
     slack: float,
+    codec: Codec | None = None,
 ) -> tuple[float, float]:
     """Certified max error (rad) of a whole output track (keys `times` (m,), `quats` (m, 4)
-    as stored) against the source, and where it peaks; a single key is a constant. `slack`
-    (rad): how far above the largest evaluated error a piece's bound may stay."""
-    return _kernels.certify_output(
+    as stored: unit float32 values, or the codes of `codec`) against the source, and where
+    it peaks; a single key is a constant. `slack` (rad): how far above the largest
+    evaluated error a piece's bound may stay."""
+    args = [
         ROTATION,
         _f64(s),
         _f64(p),
@@ -261,15 +354,24 @@ def certify_output_rotation(
         nlerp,
         slack,
         0,
-        _table(nlerp),
-    )
+        _codec_table(nlerp, codec),
+    ]
+    if codec is not None and not codec.plain:
+        args.append(codec.arg())
+    return _kernels.certify_output(*args)
 
 
 def certify_output_vector(
-    s: np.ndarray, v: np.ndarray, times: np.ndarray, vals: np.ndarray, mode: int
+    s: np.ndarray,
+    v: np.ndarray,
+    times: np.ndarray,
+    vals: np.ndarray,
+    mode: int,
+    codec: Codec | None = None,
 ) -> tuple[float, float]:
-    """Exact max error of a whole linear output vector track against the source."""
-    return _kernels.certify_output(
+    """Exact max error of a whole linear output vector track against the source (keys
+    `vals` as stored: float32 values, or the codes of `codec`)."""
+    args = [
         VECTOR,
         _f64(s),
         _f64(v),
@@ -280,5 +382,62 @@ def certify_output_vector(
         False,
         0.0,
         mode,
-        _NO_TABLE,
-    )
+        _codec_table(False, codec),
+    ]
+    if codec is not None and not codec.plain:
+        args.append(codec.arg())
+    return _kernels.certify_output(*args)
+
+
+@dataclass
+class Strand:
+    """One channel of a shared-frames placement (`strip_frames`): its source (a piecewise
+    geodesic with `rates`, or piecewise linear with `rates` None), tolerance (rad or
+    units), vector `mode`, player and step limit, and codec."""
+
+    s: np.ndarray
+    p: np.ndarray
+    rates: np.ndarray | None
+    tol: float
+    codec: Codec
+    mode: int = 0
+    nlerp: bool = False
+    max_step: float = np.inf
+
+
+def strip_frames(
+    frames: np.ndarray, strands: list[Strand]
+) -> tuple[np.ndarray, list[np.ndarray], list[float], list[float]]:
+    """Keys for several channels at one set of frames (one time accessor for them all):
+    from the first frame, each next kept frame is the furthest from which every channel's
+    segment certifies within its tolerance (whole frames dropped together, as ACL's
+    keyframe stripping). Each channel's key at a frame is its source value there, stored
+    with its codec. Every channel must span exactly frames[0]..frames[-1].
+
+    Returns (kept mask (nf,), every channel's codes at all frames (nf, k), each channel's
+    certified max error over the kept frames, and where it peaks)."""
+    channels = []
+    for x in strands:
+        rotation = x.rates is not None
+        channels.append(
+            (
+                ROTATION if rotation else VECTOR,
+                _f64(x.s),
+                _f64(x.p),
+                _f64(x.rates) if rotation else _EMPTY_RATES,
+                x.p.shape[1],
+                x.tol,
+                x.nlerp,
+                x.mode,
+                x.max_step,
+                nlerp_table(),
+                x.codec.arg(),
+            )
+        )
+    kept, codes, worst, where = _kernels.strip(_f64(frames), channels)
+    mask = np.frombuffer(kept, dtype=np.uint8).astype(bool)
+    arrays = [
+        np.frombuffer(c, dtype=np.float64).reshape(len(frames), x.p.shape[1]).copy()
+        for c, x in zip(codes, strands, strict=True)
+    ]
+    return mask, arrays, list(worst), list(where)

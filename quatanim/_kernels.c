@@ -41,8 +41,29 @@ typedef struct {
     int bisect_steps;
     double max_step;       /* rad; +inf for none */
     const double *nlerp_table; /* 181 entries (rad), index = whole degrees */
-    double *scratch;       /* 2 * width doubles for vector evaluation */
+    double *scratch;       /* 4 * width doubles for vector evaluation */
+    /* How keys are stored (see "-- key storage" below): the value codec, its bits
+     * (VALUE_QUAT) or per-component steps (VALUE_EXP, powers of two), and the time lattice
+     * (seconds, a power of two; 0 for any float32 time). */
+    int vcodec;
+    int vbits;
+    const double *vstep;
+    double tstep;
+    double tsnap; /* > 0: each key time the coarsest dyadic within this share of its segment */
 } Config;
+
+/* Value codecs: how a key value is stored, and so what a player decodes. Keys of the
+ * greedy and the certifiers are held as the codec's integer codes (as doubles), except
+ * VALUE_FLOAT32 whose keys are the float32 values themselves (normalized for rotations). */
+enum {
+    VALUE_FLOAT32 = 0,
+    VALUE_SNORM16 = 1, /* c / 32767 (rotations, weights) */
+    VALUE_SNORM8 = 2,  /* c / 127 */
+    VALUE_QUAT = 3,    /* meshopt QUATERNION filter at vbits, decoded to 4 x snorm16 */
+    VALUE_EXP = 4,     /* meshopt EXPONENTIAL filter: m * vstep[c] */
+    VALUE_UNORM16 = 5, /* c / 65535 (weights) */
+    VALUE_UNORM8 = 6,  /* c / 255 */
+};
 
 /* Fraction of the on-curve chord's largest miss by which a fitted key moves off the curve:
  * for steady curvature, half puts the error band on both sides of the curve. */
@@ -168,6 +189,298 @@ static inline double next_time(double ta, double tb) {
     return t;
 }
 
+/* -- key storage ----------------------------------------------------------------------- */
+/* Rotation keys stored as integers decode to a vector the player uses as it is: not exactly
+ * unit length. The certificate uses the decoded key normalized (the rotation it stands for)
+ * and adds `nonunit_margin` for what slerp between the raw decoded keys does differently. */
+
+/* meshopt's QUATERNION filter, decoded as meshoptimizer's decoders do (float32 arithmetic):
+ * codes (d0, d1, d2, d3) -> four int16 components in x y z w order; `prod` gets the float32
+ * products that are rounded to those integers (for quat_code_robust). */
+static void quat_filter_decode(const double *code, int out[4], float prod[4]) {
+    const float range = 1.f / sqrtf(2.f);
+    int d3 = (int)code[3];
+    int sf = d3 | 3;
+    float ss = range / (float)sf;
+    float x = (float)(int)code[0] * ss;
+    float y = (float)(int)code[1] * ss;
+    float z = (float)(int)code[2] * ss;
+    float ww = 1.f - (x * x + (y * y + z * z));
+    float w = sqrtf(ww > 0.f ? ww : 0.f);
+    int qc = d3 & 3;
+    float px = x * 32767.f, py = y * 32767.f, pz = z * 32767.f, pw = w * 32767.f;
+    prod[(qc + 1) & 3] = px;
+    prod[(qc + 2) & 3] = py;
+    prod[(qc + 3) & 3] = pz;
+    prod[qc] = pw;
+    for (int c = 0; c < 4; c++) out[c] = (int)lrintf(prod[c]);
+}
+
+/* How many decoded components decoders may round differently: the spec's pseudo-code and
+ * meshoptimizer's scalar decoder sum the squares in another order, divide instead of
+ * multiplying by a reciprocal and round halves away from zero, where the SIMD decoders
+ * round to even. A product closer to a half than float32 can tell apart (x, y, z: a few
+ * ulps; w: the spread of 1 - x^2 - y^2 - z^2 over summation orders, through the square
+ * root) may decode one unit either way. */
+static int quat_code_ambiguous(const float prod[4], int qc) {
+    int count = 0;
+    for (int c = 0; c < 4; c++) {
+        double p = fabs((double)prod[c]);
+        double frac = p - floor(p);
+        if (fabs(frac - 0.5) < (c == qc ? 0.02 : 0.006)) count++;
+    }
+    return count;
+}
+
+static double snorm_scale(int vcodec) {
+    switch (vcodec) {
+    case VALUE_SNORM16:
+    case VALUE_QUAT:
+        return 32767.0;
+    case VALUE_SNORM8:
+        return 127.0;
+    case VALUE_UNORM16:
+        return 65535.0;
+    case VALUE_UNORM8:
+        return 255.0;
+    }
+    return 1.0;
+}
+
+/* The rotation a stored key stands for (unit) and the length of what the player decodes;
+ * with `spread`, how far (4-D chord, relative to the length) decoders may place it apart
+ * (QUATERNION filter keys with a component on a rounding tie: one unit of 1/32767 each). */
+static Quat key_quat_spread(const Config *C, const double *v, double *length, double *spread) {
+    double d[4];
+    if (spread) *spread = 0.0;
+    if (C->vcodec == VALUE_FLOAT32) {
+        *length = 1.0;
+        return load_q(v);
+    }
+    if (C->vcodec == VALUE_QUAT) {
+        int D[4];
+        float prod[4];
+        quat_filter_decode(v, D, prod);
+        for (int c = 0; c < 4; c++) d[c] = fmax((double)D[c] / 32767.0, -1.0);
+        int qc = (int)v[3] & 3;
+        int amb = quat_code_ambiguous(prod, qc);
+        if (spread && amb) {
+            double nrm = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[3] * d[3]);
+            *spread = sqrt((double)amb) / 32767.0 / nrm;
+        }
+        /* The reconstructed component is the largest (at least 1/2) in every code the
+         * encoder makes; one that is not may decode anywhere near zero: never certified. */
+        if (spread && !(prod[qc] >= 16000.f)) *spread = 1.0;
+    } else {
+        double sc = snorm_scale(C->vcodec);
+        for (int c = 0; c < 4; c++) d[c] = fmax(v[c] / sc, -1.0);
+    }
+    double nrm = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[3] * d[3]);
+    *length = nrm;
+    Quat q = {d[0] / nrm, d[1] / nrm, d[2] / nrm, d[3] / nrm};
+    return q;
+}
+
+static inline Quat key_quat(const Config *C, const double *v, double *length) {
+    return key_quat_spread(C, v, length, NULL);
+}
+
+/* The value a stored vector key decodes to. */
+static void key_vec(const Config *C, const double *v, Py_ssize_t wd, double *out) {
+    switch (C->vcodec) {
+    case VALUE_EXP:
+        for (Py_ssize_t c = 0; c < wd; c++) out[c] = v[c] * C->vstep[c];
+        return;
+    case VALUE_SNORM16:
+    case VALUE_SNORM8:
+        for (Py_ssize_t c = 0; c < wd; c++) out[c] = fmax(v[c] / snorm_scale(C->vcodec), -1.0);
+        return;
+    case VALUE_UNORM16:
+    case VALUE_UNORM8:
+        for (Py_ssize_t c = 0; c < wd; c++) out[c] = v[c] / snorm_scale(C->vcodec);
+        return;
+    }
+    memcpy(out, v, (size_t)wd * sizeof(double));
+}
+
+static inline double clampd(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+/* |dot(D / |D|, c)| for a decoded integer key D: the closer to 1, the closer the rotation. */
+static inline double code_fit(const double D[4], Quat c, double *nrm) {
+    *nrm = sqrt(D[0] * D[0] + D[1] * D[1] + D[2] * D[2] + D[3] * D[3]);
+    return fabs(D[0] * c.x + D[1] * c.y + D[2] * c.z + D[3] * c.w) / *nrm;
+}
+
+/* The QUATERNION filter codes closest (in angle) to the unit rotation c at K bits, among
+ * the 27 around the rounded smallest three. */
+static void encode_quat_filter(Quat c, int K, double *out) {
+    double q[4] = {c.x, c.y, c.z, c.w};
+    int qc = 0;
+    for (int i = 1; i < 4; i++)
+        if (fabs(q[i]) > fabs(q[qc])) qc = i;
+    double sign = q[qc] < 0 ? -1.0 : 1.0;
+    int sf = (1 << (K - 1)) - 1;
+    double s = sqrt(2.0) * sf * sign;
+    int r[3];
+    for (int j = 0; j < 3; j++)
+        r[j] = (int)clampd(nearbyint(q[(qc + 1 + j) & 3] * s), -sf, sf);
+    double best = INFINITY;
+    double code[4] = {0, 0, 0, (double)((sf & ~3) | qc)};
+    double pick[4] = {r[0], r[1], r[2], code[3]};
+    for (int k = 0; k < 27; k++) {
+        /* k = 13 is the rounded point itself: try it first (ties keep it). */
+        int kk = (k + 13) % 27;
+        int dj[3] = {kk % 3 - 1, (kk / 3) % 3 - 1, kk / 9 - 1};
+        int ok = 1;
+        for (int j = 0; j < 3; j++) {
+            int v = r[j] + dj[j];
+            if (v < -sf || v > sf) ok = 0;
+            code[j] = v;
+        }
+        if (!ok) continue;
+        int D[4];
+        float prod[4];
+        quat_filter_decode(code, D, prod);
+        double Dd[4] = {D[0], D[1], D[2], D[3]}, nrm;
+        /* The angle to c, plus what a rounding tie adds to the certificate (key_quat_spread:
+         * a key decoders may place eps apart costs up to 4 eps). */
+        double fit = code_fit(Dd, c, &nrm);
+        double score = 2.0 * acos(fit < 1.0 ? fit : 1.0) +
+                       4.0 * sqrt((double)quat_code_ambiguous(prod, qc)) / 32767.0 / nrm;
+        if (score < best) {
+            best = score;
+            memcpy(pick, code, sizeof(pick));
+        }
+    }
+    memcpy(out, pick, sizeof(pick));
+}
+
+/* snorm8 codes closest to c among the 16 floor/ceil combinations whose length stays within
+ * the Khronos validator's unit-length threshold (0.00769); snorm16 rounds each component. */
+static void encode_snorm_quat(Quat c, int vcodec, double *out) {
+    double q[4] = {c.x, c.y, c.z, c.w};
+    double sc = snorm_scale(vcodec);
+    if (vcodec == VALUE_SNORM16) {
+        for (int i = 0; i < 4; i++) out[i] = clampd(nearbyint(q[i] * sc), -sc, sc);
+        return;
+    }
+    double best = -1.0, best_any = -1.0;
+    double pick[4], pick_any[4];
+    for (int m = 0; m < 16; m++) {
+        double D[4], nrm;
+        for (int i = 0; i < 4; i++)
+            D[i] = clampd((m >> i & 1) ? ceil(q[i] * sc) : floor(q[i] * sc), -sc, sc);
+        double fit = code_fit(D, c, &nrm);
+        if (fit > best_any) {
+            best_any = fit;
+            memcpy(pick_any, D, sizeof(D));
+        }
+        if (fabs(nrm / sc - 1.0) < 0.0075 && fit > best) {
+            best = fit;
+            memcpy(pick, D, sizeof(D));
+        }
+    }
+    memcpy(out, best >= 0 ? pick : pick_any, sizeof(pick));
+}
+
+/* The stored key for the rotation c (prev: the previous key, for float32's hemisphere). */
+static void encode_rot(const Config *C, Quat c, Quat prev, double *out) {
+    if (C->vcodec == VALUE_QUAT) {
+        encode_quat_filter(c, C->vbits, out);
+    } else if (C->vcodec == VALUE_SNORM16 || C->vcodec == VALUE_SNORM8) {
+        encode_snorm_quat(c, C->vcodec, out);
+    } else {
+        Quat q = stored(c, prev);
+        out[0] = q.x;
+        out[1] = q.y;
+        out[2] = q.z;
+        out[3] = q.w;
+    }
+}
+
+/* The stored key for the vector value v. */
+static void encode_vec(const Config *C, const double *v, Py_ssize_t wd, double *out) {
+    for (Py_ssize_t c = 0; c < wd; c++) {
+        switch (C->vcodec) {
+        case VALUE_EXP:
+            out[c] = clampd(nearbyint(v[c] / C->vstep[c]), -8388607.0, 8388607.0);
+            break;
+        case VALUE_SNORM16:
+        case VALUE_SNORM8: {
+            double sc = snorm_scale(C->vcodec);
+            out[c] = clampd(nearbyint(v[c] * sc), -sc, sc);
+            break;
+        }
+        case VALUE_UNORM16:
+        case VALUE_UNORM8: {
+            double sc = snorm_scale(C->vcodec);
+            out[c] = clampd(nearbyint(v[c] * sc), 0.0, sc);
+            break;
+        }
+        default:
+            out[c] = (double)(float)v[c];
+        }
+    }
+}
+
+/* How far (rad) a player's slerp between raw decoded keys of lengths na, nb can turn from
+ * slerp between the same keys normalized, for keys `angle` (rad, rotation) apart.
+ *
+ * Both keys' player output is a positive combination alpha P + beta Q, so it lies on the arc
+ * between the normalized keys p, q (4-D angle a = angle / 2), at phi = atan2(r sin a, 1 + r
+ * cos a) with r = beta / alpha; d phi / d ln r <= tan(a / 2) / 2, so the rotation (2 phi)
+ * moves at most tan(a / 2) |ln r' - ln r|. The player's r' differs from slerp's by the
+ * lengths (ln(nb / na)) and by using a' = acos(na nb cos a) for a: ln r = h(a) = ln sin(t a)
+ * - ln sin((1 - t) a) has |h'(x)| <= x (x cot x has a slope of at most x on [0, pi/2]), so
+ * |h(a') - h(a)| <= |a' - a| max(a, a'). A player that falls back to lerp for close keys
+ * (or whose a' is undefined) is off by nlerp's deviation instead of the a' term. Players
+ * that lerp (--player nlerp) only see the lengths. */
+static double nonunit_margin(double angle, double na, double nb, int nlerp, const double *table) {
+    if (na == 1.0 && nb == 1.0) return 0.0;
+    double a = 0.5 * angle;
+    double lr = fabs(log(nb / na));
+    double th = tan(0.5 * a);
+    if (nlerp) return th * lr;
+    double cosp = na * nb * cos(a);
+    double slerp_bound = INFINITY;
+    if (cosp < 1.0) {
+        double a2 = acos(cosp);
+        slerp_bound = th * (lr + fabs(a2 - a) * fmax(a, a2));
+    }
+    if (a < 0.05 || !isfinite(slerp_bound)) {
+        int deg = (int)ceil(angle * (180.0 / M_PI));
+        double lerp_bound = th * lr + table[deg > 180 ? 180 : (deg < 0 ? 0 : deg)];
+        return isfinite(slerp_bound) ? fmax(slerp_bound, lerp_bound) : lerp_bound;
+    }
+    return slerp_bound;
+}
+
+/* A key time strictly after ta for the requested tb: float32 (next_time), or on the time
+ * lattice, or (tsnap) the dyadic k 2^-j with the fewest significant bits in
+ * [tb - tsnap (tb - ta), tb] (float32 times with many trailing zero bits compress well:
+ * the segment loses at most that share of its length); the source's last time is always
+ * allowed (and never passed). */
+static inline double key_time(const Source *S, const Config *C, double ta, double tb) {
+    if (C->tsnap > 0.0) {
+        double end = S->s[S->n - 1];
+        double t = next_time(ta, tb);
+        if (t >= end) return end;
+        double lo = t - C->tsnap * (t - ta);
+        for (int j = -8; j < 150; j++) {
+            double h = ldexp(1.0, -j);
+            double c = h * floor(t / h);
+            if (c >= lo && c > ta && (double)(float)c == c) return c;
+        }
+        return t;
+    }
+    if (!(C->tstep > 0.0)) return next_time(ta, tb);
+    double end = S->s[S->n - 1], h = C->tstep;
+    if (tb >= end) return end;
+    double t = h * nearbyint(tb / h);
+    if (t <= ta) t = h * (floor(ta / h) + 1.0);
+    return t >= end ? end : t;
+}
+
 /* -- rotation certificate --------------------------------------------------------------- */
 #define STACK_DEPTH 50
 
@@ -236,10 +549,14 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
  * where the bound peaks. Stops early (returning a value > limit) once the error is proven
  * above `limit`; a step longer than `max_step` returns +inf. `slack` (rad): how far above
  * the largest evaluated error the returned bound may stay (+inf: plain Lipschitz bounds,
- * refined only where they exceed `limit`). */
+ * refined only where they exceed `limit`). qa, qb are unit; na, nb the lengths of the keys
+ * a player decodes (1 for float32 keys: see nonunit_margin) and `spread` the sum of how far
+ * decoders may place the two keys apart (4-D chords): a slerp endpoint moved by eps moves
+ * the curve by at most 2 eps (4-D), so the rotation by 4 spread. */
 static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Quat qb,
-                               Py_ssize_t ka, double limit, int nlerp, double max_step,
-                               double slack, const double *table, double *where) {
+                               double na, double nb, double spread, Py_ssize_t ka,
+                               double limit, int nlerp, double max_step, double slack,
+                               const double *table, double *where) {
     double ox, oy, oz;
     double seg_angle = rate(qa, qb, tb - ta, &ox, &oy, &oz);
     *where = ta;
@@ -249,6 +566,7 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
         int deg = (int)ceil(seg_angle * (180.0 / M_PI));
         extra = table[deg > 180 ? 180 : deg];
     }
+    extra += nonunit_margin(seg_angle, na, nb, nlerp, table) + 4.0 * spread;
     double inner = limit - extra;
     const Py_ssize_t n = S->n;
     Py_ssize_t k = seg_of(S, ta, ka);
@@ -343,6 +661,7 @@ static double certify_constant(const Source *S, Quat q, double *where) {
  * step whose end is 0.02 degrees off the source, if the tolerance allows it. */
 static Quat candidate(const Source *S, double ta, double tb, int fit, double shift,
                       Py_ssize_t hint, Quat qa, double max_step) {
+    /* (Returns the unit value before storage: the caller stores it with its codec.) */
     Py_ssize_t kb = seg_of(S, tb, hint);
     Quat c = ref_at(S, tb, kb);
     Py_ssize_t ka = seg_of(S, ta, hint);
@@ -400,7 +719,7 @@ static Quat candidate(const Source *S, double ta, double tb, int fit, double shi
             }
         }
     }
-    return stored(c, qa);
+    return c;
 }
 
 /* -- vector channels --------------------------------------------------------------------- */
@@ -464,38 +783,68 @@ static double certify_vector(const Source *S, double ta, const double *va, doubl
 }
 
 /* -- greedy placement (rotations and vectors) -------------------------------------------- */
-/* The stored value proposed for an output key at tb (segment starting at ta, qa). */
+/* The previous key qa as a unit rotation on the source's side at ta (NULL: the source there). */
+static Quat prev_quat(const Source *S, const Config *C, double ta, Py_ssize_t hint,
+                      const double *qa) {
+    if (qa == NULL) return ref_at(S, ta, seg_of(S, ta, hint));
+    double length;
+    Quat q = key_quat(C, qa, &length);
+    if (C->vcodec != VALUE_FLOAT32 && qdot(q, ref_at(S, ta, seg_of(S, ta, hint))) < 0) {
+        q.x = -q.x;
+        q.y = -q.y;
+        q.z = -q.z;
+        q.w = -q.w;
+    }
+    return q;
+}
+
+/* The stored key proposed for an output key at tb (segment starting at ta with the stored key
+ * qa; NULL for the first key). */
 static void propose(const Source *S, const Config *C, double ta, double tb, int fit,
                     Py_ssize_t hint, const double *qa, double *out) {
     if (C->kind == ROTATION) {
-        Quat q = candidate(S, ta, tb, fit, C->fit_shift, hint, load_q(qa), C->max_step);
-        out[0] = q.x;
-        out[1] = q.y;
-        out[2] = q.z;
-        out[3] = q.w;
+        Quat prev = prev_quat(S, C, ta, hint, qa);
+        Quat q = candidate(S, ta, tb, fit, C->fit_shift, hint, prev, C->max_step);
+        encode_rot(C, q, prev, out);
     } else {
-        vec_ref(S, tb, seg_of(S, tb, hint), out);
-        for (Py_ssize_t c = 0; c < S->width; c++) out[c] = (double)(float)out[c];
+        double *v = C->scratch + 2 * S->width;
+        vec_ref(S, tb, seg_of(S, tb, hint), v);
+        encode_vec(C, v, S->width, out);
     }
 }
 
-/* Certified error of one output segment. */
+/* Certified error of one output segment between stored keys qa, qb. */
 static double check(const Source *S, const Config *C, double ta, const double *qa, double tb,
                     const double *qb, Py_ssize_t ka, double limit, double max_step,
                     double *where) {
-    if (C->kind == ROTATION)
-        return certify_rotation(S, ta, load_q(qa), tb, load_q(qb), ka, limit, C->nlerp,
+    if (C->kind == ROTATION) {
+        double na, nb, sa, sb;
+        Quat a = key_quat_spread(C, qa, &na, &sa), b = key_quat_spread(C, qb, &nb, &sb);
+        return certify_rotation(S, ta, a, tb, b, na, nb, sa + sb, ka, limit, C->nlerp,
                                 max_step, INFINITY, C->nlerp_table, where);
-    return certify_vector(S, ta, qa, tb, qb, ka, C->mode, limit, C->scratch, where);
+    }
+    if (C->vcodec == VALUE_FLOAT32)
+        return certify_vector(S, ta, qa, tb, qb, ka, C->mode, limit, C->scratch, where);
+    double *va = C->scratch + 2 * S->width, *vb = C->scratch + 3 * S->width;
+    key_vec(C, qa, S->width, va);
+    key_vec(C, qb, S->width, vb);
+    return certify_vector(S, ta, va, tb, vb, ka, C->mode, limit, C->scratch, where);
 }
 
-/* Error of keeping the single value q over the whole source. */
+/* Error of keeping the single stored value q over the whole source. */
 static double constant_error(const Source *S, const Config *C, const double *q, double *where) {
-    if (C->kind == ROTATION) return certify_constant(S, load_q(q), where);
+    if (C->kind == ROTATION) {
+        double length;
+        double spread;
+        Quat k = key_quat_spread(C, q, &length, &spread);
+        return certify_constant(S, k, where) + 2.0 * spread;
+    }
+    double *v = C->scratch + 2 * S->width;
+    key_vec(C, q, S->width, v);
     double worst = 0.0;
     *where = S->s[0];
     for (Py_ssize_t k = 0; k < S->n; k++) {
-        double e = vec_err(S->p + S->width * k, q, S->width, C->mode);
+        double e = vec_err(S->p + S->width * k, v, S->width, C->mode);
         if (isnan(e)) return INFINITY;
         if (e > worst) {
             worst = e;
@@ -537,7 +886,7 @@ static int continuous_search(const Source *S, const Config *C, double ta, const 
     double length = guess;
     int ok = 0;
     for (int it = 0; it < 4; it++) {
-        double tb = next_time(ta, fmin(ta + length, end));
+        double tb = key_time(S, C, ta, fmin(ta + length, end));
         length = tb - ta;
         double e = try_key(S, C, ta, qa, tb, ka, ka, tol, qb, qt, found);
         if (e <= tol) {
@@ -588,7 +937,7 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
     if (j > n - 1) j = n - 1;
     Py_ssize_t step = 1;
     for (;;) {
-        double e = try_key(S, C, ta, qa, next_time(ta, s[j]), j - 1, ka, tol, qb, qt, &good);
+        double e = try_key(S, C, ta, qa, key_time(S, C, ta, s[j]), j - 1, ka, tol, qb, qt, &good);
         if (e <= tol) {
             j_ok = j;
             if (j == n - 1 || j_fail < n) break;
@@ -606,7 +955,7 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
         while (hi - lo > 1) {
             Py_ssize_t mid = (lo + hi) / 2;
             double e =
-                try_key(S, C, ta, qa, next_time(ta, s[mid]), mid - 1, ka, tol, qb, qt, &good);
+                try_key(S, C, ta, qa, key_time(S, C, ta, s[mid]), mid - 1, ka, tol, qb, qt, &good);
             if (e <= tol) {
                 lo = mid;
             } else {
@@ -635,7 +984,7 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
                 double guess = l_lo * pow(0.98 * tol / e_lo, 1.0 / k);
                 frac = fmin(fmax((guess - l_lo) / (l_hi - l_lo), 0.1), 0.9);
             }
-            double mid_t = next_time(ta, lo_t + frac * (hi_t - lo_t));
+            double mid_t = key_time(S, C, ta, lo_t + frac * (hi_t - lo_t));
             if (mid_t >= hi_t || mid_t <= lo_t) break;
             double e = try_key(S, C, ta, qa, mid_t, ka, ka, tol, qb, qt, &good);
             if (e <= tol) {
@@ -648,7 +997,7 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
         }
         if (good.t <= ta) {
             /* Nothing certified: the next breakpoint, on the source. */
-            good.t = next_time(ta, s[j0]);
+            good.t = next_time(ta, s[j0]); /* exact, also off the time lattice */
             propose(S, C, ta, good.t, 0, j0 - 1, qa, qt);
             good.e = check(S, C, ta, qa, good.t, qt, ka, INFINITY, INFINITY, &good.where);
         }
@@ -696,7 +1045,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
         return -1;
     }
     double *qb = qa + wd, *qt = qa + 2 * wd, *q1 = qa + 3 * wd, *q2 = qa + 4 * wd;
-    propose(S, C, S->s[0], S->s[0], 0, 0, S->p, qa);
+    propose(S, C, S->s[0], S->s[0], 0, 0, NULL, qa);
     double ta = S->s[0];
     times[0] = ta;
     memcpy(vals, qa, bytes);
@@ -719,10 +1068,50 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
     }
     Py_ssize_t m = 1, ka = 0, span = 1;
     double end = S->s[n - 1], prev_len = 0.0;
-    Config trial = *C;
+    Config trial = *C, plain = *C;
+    plain.fit = 0;
+    plain.lookahead = 0;
+    /* With a codec: when no next key certifies from a fitted key, that key is placed again
+     * without a fit (on the curve) before going on; each key's error is kept to recompute
+     * the worst. (Float32 keys keep the placement they always had.) */
+    const int retry = C->vcodec != VALUE_FLOAT32 || C->tstep > 0.0 || C->tsnap > 0.0;
+    double *kerr = retry ? malloc((size_t)cap * 2 * sizeof(double)) : NULL;
+    char *unfitted = retry ? calloc((size_t)cap, 1) : NULL;
+    if (retry && (!kerr || !unfitted)) {
+        free(kerr);
+        free(unfitted);
+        free(times);
+        free(vals);
+        free(qa);
+        return -1;
+    }
+    if (retry) {
+        kerr[0] = 0.0;
+        kerr[1] = ta;
+    }
     while (ta < end) {
         ka = seg_of(S, ta, ka);
         Found f;
+        if (retry && m >= 2 && !unfitted[m - 1]) {
+            step(S, C->lookahead ? &plain : C, ta, qa, ka, &span, prev_len, end, tol, qb, qt,
+                 &f);
+            if (!(f.e <= tol)) {
+                /* Back up: the previous key again, on the curve. */
+                m--;
+                ta = times[m - 1];
+                memcpy(qa, vals + wd * (m - 1), bytes);
+                ka = seg_of(S, ta, ka);
+                span = 1;
+                prev_len = m >= 2 ? ta - times[m - 2] : 0.0;
+                step(S, &plain, ta, qa, ka, &span, prev_len, end, tol, qb, qt, &f);
+                unfitted[m] = 1;
+            } else if (C->lookahead) {
+                /* The plain step certified: now the lookahead's choice from here. */
+                goto search;
+            }
+        } else {
+        search:
+            if (retry) unfitted[m] = 0;
         if (!C->lookahead) {
             step(S, C, ta, qa, ka, &span, prev_len, end, tol, qb, qt, &f);
         } else {
@@ -752,6 +1141,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
             }
             span = best_span;
         }
+        }
         prev_len = f.t - ta;
         if (m >= cap) {
             cap *= 2;
@@ -759,27 +1149,47 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
             if (nt) times = nt;
             double *nv = nt ? realloc(vals, (size_t)cap * bytes) : NULL;
             if (nv) vals = nv;
-            if (!nt || !nv) {
+            double *ne = nv && retry ? realloc(kerr, (size_t)cap * 2 * sizeof(double)) : NULL;
+            if (ne) kerr = ne;
+            char *nu = ne ? realloc(unfitted, (size_t)cap) : NULL;
+            if (nu) unfitted = nu;
+            if (!nt || !nv || (retry && (!ne || !nu))) {
                 free(times);
                 free(vals);
                 free(qa);
+                free(kerr);
+                free(unfitted);
                 return -1;
             }
         }
         times[m] = f.t;
         memcpy(vals + wd * m, qt, bytes);
+        if (retry) {
+            kerr[2 * m] = f.e;
+            kerr[2 * m + 1] = f.where;
+            if (m + 1 < cap) unfitted[m + 1] = 0;
+        }
         m++;
-        if (f.e > out->worst) {
+        if (!retry && f.e > out->worst) {
             out->worst = f.e;
             out->worst_t = f.where;
         }
         ta = f.t;
         memcpy(qa, qt, bytes);
     }
+    if (retry) {
+        for (Py_ssize_t i = 1; i < m; i++)
+            if (kerr[2 * i] > out->worst) {
+                out->worst = kerr[2 * i];
+                out->worst_t = kerr[2 * i + 1];
+            }
+    }
     out->times = times;
     out->vals = vals;
     out->m = m;
     free(qa);
+    free(kerr);
+    free(unfitted);
     return 0;
 }
 
@@ -1155,70 +1565,173 @@ static PyObject *py_prepare_rotation(PyObject *self, PyObject *args) {
     return Py_BuildValue("ndO", flips, dev, ok ? Py_True : Py_False);
 }
 
+/* A codec argument: None (float32 keys anywhere) or (vcodec, vbits, vstep, tstep) with
+ * vstep None or a buffer of `width` float64 steps (VALUE_EXP: powers of two). Fills C's codec
+ * fields; `step` holds the vstep view (released by release_codec). Returns -1 with an
+ * exception set. `end`: the source's last time (a lattice must stay float32-exact). */
+typedef struct {
+    Py_buffer view;
+    int held;
+} CodecArg;
+
+static void release_codec(CodecArg *A) {
+    if (A->held) PyBuffer_Release(&A->view);
+    A->held = 0;
+}
+
+static int parse_codec(PyObject *codec, int kind, Py_ssize_t width, const Source *S,
+                       Config *C, CodecArg *A, const char *who) {
+    A->held = 0;
+    C->vcodec = VALUE_FLOAT32;
+    C->vbits = 0;
+    C->vstep = NULL;
+    C->tstep = 0.0;
+    C->tsnap = 0.0;
+    if (codec == NULL || codec == Py_None) return 0;
+    PyObject *step_obj;
+    if (!PyArg_ParseTuple(codec, "iiOdd", &C->vcodec, &C->vbits, &step_obj, &C->tstep,
+                          &C->tsnap))
+        return -1;
+    if (!(C->tsnap >= 0.0 && C->tsnap < 1.0)) {
+        PyErr_Format(PyExc_ValueError, "%s: the time snap share must be in [0, 1)", who);
+        return -1;
+    }
+    int v = C->vcodec, ok;
+    if (kind == ROTATION)
+        ok = v == VALUE_FLOAT32 || v == VALUE_SNORM16 || v == VALUE_SNORM8 || v == VALUE_QUAT;
+    else
+        ok = v == VALUE_FLOAT32 || v == VALUE_EXP || v == VALUE_SNORM16 || v == VALUE_SNORM8 ||
+             v == VALUE_UNORM16 || v == VALUE_UNORM8;
+    if (!ok) {
+        PyErr_Format(PyExc_ValueError, "%s: value codec %d does not apply", who, v);
+        return -1;
+    }
+    if (v == VALUE_QUAT && (C->vbits < 4 || C->vbits > 16)) {
+        PyErr_Format(PyExc_ValueError, "%s: QUATERNION filter bits must be 4 to 16", who);
+        return -1;
+    }
+    if (v == VALUE_EXP) {
+        if (PyObject_GetBuffer(step_obj, &A->view, PyBUF_C_CONTIGUOUS) < 0) return -1;
+        A->held = 1;
+        const double *st = A->view.buf;
+        ok = NDOUBLES(A->view) == width;
+        for (Py_ssize_t c = 0; ok && c < width; c++) {
+            int e;
+            ok = st[c] > 0 && isfinite(st[c]) && frexp(st[c], &e) == 0.5 && e - 1 >= -100 &&
+                 e - 1 <= 100;
+        }
+        if (!ok) {
+            release_codec(A);
+            PyErr_Format(PyExc_ValueError,
+                         "%s: EXPONENTIAL steps must be %zd powers of two 2^-100..2^100", who,
+                         width);
+            return -1;
+        }
+        C->vstep = st;
+    }
+    if (C->tstep != 0.0) {
+        int e;
+        double end = S->s[S->n - 1];
+        if (!(C->tstep > 0) || frexp(C->tstep, &e) != 0.5 || !(end / C->tstep < 16777216.0)) {
+            release_codec(A);
+            PyErr_Format(PyExc_ValueError,
+                         "%s: the time lattice must be a power of two, fine enough that every "
+                         "point up to the last time is float32-exact",
+                         who);
+            return -1;
+        }
+    }
+    return 0;
+}
+
 /* greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, nlerp_table
- *        [, lookahead]) -> (times bytes, values bytes, worst, where) */
+ *        [, lookahead[, codec]]) -> (times bytes, keys bytes, worst, where); keys are the
+ *        codec's codes (float32 values without a codec). */
 static PyObject *py_greedy(PyObject *self, PyObject *args) {
     int kind, nlerp, bisect_steps, fit, mode, lookahead = 0;
     Py_ssize_t width;
     double tol, max_step;
     PyObject *objs[4]; /* s, p, w, nlerp_table */
-    if (!PyArg_ParseTuple(args, "iOOOndpdipiO|p", &kind, &objs[0], &objs[1], &objs[2], &width,
+    PyObject *codec = NULL;
+    if (!PyArg_ParseTuple(args, "iOOOndpdipiO|pO", &kind, &objs[0], &objs[1], &objs[2], &width,
                           &tol, &nlerp, &max_step, &bisect_steps, &fit, &mode, &objs[3],
-                          &lookahead))
+                          &lookahead, &codec))
         return NULL;
     Buffers B;
     Source S;
     if (source_args(&B, 4, objs, kind, width, "greedy", &S) < 0) return NULL;
-    if (nlerp && NDOUBLES(B.view[3]) != 181)
+    Config C = {kind,         nlerp,    mode,           fit,  FIT_SHIFT, lookahead && fit,
+                bisect_steps, max_step, B.view[3].buf, NULL};
+    CodecArg A;
+    if (parse_codec(codec, kind, width, &S, &C, &A, "greedy") < 0) return fail(&B, NULL);
+    if ((nlerp || C.vcodec != VALUE_FLOAT32) && NDOUBLES(B.view[3]) != 181) {
+        release_codec(&A);
         return fail(&B, "greedy: nlerp_table needs 181 entries");
-    double *scratch = malloc(2 * (size_t)width * sizeof(double));
+    }
+    double *scratch = malloc(4 * (size_t)width * sizeof(double));
     if (!scratch) {
+        release_codec(&A);
         PyErr_NoMemory();
         return fail(&B, NULL);
     }
-    Config C = {kind,         nlerp,    mode,           fit,    FIT_SHIFT, lookahead && fit,
-                bisect_steps, max_step, B.view[3].buf, scratch};
+    C.scratch = scratch;
     Placement pl;
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = greedy(&S, &C, tol, &pl);
     Py_END_ALLOW_THREADS
     free(scratch);
+    release_codec(&A);
     release(&B);
     if (rc < 0) return PyErr_NoMemory();
     return placement_result(&pl, width);
 }
 
-/* certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, nlerp_table)
- *   -> (worst, where): certified max error of a whole output track (keys as stored). */
+/* certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, nlerp_table
+ *                [, codec]) -> (worst, where): certified max error of a whole output track
+ *   (keys as stored: the codec's codes, or float32 values without a codec). */
 static PyObject *py_certify_output(PyObject *self, PyObject *args) {
     int kind, nlerp, mode;
     Py_ssize_t width;
     double slack;
     PyObject *objs[6]; /* s, p, w, times, values, nlerp_table */
-    if (!PyArg_ParseTuple(args, "iOOOnOOpdiO", &kind, &objs[0], &objs[1], &objs[2], &width,
-                          &objs[3], &objs[4], &nlerp, &slack, &mode, &objs[5]))
+    PyObject *codec = NULL;
+    if (!PyArg_ParseTuple(args, "iOOOnOOpdiO|O", &kind, &objs[0], &objs[1], &objs[2], &width,
+                          &objs[3], &objs[4], &nlerp, &slack, &mode, &objs[5], &codec))
         return NULL;
     Buffers B;
     Source S;
     if (source_args(&B, 6, objs, kind, width, "certify_output", &S) < 0) return NULL;
+    Config C = {kind, nlerp, mode, 0, 0.0, 0, 0, INFINITY, B.view[5].buf, NULL};
+    CodecArg A;
+    if (parse_codec(codec, kind, width, &S, &C, &A, "certify_output") < 0) return fail(&B, NULL);
     Py_ssize_t m = NDOUBLES(B.view[3]);
-    if (m < 1 || NDOUBLES(B.view[4]) != m * width || (nlerp && NDOUBLES(B.view[5]) != 181))
+    if (m < 1 || NDOUBLES(B.view[4]) != m * width ||
+        ((nlerp || C.vcodec != VALUE_FLOAT32) && NDOUBLES(B.view[5]) != 181)) {
+        release_codec(&A);
         return fail(&B, "certify_output: output arrays of inconsistent sizes");
-    double *scratch = malloc(2 * (size_t)width * sizeof(double));
+    }
+    double *scratch = malloc(6 * (size_t)width * sizeof(double));
     if (!scratch) {
+        release_codec(&A);
         PyErr_NoMemory();
         return fail(&B, NULL);
     }
+    C.scratch = scratch;
+    double *va = scratch + 4 * width, *vb = scratch + 5 * width;
     const double *times = B.view[3].buf, *vals = B.view[4].buf, *table = B.view[5].buf;
     double worst = 0.0, where = times[0];
     Py_BEGIN_ALLOW_THREADS
     if (m == 1 && kind == ROTATION) {
-        worst = certify_constant(&S, load_q(vals), &where);
+        double length;
+        double spread;
+        Quat k = key_quat_spread(&C, vals, &length, &spread);
+        worst = certify_constant(&S, k, &where) + 2.0 * spread;
     } else if (m == 1) {
         where = S.s[0];
+        key_vec(&C, vals, width, va);
         for (Py_ssize_t k = 0; k < S.n; k++) {
-            double e = vec_err(S.p + width * k, vals, width, mode);
+            double e = vec_err(S.p + width * k, va, width, mode);
             if (isnan(e)) e = INFINITY;
             if (e > worst) {
                 worst = e;
@@ -1230,13 +1743,18 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
         for (Py_ssize_t i = 0; i + 1 < m; i++) {
             double at, e;
             ka = seg_of(&S, times[i], ka);
-            if (kind == ROTATION)
-                e = certify_rotation(&S, times[i], load_q(vals + 4 * i), times[i + 1],
-                                     load_q(vals + 4 * i + 4), ka, INFINITY, nlerp, INFINITY,
-                                     slack, table, &at);
-            else
-                e = certify_vector(&S, times[i], vals + width * i, times[i + 1],
-                                   vals + width * (i + 1), ka, mode, INFINITY, scratch, &at);
+            if (kind == ROTATION) {
+                double na, nb, sa, sb;
+                Quat a = key_quat_spread(&C, vals + 4 * i, &na, &sa);
+                Quat b = key_quat_spread(&C, vals + 4 * i + 4, &nb, &sb);
+                e = certify_rotation(&S, times[i], a, times[i + 1], b, na, nb, sa + sb, ka,
+                                     INFINITY, nlerp, INFINITY, slack, table, &at);
+            } else {
+                key_vec(&C, vals + width * i, width, va);
+                key_vec(&C, vals + width * (i + 1), width, vb);
+                e = certify_vector(&S, times[i], va, times[i + 1], vb, ka, mode, INFINITY,
+                                   scratch, &at);
+            }
             if (e > worst) {
                 worst = e;
                 where = at;
@@ -1245,8 +1763,297 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
     }
     Py_END_ALLOW_THREADS
     free(scratch);
+    release_codec(&A);
     release(&B);
     return Py_BuildValue("dd", worst, where);
+}
+
+/* encode_keys(kind, width, values, codec) -> codes bytes: each key (unit rotations, or
+ * vectors) stored with the codec, as the greedy stores proposed keys (on the value given). */
+static PyObject *py_encode_keys(PyObject *self, PyObject *args) {
+    int kind;
+    Py_ssize_t width;
+    PyObject *objs[1], *codec;
+    if (!PyArg_ParseTuple(args, "inOO", &kind, &width, &objs[0], &codec)) return NULL;
+    if ((kind != ROTATION && kind != VECTOR) || width < 1 || (kind == ROTATION && width != 4)) {
+        PyErr_SetString(PyExc_ValueError, "encode_keys: bad kind or width");
+        return NULL;
+    }
+    Buffers B;
+    if (take(&B, 1, objs, "-") < 0) return NULL;
+    Py_ssize_t n = NDOUBLES(B.view[0]) / width;
+    if (n * width != NDOUBLES(B.view[0])) return fail(&B, "encode_keys: inconsistent sizes");
+    double zero = 0.0;
+    Source S = {&zero, NULL, NULL, 1, width};
+    Config C = {kind, 0, 0, 0, 0.0, 0, 0, INFINITY, NULL, NULL};
+    CodecArg A;
+    if (parse_codec(codec, kind, width, &S, &C, &A, "encode_keys") < 0) return fail(&B, NULL);
+    PyObject *out = PyByteArray_FromStringAndSize(NULL, n * width * (Py_ssize_t)sizeof(double));
+    if (!out) {
+        release_codec(&A);
+        return fail(&B, NULL);
+    }
+    double *dst = (double *)PyByteArray_AS_STRING(out);
+    const double *src = B.view[0].buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (kind == ROTATION) {
+            Quat q = load_q(src + 4 * i);
+            encode_rot(&C, q, q, dst + 4 * i);
+        } else {
+            encode_vec(&C, src + width * i, width, dst + width * i);
+        }
+    }
+    Py_END_ALLOW_THREADS
+    release_codec(&A);
+    release(&B);
+    return out;
+}
+
+/* decode_keys(kind, width, codes, codec) -> (values bytes, lengths bytes, spreads bytes):
+ * what a player decodes from each stored key (rotations: as decoded, not normalized;
+ * lengths = their lengths, spreads = how far decoders may place them apart, see
+ * key_quat_spread; vectors: lengths 1, spreads 0). */
+static PyObject *py_decode_keys(PyObject *self, PyObject *args) {
+    int kind;
+    Py_ssize_t width;
+    PyObject *objs[1], *codec;
+    if (!PyArg_ParseTuple(args, "inOO", &kind, &width, &objs[0], &codec)) return NULL;
+    if ((kind != ROTATION && kind != VECTOR) || width < 1 || (kind == ROTATION && width != 4)) {
+        PyErr_SetString(PyExc_ValueError, "decode_keys: bad kind or width");
+        return NULL;
+    }
+    Buffers B;
+    if (take(&B, 1, objs, "-") < 0) return NULL;
+    Py_ssize_t n = NDOUBLES(B.view[0]) / width;
+    if (n * width != NDOUBLES(B.view[0])) return fail(&B, "decode_keys: inconsistent sizes");
+    double zero = 0.0;
+    Source S = {&zero, NULL, NULL, 1, width};
+    Config C = {kind, 0, 0, 0, 0.0, 0, 0, INFINITY, NULL, NULL};
+    CodecArg A;
+    if (parse_codec(codec, kind, width, &S, &C, &A, "decode_keys") < 0) return fail(&B, NULL);
+    PyObject *vals = PyByteArray_FromStringAndSize(NULL, n * width * (Py_ssize_t)sizeof(double));
+    PyObject *lens = PyByteArray_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
+    PyObject *sprd = PyByteArray_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
+    if (!vals || !lens || !sprd) {
+        Py_XDECREF(vals);
+        Py_XDECREF(lens);
+        Py_XDECREF(sprd);
+        release_codec(&A);
+        return fail(&B, NULL);
+    }
+    double *dv = (double *)PyByteArray_AS_STRING(vals), *dl = (double *)PyByteArray_AS_STRING(lens);
+    double *ds = (double *)PyByteArray_AS_STRING(sprd);
+    const double *src = B.view[0].buf;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        ds[i] = 0.0;
+        if (kind == ROTATION) {
+            double length;
+            Quat q = key_quat_spread(&C, src + 4 * i, &length, ds + i);
+            dv[4 * i] = q.x * length;
+            dv[4 * i + 1] = q.y * length;
+            dv[4 * i + 2] = q.z * length;
+            dv[4 * i + 3] = q.w * length;
+            dl[i] = length;
+        } else {
+            key_vec(&C, src + width * i, width, dv + width * i);
+            dl[i] = 1.0;
+        }
+    }
+    release_codec(&A);
+    release(&B);
+    return Py_BuildValue("NNN", vals, lens, sprd);
+}
+
+/* -- shared key frames ---------------------------------------------------------------------- */
+/* Several channels keyed at one set of frames (one time accessor for all), whole frames
+ * removed together where every channel still certifies without them (as ACL's keyframe
+ * stripping): a greedy over the frames from the first, each step to the furthest frame from
+ * which every channel's segment certifies within its own tolerance. Each channel's key at a
+ * frame is its source value there, stored with its codec. */
+typedef struct {
+    Source S;
+    Config C;
+    Buffers B;
+    CodecArg A;
+    double tol;
+    double *codes; /* (nf, width): the stored key at every frame */
+    double worst, where;
+    Py_ssize_t hint;
+} Strand;
+
+/* Whether segment frames a -> b certifies for every strand (each within its tolerance);
+ * `first` is the strand to try first (the last one that failed). With `record`, every
+ * strand's error is measured (no early stop) and its worst updated. */
+static int strands_pass(Strand *st, Py_ssize_t count, const double *F, Py_ssize_t a,
+                        Py_ssize_t b, Py_ssize_t *first, int record) {
+    for (Py_ssize_t j = 0; j < count; j++) {
+        Py_ssize_t i = (j + *first) % count;
+        Strand *x = &st[i];
+        Py_ssize_t wd = x->S.width;
+        double where;
+        x->hint = seg_of(&x->S, F[a], x->hint);
+        double e = check(&x->S, &x->C, F[a], x->codes + wd * a, F[b], x->codes + wd * b,
+                         x->hint, record ? INFINITY : x->tol, x->C.max_step, &where);
+        if (record) {
+            if (e > x->worst) {
+                x->worst = e;
+                x->where = where;
+            }
+        } else if (!(e <= x->tol)) {
+            *first = i;
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static void strip_frames(Strand *st, Py_ssize_t count, const double *F, Py_ssize_t nf,
+                         char *kept) {
+    for (Py_ssize_t i = 0; i < count; i++) {
+        Strand *x = &st[i];
+        Py_ssize_t wd = x->S.width, k = 0;
+        for (Py_ssize_t f = 0; f < nf; f++) {
+            k = seg_of(&x->S, F[f], k);
+            if (x->C.kind == ROTATION) {
+                Quat q = ref_at(&x->S, F[f], k);
+                encode_rot(&x->C, q, q, x->codes + 4 * f);
+            } else {
+                double *v = x->C.scratch + 2 * wd;
+                vec_ref(&x->S, F[f], k, v);
+                encode_vec(&x->C, v, wd, x->codes + wd * f);
+            }
+        }
+        x->worst = 0.0;
+        x->where = F[0];
+        x->hint = 0;
+    }
+    memset(kept, 0, (size_t)nf);
+    kept[0] = 1;
+    Py_ssize_t a = 0, span = 1, first = 0;
+    while (a < nf - 1) {
+        Py_ssize_t ok = -1, bad = nf, b = a + span < nf - 1 ? a + span : nf - 1, stepn = 1;
+        for (;;) {
+            if (strands_pass(st, count, F, a, b, &first, 0)) {
+                ok = b;
+                if (b == nf - 1 || bad < nf) break;
+                b = b + stepn < nf - 1 ? b + stepn : nf - 1;
+            } else {
+                bad = b;
+                if (ok >= 0 || b == a + 1) break;
+                b = b - stepn > a + 1 ? b - stepn : a + 1;
+            }
+            stepn *= 2;
+        }
+        if (ok >= 0 && bad < nf) {
+            while (bad - ok > 1) {
+                Py_ssize_t mid = (ok + bad) / 2;
+                if (strands_pass(st, count, F, a, mid, &first, 0))
+                    ok = mid;
+                else
+                    bad = mid;
+            }
+        }
+        if (ok < 0) ok = a + 1; /* nothing certifies: the next frame (its error is reported) */
+        strands_pass(st, count, F, a, ok, &first, 1);
+        kept[ok] = 1;
+        span = ok - a;
+        a = ok;
+    }
+}
+
+/* strip(frames, channels) -> (kept bytes (one 0/1 per frame), [codes bytes], [worst],
+ *   [where]); channels: a list of (kind, s, p, w, width, tol, nlerp, mode, max_step,
+ *   nlerp_table, codec), each a source (as for greedy) spanning exactly the frames' range. */
+static PyObject *py_strip(PyObject *self, PyObject *args) {
+    PyObject *frames_obj, *list;
+    if (!PyArg_ParseTuple(args, "OO!", &frames_obj, &PyList_Type, &list)) return NULL;
+    Buffers FB;
+    if (take(&FB, 1, &frames_obj, "-") < 0) return NULL;
+    Py_ssize_t nf = NDOUBLES(FB.view[0]), count = PyList_GET_SIZE(list);
+    const double *F = FB.view[0].buf;
+    if (nf < 2 || count < 1) return fail(&FB, "strip: needs 2 frames and a channel");
+    for (Py_ssize_t f = 1; f < nf; f++)
+        if (!(F[f] > F[f - 1])) return fail(&FB, "strip: frames must increase");
+    Strand *st = calloc((size_t)count, sizeof(Strand));
+    if (!st) {
+        PyErr_NoMemory();
+        return fail(&FB, NULL);
+    }
+    Py_ssize_t made = 0;
+    PyObject *result = NULL;
+    for (; made < count; made++) {
+        Strand *x = &st[made];
+        PyObject *objs[4], *codec;
+        int kind, nlerp, mode;
+        Py_ssize_t width;
+        double max_step;
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(list, made), "iOOOndpidOO", &kind, &objs[0],
+                              &objs[1], &objs[2], &width, &x->tol, &nlerp, &mode, &max_step,
+                              &objs[3], &codec))
+            goto done;
+        if (source_args(&x->B, 4, objs, kind, width, "strip", &x->S) < 0) goto done;
+        if (x->S.s[0] != F[0] || x->S.s[x->S.n - 1] != F[nf - 1]) {
+            release(&x->B);
+            PyErr_SetString(PyExc_ValueError, "strip: a channel does not span the frames");
+            goto done;
+        }
+        Config C = {kind, nlerp, mode, 0, 0.0, 0, 0, max_step, x->B.view[3].buf, NULL};
+        x->C = C;
+        if (parse_codec(codec, kind, width, &x->S, &x->C, &x->A, "strip") < 0) {
+            release(&x->B);
+            goto done;
+        }
+        if (NDOUBLES(x->B.view[3]) != 181) {
+            release_codec(&x->A);
+            release(&x->B);
+            PyErr_SetString(PyExc_ValueError, "strip: nlerp_table needs 181 entries");
+            goto done;
+        }
+        x->C.scratch = malloc(4 * (size_t)width * sizeof(double));
+        x->codes = malloc((size_t)nf * (size_t)width * sizeof(double));
+        if (!x->C.scratch || !x->codes) {
+            free(x->C.scratch);
+            free(x->codes);
+            release_codec(&x->A);
+            release(&x->B);
+            PyErr_NoMemory();
+            goto done;
+        }
+    }
+    PyObject *kept = PyByteArray_FromStringAndSize(NULL, nf);
+    if (!kept) goto done;
+    char *kp = PyByteArray_AS_STRING(kept);
+    Py_BEGIN_ALLOW_THREADS
+    strip_frames(st, count, F, nf, kp);
+    Py_END_ALLOW_THREADS
+    PyObject *codes = PyList_New(count), *worst = PyList_New(count), *where = PyList_New(count);
+    if (!codes || !worst || !where) {
+        Py_XDECREF(codes);
+        Py_XDECREF(worst);
+        Py_XDECREF(where);
+        Py_DECREF(kept);
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < count; i++) {
+        PyList_SET_ITEM(codes, i,
+                        PyByteArray_FromStringAndSize(
+                            (const char *)st[i].codes,
+                            nf * st[i].S.width * (Py_ssize_t)sizeof(double)));
+        PyList_SET_ITEM(worst, i, PyFloat_FromDouble(st[i].worst));
+        PyList_SET_ITEM(where, i, PyFloat_FromDouble(st[i].where));
+    }
+    result = Py_BuildValue("NNNN", kept, codes, worst, where);
+done:
+    for (Py_ssize_t i = 0; i < made; i++) {
+        free(st[i].C.scratch);
+        free(st[i].codes);
+        release_codec(&st[i].A);
+        release(&st[i].B);
+    }
+    free(st);
+    release(&FB);
+    return result;
 }
 
 /* dense_proxy(kind, rotation, times, width, cubic, q, a, b, miss, max_pieces, max_points)
@@ -1294,6 +2101,12 @@ static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
 }
 
 static PyMethodDef methods[] = {
+    {"encode_keys", py_encode_keys, METH_VARARGS,
+     "encode_keys(kind, width, values, codec) -> codes: keys stored with a value codec."},
+    {"decode_keys", py_decode_keys, METH_VARARGS,
+     "decode_keys(kind, width, codes, codec) -> (values, lengths): what a player decodes."},
+    {"strip", py_strip, METH_VARARGS,
+     "strip(frames, channels) -> (kept, codes, worst, where): shared key frames."},
     {"source_rates", py_source_rates, METH_VARARGS,
      "source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out."},
     {"prepare_rotation", py_prepare_rotation, METH_VARARGS,

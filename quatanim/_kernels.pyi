@@ -5,6 +5,8 @@ Arrays are C-contiguous float64 numpy arrays (or any buffer of that layout)."""
 from typing import Any
 
 Buffer = Any
+#: None, or (value codec, bits, steps buffer or None, time lattice, time snap share).
+Codec = Any
 
 def source_rates(s: Buffer, p: Buffer, w_out: Buffer) -> None: ...
 def prepare_rotation(values: Buffer, out: Buffer) -> tuple[int, float, bool]: ...
@@ -22,6 +24,7 @@ def greedy(
     mode: int,
     nlerp_table: Buffer,
     lookahead: bool = ...,
+    codec: Codec = ...,
 ) -> tuple[bytearray, bytearray, float, float]: ...
 def certify_output(
     kind: int,
@@ -35,7 +38,15 @@ def certify_output(
     slack: float,
     mode: int,
     nlerp_table: Buffer,
+    codec: Codec = ...,
 ) -> tuple[float, float]: ...
+def encode_keys(kind: int, width: int, values: Buffer, codec: Codec) -> bytearray: ...
+def decode_keys(
+    kind: int, width: int, codes: Buffer, codec: Codec
+) -> tuple[bytearray, bytearray, bytearray]: ...
+def strip(
+    frames: Buffer, channels: list[tuple[Any, ...]]
+) -> tuple[bytearray, list[bytearray], list[float], list[float]]: ...
 def dense_proxy(
     kind: int,
     rotation: bool,
