@@ -122,6 +122,7 @@ DEFAULT_WEIGHTS_TOLERANCE = 1e-4
 #: pulled back 0.02° along the motion when the tolerance allows (see `_certify`).
 MAX_STEP_LIMIT_DEG = 179.98
 
+
 @dataclass(frozen=True)
 class ResampleOptions:
     """How to resample (see the module docstring); each field's flag, help and range are
@@ -257,6 +258,160 @@ class ResampleOptions:
         }[path]
 
 
+#: The glTF extension names of --meshopt-extension.
+MESHOPT_EXTENSIONS = {"ext": "EXT_meshopt_compression", "khr": "KHR_meshopt_compression"}
+
+
+@dataclass(frozen=True)
+class CompressOptions:
+    """How animation data is stored (``--compress``); enforced on construction
+    (`OptionError`). See `quatanim.compress` for what each mode does and what the
+    certificate then covers.
+
+    `compress`: "none" (float32, as always), "quantize" (core glTF: rotations and weights as
+    normalized integers, translation and scale float32; times shared where that saves
+    bytes) or "meshopt" (EXT_/KHR_meshopt_compression: QUATERNION and EXPONENTIAL filters
+    and the attribute codec). `meshopt_extension` ("ext" by default, or "khr") only with
+    meshopt. The `*_bits` fields force a precision instead of the cheapest within the
+    tolerance: rotation QUATERNION filter bits (4-16) with meshopt, or 8 / 16 (normalized
+    bytes or shorts) with quantize; translation and scale EXPONENTIAL mantissa bits (meshopt
+    only: core glTF stores them as float32); weights 8 or 16.
+    """
+
+    compress: str = option(
+        "--compress",
+        "How animation data is stored: none = float32; quantize = normalized integers, "
+        "core glTF; meshopt = EXT/KHR_meshopt_compression (filters and codec). Keys, "
+        "values and times are chosen together so that what a player decodes stays within "
+        "the tolerances.",
+        "none",
+        kind=str,
+        choices=("none", "quantize", "meshopt"),
+    )
+    meshopt_extension: str | None = option(
+        "--meshopt-extension",
+        "With --compress meshopt: ext = EXT_meshopt_compression (read by more loaders "
+        "today), khr = KHR_meshopt_compression (its codec version 1 stores less).",
+        None,
+        kind=str,
+        choices=("ext", "khr"),
+        default_text="ext",
+    )
+    rotation_bits: int | None = option(
+        "--rotation-bits",
+        "Force the rotation precision: QUATERNION filter bits (4-16) with meshopt; 8 or 16 "
+        "(normalized bytes or shorts) with quantize.",
+        None,
+        kind=int,
+        minimum=4,
+        maximum=16,
+        default_text="the cheapest within --tolerance",
+    )
+    translation_bits: int | None = option(
+        "--translation-bits",
+        "With meshopt: force the translation precision, EXPONENTIAL filter mantissa bits.",
+        None,
+        kind=int,
+        minimum=1,
+        maximum=24,
+        default_text="the cheapest within --translation-tolerance",
+    )
+    scale_bits: int | None = option(
+        "--scale-bits",
+        "With meshopt: force the scale precision, EXPONENTIAL filter mantissa bits.",
+        None,
+        kind=int,
+        minimum=1,
+        maximum=24,
+        default_text="the cheapest within --scale-tolerance",
+    )
+    weights_bits: int | None = option(
+        "--weights-bits",
+        "Force the morph weight precision: 8 or 16 (normalized integers).",
+        None,
+        kind=int,
+        minimum=8,
+        maximum=16,
+        default_text="the cheapest within --weights-tolerance",
+    )
+
+    #: The fields that force a precision.
+    BITS: ClassVar[tuple[str, ...]] = (
+        "rotation_bits",
+        "translation_bits",
+        "scale_bits",
+        "weights_bits",
+    )
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        flags = {name: spec.flag for name, _, spec in specs(type(self))}
+        forced = [name for name in self.BITS if getattr(self, name) is not None]
+        if self.compress == "none" and forced:
+            raise OptionError(f"{flags[forced[0]]} needs --compress quantize or --compress meshopt")
+        if self.meshopt_extension is not None and self.compress != "meshopt":
+            raise OptionError("--meshopt-extension needs --compress meshopt")
+        if self.compress == "quantize":
+            if self.rotation_bits not in (None, 8, 16):
+                raise OptionError(
+                    "--rotation-bits with --compress quantize: expected 8 or 16 (normalized "
+                    "bytes or shorts; other precisions need --compress meshopt)"
+                )
+            for name in ("translation_bits", "scale_bits"):
+                if getattr(self, name) is not None:
+                    raise OptionError(
+                        f"{flags[name]} needs --compress meshopt (core glTF stores "
+                        "translation and scale as float32 only)"
+                    )
+        if self.weights_bits not in (None, 8, 16):
+            raise OptionError("--weights-bits: expected 8 or 16")
+
+    @property
+    def enabled(self) -> bool:
+        return self.compress != "none"
+
+    @property
+    def extension(self) -> str:
+        """The glTF extension name meshopt data is written with."""
+        return MESHOPT_EXTENSIONS[self.meshopt_extension or "ext"]
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options by field name, for reports (stable order)."""
+        return as_dict(self)
+
+
+def _same_field(cls: Any, name: str) -> Any:
+    """A field declared exactly as `cls`'s field `name` (flag, help, range, default): for
+    option objects that take some options of another, declared once there."""
+    source = {f.name: f for f in dataclasses.fields(cls)}[name]
+    return field(default=source.default, metadata=source.metadata)
+
+
+@dataclass(frozen=True)
+class EncodeTolerances:
+    """The tolerances `convert --compress` stores values within (it keeps every key): the
+    same options as `ResampleOptions`'s, declared there."""
+
+    tolerance_deg: float | None = _same_field(ResampleOptions, "tolerance_deg")
+    translation_tolerance: float = _same_field(ResampleOptions, "translation_tolerance")
+    scale_tolerance: float = _same_field(ResampleOptions, "scale_tolerance")
+    weights_tolerance: float = _same_field(ResampleOptions, "weights_tolerance")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    def as_resample(self) -> ResampleOptions:
+        """These tolerances as resample options (the rest at their defaults)."""
+        return ResampleOptions(
+            tolerance_deg=self.tolerance_deg,
+            translation_tolerance=self.translation_tolerance,
+            scale_tolerance=self.scale_tolerance,
+            weights_tolerance=self.weights_tolerance,
+        )
+
+    def is_default(self) -> bool:
+        return self == EncodeTolerances()
+
 
 @dataclass(frozen=True)
 class RetimeOptions:
@@ -304,5 +459,3 @@ class RetimeOptions:
             raise OptionError("--speed and --duration are exclusive")
         if self.start is not None and self.end is not None and self.end < self.start:
             raise OptionError("--end must not be before --start")
-
-
