@@ -29,6 +29,7 @@ error is piecewise linear between breakpoints and its maximum is at a breakpoint
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -55,8 +56,9 @@ class Codec:
     QUATERNION filter input for QUAT, mantissas for EXP). `time_step`: keys at multiples of
     this power of two (seconds), except the source's first and last times; 0 for any float32
     time. `time_snap`: each key time moves back by at most this share of its segment to the
-    dyadic with the fewest significant bits (float32 times that compress well). Rotation keys that do not decode to unit length are certified with the deviation
-    of slerp between them as decoded (see ``nonunit_margin`` in _kernels.c).
+    dyadic with the fewest significant bits (float32 times that compress well). Rotation
+    keys that do not decode to unit length are certified with the deviation of slerp between
+    them as decoded (see ``nonunit_margin`` in _kernels.c).
     """
 
     value: int = FLOAT32
@@ -236,7 +238,7 @@ def dense_proxy(
     if len(result) == 2:
         time, placed = result
         raise ProxyLimitError(float(time), int(placed), points)
-    grid, values, worst, _ = result
+    grid, values, worst = result[:3]
     return (*_keys(grid, values, width), worst)
 
 
@@ -255,7 +257,7 @@ def _greedy(
     codec: Codec | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     width = p.shape[1]
-    args = [
+    args: list[Any] = [
         kind,
         _f64(s),
         _f64(p),
@@ -272,8 +274,46 @@ def _greedy(
     ]
     if codec is not None and not codec.plain:
         args.append(codec.arg())
-    times, values, worst, where = _kernels.greedy(*args)
+    times, values, worst, where, _ = _kernels.greedy(*args)
     return (*_keys(times, values, width), worst, where)
+
+
+def greedy_stored(
+    kind: int,
+    s: np.ndarray,
+    p: np.ndarray,
+    w: np.ndarray | None,
+    tol: float,
+    codec: Codec,
+    *,
+    nlerp: bool = False,
+    max_step: float = np.inf,
+    mode: int = 0,
+    bisect_steps: int,
+    fit: bool = True,
+) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """`greedy_rotation` (kind ROTATION, rates `w`) or `greedy_vector` (kind VECTOR) with keys
+    stored by `codec`: (times, codes, max certified error, where it peaks, the largest move
+    of a kept key's value by storage (its rounding), in the channel's units)."""
+    width = p.shape[1]
+    rotation = kind == ROTATION
+    times, values, worst, where, rounding = _kernels.greedy(
+        kind,
+        _f64(s),
+        _f64(p),
+        _f64(w) if rotation and w is not None else _EMPTY_RATES,
+        width,
+        tol,
+        nlerp,
+        max_step,
+        bisect_steps,
+        fit and rotation,
+        mode,
+        _codec_table(nlerp, codec),
+        False,
+        codec.arg(),
+    )
+    return (*_keys(times, values, width), worst, where, rounding)
 
 
 def greedy_rotation(
@@ -343,7 +383,7 @@ def certify_output_rotation(
     as stored: unit float32 values, or the codes of `codec`) against the source, and where
     it peaks; a single key is a constant. `slack` (rad): how far above the largest
     evaluated error a piece's bound may stay."""
-    args = [
+    args: list[Any] = [
         ROTATION,
         _f64(s),
         _f64(p),
@@ -371,7 +411,7 @@ def certify_output_vector(
 ) -> tuple[float, float]:
     """Exact max error of a whole linear output vector track against the source (keys
     `vals` as stored: float32 values, or the codes of `codec`)."""
-    args = [
+    args: list[Any] = [
         VECTOR,
         _f64(s),
         _f64(v),
@@ -424,7 +464,7 @@ def strip_frames(
                 ROTATION if rotation else VECTOR,
                 _f64(x.s),
                 _f64(x.p),
-                _f64(x.rates) if rotation else _EMPTY_RATES,
+                _EMPTY_RATES if x.rates is None else _f64(x.rates),
                 x.p.shape[1],
                 x.tol,
                 x.nlerp,

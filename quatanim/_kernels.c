@@ -50,6 +50,7 @@ typedef struct {
     const double *vstep;
     double tstep;
     double tsnap; /* > 0: each key time the coarsest dyadic within this share of its segment */
+    double *rounding; /* when set, propose writes how far storage moved the proposed value */
 } Config;
 
 /* Value codecs: how a key value is stored, and so what a player decodes. Keys of the
@@ -190,6 +191,10 @@ static inline double next_time(double ta, double tb) {
 }
 
 /* -- key storage ----------------------------------------------------------------------- */
+/* Rotation (rad) a key that decoders may place a 4-D chord eps apart can add to the error, per
+ * unit of eps (see certify_rotation). */
+static const double SPREAD_FACTOR = 2.01;
+
 /* Rotation keys stored as integers decode to a vector the player uses as it is: not exactly
  * unit length. The certificate uses the decoded key normalized (the rotation it stands for)
  * and adds `nonunit_margin` for what slerp between the raw decoded keys does differently. */
@@ -312,12 +317,22 @@ static inline double code_fit(const double D[4], Quat c, double *nrm) {
 }
 
 /* The QUATERNION filter codes closest (in angle) to the unit rotation c at K bits, among
- * the 27 around the rounded smallest three. */
-static void encode_quat_filter(Quat c, int K, double *out) {
+ * the 27 around the rounded smallest three. The component left out (and rebuilt by the
+ * decoder) is the largest, or the previous key's (`prev`: its codes, or NULL) while that one
+ * stays at least 1/2 and the others within the filter's range 1/sqrt(2): a change of it moves
+ * every stored component, which the codec's deltas pay for. */
+static void encode_quat_filter(Quat c, int K, const double *prev, double *out) {
     double q[4] = {c.x, c.y, c.z, c.w};
     int qc = 0;
     for (int i = 1; i < 4; i++)
         if (fabs(q[i]) > fabs(q[qc])) qc = i;
+    if (prev != NULL) {
+        int pc = (int)prev[3] & 3;
+        int fits = fabs(q[pc]) >= 0.5;
+        for (int j = 1; j < 4; j++)
+            if (!(fabs(q[(pc + j) & 3]) <= 0.7071)) fits = 0;
+        if (fits) qc = pc;
+    }
     double sign = q[qc] < 0 ? -1.0 : 1.0;
     int sf = (1 << (K - 1)) - 1;
     double s = sqrt(2.0) * sf * sign;
@@ -343,10 +358,10 @@ static void encode_quat_filter(Quat c, int K, double *out) {
         quat_filter_decode(code, D, prod);
         double Dd[4] = {D[0], D[1], D[2], D[3]}, nrm;
         /* The angle to c, plus what a rounding tie adds to the certificate (key_quat_spread:
-         * a key decoders may place eps apart costs up to 4 eps). */
+         * a key decoders may place eps apart costs up to SPREAD_FACTOR eps). */
         double fit = code_fit(Dd, c, &nrm);
         double score = 2.0 * acos(fit < 1.0 ? fit : 1.0) +
-                       4.0 * sqrt((double)quat_code_ambiguous(prod, qc)) / 32767.0 / nrm;
+                       SPREAD_FACTOR * sqrt((double)quat_code_ambiguous(prod, qc)) / 32767.0 / nrm;
         if (score < best) {
             best = score;
             memcpy(pick, code, sizeof(pick));
@@ -383,10 +398,12 @@ static void encode_snorm_quat(Quat c, int vcodec, double *out) {
     memcpy(out, best >= 0 ? pick : pick_any, sizeof(pick));
 }
 
-/* The stored key for the rotation c (prev: the previous key, for float32's hemisphere). */
-static void encode_rot(const Config *C, Quat c, Quat prev, double *out) {
+/* The stored key for the rotation c (prev: the previous key, for float32's hemisphere;
+ * prev_code: its codes, NULL for none). */
+static void encode_rot(const Config *C, Quat c, Quat prev, const double *prev_code,
+                       double *out) {
     if (C->vcodec == VALUE_QUAT) {
-        encode_quat_filter(c, C->vbits, out);
+        encode_quat_filter(c, C->vbits, prev_code, out);
     } else if (C->vcodec == VALUE_SNORM16 || C->vcodec == VALUE_SNORM8) {
         encode_snorm_quat(c, C->vcodec, out);
     } else {
@@ -551,8 +568,10 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
  * the largest evaluated error the returned bound may stay (+inf: plain Lipschitz bounds,
  * refined only where they exceed `limit`). qa, qb are unit; na, nb the lengths of the keys
  * a player decodes (1 for float32 keys: see nonunit_margin) and `spread` the sum of how far
- * decoders may place the two keys apart (4-D chords): a slerp endpoint moved by eps moves
- * the curve by at most 2 eps (4-D), so the rotation by 4 spread. */
+ * decoders may place the two keys apart (4-D chords, ~3e-5): moving one end of a geodesic
+ * of at most 90 degrees by eps moves each of its points by at most eps to first order (the
+ * radial part scales by the fraction, the transverse part by sin(u a) / sin(a) <= 1), so the
+ * rotation by 2 spread; SPREAD_FACTOR = 2.01 covers the second order. */
 static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Quat qb,
                                double na, double nb, double spread, Py_ssize_t ka,
                                double limit, int nlerp, double max_step, double slack,
@@ -566,7 +585,7 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
         int deg = (int)ceil(seg_angle * (180.0 / M_PI));
         extra = table[deg > 180 ? 180 : deg];
     }
-    extra += nonunit_margin(seg_angle, na, nb, nlerp, table) + 4.0 * spread;
+    extra += nonunit_margin(seg_angle, na, nb, nlerp, table) + SPREAD_FACTOR * spread;
     double inner = limit - extra;
     const Py_ssize_t n = S->n;
     Py_ssize_t k = seg_of(S, ta, ka);
@@ -805,11 +824,19 @@ static void propose(const Source *S, const Config *C, double ta, double tb, int 
     if (C->kind == ROTATION) {
         Quat prev = prev_quat(S, C, ta, hint, qa);
         Quat q = candidate(S, ta, tb, fit, C->fit_shift, hint, prev, C->max_step);
-        encode_rot(C, q, prev, out);
+        encode_rot(C, q, prev, qa, out);
+        if (C->rounding) {
+            double length;
+            *C->rounding = angle_between(key_quat(C, out, &length), q);
+        }
     } else {
-        double *v = C->scratch + 2 * S->width;
+        double *v = C->scratch + 2 * S->width, *d = C->scratch + 3 * S->width;
         vec_ref(S, tb, seg_of(S, tb, hint), v);
         encode_vec(C, v, S->width, out);
+        if (C->rounding) {
+            key_vec(C, out, S->width, d);
+            *C->rounding = vec_err(v, d, S->width, C->mode);
+        }
     }
 }
 
@@ -856,6 +883,7 @@ static double constant_error(const Source *S, const Config *C, const double *q, 
 
 typedef struct {
     double t, e, where;
+    double round; /* how far storage moved the key's value (see propose) */
 } Found;
 
 /* Propose the key at tb (near source segment `hint`) for the segment from (ta, qa), into qb,
@@ -871,6 +899,7 @@ static double try_key(const Source *S, const Config *C, double ta, const double 
         good->t = tb;
         good->e = e;
         good->where = where;
+        good->round = C->rounding ? *C->rounding : 0.0;
         memcpy(qt, qb, (size_t)S->width * sizeof(double));
     }
     return e;
@@ -999,6 +1028,7 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
             /* Nothing certified: the next breakpoint, on the source. */
             good.t = next_time(ta, s[j0]); /* exact, also off the time lattice */
             propose(S, C, ta, good.t, 0, j0 - 1, qa, qt);
+            good.round = C->rounding ? *C->rounding : 0.0;
             good.e = check(S, C, ta, qa, good.t, qt, ka, INFINITY, INFINITY, &good.where);
         }
     }
@@ -1013,6 +1043,7 @@ static void step(const Source *S, const Config *C, double ta, const double *qa, 
     f->t = ta;
     f->e = 0.0;
     f->where = ta;
+    f->round = 0.0;
     if (*span >= 8 && prev_len > 0.0 &&
         continuous_search(S, C, ta, qa, prev_len, end, tol, ka, qb, qt, f)) {
         *span = seg_of(S, f->t, ka) - ka;
@@ -1027,6 +1058,7 @@ typedef struct {
     double *vals;
     Py_ssize_t m;
     double worst, worst_t;
+    double rounding; /* the largest move of a kept key's value by storage */
 } Placement;
 
 /* Fewest-keys greedy placement of output keys in continuous time (see _certify.py).
@@ -1054,6 +1086,8 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
     out->m = 1;
     out->worst = 0.0;
     out->worst_t = ta;
+    out->rounding = C->rounding ? *C->rounding : 0.0;
+    const double first_round = out->rounding;
     if (n == 1) {
         free(qa);
         return 0;
@@ -1075,7 +1109,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
      * without a fit (on the curve) before going on; each key's error is kept to recompute
      * the worst. (Float32 keys keep the placement they always had.) */
     const int retry = C->vcodec != VALUE_FLOAT32 || C->tstep > 0.0 || C->tsnap > 0.0;
-    double *kerr = retry ? malloc((size_t)cap * 2 * sizeof(double)) : NULL;
+    double *kerr = retry ? malloc((size_t)cap * 3 * sizeof(double)) : NULL;
     char *unfitted = retry ? calloc((size_t)cap, 1) : NULL;
     if (retry && (!kerr || !unfitted)) {
         free(kerr);
@@ -1088,6 +1122,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
     if (retry) {
         kerr[0] = 0.0;
         kerr[1] = ta;
+        kerr[2] = first_round;
     }
     while (ta < end) {
         ka = seg_of(S, ta, ka);
@@ -1149,7 +1184,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
             if (nt) times = nt;
             double *nv = nt ? realloc(vals, (size_t)cap * bytes) : NULL;
             if (nv) vals = nv;
-            double *ne = nv && retry ? realloc(kerr, (size_t)cap * 2 * sizeof(double)) : NULL;
+            double *ne = nv && retry ? realloc(kerr, (size_t)cap * 3 * sizeof(double)) : NULL;
             if (ne) kerr = ne;
             char *nu = ne ? realloc(unfitted, (size_t)cap) : NULL;
             if (nu) unfitted = nu;
@@ -1165,8 +1200,9 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
         times[m] = f.t;
         memcpy(vals + wd * m, qt, bytes);
         if (retry) {
-            kerr[2 * m] = f.e;
-            kerr[2 * m + 1] = f.where;
+            kerr[3 * m] = f.e;
+            kerr[3 * m + 1] = f.where;
+            kerr[3 * m + 2] = f.round;
             if (m + 1 < cap) unfitted[m + 1] = 0;
         }
         m++;
@@ -1174,15 +1210,18 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
             out->worst = f.e;
             out->worst_t = f.where;
         }
+        if (!retry && f.round > out->rounding) out->rounding = f.round;
         ta = f.t;
         memcpy(qa, qt, bytes);
     }
     if (retry) {
-        for (Py_ssize_t i = 1; i < m; i++)
-            if (kerr[2 * i] > out->worst) {
-                out->worst = kerr[2 * i];
-                out->worst_t = kerr[2 * i + 1];
+        for (Py_ssize_t i = 1; i < m; i++) {
+            if (kerr[3 * i] > out->worst) {
+                out->worst = kerr[3 * i];
+                out->worst_t = kerr[3 * i + 1];
             }
+            if (kerr[3 * i + 2] > out->rounding) out->rounding = kerr[3 * i + 2];
+        }
     }
     out->times = times;
     out->vals = vals;
@@ -1499,7 +1538,7 @@ static PyObject *placement_result(Placement *pl, Py_ssize_t width) {
         Py_XDECREF(v);
         return NULL;
     }
-    return Py_BuildValue("NNdd", t, v, pl->worst, pl->worst_t);
+    return Py_BuildValue("NNddd", t, v, pl->worst, pl->worst_t, pl->rounding);
 }
 
 /* source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out. */
@@ -1675,6 +1714,8 @@ static PyObject *py_greedy(PyObject *self, PyObject *args) {
         return fail(&B, NULL);
     }
     C.scratch = scratch;
+    double rounding = 0.0;
+    C.rounding = &rounding;
     Placement pl;
     int rc;
     Py_BEGIN_ALLOW_THREADS
@@ -1799,7 +1840,7 @@ static PyObject *py_encode_keys(PyObject *self, PyObject *args) {
     for (Py_ssize_t i = 0; i < n; i++) {
         if (kind == ROTATION) {
             Quat q = load_q(src + 4 * i);
-            encode_rot(&C, q, q, dst + 4 * i);
+            encode_rot(&C, q, q, i > 0 ? dst + 4 * (i - 1) : NULL, dst + 4 * i);
         } else {
             encode_vec(&C, src + width * i, width, dst + width * i);
         }
@@ -1893,8 +1934,10 @@ static int strands_pass(Strand *st, Py_ssize_t count, const double *F, Py_ssize_
         Py_ssize_t wd = x->S.width;
         double where;
         x->hint = seg_of(&x->S, F[a], x->hint);
+        /* (Within the tolerance, bounds are refined until under it: the recorded error is
+         * then the one that certified.) */
         double e = check(&x->S, &x->C, F[a], x->codes + wd * a, F[b], x->codes + wd * b,
-                         x->hint, record ? INFINITY : x->tol, x->C.max_step, &where);
+                         x->hint, x->tol, x->C.max_step, &where);
         if (record) {
             if (e > x->worst) {
                 x->worst = e;
@@ -1917,7 +1960,8 @@ static void strip_frames(Strand *st, Py_ssize_t count, const double *F, Py_ssize
             k = seg_of(&x->S, F[f], k);
             if (x->C.kind == ROTATION) {
                 Quat q = ref_at(&x->S, F[f], k);
-                encode_rot(&x->C, q, q, x->codes + 4 * f);
+                encode_rot(&x->C, q, q, f > 0 ? x->codes + 4 * (f - 1) : NULL,
+                           x->codes + 4 * f);
             } else {
                 double *v = x->C.scratch + 2 * wd;
                 vec_ref(&x->S, F[f], k, v);
@@ -2096,7 +2140,7 @@ static PyObject *py_dense_proxy(PyObject *self, PyObject *args) {
         if (rc == -3) return Py_BuildValue("dn", undefined_at, placed);
         return PyFloat_FromDouble(undefined_at);
     }
-    Placement pl = {g.times, g.vals, g.m, worst, 0.0};
+    Placement pl = {g.times, g.vals, g.m, worst, 0.0, 0.0};
     return placement_result(&pl, width);
 }
 

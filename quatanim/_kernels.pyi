@@ -25,7 +25,7 @@ def greedy(
     nlerp_table: Buffer,
     lookahead: bool = ...,
     codec: Codec = ...,
-) -> tuple[bytearray, bytearray, float, float]: ...
+) -> tuple[bytearray, bytearray, float, float, float]: ...
 def certify_output(
     kind: int,
     s: Buffer,
@@ -59,4 +59,4 @@ def dense_proxy(
     miss: float,
     max_pieces: int,
     max_points: int,
-) -> tuple[bytearray, bytearray, float, float] | tuple[float, int] | float: ...
+) -> tuple[bytearray, bytearray, float, float, float] | tuple[float, int] | float: ...

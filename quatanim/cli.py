@@ -314,6 +314,34 @@ def _retime_options(func: F) -> F:
     return _options_from(RetimeOptions, "timing", lambda v: RetimeOptions(**v))(func)
 
 
+def _compress_options(func: F) -> F:
+    """--compress, --meshopt-extension and the --*-bits options (`CompressOptions`), given to
+    the command as ``compression``."""
+    from quatanim.options import CompressOptions
+
+    return _options_from(CompressOptions, "compression", lambda v: CompressOptions(**v))(func)
+
+
+def _encode_tolerances(func: F) -> F:
+    """The tolerances `convert --compress` stores values within (`EncodeTolerances`), given
+    to the command as ``tolerances``."""
+    from quatanim.options import EncodeTolerances
+
+    return _options_from(EncodeTolerances, "tolerances", lambda v: EncodeTolerances(**v))(func)
+
+
+def _bytes_text(result: Any) -> str | None:
+    """``animation bytes IN -> OUT`` of a job (None when no glTF was written)."""
+    if result.bytes_out is None:
+        return None
+    shown_in = "-" if result.bytes_in is None else f"{result.bytes_in:,}"
+    text = f"animation bytes {shown_in} -> {result.bytes_out:,}"
+    layouts = sorted({a.layout for a in result.animations_written})
+    if layouts:
+        text += f" ({', '.join(layouts)})"
+    return text
+
+
 # -- batch plumbing -------------------------------------------------------------------------
 def _plan(
     inputs: tuple[str, ...], output: str | None, out_dir: str | None, out_ext: str | None
@@ -364,6 +392,9 @@ def _resample_summary(input_path: str, result: Any) -> None:
     rows = result.reports
     rot = [r for r in rows if r.path == "rotation"]
     parts = [f"{input_path} -> {', '.join(result.outputs)}: keys {result.keys_in} -> {result.keys}"]
+    sizes = _bytes_text(result)
+    if sizes:
+        parts.append(sizes)
     if rot:
         parts.append(
             f"rotation keys {sum(r.keys_before for r in rot)} -> "
@@ -421,6 +452,8 @@ def _resample_summary(input_path: str, result: Any) -> None:
     show_default=True,
     help="CSV out: rotations as quaternions or Euler degrees (in --order).",
 )
+@_compress_options
+@_encode_tolerances
 @common_options
 @handle_errors
 def convert(
@@ -442,6 +475,8 @@ def convert(
     no_densify: bool,
     wide: bool,
     rotation_format: str,
+    compression: Any,
+    tolerances: Any,
 ) -> None:
     """Convert keyframes between CSV and glTF.
 
@@ -449,7 +484,8 @@ def convert(
     scale, weights) become unit quaternions with shortest-arc sign fixing; Euler keys 180°
     or more apart are densified so keyed spins survive. glTF in: every animation is kept,
     rotations sign-fixed, everything else unchanged. CSV out: every channel's keys, in the
-    format this command reads back.
+    format this command reads back. --compress quantize|meshopt (glTF out) keeps every key
+    and stores each value within --tolerance (default 0.1°) and the other tolerances.
 
     \b
     Examples:
@@ -464,6 +500,11 @@ def convert(
     from quatanim import pipeline
     from quatanim.io.csv_write import CsvWriteOptions
 
+    if not compression.enabled and not tolerances.is_default():
+        raise click.UsageError(
+            "--tolerance and the other tolerances of convert need --compress (without it "
+            "every value is kept as float32)"
+        )
     read = _csv_options(
         order, radians, fps or input_fps, matrix_tolerance, target=target, densify=not no_densify
     )
@@ -476,14 +517,17 @@ def convert(
         onto=onto,
         embed=embed,
         in_place=in_place,
+        compression=compression if compression.enabled else None,
+        tolerances=tolerances,
     )
 
     def report(job: Any, result: Any) -> None:
         _print_notes(result)
+        sizes = _bytes_text(result)
         _log(
             f"{job.input} -> {', '.join(result.outputs)}: {result.animations} animation"
             f"{'' if result.animations == 1 else 's'}, {result.tracks} tracks, "
-            f"{result.keys} keys"
+            f"{result.keys} keys" + (f", {sizes}" if sizes else "")
         )
 
     _run_batch(_plan(inputs, output_path, out_dir, out_ext), func, jobs, report, "converted")
@@ -543,6 +587,7 @@ def info(
     type=click.Path(dir_okay=False),
     help="CSV input: mesh for the new scene's nodes (default: an axis triad).",
 )
+@_compress_options
 @common_options
 @handle_errors
 def resample(
@@ -560,6 +605,7 @@ def resample(
     input_fps: float | None,
     matrix_tolerance: float,
     mesh_path: str | None,
+    compression: Any,
 ) -> None:
     """Resample every channel: fewest keys within a certified error, or a uniform rate.
 
@@ -567,8 +613,9 @@ def resample(
     through its keys (--method squad). With --tolerance (default 0.1°) keys go at arbitrary
     times, dense where angular velocity changes fast, so that the output as a player
     interpolates it stays within the tolerance of the source at every instant. STEP
-    channels stay STEP. Prints one summary line per file (keys in -> out, max certified
-    error, time).
+    channels stay STEP. Prints one summary line per file (keys in -> out, animation bytes in
+    -> out, max certified error, time). With --compress quantize|meshopt, keys, values and
+    times are stored together so that what a player decodes stays within the tolerances.
 
     \b
     Examples:
@@ -589,6 +636,7 @@ def resample(
         mesh_path=mesh_path,
         embed=embed,
         in_place=in_place,
+        compression=compression if compression.enabled else None,
     )
     results: list[Any] = []
 
@@ -601,7 +649,7 @@ def resample(
         _run_batch(planned, func, jobs, report, "resampled")
     finally:
         if report_path is not None and len(planned) > 1 and results:
-            pipeline.write_batch_report(report_path, options, results)
+            pipeline.write_batch_report(report_path, options, results, compression)
 
 
 def _print_notes_verbose(result: Any) -> None:
@@ -623,6 +671,7 @@ def _print_notes_verbose(result: Any) -> None:
     type=click.Path(dir_okay=False),
     help="CSV input: mesh for the new scene's nodes (default: an axis triad).",
 )
+@_compress_options
 @common_options
 @handle_errors
 def retime(
@@ -641,6 +690,7 @@ def retime(
     input_fps: float | None,
     matrix_tolerance: float,
     mesh_path: str | None,
+    compression: Any,
 ) -> None:
     """Retime animations: scale (--speed or --duration), shift (--offset), trim
     (--start/--end, inserting exact boundary keys evaluated on the source curve).
@@ -657,8 +707,10 @@ def retime(
     from quatanim import pipeline
 
     options = resample_options
-    if report_path is not None and options is None:
-        raise click.UsageError("--report needs --fps, --tolerance or --max-keys (a resample)")
+    if report_path is not None and options is None and not compression.enabled:
+        raise click.UsageError(
+            "--report needs --fps, --tolerance or --max-keys (a resample), or --compress"
+        )
     planned = _plan(inputs, output_path, out_dir, out_ext)
     func = functools.partial(
         pipeline.retime_job,
@@ -669,6 +721,7 @@ def retime(
         mesh_path=mesh_path,
         embed=embed,
         in_place=in_place,
+        compression=compression if compression.enabled else None,
     )
 
     def report(job: Any, result: Any) -> None:
@@ -676,10 +729,12 @@ def retime(
         if options is not None:
             _resample_summary(job.input, result)
         else:
+            sizes = _bytes_text(result)
             _log(
                 f"{job.input} -> {', '.join(result.outputs)}: {result.animations} animation"
                 f"{'' if result.animations == 1 else 's'} retimed, {result.keys} keys, "
-                f"{result.seconds:.2f} s"
+                + (f"{sizes}, " if sizes else "")
+                + f"{result.seconds:.2f} s"
             )
 
     _run_batch(planned, func, jobs, report, "retimed")

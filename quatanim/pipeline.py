@@ -17,10 +17,12 @@ from quatanim.model import Clip, Track
 
 if TYPE_CHECKING:
     from quatanim.batch import Job
+    from quatanim.compress import AnimationReport, CompressedClip
     from quatanim.io.csv_read import CsvOptions
     from quatanim.io.csv_write import CsvWriteOptions
     from quatanim.io.gltf_doc import GltfDocument
     from quatanim.limits import KeyBudget
+    from quatanim.options import CompressOptions, EncodeTolerances
     from quatanim.resample import ChannelReport, ResampleOptions
     from quatanim.retime import RetimeOptions
 
@@ -39,6 +41,12 @@ class JobResult:
     keys_in: int = 0
     seconds: float = 0.0
     reports: list[ChannelReport] = field(default_factory=list)
+    #: Animation bytes (`quatanim.io.gltf_bytes`) of the input and of the glTF written (None
+    #: when no glTF is written); a CSV input counts as the float32 glTF of its keys.
+    bytes_in: int | None = None
+    bytes_out: int | None = None
+    #: Per animation, how compressed data was laid out (empty without --compress).
+    animations_written: list[AnimationReport] = field(default_factory=list)
 
     def count(self, clips: list[Clip]) -> None:
         self.animations = len(clips)
@@ -102,6 +110,8 @@ def convert(
     onto: str | None = None,
     embed: bool = False,
     in_place: bool = False,
+    compression: CompressOptions | None = None,
+    tolerances: EncodeTolerances | None = None,
 ) -> JobResult:
     """Convert keyframes between CSV and glTF (and glTF to glTF).
 
@@ -111,29 +121,102 @@ def convert(
     - glTF → glTF: every animation re-encoded with rotations sign-fixed (shortest arc); all
       else kept byte for byte.
     - glTF → CSV: every channel's keys (see `quatanim.io.csv_write`).
+
+    With `compression` (glTF out), every key is kept and stored as it says, each value
+    within `tolerances` (default: 0.1° and resample's other defaults).
     """
     _check_kinds(input_path, output_path)
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
     check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
     if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
         raise OutputError(f"{output_path}: --onto needs a CSV input and a glTF output")
+    compressing = compression is not None and compression.enabled
+    if compressing and out_kind != "gltf":
+        raise OutputError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
     clips, doc = read_clips(input_path, csv_options)
     result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    result.bytes_in = _input_bytes(clips, doc)
     if in_kind == "gltf":
         from quatanim.ops import fix_clip_signs
 
         clips = [fix_clip_signs(c) for c in clips]
         result.notes = [f"{input_path}: {n}" for c in clips for n in c.notes]
+
+    def encode(incoming: list[Clip]) -> tuple[list[Clip], Any]:
+        """The clips as stored (compressed, every key kept) and the writer for them."""
+        if not compressing:
+            return incoming, None
+        assert compression is not None
+        from quatanim.compress import compress_clip
+
+        options = tolerances.as_resample() if tolerances is not None else None
+        done = [compress_clip(c, options, compression, keep_keys=True) for c in incoming]
+        result.reports = [r for c in done for r in c.reports]
+        result.animations_written = [c.animation for c in done]
+        return [c.clip for c in done], _writer_factory(compression, done)
+
     if onto is not None:
-        out_doc, warnings = add_onto(clips, onto)
+        out_doc, warnings = add_onto(clips, onto, encode)
         result.warnings.extend(warnings)
         result.outputs = out_doc.save(output_path, embed=embed)
+        result.bytes_out = _output_bytes(out_doc)
     else:
-        result.outputs = write_clips(
-            clips, doc, output_path, csv_write=csv_write, mesh_path=mesh_path, embed=embed
+        clips, factory = encode(clips)
+        result.outputs, result.bytes_out = _write(
+            clips,
+            doc,
+            output_path,
+            csv_write=csv_write,
+            mesh_path=mesh_path,
+            embed=embed,
+            factory=factory,
         )
     result.count(clips)
     return result
+
+
+def _writer_factory(compression: CompressOptions | None, compressed: list[CompressedClip]) -> Any:
+    """What writes new animation data: a plain `BinaryWriter`, or an `EncodingWriter` for the
+    compressed clips."""
+    if compression is None or not compression.enabled:
+        return None
+    import functools
+
+    from quatanim.io.gltf_compress import EncodingWriter
+
+    encoded = [t for c in compressed for t in c.tracks]
+    extension = compression.extension if compression.compress == "meshopt" else None
+    version = 1 if compression.meshopt_extension == "khr" else 0
+    return functools.partial(EncodingWriter, encoded=encoded, extension=extension, version=version)
+
+
+def _input_bytes(clips: list[Clip], doc: object) -> int:
+    """Animation bytes of the input: measured for glTF; for CSV what its keys take as the
+    float32 glTF `convert` writes (identical key times stored once)."""
+    from quatanim.io.gltf_doc import GltfDocument
+
+    if isinstance(doc, GltfDocument):
+        from quatanim.io.gltf_bytes import animation_bytes
+
+        return animation_bytes(doc).total
+    seen: set[bytes] = set()
+    total = 0
+    for clip in clips:
+        for track in clip.tracks:
+            import numpy as np
+
+            key = np.asarray(track.times, dtype=np.float32).tobytes()
+            if key not in seen:
+                seen.add(key)
+                total += len(key)
+            total += 4 * int(np.asarray(track.values).size)
+    return total
+
+
+def _output_bytes(doc: GltfDocument) -> int:
+    from quatanim.io.gltf_bytes import animation_bytes
+
+    return animation_bytes(doc).total
 
 
 def write_clips(
@@ -147,19 +230,37 @@ def write_clips(
 ) -> list[str]:
     """Write clips by the output's extension: CSV; the glTF they came from (`doc`) with its
     animations replaced; or, for clips from CSV, a new scene. Returns the files written."""
+    return _write(clips, doc, output_path, csv_write=csv_write, mesh_path=mesh_path, embed=embed)[0]
+
+
+def _write(
+    clips: list[Clip],
+    doc: object,
+    output_path: str,
+    *,
+    csv_write: CsvWriteOptions | None = None,
+    mesh_path: str | None = None,
+    embed: bool = False,
+    factory: Any = None,
+) -> tuple[list[str], int | None]:
+    """`write_clips`, new animation data written through `factory` (a writer class for the
+    document; None: float32), and the animation bytes of the glTF written (None for CSV)."""
     if file_kind(output_path) == "csv":
         from quatanim.io.csv_write import write_csv
 
-        return write_csv(clips, output_path, doc, csv_write)
+        return write_csv(clips, output_path, doc, csv_write), None
+    extra = {} if factory is None else {"writer_factory": factory}
     if doc is not None:
         from quatanim.io.gltf_rewrite import replace_animations
 
-        return replace_animations(doc, clips).save(output_path, embed=embed)  # type: ignore[arg-type]
+        out = replace_animations(doc, clips, **extra)  # type: ignore[arg-type]
+        return out.save(output_path, embed=embed), _output_bytes(out)
     from quatanim.io.mesh import axis_triad, load_mesh
     from quatanim.io.scene import build_scene
 
     mesh = load_mesh(mesh_path) if mesh_path else axis_triad()
-    return build_scene(clips, mesh).save(output_path, embed=embed)
+    scene = build_scene(clips, mesh, **extra)
+    return scene.save(output_path, embed=embed), _output_bytes(scene)
 
 
 def resample(
@@ -173,10 +274,13 @@ def resample(
     mesh_path: str | None = None,
     embed: bool = False,
     in_place: bool = False,
+    compression: CompressOptions | None = None,
 ) -> JobResult:
     """Retime (when `retime` is given) then resample (when `options` is given) every
     animation of a file; see `quatanim.resample` for the curves and the certified error.
-    Writes `report_path` (JSON, one row per channel) when given."""
+    With `compression`, keys are placed and stored together (`quatanim.compress`; without
+    `options`, every key is kept and stored within the default tolerances). Writes
+    `report_path` (JSON, one row per channel) when given."""
     import time
 
     from quatanim.limits import KeyBudget
@@ -193,12 +297,40 @@ def resample(
     clips, doc = read_clips(input_path, csv_options, budget=budget)
     result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
     result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
+    result.bytes_in = _input_bytes(clips, doc)
+    compressing = compression is not None and compression.enabled
+    if compressing and file_kind(output_path) != "gltf":
+        raise OutputError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
     if retime is not None:
         try:
             clips = [retime_clip(c, retime) for c in clips]
         except QuatanimError as exc:
             raise InputError(input_path, None, str(exc)) from None
-    if options is not None:
+    compressed: list[CompressedClip] = []
+    if compressing:
+        assert compression is not None
+        from quatanim.compress import compress_clip
+        from quatanim.ops import fix_clip_signs
+
+        rest = _rest_values(doc)
+        for clip in clips:
+            try:
+                done = compress_clip(
+                    fix_clip_signs(clip),
+                    options,
+                    compression,
+                    keep_keys=options is None,
+                    rest=rest,
+                    budget=budget,
+                )
+            except SourceCurveError as exc:
+                raise UnsupportedError(input_path, _track_pointer(exc.track), str(exc)) from None
+            compressed.append(done)
+            result.reports.extend(done.reports)
+            result.warnings.extend(f"{input_path}: {r.warning}" for r in done.reports if r.warning)
+        clips = [c.clip for c in compressed]
+        result.animations_written = [c.animation for c in compressed]
+    elif options is not None:
         resampled = []
         for clip in clips:
             try:
@@ -209,14 +341,63 @@ def resample(
             result.reports.extend(rows)
             result.warnings.extend(f"{input_path}: {r.warning}" for r in rows if r.warning)
         clips = resampled
-    result.outputs = write_clips(clips, doc, output_path, mesh_path=mesh_path, embed=embed)
-    if report_path is not None and options is not None:
+    result.outputs, result.bytes_out = _write(
+        clips,
+        doc,
+        output_path,
+        mesh_path=mesh_path,
+        embed=embed,
+        factory=_writer_factory(compression, compressed),
+    )
+    if report_path is not None and (options is not None or compressing):
         result.outputs.append(
-            write_report(report_path, input_path, output_path, options, result.reports)
+            write_report(
+                report_path,
+                input_path,
+                output_path,
+                options,
+                result.reports,
+                compression=compression,
+                result=result,
+            )
         )
     result.count(clips)
     result.seconds = time.perf_counter() - started
     return result
+
+
+def _rest_values(doc: object) -> dict[tuple[int, str], Any] | None:
+    """The value of every node's rotation, translation, scale and morph weights when no
+    animation plays (None for CSV input: its scene is made when written)."""
+    from quatanim.io.gltf_doc import GltfDocument
+
+    if not isinstance(doc, GltfDocument):
+        return None
+    import numpy as np
+
+    out: dict[tuple[int, str], Any] = {}
+    found = doc.json.get("meshes")
+    meshes: list[Any] = found if isinstance(found, list) else []
+    for i, node in enumerate(doc.json.get("nodes") or []):
+        if not isinstance(node, dict) or "matrix" in node:
+            continue
+        defaults = {"rotation": [0.0, 0.0, 0.0, 1.0], "translation": [0.0] * 3, "scale": [1.0] * 3}
+        for path, default in defaults.items():
+            value = node.get(path, default)
+            if isinstance(value, list) and all(isinstance(x, (int, float)) for x in value):
+                out[(i, path)] = np.asarray(value, dtype=np.float64)
+        weights = node.get("weights")
+        mesh = node.get("mesh")
+        if weights is None and isinstance(mesh, int) and 0 <= mesh < len(meshes):
+            mesh_json = meshes[mesh] if isinstance(meshes[mesh], dict) else {}
+            weights = mesh_json.get("weights")
+            if weights is None:
+                prims = mesh_json.get("primitives") or [{}]
+                targets = prims[0].get("targets") if isinstance(prims[0], dict) else None
+                weights = [0.0] * len(targets) if isinstance(targets, list) else None
+        if isinstance(weights, list) and all(isinstance(x, (int, float)) for x in weights):
+            out[(i, "weights")] = np.asarray(weights, dtype=np.float64)
+    return out
 
 
 def _track_pointer(track: Track) -> str | None:
@@ -255,27 +436,37 @@ def write_report(
     path: str,
     input_path: str,
     output_path: str,
-    options: ResampleOptions,
+    options: ResampleOptions | None,
     rows: list[ChannelReport],
+    *,
+    compression: CompressOptions | None = None,
+    result: JobResult | None = None,
 ) -> str:
-    """The ``--report`` JSON: options used and one row per channel (stable key order)."""
+    """The ``--report`` JSON: options used and one row per channel (stable key order); with
+    compression also its options, the animation bytes in and out, and per animation the
+    layout chosen and the bytes of each layout tried."""
     import json
 
     from quatanim.io.atomic import write_files_atomically
 
-    document = {
+    document: dict[str, Any] = {
         "input": input_path,
         "output": output_path,
-        "options": options.as_dict(),
-        "channels": [r.as_dict() for r in rows],
+        "options": options.as_dict() if options is not None else None,
     }
+    if compression is not None and compression.enabled and result is not None:
+        document.update(_compression_part(compression, result))
+    document["channels"] = [r.as_dict() for r in rows]
     text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
     write_files_atomically([(path, text.encode("utf-8"))])
     return path
 
 
-def add_onto(clips: list[Clip], base_path: str) -> tuple[GltfDocument, list[str]]:
-    """Add `clips` to the model in `base_path`, matching targets to node names.
+def add_onto(
+    clips: list[Clip], base_path: str, encode: Any = None
+) -> tuple[GltfDocument, list[str]]:
+    """Add `clips` to the model in `base_path`, matching targets to node names; `encode`
+    (the placed clips -> (clips as stored, writer factory or None)) stores them compressed.
 
     Returns the new document and warnings (targets with no node, animations replaced).
     """
@@ -310,6 +501,9 @@ def add_onto(clips: list[Clip], base_path: str) -> tuple[GltfDocument, list[str]
             if t.target in node_of_target
         ]
         placed.append(Clip(clip.name, tracks, None, clip.notes))
+    writer_factory = None
+    if encode is not None:
+        placed, writer_factory = encode(placed)
     existing = read_gltf_clips(doc)
     incoming = {c.name: c for c in placed}
     ordered: list[Clip] = []
@@ -322,7 +516,8 @@ def add_onto(clips: list[Clip], base_path: str) -> tuple[GltfDocument, list[str]
         else:
             ordered.append(clip)
     ordered.extend(incoming.values())
-    return replace_animations(doc, ordered), warnings
+    extra = {} if writer_factory is None else {"writer_factory": writer_factory}
+    return replace_animations(doc, ordered, **extra), warnings
 
 
 def node_names(nodes: list[dict]) -> dict[str, int]:
@@ -355,20 +550,37 @@ def retime_job(job: Job, **kwargs: Any) -> JobResult:
     return retime(job.input, job.output, kwargs.pop("options"), **kwargs)
 
 
+def _compression_part(compression: CompressOptions, result: JobResult) -> dict[str, Any]:
+    return {
+        "compression": compression.as_dict(),
+        "animation_bytes": {"in": result.bytes_in, "out": result.bytes_out},
+        "animations": [a.as_dict() for a in result.animations_written],
+    }
+
+
 def write_batch_report(
-    path: str, options: ResampleOptions, results: list[tuple[Job, JobResult]]
+    path: str,
+    options: ResampleOptions | None,
+    results: list[tuple[Job, JobResult]],
+    compression: CompressOptions | None = None,
 ) -> str:
     """One ``--report`` JSON for a batch: a ``files`` list of per-file reports."""
     import json
 
     from quatanim.io.atomic import write_files_atomically
 
+    def part(result: JobResult) -> dict[str, Any]:
+        if compression is None or not compression.enabled:
+            return {}
+        return _compression_part(compression, result)
+
     document = {
-        "options": options.as_dict(),
+        "options": options.as_dict() if options is not None else None,
         "files": [
             {
                 "input": job.input,
                 "output": job.output,
+                **part(result),
                 "channels": [r.as_dict() for r in result.reports],
             }
             for job, result in results

@@ -24,6 +24,7 @@ OPERATIONS = {
     "quatanim.resample",
     "quatanim.retime",
     "quatanim._certify",
+    "quatanim.compress",
     "quatanim.options",
     "quatanim.errors",
 }

@@ -149,10 +149,18 @@ def min_stream_size(mode: str, version: int, count: int, stride: int) -> int:
 
 
 def decode_view(
-    doc: GltfDocument, index: int, view: dict[str, Any], ext: str, spec: Any, budget: int
+    doc: GltfDocument,
+    index: int,
+    view: dict[str, Any],
+    ext: str,
+    spec: Any,
+    budget: int,
+    *,
+    apply_filter: bool = True,
 ) -> bytes:
     """The bytes compressed view `index` stands for (``count x byteStride``), after checking
-    the extension object and the stream against the spec; at most `budget` bytes.
+    the extension object and the stream against the spec; at most `budget` bytes. Without
+    `apply_filter`, the filter's input (as the encoder stored it) instead of its output.
 
     Raises InputError (pointer ``/bufferViews/N/extensions/<ext>``) for anything wrong.
     """
@@ -252,7 +260,7 @@ def decode_view(
         ) from None
     try:
         decoded = meshopt.decode_gltf_buffer(
-            source, count, stride, mode, None if filt == "NONE" else filt
+            source, count, stride, mode, None if filt == "NONE" or not apply_filter else filt
         )
     except ValueError as exc:
         status = str(exc).rsplit(":", 1)[-1].strip()

@@ -15,7 +15,7 @@ was; when no view uses the extension any more, it leaves extensionsUsed/extensio
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -69,11 +69,16 @@ def copy_json(value: Any) -> Any:
     return json.loads(json.dumps(value, allow_nan=True))
 
 
-def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument:
+def replace_animations(
+    doc: GltfDocument,
+    clips: Sequence[Clip],
+    writer_factory: Callable[[GltfDocument], BinaryWriter] = BinaryWriter,
+) -> GltfDocument:
     """A new document where each clip replaces the animation it was read from.
 
     Clips with ``source_index`` None are appended as new animations; animations of `doc`
-    with no clip are removed. The input document is not modified.
+    with no clip are removed. The input document is not modified. New data goes through
+    ``writer_factory(document)`` (an `EncodingWriter` stores compressed tracks).
     """
     out = GltfDocument(
         copy_json(doc.json),
@@ -86,7 +91,7 @@ def replace_animations(doc: GltfDocument, clips: Sequence[Clip]) -> GltfDocument
     old_animations = doc.items("animations")
     first_new_accessor = len(out.json.get("accessors", []))
     first_new_view = len(out.json.get("bufferViews", []))
-    writer = BinaryWriter(out)
+    writer = writer_factory(out)
     new_animations: list[dict[str, Any]] = []
     for clip in clips:
         if clip.source_index is None:

@@ -149,7 +149,14 @@ def encode_sampler(
     writer: BinaryWriter, track: Track, where: str, *, input_accessor: int | None = None
 ) -> dict[str, Any]:
     """The sampler for `track`, its data written through `writer`. `input_accessor` reuses an
-    existing accessor for the key times (the caller checked it holds exactly them)."""
+    existing accessor for the key times (the caller checked it holds exactly them). A writer
+    with its own encoding of the track (`quatanim.io.gltf_compress.EncodingWriter`) writes
+    it as encoded."""
+    sampler_for = getattr(writer, "sampler_for", None)
+    if sampler_for is not None:
+        encoded = sampler_for(track)
+        if encoded is not None:
+            return encoded
     if input_accessor is None:
         times = float32_times(track, where)
         input_accessor = writer.add_accessor(times, "SCALAR", with_bounds=True, dedup=True)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from quatanim import __version__
@@ -17,11 +17,16 @@ UNSIGNED_BYTE = 5121
 UNSIGNED_INT = 5125
 
 
-def build_scene(clips: Sequence[Clip], mesh: MeshData) -> GltfDocument:
+def build_scene(
+    clips: Sequence[Clip],
+    mesh: MeshData,
+    writer_factory: Callable[[GltfDocument], BinaryWriter] = BinaryWriter,
+) -> GltfDocument:
     """A document with one node per target (named after it, carrying `mesh`) and `clips`.
 
     Targets are laid out side by side along +X so they do not overlap; a target's own
-    translation track, if any, overrides that rest position while it plays.
+    translation track, if any, overrides that rest position while it plays. New data goes
+    through ``writer_factory(document)`` (an `EncodingWriter` stores compressed tracks).
     """
     targets: dict[str, None] = {}
     for clip in clips:
@@ -40,7 +45,7 @@ def build_scene(clips: Sequence[Clip], mesh: MeshData) -> GltfDocument:
         },
         buffers=[],
     )
-    writer = BinaryWriter(doc)
+    writer = writer_factory(doc)
     doc.json["meshes"] = [_mesh_json(writer, mesh)]
     doc.json["materials"] = [
         {
