@@ -557,7 +557,9 @@ def info(
 
     Per channel: target node, path, interpolation, keys, time range, mean key rate, maximum
     angular speed (deg/s), sign flips between consecutive keys, largest deviation from unit
-    length, and steps of 180° between keys (ambiguous for any player).
+    length, steps of 180° between keys (ambiguous for any player), and how the keys are
+    stored (component type, meshopt filter and bits, key times shared or own). Per file and
+    animation: the bytes of animation data as stored.
 
     \b
     Examples:
@@ -567,10 +569,10 @@ def info(
     from quatanim import info as info_module
     from quatanim import pipeline
 
-    clips, _ = pipeline.read_clips(
+    clips, doc = pipeline.read_clips(
         input_path, _csv_options(order, radians, input_fps, matrix_tolerance, densify=False)
     )
-    document = info_module.describe(input_path, clips)
+    document = info_module.describe(input_path, clips, doc)
     text = info_module.to_json(document) if as_json else info_module.to_text(document)
     click.echo(text, nl=False)
 

@@ -1,11 +1,14 @@
 """`quatanim info`: what is in an animation file, at a glance (text) or for machines (JSON).
 
-JSON schema (stable key order; numbers in seconds, degrees, degrees per second)::
+JSON schema (stable key order; numbers in seconds, degrees, degrees per second, bytes)::
 
     {
       "file": str, "format": "glb" | "gltf" | "csv",
+      "animation_bytes": int | null,       # buffer views only animation samplers use, as
+                                           # stored (quatanim.io.gltf_bytes); null for CSV
       "animations": [
         {"index": int, "name": str | null, "duration": float, "start": float, "end": float,
+         "bytes": int | null,              # this animation's share of animation_bytes
          "channels": [
            {"channel": int | null,          # glTF channel index (null for CSV)
             "target": str,                 # node name, or "#<index>" for unnamed/duplicate
@@ -17,7 +20,19 @@ JSON schema (stable key order; numbers in seconds, degrees, degrees per second):
             "max_angular_speed": float | null,   # deg/s, rotations only
             "sign_flips": int | null,      # consecutive keys with dot < 0, rotations only
             "max_unit_deviation": float | null,  # max | |q| - 1 |, rotations only
-            "steps_180": int | null}       # consecutive keys 180° or more apart (ambiguous)
+            "steps_180": int | null,       # consecutive keys 180° or more apart (ambiguous)
+            "encoding": {                  # how the keys are stored (null for CSV)
+              "component_type": "FLOAT" | "SHORT" | "BYTE" | "UNSIGNED_SHORT" | ...,
+              "normalized": bool,
+              "compression": "EXT_meshopt_compression" | "KHR_meshopt_compression" | null,
+              "filter": "NONE" | "QUATERNION" | "EXPONENTIAL" | ... | null,
+              "bits": int | [int, int] | null,  # normalized: 8/16; QUATERNION: K (lowest,
+                                                # highest if they differ); EXPONENTIAL:
+                                                # mantissa bits used; float32: null
+              "exponents": [int] (EXPONENTIAL only),
+              "time_compression": str | null,   # the key times' view's extension
+              "time_shared": bool}              # key times shared with another channel
+           } | null}
          ]}
       ]
     }
@@ -76,9 +91,21 @@ def max_angular_speed(track: Track) -> float:
     return checks.max_angular_speed(track)[0]
 
 
-def describe(path: str, clips: list[Clip]) -> dict[str, Any]:
-    """The `info` document for `clips` read from `path` (see the module docstring)."""
+def describe(path: str, clips: list[Clip], doc: Any = None) -> dict[str, Any]:
+    """The `info` document for `clips` read from `path` (see the module docstring); `doc`
+    is the glTF document they were read from (None for CSV)."""
     ext = os.path.splitext(path)[1].lower().lstrip(".")
+    sizes = None
+    inputs: dict[int, int] = {}
+    if doc is not None:
+        from quatanim.io.gltf_bytes import animation_bytes
+
+        sizes = animation_bytes(doc)
+        for anim in doc.items("animations"):
+            for sampler in anim.get("samplers", []) if isinstance(anim, dict) else []:
+                i = sampler.get("input") if isinstance(sampler, dict) else None
+                if isinstance(i, int):
+                    inputs[i] = inputs.get(i, 0) + 1
     animations = []
     for index, clip in enumerate(clips):
         starts = [float(t.times[0]) for t in clip.tracks]
@@ -91,6 +118,7 @@ def describe(path: str, clips: list[Clip]) -> dict[str, Any]:
                 "node": track.node,
             }
             entry.update(channel_stats(track))
+            entry["encoding"] = _encoding(doc, track, inputs) if doc is not None else None
             channels.append(entry)
         animations.append(
             {
@@ -99,10 +127,58 @@ def describe(path: str, clips: list[Clip]) -> dict[str, Any]:
                 "duration": (max(ends) - min(starts)) if channels else 0.0,
                 "start": min(starts) if channels else 0.0,
                 "end": max(ends) if channels else 0.0,
+                "bytes": _share(sizes, clip, index),
                 "channels": channels,
             }
         )
-    return {"file": path, "format": ext, "animations": animations}
+    return {
+        "file": path,
+        "format": ext,
+        "animation_bytes": sizes.total if sizes is not None else None,
+        "animations": animations,
+    }
+
+
+def _share(sizes: Any, clip: Clip, index: int) -> int | None:
+    if sizes is None:
+        return None
+    i = clip.source_index if clip.source_index is not None else index
+    return sizes.per_animation[i] if 0 <= i < len(sizes.per_animation) else None
+
+
+def _encoding(doc: Any, track: Track, inputs: dict[int, int]) -> dict[str, Any] | None:
+    """How a glTF track's output and input accessors are stored (see the schema)."""
+    if track.source is None:
+        return None
+    from quatanim.io.gltf_bytes import accessor_encoding, view_compression
+
+    out = accessor_encoding(doc, track.source.output_accessor)
+    acc = doc.items("accessors")[track.source.input_accessor]
+    view = acc.get("bufferView")
+    found = view_compression(doc.items("bufferViews")[view]) if isinstance(view, int) else None
+    out["time_compression"] = found[0] if found else None
+    out["time_shared"] = inputs.get(track.source.input_accessor, 0) > 1
+    return out
+
+
+def encoding_text(enc: dict[str, Any] | None) -> str:
+    """A short label for a channel's encoding: ``SHORT/n QUATERNION 12b EXT``."""
+    if enc is None:
+        return "-"
+    parts = [
+        {"UNSIGNED_BYTE": "UBYTE", "UNSIGNED_SHORT": "USHORT"}.get(
+            enc["component_type"], enc["component_type"]
+        )
+        + ("/n" if enc["normalized"] else "")
+    ]
+    if enc.get("filter") not in (None, "NONE"):
+        parts.append(enc["filter"])
+    bits = enc.get("bits")
+    if bits is not None and enc.get("filter") in ("QUATERNION", "EXPONENTIAL"):
+        parts.append(f"{bits}b" if isinstance(bits, int) else f"{bits[0]}-{bits[1]}b")
+    if enc.get("compression"):
+        parts.append(enc["compression"].split("_", 1)[0])
+    return " ".join(parts)
 
 
 def to_json(info: dict[str, Any]) -> str:
@@ -123,11 +199,22 @@ def _table_line(cells: list[str], widths: list[int]) -> str:
     ).rstrip()
 
 
+def _time_text(enc: dict[str, Any] | None) -> str:
+    if enc is None:
+        return "-"
+    label = "shared" if enc.get("time_shared") else "own"
+    if enc.get("time_compression"):
+        label += " " + enc["time_compression"].split("_", 1)[0]
+    return label
+
+
 def to_text(info: dict[str, Any]) -> str:
     """An aligned table per animation, for people."""
+    sizes = info.get("animation_bytes")
     out = [
         f"{info['file']}: {len(info['animations'])} animation"
         f"{'' if len(info['animations']) == 1 else 's'}"
+        + (f", {sizes:,} bytes of animation data" if sizes is not None else "")
     ]
     headers = [
         "target",
@@ -140,13 +227,17 @@ def to_text(info: dict[str, Any]) -> str:
         "flips",
         "max |q|-1",
         "180° steps",
+        "stored as",
+        "times",
     ]
     for anim in info["animations"]:
         name = anim["name"] if anim["name"] is not None else f"#{anim['index']}"
         out.append("")
+        stored = f", {anim['bytes']:,} bytes" if anim.get("bytes") is not None else ""
         out.append(
             f"animation {anim['index']} {name!r}: {anim['duration']:.4g} s "
             f"({anim['start']:.4g}-{anim['end']:.4g}), {len(anim['channels'])} channels"
+            + stored
         )
         rows = []
         for ch in anim["channels"]:
@@ -167,6 +258,8 @@ def to_text(info: dict[str, Any]) -> str:
                     _num(ch["sign_flips"], "d"),
                     _num(ch["max_unit_deviation"], ".2g"),
                     _num(ch["steps_180"], "d"),
+                    encoding_text(ch.get("encoding")),
+                    _time_text(ch.get("encoding")),
                 ]
             )
         widths = [
