@@ -291,6 +291,7 @@ def greedy_stored(
     mode: int = 0,
     bisect_steps: int,
     fit: bool = True,
+    lookahead: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, float, float, float]:
     """`greedy_rotation` (kind ROTATION, rates `w`) or `greedy_vector` (kind VECTOR) with keys
     stored by `codec`: (times, codes, max certified error, where it peaks, the largest move
@@ -310,7 +311,7 @@ def greedy_stored(
         fit and rotation,
         mode,
         _codec_table(nlerp, codec),
-        False,
+        lookahead and rotation,
         codec.arg(),
     )
     return (*_keys(times, values, width), worst, where, rounding)
@@ -348,9 +349,7 @@ def greedy_rotation(
     Returns (times (m,), values (m, 4) (the codec's codes with one), max certified error
     (rad), where it peaks (s)).
     """
-    return _greedy(
-        ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0, lookahead, codec
-    )
+    return _greedy(ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0, lookahead, codec)
 
 
 def greedy_vector(

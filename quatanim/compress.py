@@ -80,7 +80,7 @@ TIME_SNAP = 0.02
 #: Rotation precisions tried per channel: the coarsest QUATERNION precision whose rounding
 #: stays within this share of the tolerance, and the next ones.
 ROTATION_BITS_TRIED = 3
-ROTATION_QUANT_SHARE = 0.8
+ROTATION_QUANT_SHARE = 0.9
 #: Precision of --fps and --max-keys output (placement fixed, so no search): meshopt
 #: QUATERNION bits (gltfpack's default), EXPONENTIAL mantissa bits, weights bits.
 FIXED_ROTATION_BITS = 12
@@ -95,10 +95,13 @@ STREAM_OVERHEAD = 33
 
 
 def rotation_rounding_bound(bits: int) -> float:
-    """Largest rotation (rad) between a unit quaternion and its QUATERNION-filter code at
-    `bits`, as `_certify` encodes (the closest of 27 codes): measured 0.143°, 0.074°,
-    0.037° at 10, 11, 12 bits on 20,000 random rotations; this is 1.8 steps of the code."""
-    return 1.8 * (1 / math.sqrt(2)) / ((1 << (bits - 1)) - 1)
+    """A bound (rad) on the rotation between a unit quaternion and its QUATERNION-filter code
+    at `bits`, as `_certify` encodes it (the closest of 27 codes): two steps of the code plus
+    the int16 output's own rounding. Measured on 20,000 random rotations: at most 1.95
+    steps up to 14 bits (0.143°, 0.074°, 0.039° at 10, 11, 12 bits). Only chooses which
+    precisions to try: the certificate uses each key as decoded."""
+    step = (1 / math.sqrt(2)) / ((1 << (bits - 1)) - 1)
+    return 2.0 * step + 2.0 * math.sqrt(4) * 0.5 / 32767
 
 
 @dataclass(frozen=True)
@@ -235,6 +238,7 @@ class Channel:
     options: list[Encoding]
     nlerp: bool = False
     max_step: float = math.inf
+    optimal: bool = False
     best: Plan | None = None
     all_keys: Plan | None = None
     dropped: bool = False
@@ -575,6 +579,7 @@ def _greedy_plan(
         max_step=ch.max_step,
         mode=ch.mode,
         bisect_steps=BISECT_STEPS,
+        lookahead=ch.optimal,
     )
     if not err <= ch.budget:
         return None
@@ -858,6 +863,7 @@ def _plan_channel(
         opts,
         nlerp and rotation,
         max_step if rotation else math.inf,
+        options.optimal and rotation,
     )
     if baseline.interpolation == "CUBICSPLINE":
         return ch  # kept as it is (resample_track found it cheaper): float32

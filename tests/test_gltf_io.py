@@ -308,7 +308,10 @@ def test_info_json_on_fox():
         "sign_flips",
         "max_unit_deviation",
         "steps_180",
+        "encoding",
     ]
+    assert rot[0]["encoding"]["component_type"] == "FLOAT"
+    assert info["animation_bytes"] == 42336
     # Independent figure: the largest segment angle over its duration, recomputed here.
     doc = load_gltf(ASSETS / "Fox" / "Fox.glb")
     clip = read_clips(doc)[1]
