@@ -1125,6 +1125,26 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
         kerr[2] = first_round;
     }
     while (ta < end) {
+        /* Room for the key this step adds (m is its index; a backup reuses a slot). */
+        if (m >= cap) {
+            cap *= 2;
+            double *nt = realloc(times, (size_t)cap * sizeof(double));
+            if (nt) times = nt;
+            double *nv = nt ? realloc(vals, (size_t)cap * bytes) : NULL;
+            if (nv) vals = nv;
+            double *ne = nv && retry ? realloc(kerr, (size_t)cap * 3 * sizeof(double)) : NULL;
+            if (ne) kerr = ne;
+            char *nu = ne ? realloc(unfitted, (size_t)cap) : NULL;
+            if (nu) unfitted = nu;
+            if (!nt || !nv || (retry && (!ne || !nu))) {
+                free(times);
+                free(vals);
+                free(qa);
+                free(kerr);
+                free(unfitted);
+                return -1;
+            }
+        }
         ka = seg_of(S, ta, ka);
         Found f;
         if (retry && m >= 2 && !unfitted[m - 1]) {
@@ -1178,25 +1198,6 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
         }
         }
         prev_len = f.t - ta;
-        if (m >= cap) {
-            cap *= 2;
-            double *nt = realloc(times, (size_t)cap * sizeof(double));
-            if (nt) times = nt;
-            double *nv = nt ? realloc(vals, (size_t)cap * bytes) : NULL;
-            if (nv) vals = nv;
-            double *ne = nv && retry ? realloc(kerr, (size_t)cap * 3 * sizeof(double)) : NULL;
-            if (ne) kerr = ne;
-            char *nu = ne ? realloc(unfitted, (size_t)cap) : NULL;
-            if (nu) unfitted = nu;
-            if (!nt || !nv || (retry && (!ne || !nu))) {
-                free(times);
-                free(vals);
-                free(qa);
-                free(kerr);
-                free(unfitted);
-                return -1;
-            }
-        }
         times[m] = f.t;
         memcpy(vals + wd * m, qt, bytes);
         if (retry) {

@@ -357,9 +357,38 @@ class Streams:
         if not self.meshopt:
             return self.raw
         return sum(
-            len(encode_stream(stream, arrays, self.version))
+            stored_stream_size(stream, arrays, self.version)
             for stream, arrays in self.parts.items()
         )
+
+
+def decoded_stream(stream: str, arrays: list[np.ndarray]) -> list[np.ndarray]:
+    """The arrays a stream's filter decodes to (what a plain view stores instead):
+    QUATERNION codes to 4 x int16 normalized, EXPONENTIAL words to float32."""
+    if stream == "quaternion":
+        out = []
+        for a in arrays:
+            codes = np.asarray(a, dtype=np.float64)
+            values, _, _ = _certify.decode_keys(_certify.ROTATION, codes, Codec(_certify.QUAT, 16))
+            out.append(np.rint(values * 32767).astype(np.int16))
+        return out
+    if stream == "exponential":
+        out = []
+        for a in arrays:
+            w = a.astype(np.int64)
+            m = (w << 40) >> 40
+            e = (w << 32) >> 56
+            out.append((m * np.exp2(e)).astype(np.float32))
+        return out
+    return arrays
+
+
+def stored_stream_size(stream: str, arrays: list[np.ndarray], version: int) -> int:
+    """Bytes a stream stores: compressed, or as a plain view of its decoded data when that
+    is no larger (tiny animations: the codec's header and tail cost more than they save)."""
+    packed = len(encode_stream(stream, arrays, version))
+    plain, _, _ = stream_layout(stream, decoded_stream(stream, arrays))
+    return min(packed, len(plain))
 
 
 def stream_layout(stream: str, arrays: list[np.ndarray]) -> tuple[bytes, int, list[int]]:

@@ -236,8 +236,7 @@ def to_text(info: dict[str, Any]) -> str:
         stored = f", {anim['bytes']:,} bytes" if anim.get("bytes") is not None else ""
         out.append(
             f"animation {anim['index']} {name!r}: {anim['duration']:.4g} s "
-            f"({anim['start']:.4g}-{anim['end']:.4g}), {len(anim['channels'])} channels"
-            + stored
+            f"({anim['start']:.4g}-{anim['end']:.4g}), {len(anim['channels'])} channels" + stored
         )
         rows = []
         for ch in anim["channels"]:

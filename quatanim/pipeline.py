@@ -155,13 +155,20 @@ def convert(
         result.animations_written = [c.animation for c in done]
         return [c.clip for c in done], _writer_factory(compression, done)
 
+    made: list[Any] = []
+
+    def encode_and_keep(incoming: list[Clip]) -> tuple[list[Clip], Any]:
+        out, factory = encode(incoming)
+        made.append(factory)
+        return out, factory
+
     if onto is not None:
-        out_doc, warnings = add_onto(clips, onto, encode)
+        out_doc, warnings = add_onto(clips, onto, encode_and_keep)
         result.warnings.extend(warnings)
         result.outputs = out_doc.save(output_path, embed=embed)
         result.bytes_out = _output_bytes(out_doc)
     else:
-        clips, factory = encode(clips)
+        clips, factory = encode_and_keep(clips)
         result.outputs, result.bytes_out = _write(
             clips,
             doc,
@@ -171,6 +178,9 @@ def convert(
             embed=embed,
             factory=factory,
         )
+    for made_factory in made:
+        if made_factory is not None:
+            made_factory.settle()
     result.count(clips)
     return result
 
@@ -180,14 +190,43 @@ def _writer_factory(compression: CompressOptions | None, compressed: list[Compre
     compressed clips."""
     if compression is None or not compression.enabled:
         return None
-    import functools
-
     from quatanim.io.gltf_compress import EncodingWriter
 
     encoded = [t for c in compressed for t in c.tracks]
     extension = compression.extension if compression.compress == "meshopt" else None
     version = 1 if compression.meshopt_extension == "khr" else 0
-    return functools.partial(EncodingWriter, encoded=encoded, extension=extension, version=version)
+    made: list[EncodingWriter] = []
+
+    def factory(doc: GltfDocument) -> EncodingWriter:
+        writer = EncodingWriter(doc, encoded=encoded, extension=extension, version=version)
+        made.append(writer)
+        return writer
+
+    def settle() -> None:
+        """Once written: the report rows of streams stored plain (tiny ones) say so."""
+        done = made[-1].compressed if made else set()
+        for clip in compressed:
+            for row in clip.reports:
+                enc = getattr(row, "encoding", None)
+                if enc is not None and enc.get("compression") and _stream_of(enc) not in done:
+                    enc["compression"] = None
+                    enc["filter"] = None
+                times = getattr(row, "time", None)
+                if times is not None:
+                    times["compression"] = extension if "time" in done else None
+
+    factory.settle = settle  # type: ignore[attr-defined]
+    return factory
+
+
+def _stream_of(encoding: dict[str, Any]) -> str:
+    """The stream (compressed view) a report row's encoding is written in."""
+    filt = encoding.get("filter")
+    if filt == "QUATERNION":
+        return "quaternion"
+    if filt == "EXPONENTIAL":
+        return "exponential"
+    return "float" if encoding.get("component_type") == "FLOAT" else "integer"
 
 
 def _input_bytes(clips: list[Clip], doc: object) -> int:
@@ -341,14 +380,12 @@ def resample(
             result.reports.extend(rows)
             result.warnings.extend(f"{input_path}: {r.warning}" for r in rows if r.warning)
         clips = resampled
+    factory = _writer_factory(compression, compressed)
     result.outputs, result.bytes_out = _write(
-        clips,
-        doc,
-        output_path,
-        mesh_path=mesh_path,
-        embed=embed,
-        factory=_writer_factory(compression, compressed),
+        clips, doc, output_path, mesh_path=mesh_path, embed=embed, factory=factory
     )
+    if factory is not None:
+        factory.settle()
     if report_path is not None and (options is not None or compressing):
         result.outputs.append(
             write_report(

@@ -24,6 +24,7 @@ import numpy as np
 from quatanim.compress import (
     FLOAT,
     EncodedTrack,
+    decoded_stream,
     encode_stream,
     stored_array,
     stream_layout,
@@ -62,6 +63,9 @@ class EncodingWriter(BinaryWriter):
         self._streams: dict[str, list[np.ndarray]] = {}
         self._accessors: dict[str, list[dict[str, Any]]] = {}
         self._times: dict[bytes, int] = {}
+        #: After `finish`: the streams written compressed (the others, tiny ones, are plain
+        #: views of their decoded data).
+        self.compressed: set[str] = set()
 
     def sampler_for(self, track: Track) -> dict[str, Any] | None:
         """The sampler (input, interpolation, output) of an encoded track; None for others."""
@@ -137,6 +141,16 @@ class EncodingWriter(BinaryWriter):
                 continue
             data, stride, offsets = stream_layout(stream, arrays)
             packed = encode_stream(stream, arrays, self.version)
+            plain, _, plain_offsets = stream_layout(stream, decoded_stream(stream, arrays))
+            if len(plain) <= len(packed):
+                # Smaller as it decodes (a tiny stream): a plain view of the decoded data.
+                view_index = self.add_view(plain)
+                for accessor, offset in zip(self._accessors[stream], plain_offsets, strict=True):
+                    accessor["bufferView"] = view_index
+                    if offset:
+                        accessor["byteOffset"] = offset
+                continue
+            self.compressed.add(stream)
             self.data.extend(b"\0" * (-len(self.data) % 4))
             spec: dict[str, Any] = {
                 "buffer": self.buffer_index,
@@ -165,6 +179,8 @@ class EncodingWriter(BinaryWriter):
                 if offset:
                     accessor["byteOffset"] = offset
         super().finish()
+        if not written:
+            return
         fallback = len(self.doc.json["buffers"])
         self.doc.json["buffers"].append(
             {"byteLength": fallback_length, "extensions": {self.extension: {"fallback": True}}}

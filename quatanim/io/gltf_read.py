@@ -313,4 +313,3 @@ class _Walk:
             if self.found is None:
                 raise InputError(self.doc.path, pointer, problem.message, code=problem.code)
             self.note(problem, pointer, where, times)
-
