@@ -86,6 +86,12 @@ ROTATION_QUANT_SHARE = 0.9
 FIXED_ROTATION_BITS = 12
 FIXED_VECTOR_BITS = 16
 FIXED_WEIGHTS_BITS = 16
+#: The layouts keyed at source frames (all-keys, shared-frames) are tried when they would
+#: keep at most this many times the per-channel layout's keys: a key of dense data stores
+#: about a third of what a sparse key (its value and its own time) does (measured: 2.2-3.8
+#: against 5.4-7 bytes; Fox's Walk, 24 fps, wins with 3.2 times the keys), so far beyond it
+#: they cannot store fewer bytes (a long capture: 16 times).
+DENSE_KEYS_TRIED = 5.0
 #: How far above the largest evaluated error a certificate of fixed keys may stay (rad):
 #: tight bounds where keys are placed by rule (every key, --fps), as resample reports them.
 CERTIFY_SLACK = math.radians(1e-4)
@@ -356,8 +362,10 @@ class Streams:
     def size(self) -> int:
         if not self.meshopt:
             return self.raw
+        # Compressed sizes, as the file-level streams these add to are (a stream the codec
+        # would not shrink is stored plain by the writer: tiny files only).
         return sum(
-            stored_stream_size(stream, arrays, self.version)
+            len(encode_stream(stream, arrays, self.version))
             for stream, arrays in self.parts.items()
         )
 
@@ -381,14 +389,6 @@ def decoded_stream(stream: str, arrays: list[np.ndarray]) -> list[np.ndarray]:
             out.append((m * np.exp2(e)).astype(np.float32))
         return out
     return arrays
-
-
-def stored_stream_size(stream: str, arrays: list[np.ndarray], version: int) -> int:
-    """Bytes a stream stores: compressed, or as a plain view of its decoded data when that
-    is no larger (tiny animations: the codec's header and tail cost more than they save)."""
-    packed = len(encode_stream(stream, arrays, version))
-    plain, _, _ = stream_layout(stream, decoded_stream(stream, arrays))
-    return min(packed, len(plain))
 
 
 def stream_layout(stream: str, arrays: list[np.ndarray]) -> tuple[bytes, int, list[int]]:
@@ -778,15 +778,25 @@ def compress_clip(
         per_channel = [c.best or c.plain for c in channels]
         tried["per-channel"] = size(per_channel)
         candidates = {"per-channel": per_channel}
-        for c in channels:
-            c.all_keys = _all_keys_plan(c, meshopt, version, collapse=True)
-        all_keys = [c.all_keys or c.best or c.plain for c in channels]
-        tried["all-keys"] = size(all_keys)
-        candidates["all-keys"] = all_keys
-        shared = _shared_frames(channels, comp, meshopt, version)
-        if shared is not None:
-            tried["shared-frames"] = size(shared)
-            candidates["shared-frames"] = shared
+        # Layouts keyed at source frames store at least a byte or so a key where sparse
+        # keys store at most about three (values and their own times): they are tried
+        # unless they would need more than DENSE_KEYS_TRIED times the per-channel keys.
+        sparse = sum(p.keys for p, c in zip(per_channel, channels, strict=True) if not c.dropped)
+        dense = sum(
+            (1 if p.keys == 1 else c.track.key_count) if _keyed(c) else p.keys
+            for p, c in zip(per_channel, channels, strict=True)
+            if not c.dropped
+        )
+        if dense <= DENSE_KEYS_TRIED * max(sparse, 1):
+            for c in channels:
+                c.all_keys = _all_keys_plan(c, meshopt, version, collapse=True)
+            all_keys = [c.all_keys or c.best or c.plain for c in channels]
+            tried["all-keys"] = size(all_keys)
+            candidates["all-keys"] = all_keys
+            shared = _shared_frames(channels, comp, meshopt, version)
+            if shared is not None:
+                tried["shared-frames"] = size(shared)
+                candidates["shared-frames"] = shared
         layout = min(tried, key=lambda name: (tried[name], list(tried).index(name)))
         chosen = candidates[layout]
     return _finish(clip, channels, chosen, layout, tried, comp, meshopt)

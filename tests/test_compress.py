@@ -446,16 +446,26 @@ def layout_cases() -> dict[str, Clip]:
 
 @pytest.mark.parametrize("expected", ["all-keys", "per-channel", "shared-frames"])
 @pytest.mark.parametrize("compress", ["quantize", "meshopt"])
-def test_the_chosen_layout_is_the_smallest_tried(expected: str, compress: str):
+def test_the_chosen_layout_is_the_smallest_tried(
+    expected: str, compress: str, monkeypatch: pytest.MonkeyPatch
+):
     clip = layout_cases()[expected]
     done = compress_clip(clip, ResampleOptions(tolerance_deg=0.1), CompressOptions(compress))
     tried = done.animation.tried
     assert done.animation.layout == min(tried, key=tried.get)
     assert done.animation.bytes == tried[done.animation.layout]
     assert done.animation.layout == expected, tried
-    assert set(tried) >= {"per-channel", "all-keys"}
+    assert "per-channel" in tried
     for row in done.reports:
         assert row.max_error <= 0.1 + 1e-12
+    # Layouts keyed at frames are skipped when they would need far more keys than the
+    # per-channel keys: tried anyway, they store more.
+    import quatanim.compress as module
+
+    monkeypatch.setattr(module, "DENSE_KEYS_TRIED", math.inf)
+    every = compress_clip(clip, ResampleOptions(tolerance_deg=0.1), CompressOptions(compress))
+    assert set(every.animation.tried) >= {"per-channel", "all-keys"}
+    assert every.animation.layout == expected, every.animation.tried
 
 
 def test_fps_keeps_its_grid_with_one_time_accessor(tmp_path: Path):

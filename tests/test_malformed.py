@@ -143,7 +143,8 @@ def _read_everything(blob: bytes, name: str) -> None:
     for clip in read_clips(doc):
         for track in clip.tracks:
             assert track.values.shape[0] == track.times.shape[0]
-    for i, view in enumerate(doc.json.get("bufferViews") or []):
+    views = doc.json.get("bufferViews")
+    for i, view in enumerate(views if isinstance(views, list) else []):
         exts = view.get("extensions") if isinstance(view, dict) else None
         if isinstance(exts, dict) and any(n in exts for n in COMPRESSION_EXTENSIONS):
             doc.buffer_view_bytes(i)
