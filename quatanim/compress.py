@@ -92,6 +92,9 @@ FIXED_WEIGHTS_BITS = 16
 #: against 5.4-7 bytes; Fox's Walk, 24 fps, wins with 3.2 times the keys), so far beyond it
 #: they cannot store fewer bytes (a long capture: 16 times).
 DENSE_KEYS_TRIED = 5.0
+#: ... and shared frames are tried anyway when the dense keys (frames x channels) are at
+#: most this many (stripping then takes well under a second).
+SHARED_FRAMES_WORK = 200_000
 #: How far above the largest evaluated error a certificate of fixed keys may stay (rad):
 #: tight bounds where keys are placed by rule (every key, --fps), as resample reports them.
 CERTIFY_SLACK = math.radians(1e-4)
@@ -787,12 +790,16 @@ def compress_clip(
             for p, c in zip(per_channel, channels, strict=True)
             if not c.dropped
         )
-        if dense <= DENSE_KEYS_TRIED * max(sparse, 1):
+        near = dense <= DENSE_KEYS_TRIED * max(sparse, 1)
+        if near:
             for c in channels:
                 c.all_keys = _all_keys_plan(c, meshopt, version, collapse=True)
             all_keys = [c.all_keys or c.best or c.plain for c in channels]
             tried["all-keys"] = size(all_keys)
             candidates["all-keys"] = all_keys
+        # Shared frames also move channels out of the group, so they can win far from the
+        # dense count; stripping costs frames x channels certifications: tried when cheap.
+        if near or dense <= SHARED_FRAMES_WORK:
             shared = _shared_frames(channels, comp, meshopt, version)
             if shared is not None:
                 tried["shared-frames"] = size(shared)
