@@ -699,7 +699,8 @@ def node_problems(nodes: Sequence[Any]) -> list[Problem]:
                         "NODE_LOOP",
                         f"node {child} is its own child"
                         if child == node
-                        else f"nodes {' -> '.join(map(str, loop))} form a cycle; expected a tree",
+                        else f"nodes {' -> '.join(map(str, loop))} form a cycle; "
+                        "expected a tree",
                         pointer=f"/nodes/{node}/children/{j}",
                     )
                 )

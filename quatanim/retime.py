@@ -77,7 +77,9 @@ def _check_times(clip: Clip, track: Track, times: np.ndarray) -> None:
             "--duration or a smaller --offset"
         )
     elif problem.code == "TIME_NEGATIVE":
-        message = f"{where} would start at {times[0]:g} s; expected times >= 0 (use --offset)"
+        message = (
+            f"{where} would start at {times[0]:g} s; expected times >= 0 (use --offset)"
+        )
     else:  # TIME_DUPLICATE_FLOAT32 (scaling by a positive factor keeps the order)
         message = (
             f"{where}: keys at {float(track.times[k - 1])!r} s and {float(track.times[k])!r} s "

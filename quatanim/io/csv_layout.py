@@ -54,6 +54,7 @@ def path_of(kind: str) -> str:
     return "rotation" if kind in ROTATION_GROUPS else PATH_OF_KIND[kind]
 
 
+
 @dataclass
 class Group:
     """One channel group of one target: its kind and the header index of each member."""
@@ -71,6 +72,7 @@ class Target:
     prefix: str  # "Hips." in wide files, "" otherwise
     columns: dict[str, int] = field(default_factory=dict)
     groups: list[Group] = field(default_factory=list)
+
 
 
 @dataclass

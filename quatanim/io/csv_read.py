@@ -505,3 +505,4 @@ class _Builder:
             for j, (c, name) in enumerate(zip(columns, names, strict=True)):
                 out[k, j] = parse_number(cells[c], self.path, t.lines[i], prefix + name)
         return out
+

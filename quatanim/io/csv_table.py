@@ -72,6 +72,7 @@ def take(seq: Sequence[_T], ids: Sequence[int], stride: int, offset: int) -> Seq
     return itemgetter(*flat)(seq)
 
 
+
 _DIRECTIVE_RE = re.compile(r"#\s*interpolation\s*:(.*)$", re.IGNORECASE)
 
 
@@ -246,3 +247,4 @@ def parse_number(cell: str, path: str, line: int, column: str) -> float:
             path, line, f"column '{column}': expected a finite number, got {cell!r}", code=code
         )
     return value
+

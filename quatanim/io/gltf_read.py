@@ -313,3 +313,4 @@ class _Walk:
             if self.found is None:
                 raise InputError(self.doc.path, pointer, problem.message, code=problem.code)
             self.note(problem, pointer, where, times)
+
