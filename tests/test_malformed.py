@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from quatanim.cli import main
 from quatanim.errors import QuatanimError
-from quatanim.io.gltf_doc import COMPRESSION_EXTENSIONS, parse_gltf
+from quatanim.io.gltf_doc import COMPRESSION_EXTENSIONS, load_gltf, parse_gltf
 from quatanim.io.gltf_meshopt import MAX_RATIO
 from quatanim.io.gltf_read import read_clips
 
@@ -236,3 +236,35 @@ def test_mutated_json_loads_or_raises_own_error(data):
     blob = spec.glb(doc, payload) if as_glb else json.dumps(doc).encode()
     with bounded_decoder(), contextlib.suppress(QuatanimError):
         _read_everything(blob, "fuzz.gltf")
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_mutated_json_rewrites_or_raises_own_error(data):
+    """Garbage anywhere in a real document (meshes, images, views, extensions) that the
+    reader does not need: rewriting the animations (as resample and convert do) either
+    works, keeping what it cannot follow as it was, or raises QuatanimError."""
+    from quatanim.io.gltf_doc import GltfDocument
+    from quatanim.io.gltf_rewrite import replace_animations
+    from quatanim.ops import fix_clip_signs
+
+    base = load_gltf(ASSETS / "CesiumMilkTruck" / "CesiumMilkTruck.gltf")
+    doc = copy.deepcopy(base.json)
+    paths = list(_json_paths(doc))
+    for _ in range(data.draw(st.integers(1, 2))):
+        path = data.draw(st.sampled_from(paths[1:]))
+        target = doc
+        try:
+            for key in path[:-1]:
+                target = target[key]
+            target[path[-1]] = copy.deepcopy(data.draw(st.sampled_from(WEIRD_VALUES)))
+        except (KeyError, IndexError, TypeError):
+            continue
+    mutated = GltfDocument(doc, base.buffers, path=base.path, base_dir=base.base_dir)
+    try:
+        clips = read_clips(mutated)
+        out = replace_animations(mutated, [fix_clip_signs(c) for c in clips])
+        for name in ("out.glb", "out.gltf"):
+            out.to_bytes(str(Path(base.base_dir) / name))
+    except QuatanimError:
+        return

@@ -326,9 +326,17 @@ class GltfDocument:
         buffers_data = list(self.buffers)
         files: list[tuple[str, bytes]] = []
         out_dir = os.path.dirname(os.path.abspath(path))
-        for i, image in enumerate(doc.get("images", [])):
-            uri = image.get("uri")
+        images = doc.get("images")
+        # Images quatanim cannot follow (not objects; nowhere to put their bytes) keep their
+        # JSON as it was.
+        embeddable = isinstance(doc.get("buffers", []), list) and isinstance(
+            doc.get("bufferViews", []), list
+        )
+        for i, image in enumerate(images if isinstance(images, list) else []):
+            uri = image.get("uri") if isinstance(image, dict) else None
             if not isinstance(uri, str) or uri.startswith("data:"):
+                continue
+            if (ext == ".glb" or embed) and not embeddable:
                 continue
             try:
                 data = read_local_file(uri, self.path, self.base_dir, f"/images/{i}/uri")
@@ -373,7 +381,8 @@ class GltfDocument:
 
 def _decode(raw: np.ndarray, dtype: np.dtype[Any], normalized: bool) -> np.ndarray:
     if dtype.kind == "f":
-        return raw.astype(np.float64)
+        with np.errstate(invalid="ignore"):  # signalling NaNs: reported by the caller
+            return raw.astype(np.float64)
     if not normalized:
         return raw.astype(np.float64)
     bits = dtype.itemsize * 8

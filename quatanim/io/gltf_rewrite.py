@@ -224,6 +224,97 @@ def _sampler_accessors(animations: list[dict[str, Any]]) -> set[int]:
 
 
 # -- compaction ---------------------------------------------------------------------------
+def _index(value: Any, count: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < count
+
+
+def _objects(value: Any) -> bool:
+    return isinstance(value, list) and all(isinstance(v, dict) for v in value)
+
+
+def references_well_formed(doc: dict[str, Any]) -> bool:
+    """True when every place `_reference_sites` visits has the shape the spec gives it
+    (arrays of objects, indices in range), so compaction can renumber accessors and buffer
+    views safely. Documents that break it still read (quatanim reads only what it needs)
+    and are written with every index left as it was."""
+    for key in ("meshes", "skins", "animations", "nodes", "accessors", "images", "bufferViews"):
+        if key in doc and not _objects(doc[key]):
+            return False
+    if not isinstance(doc.get("extensionsUsed", []), list):
+        return False
+    accessors = len(doc.get("accessors", []))
+    views = len(doc.get("bufferViews", []))
+    for mesh in doc.get("meshes", []):
+        prims = mesh.get("primitives", [])
+        if not _objects(prims):
+            return False
+        for prim in prims:
+            attrs = prim.get("attributes", {})
+            targets = prim.get("targets", [])
+            if not isinstance(attrs, dict) or not _objects(targets):
+                return False
+            for table in (attrs, *targets):
+                if not all(_index(v, accessors) for v in table.values()):
+                    return False
+            if "indices" in prim and not _index(prim["indices"], accessors):
+                return False
+            exts = prim.get("extensions", {})
+            if not isinstance(exts, dict):
+                return False
+            draco = exts.get("KHR_draco_mesh_compression")
+            if (
+                isinstance(draco, dict)
+                and "bufferView" in draco
+                and not _index(draco["bufferView"], views)
+            ):
+                return False
+    for skin in doc.get("skins", []):
+        if "inverseBindMatrices" in skin and not _index(skin["inverseBindMatrices"], accessors):
+            return False
+    for anim in doc.get("animations", []):
+        samplers = anim.get("samplers", [])
+        if not _objects(samplers):
+            return False
+        for sampler in samplers:
+            if any(k in sampler and not _index(sampler[k], accessors) for k in ("input", "output")):
+                return False
+    for node in doc.get("nodes", []):
+        exts = node.get("extensions", {})
+        if not isinstance(exts, dict):
+            return False
+        inst = exts.get("EXT_mesh_gpu_instancing")
+        if isinstance(inst, dict):
+            attrs = inst.get("attributes", {})
+            if not isinstance(attrs, dict) or not all(_index(v, accessors) for v in attrs.values()):
+                return False
+    for accessor in doc.get("accessors", []):
+        if "bufferView" in accessor and not _index(accessor["bufferView"], views):
+            return False
+        sparse = accessor.get("sparse")
+        if sparse is not None:
+            if not isinstance(sparse, dict):
+                return False
+            for part in ("indices", "values"):
+                piece = sparse.get(part)
+                if piece is not None and not (
+                    isinstance(piece, dict) and _index(piece.get("bufferView"), views)
+                ):
+                    return False
+    for image in doc.get("images", []):
+        if "bufferView" in image and not _index(image["bufferView"], views):
+            return False
+    buffers = doc.get("buffers", [])
+    if not _objects(buffers):
+        return False
+    for view in doc.get("bufferViews", []):
+        if not _index(view.get("buffer"), len(buffers)):
+            return False
+        for key in ("byteOffset", "byteLength"):
+            if key in view and not (isinstance(view[key], int) and not isinstance(view[key], bool)):
+                return False
+    return True
+
+
 def _reference_sites(doc: dict[str, Any]) -> tuple[list[tuple[dict, str]], list[tuple[dict, str]]]:
     """Every (object, key) holding an accessor index, and every one holding a buffer-view index."""
     acc: list[tuple[dict, str]] = []
@@ -273,6 +364,8 @@ def compact(
     keeps its index (it shifts only when fewer animation accessors remain than before).
     Other data keeps its bytes and its alignment modulo 16. Skipped when an extension in use
     might hold indices quatanim cannot see."""
+    if not references_well_formed(doc.json):
+        return  # indices it cannot follow stay as they are (new data is only appended)
     used = set(doc.json.get("extensionsUsed", []))
     if used - COMPACTION_SAFE_EXTENSIONS:
         return
