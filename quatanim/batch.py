@@ -16,7 +16,7 @@ from typing import Any
 
 from quatanim.errors import InputError, OutputError, QuatanimError
 
-ANIMATION_EXTENSIONS = (".glb", ".gltf", ".csv")
+ANIMATION_EXTENSIONS = (".glb", ".gltf", ".csv", ".bvh")
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,8 @@ def plan_outputs(
         if rel.startswith(".."):
             rel = os.path.basename(path)
         stem, ext = os.path.splitext(rel)
-        new_ext = extension or (".glb" if ext.lower() == ".csv" else ext)
+        # CSV and BVH inputs become .glb unless `extension` says otherwise.
+        new_ext = extension or (".glb" if ext.lower() in (".csv", ".bvh") else ext)
         target = os.path.join(out_dir, stem + new_ext)
         if target in seen:
             raise OutputError(f"{target}: both {seen[target]} and {path} would be written here")

@@ -131,6 +131,12 @@ REGISTRY: dict[str, IssueType] = {
         ),
         IssueType("ANGULAR_SPEED", WARNING, "Angular speed above --max-angular-speed."),
         IssueType("LOOP_SEAM", WARNING, "With --loop: the last key differs from the first."),
+        IssueType(
+            "BVH_FRAME_COUNT",
+            WARNING,
+            "A BVH file's Frames: line disagrees with the frame rows that follow; every whole "
+            "row present is read.",
+        ),
         IssueType("CONSTANT_TRACK", INFO, "All keys of a channel are equal."),
         IssueType(
             "NO_EFFECT_TRACK",

@@ -148,7 +148,7 @@ def _outputs(func: F) -> F:
             "--output",
             "output_path",
             type=click.Path(dir_okay=False),
-            help="Output file (one input): .glb, .gltf (+ .bin next to it) or .csv.",
+            help="Output file (one input): .glb, .gltf (+ .bin next to it), .csv or .bvh.",
         ),
         click.option(
             "--out-dir",
@@ -158,8 +158,8 @@ def _outputs(func: F) -> F:
         click.option(
             "--ext",
             "out_ext",
-            type=click.Choice([".glb", ".gltf", ".csv"]),
-            help="With --out-dir: output type (default: the input's; CSV -> .glb).",
+            type=click.Choice([".glb", ".gltf", ".csv", ".bvh"]),
+            help="With --out-dir: output type (default: the input's; CSV and BVH -> .glb).",
         ),
         click.option(
             "-j",
@@ -186,7 +186,8 @@ def _csv_input_options(func: F) -> F:
         default=None,
         help="Euler sequence: lowercase letters = extrinsic (fixed axes), "
         "uppercase = intrinsic, e.g. xyz, ZXY; or a preset: hpr, blender, "
-        "maya, unity, three. [default: xyz]",
+        "maya, unity, three. For CSV Euler angles read (default: xyz) and for the "
+        "rotation channels of a BVH written (default: each BVH joint's own order, else ZXY).",
     )(func)
     func = click.option(
         "--radians", is_flag=True, help="CSV angles are radians (default: degrees)."
@@ -205,6 +206,63 @@ def _csv_input_options(func: F) -> F:
         "rotation; beyond it the row is an error.",
     )(func)
     return func
+
+
+def _bvh_input_options(func: F) -> F:
+    """Options that say how BVH numbers map to the scene (reading and writing BVH)."""
+    func = click.option(
+        "--bvh-scale",
+        default="1",
+        show_default=True,
+        metavar="FACTOR|cm|mm|in",
+        help="Size of one BVH unit in scene units: BVH lengths are multiplied by it on "
+        "reading and divided by it on writing (cm = 0.01: a file in centimetres becomes "
+        "metres). Default: keep the file's units.",
+    )(func)
+    func = click.option(
+        "--bvh-positions",
+        type=click.Choice(["replace", "add"]),
+        default="replace",
+        show_default=True,
+        help="BVH position channels: 'replace' = they are the joint's translation, OFFSET "
+        "only its rest pose (Blender); 'add' = translation is OFFSET + channels (three.js).",
+    )(func)
+    return func
+
+
+def _bvh_options(bvh_scale: str, bvh_positions: str, *, densify: bool = True) -> Any:
+    from quatanim.errors import OptionError
+    from quatanim.options import BvhOptions, parse_bvh_scale
+
+    try:
+        return BvhOptions(
+            scale=parse_bvh_scale(bvh_scale), positions=bvh_positions, densify=densify
+        )
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
+def _animation_option(func: F) -> F:
+    return click.option(
+        "--animation",
+        help="BVH out: the animation to write (a BVH file holds one; default: the only one).",
+    )(func)
+
+
+def _bvh_write_options(
+    planned: list[Any], order: str | None, fps: float | None, animation: str | None, bvh: Any
+) -> Any:
+    """The BVH output options; a usage error for an --order BVH cannot write."""
+    from quatanim.io.bvh_write import BvhWriteOptions, intrinsic_sequence
+
+    if order is not None and any(job.output.lower().endswith(".bvh") for job in planned):
+        from quatanim.errors import QuatanimError
+
+        try:
+            intrinsic_sequence(order)
+        except (QuatanimError, ValueError) as exc:
+            raise click.UsageError(str(exc)) from None
+    return BvhWriteOptions(order=order, fps=fps, animation=animation, bvh=bvh)
 
 
 def _csv_options(
@@ -386,8 +444,11 @@ def _resample_summary(input_path: str, result: Any) -> None:
 @click.option(
     "--fps",
     type=click.FloatRange(min=0, min_open=True),
-    help="Same as --input-fps: frames per second of a CSV 'frame' column.",
+    help="Frame rate: of a CSV 'frame' column read (unless --input-fps gives it) and of a "
+    "BVH written (default: the source's frame rate or key spacing).",
 )
+@_animation_option
+@_bvh_input_options
 @click.option(
     "--target",
     help="Node name for a CSV without target column or prefixes (default: the file name).",
@@ -436,6 +497,9 @@ def convert(
     input_fps: float | None,
     matrix_tolerance: float,
     fps: float | None,
+    animation: str | None,
+    bvh_scale: str,
+    bvh_positions: str,
     target: str | None,
     mesh_path: str | None,
     onto: str | None,
@@ -448,8 +512,11 @@ def convert(
     CSV in: Euler angles, matrices, quaternions or axis-angle rotations (plus translation,
     scale, weights) become unit quaternions with shortest-arc sign fixing; Euler keys 180°
     or more apart are densified so keyed spins survive. glTF in: every animation is kept,
-    rotations sign-fixed, everything else unchanged. CSV out: every channel's keys, in the
-    format this command reads back.
+    rotations sign-fixed, everything else unchanged. BVH in: a node per joint (rotation and
+    position channels animated, End Sites as leaves) and a skinned stick figure; BVH is
+    Y-up like glTF, rotations intrinsic in channel order, degrees. CSV out: every channel's
+    keys, in the format this command reads back. BVH out: one animation's node hierarchy,
+    Euler angles continuous in --order, sampled at --fps.
 
     \b
     Examples:
@@ -459,19 +526,30 @@ def convert(
       quatanim convert Fox.glb -o Fox.csv
       quatanim convert Fox.csv --onto Fox.glb -o Fox2.glb
       quatanim convert BrainStem.gltf -o BrainStem.glb
+      quatanim convert walk.bvh -o walk.glb --bvh-scale cm
+      quatanim convert Fox.glb -o walk.bvh --animation Walk --fps 30
       quatanim convert anims/ --out-dir build/ --jobs 2
     """
     from quatanim import pipeline
     from quatanim.io.csv_write import CsvWriteOptions
 
     read = _csv_options(
-        order, radians, fps or input_fps, matrix_tolerance, target=target, densify=not no_densify
+        order,
+        radians,
+        input_fps if input_fps is not None else fps,
+        matrix_tolerance,
+        target=target,
+        densify=not no_densify,
     )
     write = CsvWriteOptions(wide=wide, rotation=rotation_format, order=order or "xyz")
+    bvh = _bvh_options(bvh_scale, bvh_positions, densify=not no_densify)
+    planned = _plan(inputs, output_path, out_dir, out_ext)
     func = functools.partial(
         pipeline.convert_job,
         csv_options=read,
         csv_write=write,
+        bvh_options=bvh,
+        bvh_write=_bvh_write_options(planned, order, fps, animation, bvh),
         mesh_path=mesh_path,
         onto=onto,
         embed=embed,
@@ -486,7 +564,7 @@ def convert(
             f"{result.keys} keys"
         )
 
-    _run_batch(_plan(inputs, output_path, out_dir, out_ext), func, jobs, report, "converted")
+    _run_batch(planned, func, jobs, report, "converted")
 
 
 # -- info -----------------------------------------------------------------------------------
@@ -499,6 +577,7 @@ def convert(
     help="Print a JSON document (stable schema, see quatanim.info) instead of tables.",
 )
 @_csv_input_options
+@_bvh_input_options
 @common_options
 @handle_errors
 def info(
@@ -508,6 +587,8 @@ def info(
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
 ) -> None:
     """Show animations, channels, key counts, durations, speeds and problems.
 
@@ -523,9 +604,13 @@ def info(
     from quatanim import info as info_module
     from quatanim import pipeline
 
-    clips, _ = pipeline.read_clips(
-        input_path, _csv_options(order, radians, input_fps, matrix_tolerance, densify=False)
+    clips, doc = pipeline.read_clips(
+        input_path,
+        _csv_options(order, radians, input_fps, matrix_tolerance, densify=False),
+        _bvh_options(bvh_scale, bvh_positions, densify=False),
     )
+    for warning in pipeline.reader_warnings(doc):
+        _log(f"warning: {warning}")
     document = info_module.describe(input_path, clips)
     text = info_module.to_json(document) if as_json else info_module.to_text(document)
     click.echo(text, nl=False)
@@ -537,6 +622,8 @@ def info(
 @_outputs
 @_resample_options
 @_csv_input_options
+@_bvh_input_options
+@_animation_option
 @click.option(
     "--mesh",
     "mesh_path",
@@ -559,6 +646,9 @@ def resample(
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
+    animation: str | None,
     mesh_path: str | None,
 ) -> None:
     """Resample every channel: fewest keys within a certified error, or a uniform rate.
@@ -568,7 +658,7 @@ def resample(
     times, dense where angular velocity changes fast, so that the output as a player
     interpolates it stays within the tolerance of the source at every instant. STEP
     channels stay STEP. Prints one summary line per file (keys in -> out, max certified
-    error, time).
+    error, time). A .bvh output is sampled at --fps (default: the input's frame rate).
 
     \b
     Examples:
@@ -581,10 +671,13 @@ def resample(
     from quatanim import pipeline
 
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    bvh = _bvh_options(bvh_scale, bvh_positions)
     func = functools.partial(
         pipeline.resample_job,
         options=options,
         csv_options=_csv_options(order, radians, input_fps, matrix_tolerance),
+        bvh_options=bvh,
+        bvh_write=_bvh_write_options(planned, order, None, animation, bvh),
         report_path=report_path if len(planned) == 1 else None,
         mesh_path=mesh_path,
         embed=embed,
@@ -617,6 +710,8 @@ def _print_notes_verbose(result: Any) -> None:
 @_retime_options
 @_optional_resample_options
 @_csv_input_options
+@_bvh_input_options
+@_animation_option
 @click.option(
     "--mesh",
     "mesh_path",
@@ -640,19 +735,24 @@ def retime(
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
+    animation: str | None,
     mesh_path: str | None,
 ) -> None:
     """Retime animations: scale (--speed or --duration), shift (--offset), trim
     (--start/--end, inserting exact boundary keys evaluated on the source curve).
 
     Every channel of an animation is retimed together; times stay >= 0. With --fps,
-    --tolerance or --max-keys the result is also resampled (as `quatanim resample`).
+    --tolerance or --max-keys the result is also resampled (as `quatanim resample`). A
+    .bvh output keeps the input's frame rate unless --fps is given.
 
     \b
     Examples:
       quatanim retime in.glb -o out.glb --speed 1.25
       quatanim retime in.glb -o out.glb --duration 2.4
       quatanim retime in.glb -o out.glb --start 0.5 --end 1.5 --fps 30
+      quatanim retime captures/ --out-dir fast/ --ext .bvh --speed 1.25
     """
     from quatanim import pipeline
 
@@ -660,11 +760,14 @@ def retime(
     if report_path is not None and options is None:
         raise click.UsageError("--report needs --fps, --tolerance or --max-keys (a resample)")
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    bvh = _bvh_options(bvh_scale, bvh_positions)
     func = functools.partial(
         pipeline.retime_job,
         options=timing,
         resample_options=options,
         csv_options=_csv_options(order, radians, input_fps, matrix_tolerance),
+        bvh_options=bvh,
+        bvh_write=_bvh_write_options(planned, order, None, animation, bvh),
         report_path=report_path if len(planned) == 1 else None,
         mesh_path=mesh_path,
         embed=embed,
@@ -705,6 +808,7 @@ def retime(
 @click.option("--channel", help="Only the rotation channel of this node.")
 @click.option("--animation", help="Only the animation with this name.")
 @_csv_input_options
+@_bvh_input_options
 @common_options
 @handle_errors
 def plot(
@@ -717,6 +821,8 @@ def plot(
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
 ) -> None:
     """Draw rotation channels: angular speed over time, key times, and with --compare the
     angular error between two files. Needs the `plot` extra (matplotlib).
@@ -732,12 +838,13 @@ def plot(
     from quatanim.plot import plot_clips
 
     options = _csv_options(order, radians, input_fps, matrix_tolerance)
-    clips, _ = pipeline.read_clips(input_path, options)
+    bvh = _bvh_options(bvh_scale, bvh_positions)
+    clips, _ = pipeline.read_clips(input_path, options, bvh)
     if animation is not None:
         clips = [c for c in clips if c.name == animation]
         if not clips:
             raise QuatanimError(f"{input_path}: no animation named {animation!r}")
-    other = pipeline.read_clips(compare, options)[0] if compare else None
+    other = pipeline.read_clips(compare, options, bvh)[0] if compare else None
     written = plot_clips(
         clips,
         output_path,
@@ -795,6 +902,7 @@ def plot(
     help="CSV Euler keys within this many degrees of gimbal lock get a warning.",
 )
 @_csv_input_options
+@_bvh_input_options
 @common_options
 def validate(
     inputs: tuple[str, ...],
@@ -810,10 +918,12 @@ def validate(
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
 ) -> None:
     """Check animation files for CI: exit 0 clean, 1 problems found, 2 could not run.
 
-    Inputs are files, folders (searched for .glb, .gltf, .csv) or glob patterns. Every
+    Inputs are files, folders (searched for .glb, .gltf, .csv, .bvh) or glob patterns. Every
     finding has a stable code, a severity (error, warning, info) and a place (JSON pointer
     or CSV line, node and path, key time); the codes are listed in docs/VALIDATION.md.
 
@@ -841,6 +951,7 @@ def validate(
             ),
             gimbal_tolerance_deg=gimbal_tolerance,
             csv=_csv_options(order, radians, input_fps, matrix_tolerance, densify=False),
+            bvh=_bvh_options(bvh_scale, bvh_positions, densify=False),
             ignore=frozenset(codes),
         )
     except OptionError as exc:

@@ -126,3 +126,73 @@ class Clip:
         for track in self.tracks:
             seen.setdefault(track.target, None)
         return list(seen)
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One node of a `Skeleton`: a name, its parent and its rest transform.
+
+    Attributes
+    ----------
+    name : str
+        Unique within the skeleton; tracks bind to it by this name (or by `node`).
+    parent : int or None
+        Index of the parent joint in `Skeleton.joints` (always an earlier one), None for a root.
+    translation, rotation, scale : ndarray
+        The rest transform relative to the parent: (3,), (4,) x y z w quaternion, (3,). A
+        BVH joint rests at its OFFSET with no rotation.
+    channels : tuple of str
+        BVH only: the joint's channel names in file order (``Xposition`` .. ``Zrotation``);
+        empty for glTF nodes and End Sites.
+    end_site : bool
+        BVH only: an End Site, a leaf that marks where the parent's bone ends.
+    node : int or None
+        The glTF node index, when the skeleton was read from a glTF document.
+    """
+
+    name: str
+    parent: int | None
+    translation: np.ndarray
+    rotation: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
+    scale: np.ndarray = field(default_factory=lambda: np.ones(3))
+    channels: tuple[str, ...] = ()
+    end_site: bool = False
+    node: int | None = None
+
+
+@dataclass
+class Skeleton:
+    """A node hierarchy (a forest): joints in an order where every parent comes before its
+    children, as BVH files and `quatanim.io.gltf_read.read_skeleton` give them.
+
+    `quatanim.kinematics` poses it with a `Clip` (world transforms of every joint at any
+    time); the BVH reader produces one, and writers of BVH and of skinned glTF scenes
+    consume it.
+    """
+
+    joints: list[Joint]
+
+    def __post_init__(self) -> None:
+        for i, joint in enumerate(self.joints):
+            if joint.parent is not None and not 0 <= joint.parent < i:
+                raise ValueError(
+                    f"joint {i} ({joint.name!r}): parent {joint.parent} does not come before it"
+                )
+
+    def __len__(self) -> int:
+        return len(self.joints)
+
+    @property
+    def names(self) -> list[str]:
+        return [j.name for j in self.joints]
+
+    def children(self) -> list[list[int]]:
+        """The children of every joint, in joint order."""
+        out: list[list[int]] = [[] for _ in self.joints]
+        for i, joint in enumerate(self.joints):
+            if joint.parent is not None:
+                out[joint.parent].append(i)
+        return out
+
+    def roots(self) -> list[int]:
+        return [i for i, j in enumerate(self.joints) if j.parent is None]

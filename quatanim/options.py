@@ -306,3 +306,56 @@ class RetimeOptions:
             raise OptionError("--end must not be before --start")
 
 
+
+
+#: ``--bvh-scale`` presets: the size of one BVH unit in scene units (glTF: metres).
+BVH_SCALE_PRESETS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+#: How a BVH joint's position channels combine with its OFFSET (``--bvh-positions``).
+BVH_POSITION_MODES = ("replace", "add")
+
+
+def parse_bvh_scale(text: str | float) -> float:
+    """A ``--bvh-scale`` value: a preset name (``cm`` = 0.01 ...) or a number > 0."""
+    if isinstance(text, str):
+        preset = BVH_SCALE_PRESETS.get(text.strip().lower())
+        if preset is not None:
+            return preset
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+    else:
+        value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        names = ", ".join(BVH_SCALE_PRESETS)
+        raise OptionError(
+            f"--bvh-scale {text!r}: expected a number > 0 (scene units per BVH unit) "
+            f"or one of {names}"
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class BvhOptions:
+    """How BVH numbers map to the scene, for reading and writing alike.
+
+    `scale`: the size of one BVH unit in scene units (reading multiplies OFFSETs and
+    position channels by it, writing divides; 0.01 reads a file in centimetres as metres).
+    `positions`: "replace" (a joint with position channels is translated by exactly those
+    values; its OFFSET is only the rest pose: Blender's importer and exporter) or "add"
+    (translation = OFFSET + position channels: three.js's BVHLoader and the classic
+    Biovision description of the root). `densify`: add keys where consecutive frames are
+    180° or more apart in Euler space (see `quatanim.io.bvh_read`).
+    """
+
+    scale: float = 1.0
+    positions: str = "replace"
+    densify: bool = True
+
+    def __post_init__(self) -> None:
+        parse_bvh_scale(self.scale)
+        if self.positions not in BVH_POSITION_MODES:
+            raise OptionError(
+                f"--bvh-positions {self.positions!r}: expected one of "
+                f"{', '.join(BVH_POSITION_MODES)}"
+            )

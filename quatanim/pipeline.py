@@ -17,9 +17,11 @@ from quatanim.model import Clip, Track
 
 if TYPE_CHECKING:
     from quatanim.batch import Job
+    from quatanim.io.bvh_write import BvhWriteOptions
     from quatanim.io.csv_read import CsvOptions
     from quatanim.io.csv_write import CsvWriteOptions
     from quatanim.io.gltf_doc import GltfDocument
+    from quatanim.options import BvhOptions
     from quatanim.resample import ChannelReport, ResampleOptions
     from quatanim.retime import RetimeOptions
 
@@ -45,13 +47,19 @@ class JobResult:
         self.keys = sum(t.key_count for c in clips for t in c.tracks)
 
 
+#: What each kind of file is called in messages about types.
+INPUT_TYPES = ".csv, .bvh, .glb or .gltf"
+OUTPUT_TYPES = ".glb, .gltf, .csv or .bvh"
+
+
 def file_kind(path: str) -> str:
-    """ "gltf" for .glb/.gltf, "csv" for .csv, else the extension (or "(none)")."""
+    """ "gltf" for .glb/.gltf, "csv" for .csv, "bvh" for .bvh, else the extension (or
+    "(none)")."""
     ext = os.path.splitext(path)[1].lower()
     if ext in (".glb", ".gltf"):
         return "gltf"
-    if ext == ".csv":
-        return "csv"
+    if ext in (".csv", ".bvh"):
+        return ext[1:]
     return ext or "(none)"
 
 
@@ -64,9 +72,19 @@ def check_output(inputs: list[str], output: str, *, in_place: bool = False) -> N
             )
 
 
-def read_clips(path: str, csv_options: CsvOptions | None = None) -> tuple[list[Clip], object]:
-    """Read any supported input: (clips, the glTF document or None for CSV)."""
+def read_clips(
+    path: str, csv_options: CsvOptions | None = None, bvh_options: BvhOptions | None = None
+) -> tuple[list[Clip], object]:
+    """Read any supported input: (clips, the document they came from: the glTF document,
+    the BVH file's `BvhDocument` (its skeleton and frame time), or None for CSV)."""
     kind = file_kind(path)
+    if kind == "bvh":
+        from quatanim.io.bvh_read import read_bvh
+        from quatanim.ops import fix_clip_signs
+
+        # Euler angles give quaternions of either sign: shortest arcs between frames.
+        clips, bvh = read_bvh(path, bvh_options)
+        return [fix_clip_signs(c) for c in clips], bvh
     if kind == "csv":
         from quatanim.io.csv_read import read_csv
         from quatanim.ops import fix_clip_signs, normalize_clip_rotations
@@ -81,7 +99,39 @@ def read_clips(path: str, csv_options: CsvOptions | None = None) -> tuple[list[C
 
         doc = load_gltf(path)
         return read_gltf_clips(doc), doc
-    raise InputError(path, None, f"unsupported input type {kind}; expected .csv, .glb or .gltf")
+    raise InputError(path, None, f"unsupported input type {kind}; expected {INPUT_TYPES}")
+
+
+def reader_warnings(doc: object) -> list[str]:
+    """What the reader warned about without stopping (a BVH file's Frames count)."""
+    from quatanim.io.bvh_read import BvhDocument
+
+    return doc.warnings if isinstance(doc, BvhDocument) else []
+
+
+def source_frame_time(clip: Clip, doc: object) -> tuple[float, bool]:
+    """The source's frame time for a BVH output (seconds, and whether it is exact): a BVH
+    file's Frame Time, else the spacing of the clip's densest keys."""
+    from quatanim.io.bvh_read import BvhDocument
+    from quatanim.io.bvh_write import key_frame_time
+
+    if isinstance(doc, BvhDocument):
+        return doc.frame_time, True
+    return key_frame_time(clip), False
+
+
+def _bvh_clip(
+    clips: list[Clip], output_path: str, write: BvhWriteOptions | None, input_path: str
+) -> list[Clip]:
+    """For a BVH output: the one clip to write (a list of it); other outputs: all clips."""
+    from quatanim.io.bvh_write import choose_clip
+
+    animation = write.animation if write is not None else None
+    if file_kind(output_path) != "bvh":
+        if animation is not None:
+            raise OutputError(f"{output_path}: --animation chooses the animation of a BVH output")
+        return clips
+    return [choose_clip(clips, animation, input_path)]
 
 
 def convert(
@@ -90,6 +140,8 @@ def convert(
     *,
     csv_options: CsvOptions | None = None,
     csv_write: CsvWriteOptions | None = None,
+    bvh_options: BvhOptions | None = None,
+    bvh_write: BvhWriteOptions | None = None,
     mesh_path: str | None = None,
     onto: str | None = None,
     embed: bool = False,
@@ -103,14 +155,26 @@ def convert(
     - glTF → glTF: every animation re-encoded with rotations sign-fixed (shortest arc); all
       else kept byte for byte.
     - glTF → CSV: every channel's keys (see `quatanim.io.csv_write`).
+    - BVH → glTF: a node per joint, its rotation (and translation) animated, and a skinned
+      stick figure (`quatanim.io.scene.build_skeleton_scene`); → CSV: every joint's keys.
+    - any → BVH: one animation (`bvh_write.animation`) on its node hierarchy, sampled at
+      `bvh_write.fps` or the source's frame rate (see `quatanim.io.bvh_write`).
     """
     _check_kinds(input_path, output_path)
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
     check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
     if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
         raise OutputError(f"{output_path}: --onto needs a CSV input and a glTF output")
-    clips, doc = read_clips(input_path, csv_options)
-    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    if mesh_path is not None and in_kind == "bvh" and out_kind == "gltf":
+        raise OutputError(
+            f"{output_path}: --mesh is for CSV input (a BVH becomes a skinned stick figure)"
+        )
+    clips, doc = read_clips(input_path, csv_options, bvh_options)
+    clips = _bvh_clip(clips, output_path, bvh_write, input_path)
+    result = JobResult(
+        notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
+        warnings=reader_warnings(doc),
+    )
     if in_kind == "gltf":
         from quatanim.ops import fix_clip_signs
 
@@ -122,7 +186,14 @@ def convert(
         result.outputs = out_doc.save(output_path, embed=embed)
     else:
         result.outputs = write_clips(
-            clips, doc, output_path, csv_write=csv_write, mesh_path=mesh_path, embed=embed
+            clips,
+            doc,
+            output_path,
+            csv_write=csv_write,
+            bvh_write=bvh_write,
+            mesh_path=mesh_path,
+            embed=embed,
+            warnings=result.warnings,
         )
     result.count(clips)
     return result
@@ -134,15 +205,55 @@ def write_clips(
     output_path: str,
     *,
     csv_write: CsvWriteOptions | None = None,
+    bvh_write: BvhWriteOptions | None = None,
     mesh_path: str | None = None,
     embed: bool = False,
+    frame_time: tuple[float, bool] | None = None,
+    warnings: list[str] | None = None,
 ) -> list[str]:
-    """Write clips by the output's extension: CSV; the glTF they came from (`doc`) with its
-    animations replaced; or, for clips from CSV, a new scene. Returns the files written."""
-    if file_kind(output_path) == "csv":
+    """Write clips by the output's extension: CSV; BVH (one clip on the hierarchy of `doc`:
+    a BVH file's skeleton, a glTF's nodes, or one root per CSV target; at `frame_time`,
+    (seconds, exact), default the source's); the glTF they came from (`doc`) with its
+    animations replaced; or, for clips from CSV, a new scene (from BVH: the skeleton with a
+    skinned stick figure). Returns the files written; warnings go to `warnings`."""
+    from quatanim.io.bvh_read import BvhDocument
+    from quatanim.io.gltf_doc import GltfDocument
+
+    kind = file_kind(output_path)
+    if kind == "bvh":
+        from quatanim.io.bvh_write import BvhWriteOptions, write_bvh
+        from quatanim.io.gltf_read import read_skeleton
+
+        skeleton = None
+        if isinstance(doc, BvhDocument):
+            skeleton = doc.skeleton
+        elif isinstance(doc, GltfDocument):
+            skeleton = read_skeleton(doc)
+        if frame_time is None and clips:
+            frame_time = source_frame_time(clips[0], doc)
+        seconds, exact = frame_time if frame_time is not None else (None, False)
+        files, notes = write_bvh(
+            clips,
+            skeleton,
+            output_path,
+            bvh_write or BvhWriteOptions(),
+            seconds,
+            exact_frame_time=exact,
+        )
+        if warnings is not None:
+            warnings.extend(notes)
+        return files
+    if kind == "csv":
         from quatanim.io.csv_write import write_csv
 
-        return write_csv(clips, output_path, doc, csv_write)
+        return write_csv(
+            clips, output_path, doc if isinstance(doc, GltfDocument) else None, csv_write
+        )
+    if isinstance(doc, BvhDocument):
+        from quatanim.io.scene import build_skeleton_scene
+
+        stem = os.path.splitext(os.path.basename(doc.path))[0]
+        return build_skeleton_scene(clips, doc.skeleton, stem).save(output_path, embed=embed)
     if doc is not None:
         from quatanim.io.gltf_rewrite import replace_animations
 
@@ -161,6 +272,8 @@ def resample(
     *,
     retime: RetimeOptions | None = None,
     csv_options: CsvOptions | None = None,
+    bvh_options: BvhOptions | None = None,
+    bvh_write: BvhWriteOptions | None = None,
     report_path: str | None = None,
     mesh_path: str | None = None,
     embed: bool = False,
@@ -168,7 +281,10 @@ def resample(
 ) -> JobResult:
     """Retime (when `retime` is given) then resample (when `options` is given) every
     animation of a file; see `quatanim.resample` for the curves and the certified error.
-    Writes `report_path` (JSON, one row per channel) when given."""
+    Writes `report_path` (JSON, one row per channel) when given. A BVH output holds one
+    animation (`bvh_write.animation`), at `bvh_write.fps`, else `options.fps`, else the
+    input's frame rate (measured before retiming)."""
+    import dataclasses
     import time
 
     from quatanim.resample import SourceCurveError, resample_clip
@@ -179,8 +295,21 @@ def resample(
     check_output([input_path], output_path, in_place=in_place)
     if report_path is not None:
         check_output([input_path], report_path, in_place=False)
-    clips, doc = read_clips(input_path, csv_options)
-    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    clips, doc = read_clips(input_path, csv_options, bvh_options)
+    clips = _bvh_clip(clips, output_path, bvh_write, input_path)
+    result = JobResult(
+        notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
+        warnings=reader_warnings(doc),
+    )
+    frame_time = None
+    if file_kind(output_path) == "bvh":
+        frame_time = source_frame_time(clips[0], doc)
+        if options is not None and options.fps is not None:
+            from quatanim.io.bvh_write import BvhWriteOptions
+
+            write = bvh_write or BvhWriteOptions()
+            if write.fps is None:
+                bvh_write = dataclasses.replace(write, fps=options.fps)
     result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
     if retime is not None:
         try:
@@ -198,7 +327,16 @@ def resample(
             result.reports.extend(rows)
             result.warnings.extend(f"{input_path}: {r.warning}" for r in rows if r.warning)
         clips = resampled
-    result.outputs = write_clips(clips, doc, output_path, mesh_path=mesh_path, embed=embed)
+    result.outputs = write_clips(
+        clips,
+        doc,
+        output_path,
+        bvh_write=bvh_write,
+        mesh_path=mesh_path,
+        embed=embed,
+        frame_time=frame_time,
+        warnings=result.warnings,
+    )
     if report_path is not None and options is not None:
         result.outputs.append(
             write_report(report_path, input_path, output_path, options, result.reports)
@@ -229,13 +367,13 @@ def retime(
 
 def _check_kinds(input_path: str, output_path: str) -> None:
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
-    if in_kind not in ("csv", "gltf"):
+    if in_kind not in ("csv", "gltf", "bvh"):
         raise InputError(
-            input_path, None, f"unsupported input type {in_kind}; expected .csv, .glb or .gltf"
+            input_path, None, f"unsupported input type {in_kind}; expected {INPUT_TYPES}"
         )
-    if out_kind not in ("csv", "gltf"):
+    if out_kind not in ("csv", "gltf", "bvh"):
         raise OutputError(
-            f"{output_path}: unsupported output type {out_kind}; expected .glb, .gltf or .csv"
+            f"{output_path}: unsupported output type {out_kind}; expected {OUTPUT_TYPES}"
         )
 
 

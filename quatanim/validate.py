@@ -23,6 +23,7 @@ from quatanim.model import Track
 
 if TYPE_CHECKING:
     from quatanim.io.csv_read import CsvOptions
+    from quatanim.options import BvhOptions
 
 __all__ = ["ERROR", "INFO", "WARNING", "REGISTRY", "Finding", "FileReport", "ValidateOptions"]
 
@@ -80,11 +81,12 @@ class Finding:
 class ValidateOptions:
     """What `validate_file` checks: the key rules' thresholds, gimbal proximity for CSV
     Euler keys, how CSV inputs are read (`csv`: order, units, frame rate, matrix
-    tolerance), and codes to leave out."""
+    tolerance) and BVH inputs (`bvh`: scale, positions), and codes to leave out."""
 
     rules: KeyRules = KeyRules()
     gimbal_tolerance_deg: float = 1.0
     csv: CsvOptions | None = None
+    bvh: BvhOptions | None = None
     ignore: frozenset[str] = frozenset()
 
     def __post_init__(self) -> None:
@@ -112,9 +114,13 @@ def validate_file(path: str, options: ValidateOptions) -> FileReport:
             _validate_gltf(path, options, report)
         elif ext == ".csv":
             _validate_csv(path, options, report)
+        elif ext == ".bvh":
+            _validate_bvh(path, options, report)
         else:
             raise InputError(
-                path, None, f"unsupported file type {ext or '(none)'}; expected .glb, .gltf or .csv"
+                path,
+                None,
+                f"unsupported file type {ext or '(none)'}; expected .glb, .gltf, .csv or .bvh",
             )
     except QuatanimError as exc:
         report.readable = False
@@ -232,3 +238,42 @@ def _validate_csv(path: str, options: ValidateOptions, report: FileReport) -> No
                     path="rotation",
                 )
             )
+
+
+# -- BVH ----------------------------------------------------------------------------------
+def _validate_bvh(path: str, options: ValidateOptions, report: FileReport) -> None:
+    """BVH: what the reader warns about (BVH_FRAME_COUNT), a problem it stops at with its
+    code (key times from the Frame Time), then the key rules on every channel as read
+    (frames as written: no densification; quaternions sign-fixed, since the file holds
+    Euler angles, not quaternion signs). Findings about a key name its frame's line."""
+    from quatanim.io.bvh_read import read_bvh
+    from quatanim.ops import fix_clip_signs
+    from quatanim.options import BvhOptions
+
+    bvh_options = dataclasses.replace(options.bvh or BvhOptions(), densify=False)
+    try:
+        clips, doc = read_bvh(path, bvh_options)
+    except InputError as exc:
+        if exc.code is None:
+            raise
+        line = exc.where if isinstance(exc.where, int) else None
+        report.findings.append(Finding(exc.code, exc.message, path, line=line))
+        return
+    for problem, line in doc.problems:
+        report.findings.append(Finding(problem.code, problem.message, path, line=line))
+    lines = doc.frame_lines.tolist()
+    for clip in clips:
+        for track in fix_clip_signs(clip).tracks:
+            for problem in checks.track_problems(track, options.rules):
+                key = problem.key
+                report.findings.append(
+                    Finding(
+                        problem.code,
+                        problem.message,
+                        path,
+                        line=lines[key if key is not None else 0],
+                        node=track.target,
+                        path=track.path,
+                        time=_key_time(track, key),
+                    )
+                )

@@ -82,25 +82,51 @@ def continuous_euler(quats: np.ndarray, seq: str) -> np.ndarray:
 
     Each rotation has two Euler solutions, (a, b, c) and (a + π, π − b, c + π) for
     Tait-Bryan sequences ((a + π, −b, c + π) for proper ones), each up to 2π per angle.
-    Per key, the one nearest the previous key's angles is chosen, so linear interpolation of
-    the written angles follows the motion instead of jumping at ±180°.
+    Per key, the one nearest the previous key's angles is chosen (the first key takes the
+    principal solution), so linear interpolation of the written angles follows the motion
+    instead of jumping at ±180°.
+
+    Vectorized: the choice at key i depends only on the choice at key i − 1, so the
+    choices are a composition of maps {0, 1} → {0, 1}, evaluated by a prefix scan
+    (log2(n) numpy passes); the 2π shifts are then a cumulative sum.
     """
     angles = convert.euler_from_quat(quats, seq).angles
+    n = angles.shape[0]
+    if n == 0:
+        return angles.copy()
     proper = seq[0].lower() == seq[2].lower()
     alt = angles + np.array([np.pi, 0.0, np.pi])
     alt[:, 1] = -angles[:, 1] if proper else np.pi - angles[:, 1]
-    out = np.empty_like(angles)
-    prev: np.ndarray | None = None
-    for i in range(len(angles)):
-        best = angles[i]
-        if prev is not None:
-            candidates = [
-                c + 2 * np.pi * np.round((prev - c) / (2 * np.pi)) for c in (angles[i], alt[i])
-            ]
-            best = min(candidates, key=lambda c: float(np.abs(c - prev).sum()))
-        out[i] = best
-        prev = best
-    return out
+    cand = np.stack([angles, alt], axis=1)  # (n, 2, 3)
+    two_pi = 2 * np.pi
+
+    def step(cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        # |Δ| per angle after the best 2π shift of `cur` towards `prev`
+        shifted = cur + two_pi * np.round((prev - cur) / two_pi)
+        return np.abs(shifted - prev).sum(axis=-1)
+
+    # nxt[i, p]: the solution key i takes when key i - 1 took solution p (ties: the first).
+    prev = cand[:-1]  # (n-1, 2, 3)
+    cost0 = step(cand[1:, None, 0, :], prev)  # (n-1, 2): candidate 0 against prev 0/1
+    cost1 = step(cand[1:, None, 1, :], prev)
+    nxt = np.concatenate(
+        [np.zeros((1, 2), dtype=np.intp), (cost1 < cost0).astype(np.intp)], axis=0
+    )
+    nxt[0] = 0  # the first key: the principal solution, whatever "came before"
+    # Prefix composition: state[i] = nxt[i](nxt[i-1](... nxt[0](0))).
+    maps = nxt.copy()
+    shift = 1
+    while shift < n:
+        composed = np.take_along_axis(maps[shift:], maps[:-shift], axis=1)
+        maps[shift:] = composed
+        shift *= 2
+    state = maps[:, 0]
+    chosen = cand[np.arange(n), state]  # (n, 3)
+    # 2π shifts: each key moved to the copy nearest the previous (shifted) key.
+    k = np.zeros((n, 3))
+    if n > 1:
+        k[1:] = np.round((chosen[:-1] - chosen[1:]) / two_pi)
+    return chosen + two_pi * np.cumsum(k, axis=0)
 
 
 def clips_to_csv(clips: list[Clip], options: CsvWriteOptions, *, float32: bool) -> str:

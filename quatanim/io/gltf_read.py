@@ -24,7 +24,7 @@ from quatanim import checks
 from quatanim.checks import Located, Problem
 from quatanim.errors import InputError
 from quatanim.io.gltf_doc import GltfDocument
-from quatanim.model import PATHS, Clip, Track, TrackSource
+from quatanim.model import PATHS, Clip, Joint, Skeleton, Track, TrackSource
 
 
 def target_label(nodes: list[dict[str, Any]], index: int) -> str:
@@ -314,3 +314,91 @@ class _Walk:
                 raise InputError(self.doc.path, pointer, problem.message, code=problem.code)
             self.note(problem, pointer, where, times)
 
+
+
+def read_skeleton(doc: GltfDocument) -> Skeleton:
+    """Every node of `doc` as a `Skeleton` (parents before children, depth first from the
+    roots in node order), each joint named as its tracks are (`target_label`) with its
+    rest translation, rotation and scale (a ``matrix`` is decomposed; one with shear is an
+    error). The hierarchy is checked by `read_hierarchy`."""
+    nodes = doc.items("nodes")
+    parents = read_hierarchy(doc)
+    labels = _TargetLabels(nodes)
+    order: list[int] = []
+    children: list[list[int]] = [[] for _ in nodes]
+    for i, node in enumerate(nodes):
+        for child in node.get("children", []) if isinstance(node, dict) else []:
+            children[i].append(child)
+    for root in (i for i, p in enumerate(parents) if p is None):
+        stack = [root]
+        while stack:
+            i = stack.pop()
+            order.append(i)
+            stack.extend(reversed(children[i]))
+    position = {node: k for k, node in enumerate(order)}
+    joints = []
+    for i in order:
+        node = nodes[i] if isinstance(nodes[i], dict) else {}
+        t, r, s = _rest_trs(doc, node, i)
+        parent = parents[i]
+        joints.append(
+            Joint(
+                name=labels(i),
+                parent=None if parent is None else position[parent],
+                translation=t,
+                rotation=r,
+                scale=s,
+                node=i,
+            )
+        )
+    return Skeleton(joints)
+
+
+def _rest_trs(doc: GltfDocument, node: dict[str, Any], index: int) -> tuple[Any, Any, Any]:
+    import numpy as np
+
+    from quatanim import convert
+
+    where = f"/nodes/{index}"
+    if "matrix" in node:
+        m = node["matrix"]
+        if not (isinstance(m, list) and len(m) == 16 and all(_finite_number(v) for v in m)):
+            raise InputError(doc.path, f"{where}/matrix", "expected 16 finite numbers")
+        mat = np.asarray(m, dtype=np.float64).reshape(4, 4).T  # column-major
+        linear = mat[:3, :3]
+        scale = np.linalg.norm(linear, axis=0)
+        if np.any(scale < 1e-12) or np.linalg.det(linear) <= 0:
+            raise InputError(
+                doc.path, f"{where}/matrix", "is singular or mirrors; expected a rotation and scale"
+            )
+        rot = linear / scale
+        if np.max(np.abs(rot.T @ rot - np.eye(3))) > 1e-5:
+            raise InputError(
+                doc.path, f"{where}/matrix", "has shear; expected translation, rotation and scale"
+            )
+        return mat[:3, 3].copy(), convert.quat_from_matrix(rot), scale
+    out = []
+    for key, default in (
+        ("translation", [0.0, 0.0, 0.0]),
+        ("rotation", [0.0, 0.0, 0.0, 1.0]),
+        ("scale", [1.0, 1.0, 1.0]),
+    ):
+        value = node.get(key, default)
+        if not (
+            isinstance(value, list)
+            and len(value) == len(default)
+            and all(_finite_number(v) for v in value)
+        ):
+            raise InputError(
+                doc.path, f"{where}/{key}", f"expected {len(default)} finite numbers"
+            )
+        out.append(np.asarray(value, dtype=np.float64))
+    t, r, s = out
+    norm = float(np.linalg.norm(r))
+    if norm < 1e-12:
+        raise InputError(doc.path, f"{where}/rotation", "is the zero quaternion")
+    return t, r / norm, s
+
+
+def _finite_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
