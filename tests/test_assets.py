@@ -14,9 +14,9 @@ import pytest
 from . import test_gltf_io, test_validate
 from .conftest import ASSET_MANIFEST, ASSETS, GLTF_ASSETS, ROOT, asset_sha256
 
-#: What the index lists today: 16 models, 58 files, 17 of them glTF/GLB.
-MODELS = 16
-FILES = 58
+#: What the index lists today: 16 models and the BVH folder, 66 files, 17 of them glTF/GLB.
+MODELS = 17
+FILES = 66
 GLTF_FILES = 17
 
 
