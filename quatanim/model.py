@@ -141,9 +141,9 @@ class Joint:
     translation, rotation, scale : ndarray
         The rest transform relative to the parent: (3,), (4,) x y z w quaternion, (3,). A
         BVH joint rests at its OFFSET with no rotation.
-    channels : tuple of str
-        BVH only: the joint's channel names in file order (``Xposition`` .. ``Zrotation``);
-        empty for glTF nodes and End Sites.
+    channels : tuple of str or None
+        BVH only: the joint's channel names in file order (``Xposition`` .. ``Zrotation``;
+        empty for End Sites and ``CHANNELS 0``); None for nodes that are not from BVH.
     end_site : bool
         BVH only: an End Site, a leaf that marks where the parent's bone ends.
     node : int or None
@@ -155,7 +155,7 @@ class Joint:
     translation: np.ndarray
     rotation: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
     scale: np.ndarray = field(default_factory=lambda: np.ones(3))
-    channels: tuple[str, ...] = ()
+    channels: tuple[str, ...] | None = None
     end_site: bool = False
     node: int | None = None
 

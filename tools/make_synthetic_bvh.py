@@ -103,28 +103,56 @@ def main() -> None:
     c = np.cos(2 * np.pi * t)
     cols = [
         # Bip01: X Y Z position, Z X Y rotation
-        3 * s, 35 + 0.5 * c, 20 * t, 10 * s, 5 * c, wrap(100 + 300 * t),
+        3 * s,
+        35 + 0.5 * c,
+        20 * t,
+        10 * s,
+        5 * c,
+        wrap(100 + 300 * t),
         # Spine: Y Z X
-        15 * s, 5 * c, 8 * s,
+        15 * s,
+        5 * c,
+        8 * s,
         # Head: X Z Y
-        20 * c, 4 * s, 30 * s,
+        20 * c,
+        4 * s,
+        30 * s,
         # L Thigh: X Y Z position, Z Y X rotation
-        4 + 0.2 * s, -2 + 0.1 * c, 0.3 * s, 25 * s, 3 * c, -30 * s,
+        4 + 0.2 * s,
+        -2 + 0.1 * c,
+        0.3 * s,
+        25 * s,
+        3 * c,
+        -30 * s,
         # L Calf: Z
         40 + 30 * s,
         # L Foot: X Y
-        10 * c, 5 * s,
+        10 * c,
+        5 * s,
         # R Thigh: Y position, Z X Y rotation
-        -2 + 0.2 * c, -25 * s, 10 * c, 4 * s,
+        -2 + 0.2 * c,
+        -25 * s,
+        10 * c,
+        4 * s,
         # Prop: Z Y X position, X Y Z rotation (a spin, wrapped)
-        5 * t, 2 + s, 30 + c, wrap(-400 * t), 20 * s, wrap(60 + 500 * t),
+        5 * t,
+        2 + s,
+        30 + c,
+        wrap(-400 * t),
+        20 * s,
+        wrap(60 + 500 * t),
         # Prop Tip: Z Y X
-        45 * s, 10 * c, 5 * s,
+        45 * s,
+        10 * c,
+        5 * s,
     ]
     values = np.stack(cols, axis=1) + rng.normal(scale=1e-3, size=(FRAMES, len(cols)))
     # One step of more than 180 degrees in Euler space (Spine, frames 20 -> 21): densified.
     values[21:, 6:9] += [120.0, 50.0, 40.0]
-    rows = ["\t".join(f"{v:.4f}" for v in row) if k % 7 == 0 else " ".join(f"{v:.4f}" for v in row) for k, row in enumerate(values)]  # noqa: E501
+    rows = [
+        "\t".join(f"{v:.4f}" for v in row) if k % 7 == 0 else " ".join(f"{v:.4f}" for v in row)
+        for k, row in enumerate(values)
+    ]  # noqa: E501
     text = HEADER.replace("{frames}", str(FRAMES)) + "\n".join(rows) + "\n\n"
     with open("tests/assets/bvh/synthetic_multiroot.bvh", "w", newline="\n") as f:
         f.write(text)

@@ -112,9 +112,9 @@ class _Node:
         return f"{self.kind} {self.name!r}" if self.kind != "End Site" else self.name
 
 
-def read_bvh(path: str | os.PathLike[str], options: BvhOptions | None = None) -> tuple[
-    list[Clip], BvhDocument
-]:
+def read_bvh(
+    path: str | os.PathLike[str], options: BvhOptions | None = None
+) -> tuple[list[Clip], BvhDocument]:
     """Read a BVH file: one `Clip` (named after the file) and its `BvhDocument`.
 
     Raises `InputError` naming the file and line for anything malformed.
@@ -295,9 +295,7 @@ class _Parser:
             raise self.fail(i, f"second CHANNELS line in {node.label}; expected one")
         if len(toks) < 2 or not re.fullmatch(r"\d+", toks[1]):
             got = toks[1] if len(toks) > 1 else "nothing"
-            raise self.fail(
-                i, f"CHANNELS of {node.label}: expected a channel count, got {got!r}"
-            )
+            raise self.fail(i, f"CHANNELS of {node.label}: expected a channel count, got {got!r}")
         count = int(toks[1])
         names = toks[2:]
         if len(names) != count:
@@ -409,8 +407,7 @@ class _Parser:
         if not rows.size:
             raise self.fail(
                 start - 1,
-                f"no frame rows after 'Frame Time'; expected one row of {width} numbers per "
-                "frame",
+                f"no frame rows after 'Frame Time'; expected one row of {width} numbers per frame",
             )
         wrong = np.flatnonzero(counts[rows] != width)
         if wrong.size:

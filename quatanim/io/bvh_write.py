@@ -205,7 +205,7 @@ def bvh_text(
                 columns.append((value / scale, "length"))
             else:
                 if angles is None:
-                    angles = np.degrees(continuous_euler(np.asarray(rotation), out.seq))
+                    angles = np.degrees(_euler(np.asarray(rotation), out))
                 columns.append((angles[:, out.seq.index(name[0])], "angle"))
     lines = ["HIERARCHY"]
     for k, out in enumerate(outs):
@@ -225,6 +225,9 @@ def _select(
     """The exported joints in skeleton order (parents first), with their channels."""
     joints = skeleton.joints
     children = skeleton.children()
+    if all(j.channels is not None for j in joints):
+        # A BVH skeleton is written whole, joint for joint.
+        return _outs(skeleton, set(range(len(joints))), set(), bound, options)
     keep = set(animated)
     for i in animated:
         p = joints[i].parent
@@ -252,6 +255,23 @@ def _select(
                 if kept_children:
                     keep.discard(i)
                     changed = True
+    return _outs(skeleton, keep, animated, bound, options)
+
+
+def _outs(
+    skeleton: Skeleton,
+    keep: set[int],
+    animated: set[int],
+    bound: dict[tuple[int, str], Track],
+    options: BvhWriteOptions,
+) -> list[_Out]:
+    joints = skeleton.joints
+    children = skeleton.children()
+
+    def kept_parent(i: int) -> int | None:
+        p = joints[i].parent
+        return p if p is not None and p in keep else None
+
     seq_given = intrinsic_sequence(options.order) if options.order is not None else None
     used: set[str] = set()
     outs: list[_Out] = []
@@ -263,7 +283,10 @@ def _select(
         parent = kept_parent(i)
         kept_children = [c for c in children[i] if c in keep]
         has_tracks = any((i, p) in bound for p in ("translation", "rotation", "scale"))
-        end_site = parent is not None and not kept_children and not has_tracks
+        if joint.channels is not None:
+            end_site = joint.end_site
+        else:
+            end_site = parent is not None and not kept_children and not has_tracks
         name = _bvh_name(joint, i, used)
         out = _Out(i, name, None if parent is None else position[parent], end_site)
         if not end_site:
@@ -275,6 +298,23 @@ def _select(
     return outs
 
 
+def _euler(quats: np.ndarray, out: _Out) -> np.ndarray:
+    """Euler angles (radians, `out.seq` order) continuous over the frames. A joint with
+    fewer than three rotation channels writes only the first ones of its padded sequence:
+    per frame, the solution whose other angles are nearest 0 (exactly 0 for a rotation the
+    channels can hold), then each written angle unwrapped."""
+    written = sum(1 for c in out.channels if c.endswith("rotation"))
+    if written == 3:
+        return continuous_euler(quats, out.seq)
+    angles = convert.euler_from_quat(quats, out.seq).angles
+    alt = angles + np.array([np.pi, 0.0, np.pi])
+    alt[:, 1] = np.pi - angles[:, 1]
+    wrapped = lambda a: np.abs((a + np.pi) % (2 * np.pi) - np.pi)  # noqa: E731
+    pick = wrapped(alt[:, written:]).sum(axis=1) < wrapped(angles[:, written:]).sum(axis=1)
+    chosen = np.where(pick[:, None], alt, angles)
+    return np.unwrap(chosen, axis=0)
+
+
 def _identity(joint: Joint) -> bool:
     return (
         bool(np.all(np.abs(joint.translation) <= 1e-12))
@@ -283,11 +323,9 @@ def _identity(joint: Joint) -> bool:
     )
 
 
-def _channels(
-    joint: Joint, translated: bool, seq_given: str | None
-) -> tuple[tuple[str, ...], str]:
+def _channels(joint: Joint, translated: bool, seq_given: str | None) -> tuple[tuple[str, ...], str]:
     """A joint's channels and its padded rotation sequence."""
-    if joint.channels and seq_given is None:
+    if joint.channels is not None and seq_given is None:
         rotations = [c[0] for c in joint.channels if c.endswith("rotation")]
         seq = "".join(rotations) + "".join(a for a in "XYZ" if a not in rotations)
         return joint.channels, seq
@@ -404,4 +442,3 @@ def write_bvh(
         raise OutputError(f"{path}: {exc}") from None
     write_files_atomically([(path, text.encode("utf-8"))])
     return [path], [f"{path}: {w}" for w in warnings]
-
