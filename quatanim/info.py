@@ -3,7 +3,7 @@
 JSON schema (stable key order; numbers in seconds, degrees, degrees per second)::
 
     {
-      "file": str, "format": "glb" | "gltf" | "csv",
+      "file": str, "format": "glb" | "gltf" | "csv" | "bvh",
       "animations": [
         {"index": int, "name": str | null, "duration": float, "start": float, "end": float,
          "channels": [
