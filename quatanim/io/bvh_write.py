@@ -403,17 +403,24 @@ def _write_joint(
 
 
 def _rows(columns: list[tuple[np.ndarray, str]], frames: int) -> str:
+    """The MOTION rows: angles with 6 decimals, lengths with 9 significant digits (no
+    "-0"), formatted a block of rows at a time (one format call per row, no object per
+    number kept)."""
     if not columns:
         return "\n" * frames
-    cells = np.empty((frames, len(columns)), dtype=object)
+    table = np.empty((frames, len(columns)))
+    specs = []
     for j, (values, kind) in enumerate(columns):
         values = np.asarray(values, dtype=np.float64)
-        if kind == "angle":
-            rounded = (np.round(values, 6) + 0.0).tolist()  # + 0.0: no "-0.000000"
-            cells[:, j] = list(map("{:.6f}".format, rounded))
-        else:
-            cells[:, j] = list(map(_length, values.tolist()))
-    return "\n".join(map(" ".join, cells.tolist())) + "\n"
+        # + 0.0 turns -0.0 into 0.0 (after rounding for angles: no "-0.000000").
+        table[:, j] = (np.round(values, 6) if kind == "angle" else values) + 0.0
+        specs.append("{:.6f}" if kind == "angle" else "{:.9g}")
+    row = " ".join(specs).format
+    parts = []
+    for first in range(0, frames, 4096):
+        block = table[first : first + 4096].tolist()
+        parts.append("\n".join(row(*values) for values in block))
+    return "\n".join(parts) + "\n"
 
 
 def write_bvh(
