@@ -26,6 +26,7 @@ OPERATIONS = {
     "quatanim._certify",
     "quatanim.options",
     "quatanim.errors",
+    "quatanim.kinematics",
 }
 STDLIB = set(sys.stdlib_module_names)
 
