@@ -48,6 +48,8 @@ class OptionSpec:
         """What is wrong with `value` (None: nothing)."""
         if value is None or self.kind is bool:
             return None
+        if self.kind is str and self.choices is None:
+            return None if isinstance(value, str) else f"expected text, got {type(value).__name__}"
         if self.choices is not None:
             if value not in self.choices:
                 return f"expected one of {', '.join(self.choices)}"
@@ -102,6 +104,23 @@ def check_fields(obj: Any) -> None:
             raise OptionError(f"{spec.flag} {value!r}: {problem}")
 
 
+def parse_length(text: str, flag: str) -> tuple[float, bool]:
+    """A length option: ``"0.002"`` (scene units) or ``"0.1%"`` (of the model's size) as
+    (value, relative); relative values are fractions (0.1% → 0.001)."""
+    raw = text.strip()
+    relative = raw.endswith("%")
+    number = raw[:-1].strip() if relative else raw
+    try:
+        value = float(number)
+    except ValueError:
+        raise OptionError(
+            f"{flag} {text!r}: expected a length (scene units) or a percentage like '0.1%'"
+        ) from None
+    if not (math.isfinite(value) and value > 0):
+        raise OptionError(f"{flag} {text!r}: expected > 0")
+    return (value / 100.0 if relative else value), relative
+
+
 def as_dict(obj: Any) -> dict[str, Any]:
     """The option fields of `obj` by name (stable order: the declaration's)."""
     return {name: getattr(obj, name) for name, _, _ in specs(type(obj))}
@@ -121,6 +140,8 @@ DEFAULT_WEIGHTS_TOLERANCE = 1e-4
 #: move it, so every player takes the same arc. Sources with exact 180° steps get keys
 #: pulled back 0.02° along the motion when the tolerance allows (see `_certify`).
 MAX_STEP_LIMIT_DEG = 179.98
+#: Default --shell-distance: this percentage of the model's size.
+DEFAULT_SHELL_PERCENT = 1.0
 
 @dataclass(frozen=True)
 class ResampleOptions:
@@ -161,21 +182,23 @@ class ResampleOptions:
         minimum=0.0,
         minimum_open=True,
     )
-    translation_tolerance: float = option(
+    translation_tolerance: float | None = option(
         "--translation-tolerance",
         "Max translation error, scene units.",
-        DEFAULT_TRANSLATION_TOLERANCE,
+        None,
         kind=float,
         minimum=0.0,
         minimum_open=True,
+        default_text=f"{DEFAULT_TRANSLATION_TOLERANCE:g} unless --distance-tolerance",
     )
-    scale_tolerance: float = option(
+    scale_tolerance: float | None = option(
         "--scale-tolerance",
         "Max scale error, relative per component.",
-        DEFAULT_SCALE_TOLERANCE,
+        None,
         kind=float,
         minimum=0.0,
         minimum_open=True,
+        default_text=f"{DEFAULT_SCALE_TOLERANCE:g} unless --distance-tolerance",
     )
     weights_tolerance: float = option(
         "--weights-tolerance",
@@ -218,9 +241,31 @@ class ResampleOptions:
         False,
         kind=bool,
     )
+    distance_tolerance: str | None = option(
+        "--distance-tolerance",
+        "Certified max distance between where the source and the output put any point of "
+        "the posed model (skinned vertices, meshes on animated nodes, shell points around "
+        "nodes without geometry), at every instant: scene units, or a percentage of the "
+        "model's size ('0.1%'). With --tolerance and the other tolerances, all hold.",
+        None,
+        kind=str,
+    )
+    shell_distance: str | None = option(
+        "--shell-distance",
+        "With --distance-tolerance: how far around a node without geometry its shell points "
+        "are (scene units, or a percentage of the model's size).",
+        None,
+        kind=str,
+        default_text=f"{DEFAULT_SHELL_PERCENT:g}% of the model's size",
+    )
 
     #: The fields that say where keys go: a resample is asked for when one of them is set.
-    PLACEMENT: ClassVar[tuple[str, ...]] = ("tolerance_deg", "fps", "max_keys")
+    PLACEMENT: ClassVar[tuple[str, ...]] = (
+        "tolerance_deg",
+        "fps",
+        "max_keys",
+        "distance_tolerance",
+    )
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -230,6 +275,17 @@ class ResampleOptions:
             raise OptionError("--max-keys and --fps are exclusive")
         if self.optimal and self.fps is not None:
             raise OptionError("--optimal places adaptive keys: it does not combine with --fps")
+        if self.distance_tolerance is not None:
+            parse_length(self.distance_tolerance, "--distance-tolerance")
+            if self.fps is not None or self.max_keys is not None:
+                raise OptionError(
+                    "--distance-tolerance places adaptive keys: it does not combine with "
+                    "--fps or --max-keys"
+                )
+        if self.shell_distance is not None:
+            if self.distance_tolerance is None:
+                raise OptionError("--shell-distance needs --distance-tolerance")
+            parse_length(self.shell_distance, "--shell-distance")
 
     @classmethod
     def if_requested(cls, **values: Any) -> ResampleOptions | None:
@@ -242,19 +298,40 @@ class ResampleOptions:
         return cls(**values)
 
     def as_dict(self) -> dict[str, Any]:
-        """The options by field name, for reports (stable order)."""
-        return as_dict(self)
+        """The options by field name, for reports (stable order); per-channel tolerances
+        left at their defaults are given as the values used."""
+        out = as_dict(self)
+        if self.distance_tolerance is None:
+            out["translation_tolerance"] = self.tolerance_for("translation")
+            out["scale_tolerance"] = self.tolerance_for("scale")
+        return out
+
+    def distance(self, size: float) -> float | None:
+        """`distance_tolerance` in scene units for a model of `size` (None when not set)."""
+        if self.distance_tolerance is None:
+            return None
+        value, relative = parse_length(self.distance_tolerance, "--distance-tolerance")
+        return value * size if relative else value
+
+    def shell(self, size: float) -> float:
+        """`shell_distance` in scene units for a model of `size`."""
+        if self.shell_distance is None:
+            return DEFAULT_SHELL_PERCENT / 100.0 * size
+        value, relative = parse_length(self.shell_distance, "--shell-distance")
+        return value * size if relative else value
 
     def tolerance_for(self, path: str) -> float:
         """Tolerance in kernel units: radians for rotations, else the path's own unit."""
         if path == "rotation":
             deg = self.tolerance_deg if self.tolerance_deg is not None else DEFAULT_TOLERANCE_DEG
             return math.radians(deg)
-        return {
-            "translation": self.translation_tolerance,
-            "scale": self.scale_tolerance,
-            "weights": self.weights_tolerance,
-        }[path]
+        if path == "translation":
+            given = self.translation_tolerance
+            return given if given is not None else DEFAULT_TRANSLATION_TOLERANCE
+        if path == "scale":
+            given = self.scale_tolerance
+            return given if given is not None else DEFAULT_SCALE_TOLERANCE
+        return self.weights_tolerance
 
 
 

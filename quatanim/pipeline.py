@@ -41,6 +41,8 @@ class JobResult:
     keys_in: int = 0
     seconds: float = 0.0
     reports: list[ChannelReport] = field(default_factory=list)
+    #: With --distance-tolerance: one `quatanim.distance.DistanceReport` per animation.
+    distance: list[Any] = field(default_factory=list)
 
     def count(self, clips: list[Clip]) -> None:
         self.animations = len(clips)
@@ -330,10 +332,19 @@ def resample(
         except QuatanimError as exc:
             raise InputError(input_path, None, str(exc)) from None
     if options is not None:
+        context = (
+            distance_context(input_path, doc, clips, options)
+            if options.distance_tolerance is not None
+            else None
+        )
         resampled = []
         for clip in clips:
             try:
-                new, rows = resample_clip(clip, options, budget=budget)
+                if context is not None:
+                    new, rows, moved = context.resample(clip)
+                    result.distance.append(moved)
+                else:
+                    new, rows = resample_clip(clip, options, budget=budget)
             except SourceCurveError as exc:
                 raise UnsupportedError(input_path, _track_pointer(exc.track), str(exc)) from None
             resampled.append(new)
@@ -352,11 +363,84 @@ def resample(
     )
     if report_path is not None and options is not None:
         result.outputs.append(
-            write_report(report_path, input_path, output_path, options, result.reports)
+            write_report(
+                report_path, input_path, output_path, options, result.reports, result.distance
+            )
         )
     result.count(clips)
     result.seconds = time.perf_counter() - started
     return result
+
+
+@dataclass
+class DistanceContext:
+    """What a --distance-tolerance resample of one file needs: its node hierarchy, the
+    bodies the nodes move, the distance in scene units and the options."""
+
+    path: str
+    skeleton: Any
+    bodies: Any
+    distance: float
+    options: ResampleOptions
+
+    def resample(self, clip: Clip) -> tuple[Clip, list[Any], Any]:
+        from quatanim import distance, posed
+        from quatanim.resample import resample_jobs
+
+        return distance.resample_within_distance(
+            clip,
+            self.skeleton,
+            self.bodies.radius,
+            self.bodies.kind,
+            self.distance,
+            self.options,
+            lambda jobs: resample_jobs(jobs, clip.name),
+            size=self.bodies.size,
+            shell=self.bodies.shell,
+            measure=lambda src, out, times: posed.measure(
+                self.skeleton, self.bodies, src, out, times
+            ),
+        )
+
+
+def distance_context(
+    path: str, doc: object, clips: list[Clip], options: ResampleOptions
+) -> DistanceContext:
+    """The hierarchy and bodies of an input for --distance-tolerance: a glTF's nodes with
+    its skinned and rigid meshes (`gltf_bodies`), a BVH skeleton or a CSV file's targets
+    (shell points only). A hierarchy that is not a tree is an error here (NODE_LOOP)."""
+    import numpy as np
+
+    from quatanim import posed
+    from quatanim.io.bvh_read import BvhDocument
+    from quatanim.model import Joint, Skeleton
+    from quatanim.options import parse_length
+
+    if isinstance(doc, BvhDocument):
+        skeleton = doc.skeleton
+        bodies = posed.shell_bodies(skeleton, clips[0] if clips else None)
+    elif doc is not None:
+        from quatanim.io.gltf_bodies import read_bodies
+        from quatanim.io.gltf_read import read_skeleton
+
+        skeleton = read_skeleton(doc)  # type: ignore[arg-type]
+        bodies = read_bodies(doc, skeleton)  # type: ignore[arg-type]
+    else:  # CSV: every target its own node, at the origin unless it has a translation
+        names = list(dict.fromkeys(t.target for c in clips for t in c.tracks))
+        skeleton = Skeleton([Joint(name, None, np.zeros(3)) for name in names])
+        bodies = posed.shell_bodies(skeleton, clips[0] if clips else None)
+    value, relative = parse_length(options.distance_tolerance or "", "--distance-tolerance")
+    if relative and not bodies.size > 0:
+        raise InputError(
+            path,
+            None,
+            f"--distance-tolerance {options.distance_tolerance!r} is a share of the model's "
+            "size, and this file's model has no size (no mesh, joints all at one point); "
+            "expected a distance in scene units",
+        )
+    shell = options.shell(bodies.size)
+    bodies = bodies.with_shell(shell)
+    return DistanceContext(path, skeleton, bodies, options.distance(bodies.size) or value, options)
 
 
 def _track_pointer(track: Track) -> str | None:
@@ -397,6 +481,7 @@ def write_report(
     output_path: str,
     options: ResampleOptions,
     rows: list[ChannelReport],
+    distance: list[Any] | None = None,
 ) -> str:
     """The ``--report`` JSON: options used and one row per channel (stable key order)."""
     import json
@@ -409,6 +494,8 @@ def write_report(
         "options": options.as_dict(),
         "channels": [r.as_dict() for r in rows],
     }
+    if distance:
+        document["distance"] = [d.as_dict() for d in distance]
     text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
     write_files_atomically([(path, text.encode("utf-8"))])
     return path
@@ -511,6 +598,7 @@ def write_batch_report(
                 "output": job.output,
                 "channels": [r.as_dict() for r in result.reports],
             }
+            | ({"distance": [d.as_dict() for d in result.distance]} if result.distance else {})
             for job, result in results
         ],
     }

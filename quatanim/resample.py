@@ -512,6 +512,23 @@ def _resample_step(track: Track, report: ChannelReport) -> tuple[Track, ChannelR
     return track.with_keys(track.times[change], values[change]), report
 
 
+def resample_jobs(
+    jobs: list[tuple[Track, ResampleOptions]],
+    animation: str | None,
+    *,
+    threads: int | None = None,
+) -> list[tuple[Track, ChannelReport]]:
+    """`resample_track` for each (track, options) pair, on `threads` threads (default: one
+    per CPU; the kernels release the GIL); results in the order of `jobs`."""
+    workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
+    if workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            return list(pool.map(lambda j: resample_track(j[0], j[1], animation), jobs))
+    return [resample_track(t, o, animation) for t, o in jobs]
+
+
 def resample_clip(
     clip: Clip,
     options: ResampleOptions,

@@ -1,0 +1,449 @@
+"""Resampling to a distance on the posed model (``--distance-tolerance``).
+
+A per-joint angle says little about what a viewer sees: 0.1° at the hips moves a hand a
+metre away by 1.7 mm, 0.1° at a fingertip moves nothing. Here every channel gets the
+tolerance its place in the hierarchy allows, and the result is certified on the posed
+model itself (`quatanim.posed.certify`: every skinned vertex, every vertex of a mesh on an
+animated node, shell points around nodes without geometry, at every instant).
+
+How the budget is spent:
+
+1. *Costs.* A rotation error θ at joint k moves a point of body b (k or a descendant) by
+   at most θ·r_kb, with r_kb the farthest that body's points get from k's origin over the
+   animation; a translation error δ by ‖A_parent‖·δ; a relative scale error σ by
+   σ·r_kb·‖A_parent‖. Summed along the chain, this is a worst case per body.
+2. *Choices.* Each channel is resampled at a ladder of tolerances (a factor of 2 apart),
+   giving its key count at each. Starting from the tightest rung, the channel whose next
+   rung with fewer keys saves the most keys per unit of (slack-weighted) cost moves up,
+   as long as every body's summed worst case stays within a budget S.
+3. *The certificate decides.* S is the largest value (bisection) for which the posed
+   model's certified displacement stays within the distance D. The summed worst case is
+   only the guide: the certificate (`quatanim.posed`) bounds the displacement of the posed
+   model itself, so S may be above D where errors of a chain do not add up.
+
+Channels with a tolerance of their own (``--tolerance``, ``--translation-tolerance``,
+``--scale-tolerance``) never go above it: all tolerances hold.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from quatanim import kinematics, posed
+from quatanim.model import Clip, Skeleton, Track
+from quatanim.options import ResampleOptions
+
+#: Rungs of the tolerance ladder (each a factor of 2 above the previous).
+RUNGS = 25
+#: The tightest rung, as a fraction of the tolerance that alone would reach D.
+LOWEST_RUNG = 2.0**-8
+#: Bisection steps on the budget S (a factor of 1.1 after 6 from a bracket of 2^6).
+SEARCH_STEPS = 7
+
+
+@dataclass
+class ChannelChoice:
+    """The tolerance one channel ended at."""
+
+    track: int
+    joint: int
+    path: str
+    tolerance: float  # rad for rotations, scene units, relative for scale
+    keys: int
+
+
+@dataclass
+class JointReport:
+    """One joint in a distance-tolerance resample (`--report`, `info`)."""
+
+    joint: str
+    node: int | None
+    reach: float
+    radius: float
+    body: str
+    angle_deg: float | None = None
+    translation: float | None = None
+    scale: float | None = None
+    displacement: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class DistanceReport:
+    """What a distance-tolerance resample did to one animation."""
+
+    animation: str | None
+    tolerance: float
+    size: float
+    shell: float
+    budget: float
+    bound: float
+    measured: float
+    joint: str
+    time: float
+    vertex: int | None
+    bound_kind: str = "rigorous"
+    joints: list[JointReport] = field(default_factory=list)
+    certifications: int = 0
+
+    def as_dict(self) -> dict[str, object]:
+        out = dataclasses.asdict(self)
+        out["joints"] = [j.as_dict() for j in self.joints]
+        return out
+
+
+def subtree_members(skeleton: Skeleton) -> list[list[int]]:
+    """Each joint and all its descendants (joints come parents first)."""
+    count = len(skeleton.joints)
+    members: list[list[int]] = [[j] for j in range(count)]
+    children = skeleton.children()
+    for j in range(count - 1, -1, -1):
+        for c in children[j]:
+            members[j].extend(members[c])
+    return members
+
+
+def reach_table(
+    skeleton: Skeleton, clip: Clip, radius: np.ndarray, max_samples: int = 2000
+) -> tuple[np.ndarray, np.ndarray]:
+    """(r (J, J): r[k, b] = the farthest any point of body b gets from joint k's origin over
+    the clip's key times, for b in k's subtree (0 elsewhere); ‖A_parent(k)‖ (J,), the
+    largest world scale of k's parent)."""
+    times = posed.key_times([clip])
+    if times.size > max_samples:
+        times = times[np.linspace(0, times.size - 1, max_samples).astype(int)]
+    pose = kinematics.world_transforms(skeleton, clip, times)
+    scale = np.linalg.norm(pose.world_matrix, ord=2, axis=(2, 3))  # (J, m)
+    world_radius = np.asarray(radius)[:, None] * scale
+    count = len(skeleton.joints)
+    table = np.zeros((count, count))
+    parent_scale = np.ones(count)
+    for k, subtree in enumerate(subtree_members(skeleton)):
+        sub = np.asarray(subtree)
+        dist = np.linalg.norm(pose.world_position[sub] - pose.world_position[k], axis=-1)
+        table[k, sub] = np.max(dist + world_radius[sub], axis=1)
+        parent = skeleton.joints[k].parent
+        if parent is not None:
+            parent_scale[k] = float(scale[parent].max())
+    return table, parent_scale
+
+
+def joint_reach(table: np.ndarray) -> np.ndarray:
+    """Each joint's reach: the farthest any point it moves gets from its origin (J,)."""
+    return table.max(axis=1)
+
+
+@dataclass
+class _Item:
+    """One channel the allocation chooses a rung for."""
+
+    track: int
+    joint: int
+    path: str
+    cost: np.ndarray  # (J,) displacement per unit tolerance at each body
+    weight: float  # displacement per unit tolerance anywhere in the subtree (the reach)
+    tolerances: list[float]
+    outputs: list[tuple[Track, object]]
+
+    def keys(self, rung: int) -> int:
+        return self.outputs[rung][0].key_count
+
+
+def _ladder(path: str, distance: float, reach: float, parent_scale: float, cap: float | None):
+    """Tolerances (kernel units) of a channel's rungs, tightest first; at most `cap`."""
+    if path == "rotation":
+        full = 2 * math.asin(min(distance / (2 * reach), 1.0)) if reach > 0 else math.pi
+    elif path == "translation":
+        full = distance / parent_scale
+    else:  # scale, relative
+        full = distance / (reach * parent_scale) if reach > 0 else 1.0
+    rungs = [full * LOWEST_RUNG * 2.0 ** (i / 2) for i in range(RUNGS)]
+    if path == "rotation":
+        rungs = [min(r, math.radians(179.0)) for r in rungs]
+    if path == "scale":
+        rungs = [min(r, 1.0) for r in rungs]
+    if cap is not None:
+        rungs = [min(r, cap) for r in rungs]
+    return sorted(set(rungs))
+
+
+def resample_within_distance(
+    clip: Clip,
+    skeleton: Skeleton,
+    radius: np.ndarray,
+    body_kind: Sequence[str],
+    distance: float,
+    options: ResampleOptions,
+    resample_many: Callable[[list[tuple[Track, ResampleOptions]]], Sequence[tuple[Track, Any]]],
+    *,
+    size: float = 0.0,
+    shell: float = 0.0,
+    measure: Callable[[Clip, Clip, np.ndarray], tuple[float, int, int | None, float]] | None = None,
+) -> tuple[Clip, list[object], DistanceReport]:
+    """Resample `clip` so that the posed `skeleton` stays within `distance` of the source.
+
+    `resample_many(jobs)` resamples (track, options) pairs (the caller passes
+    `quatanim.resample`'s, which runs them on all cores) and returns (track, report) pairs.
+    `measure(source, output, times)`, when given, measures actual vertices at `times` and
+    returns (displacement, joint, vertex, time) for the report. Returns the output clip, its
+    channel reports (in track order) and the `DistanceReport`.
+    """
+    bound = kinematics.bind_tracks(skeleton, clip)
+    joint_of = {id(t): j for (j, _), t in bound.items()}
+    table, parent_scale = reach_table(skeleton, clip, radius)
+    reach = joint_reach(table)
+    members = subtree_members(skeleton)
+    caps = {
+        "rotation": math.radians(options.tolerance_deg) if options.tolerance_deg else None,
+        "translation": options.translation_tolerance,
+        "scale": options.scale_tolerance,
+    }
+    items: list[_Item] = []
+    fixed: dict[int, ResampleOptions] = {}
+    jobs: list[tuple[Track, ResampleOptions]] = []
+    owners: list[tuple[int, int]] = []  # (item index or -1, rung or track)
+    for i, track in enumerate(clip.tracks):
+        j = joint_of.get(id(track))
+        plain = dataclasses.replace(options, distance_tolerance=None, shell_distance=None)
+        if j is None or track.path == "weights" or track.interpolation == "STEP":
+            fixed[i] = plain
+            jobs.append((track, plain))
+            owners.append((-1, i))
+            continue
+        sub = np.asarray(members[j])
+        cost = np.zeros(len(skeleton.joints))
+        if track.path == "rotation":
+            cost[sub] = table[j, sub]
+        elif track.path == "translation":
+            cost[sub] = parent_scale[j]
+        else:
+            cost[sub] = table[j, sub] * parent_scale[j]
+        tolerances = _ladder(track.path, distance, reach[j], parent_scale[j], caps[track.path])
+        item = _Item(i, j, track.path, cost, float(cost.max()), tolerances, [])
+        for rung, tol in enumerate(tolerances):
+            jobs.append((track, _at(plain, track.path, tol)))
+            owners.append((len(items), rung))
+        items.append(item)
+    results = resample_many(jobs)
+    fixed_out: dict[int, tuple[Track, object]] = {}
+    for (owner, which), result in zip(owners, results, strict=True):
+        if owner < 0:
+            fixed_out[which] = result
+        else:
+            items[owner].outputs.append(result)
+    certifications = 0
+
+    def build(budget: float) -> tuple[Clip, list[object], list[int]] | None:
+        if math.isinf(budget):
+            rungs: list[int] | None = [0] * len(items)
+        else:
+            rungs = _allocate(items, budget, skeleton)
+        if rungs is None:
+            return None
+        chosen: dict[int, tuple[Track, object]] = dict(fixed_out)
+        for item, rung in zip(items, rungs, strict=True):
+            chosen[item.track] = item.outputs[rung]
+        tracks = [chosen[i][0] for i in range(len(clip.tracks))]
+        rows = [chosen[i][1] for i in range(len(clip.tracks))]
+        return Clip(clip.name, tracks, clip.source_index, list(clip.notes)), rows, rungs
+
+    def certify(out: Clip) -> posed.Displacement:
+        nonlocal certifications
+        certifications += 1
+        return posed.certify(skeleton, clip, as_stored(out), radius, target=distance)
+
+    # Bracket the largest budget whose output certifies, then bisect (log scale).
+    best: tuple[tuple[Clip, list[object], list[int]], posed.Displacement, float] | None = None
+    lo: float | None = None
+    hi: float | None = None
+
+    def attempt(budget: float) -> bool:
+        nonlocal best
+        built = build(budget)
+        if built is None:
+            return False
+        cert = certify(built[0])
+        if cert.bound <= distance:
+            best = (built, cert, budget)
+            return True
+        return False
+
+    budget = distance
+    for _ in range(12):
+        if attempt(budget):
+            lo = budget
+            if hi is not None:
+                break
+            budget *= 2.0
+        else:
+            hi = budget
+            if lo is not None:
+                break
+            budget /= 2.0
+    if lo is not None and hi is not None:
+        for _ in range(SEARCH_STEPS):
+            mid = math.sqrt(lo * hi)
+            if attempt(mid):
+                lo = mid
+            else:
+                hi = mid
+    if best is None:
+        # Even the tightest rungs do not certify (non-unit source keys, a curved source's
+        # proxy): keep the tightest placement and report its bound.
+        built = build(math.inf)
+        assert built is not None
+        best = (built, certify(built[0]), math.inf)
+    (out, rows, chosen_rungs), cert, budget = best
+    rungs = chosen_rungs
+    vertex = None
+    measured, where_joint, where_time = cert.measured, cert.joint, cert.time
+    if measure is not None:
+        measured, where_joint, vertex, where_time = measure(clip, as_stored(out), cert.peaks)
+    per_joint: dict[int, dict[str, float]] = {}
+    for item, rung in zip(items, rungs, strict=True):
+        tol = item.tolerances[rung]
+        per_joint.setdefault(item.joint, {})[item.path] = tol
+    joints = []
+    for j, joint in enumerate(skeleton.joints):
+        chosen_tol = per_joint.get(j, {})
+        joints.append(
+            JointReport(
+                joint=joint.name,
+                node=joint.node,
+                reach=float(reach[j]),
+                radius=float(radius[j]),
+                body=body_kind[j],
+                angle_deg=(
+                    math.degrees(chosen_tol["rotation"]) if "rotation" in chosen_tol else None
+                ),
+                translation=chosen_tol.get("translation"),
+                scale=chosen_tol.get("scale"),
+                displacement=float(cert.per_joint[j]),
+            )
+        )
+    report = DistanceReport(
+        animation=clip.name,
+        tolerance=distance,
+        size=size,
+        shell=shell,
+        budget=budget,
+        bound=cert.bound,
+        measured=measured,
+        joint=skeleton.joints[where_joint].name,
+        time=where_time,
+        vertex=vertex,
+        joints=joints,
+        certifications=certifications,
+    )
+    return out, rows, report
+
+
+def _at(options: ResampleOptions, path: str, tolerance: float) -> ResampleOptions:
+    """`options` with this path's tolerance set (kernel units in, option units out)."""
+    if path == "rotation":
+        return dataclasses.replace(options, tolerance_deg=math.degrees(tolerance))
+    if path == "translation":
+        return dataclasses.replace(options, translation_tolerance=tolerance)
+    return dataclasses.replace(options, scale_tolerance=tolerance)
+
+
+#: Bins of the budget in the allocation's dynamic program.
+BUDGET_BINS = 96
+
+
+def _options(group: list[_Item]) -> tuple[np.ndarray, np.ndarray, list[tuple[int, ...]]]:
+    """The choices for one joint's channels: every combination of their useful rungs (a
+    rung with fewer keys than the one below it), as (keys, cost per unit reach, rungs)."""
+    per_item = []
+    for item in group:
+        useful = [0]
+        for rung in range(1, len(item.tolerances)):
+            if item.keys(rung) < item.keys(useful[-1]):
+                useful.append(rung)
+        per_item.append(useful)
+    combos: list[tuple[int, ...]] = [()]
+    for useful in per_item:
+        combos = [c + (r,) for c in combos for r in useful]
+    keys = np.array([sum(it.keys(r) for it, r in zip(group, c, strict=True)) for c in combos])
+    cost = np.array(
+        [sum(it.tolerances[r] * it.weight for it, r in zip(group, c, strict=True)) for c in combos]
+    )
+    return keys, cost, combos
+
+
+def _allocate(
+    items: list[_Item], budget: float, skeleton: Skeleton
+) -> list[int] | None:
+    """A rung per item minimizing the total keys such that, along every chain from a root,
+    the channels' worst cases (tolerance × the joint's reach) add up to at most `budget`:
+    a dynamic program over the hierarchy, the budget used by the ancestors as its state
+    (rounded up to `BUDGET_BINS` bins, so the result is within the budget). None when even
+    the tightest rungs exceed it."""
+    count = len(skeleton.joints)
+    by_joint: dict[int, list[int]] = {}
+    for n, item in enumerate(items):
+        by_joint.setdefault(item.joint, []).append(n)
+    step = budget / BUDGET_BINS
+    bins = BUDGET_BINS + 1
+    children = skeleton.children()
+    # best[j][u]: fewest keys in j's subtree when its ancestors used u bins; choice[j][u].
+    best = np.zeros((count, bins))
+    choice: list[np.ndarray | None] = [None] * count
+    combos_of: list[list[tuple[int, ...]]] = [[] for _ in range(count)]
+    for j in range(count - 1, -1, -1):
+        below = np.zeros(bins)
+        for c in children[j]:
+            below = below + best[c]
+        group = [items[n] for n in by_joint.get(j, [])]
+        if not group:
+            best[j] = below
+            continue
+        keys, cost, combos = _options(group)
+        combos_of[j] = combos
+        need = np.ceil(cost / step - 1e-9).astype(np.int64)  # bins each choice uses
+        total = np.full((len(combos), bins), np.inf)
+        for o in range(len(combos)):
+            shift = int(need[o])
+            if shift < bins:
+                total[o, : bins - shift] = keys[o] + below[shift:]
+        pick = np.argmin(total, axis=0)
+        best[j] = total[pick, np.arange(bins)]
+        choice[j] = pick
+    roots = [j for j, joint in enumerate(skeleton.joints) if joint.parent is None]
+    if any(not np.isfinite(best[r][0]) for r in roots):
+        return None
+    rungs = [0] * len(items)
+    stack = [(r, 0) for r in roots]
+    while stack:
+        j, used = stack.pop()
+        pick = choice[j]
+        if pick is not None:
+            chosen = combos_of[j][int(pick[used])]
+            spent = 0.0
+            for n, rung in zip(by_joint[j], chosen, strict=True):
+                rungs[n] = rung
+                spent += items[n].tolerances[rung] * items[n].weight
+            used = used + int(np.ceil(spent / step - 1e-9))
+        for c in children[j]:
+            stack.append((c, used))
+    return rungs
+
+
+def as_stored(clip: Clip) -> Clip:
+    """The clip as glTF stores it: float32 times and values (what players interpolate)."""
+    tracks = [
+        t.with_keys(
+            t.times.astype(np.float32).astype(np.float64),
+            t.values.astype(np.float32).astype(np.float64),
+        )
+        for t in clip.tracks
+    ]
+    return Clip(clip.name, tracks, clip.source_index, list(clip.notes))

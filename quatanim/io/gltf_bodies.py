@@ -1,0 +1,155 @@
+"""What each node of a glTF moves: the bodies of `quatanim.posed`, read from meshes and skins.
+
+For every joint of a `Skeleton` read from a document (`gltf_read.read_skeleton`):
+
+- a **skin joint** moves the vertices it weighs (weight > 0): in the joint's frame a vertex
+  is ``u = IBM_j · v`` (its inverse bind matrix applied to the bind-space position);
+- a **node with a mesh and no skin** moves the mesh's vertices, ``u = v`` in its own frame;
+- any other node moves shell points at `shell` along its three axes (the origin and six
+  points ``±shell`` on x, y, z), so a skeleton without geometry (a BVH, a camera rig) is
+  still measured where a viewer would see it.
+
+A body is kept as the radius of the smallest origin-centred ball holding its points (the
+certificate works on that ball) plus the points themselves (for measuring actual vertices).
+Morph targets widen a vertex's reach by the largest displacement any target can add.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from quatanim.errors import InputError
+from quatanim.io.gltf_doc import GltfDocument
+from quatanim.model import Skeleton
+from quatanim.posed import Bodies, SkinnedVertices, skin_positions
+
+
+def _vertices(doc: GltfDocument, prim: dict[str, Any], where: str) -> np.ndarray:
+    """A primitive's positions (n, 3), widened by the largest morph target displacement."""
+    attrs = prim.get("attributes")
+    if not isinstance(attrs, dict) or "POSITION" not in attrs:
+        return np.zeros((0, 3))
+    pos = doc.read_accessor(attrs["POSITION"], f"{where}/attributes/POSITION")
+    if pos.shape[1] != 3:
+        raise InputError(doc.path, f"{where}/attributes/POSITION", "expected VEC3 positions")
+    return pos
+
+
+def _morph_reach(doc: GltfDocument, prim: dict[str, Any], where: str) -> np.ndarray:
+    """Per vertex, the sum of |target displacement| over the morph targets (n,)."""
+    targets = prim.get("targets", [])
+    total = None
+    for k, target in enumerate(targets if isinstance(targets, list) else []):
+        if isinstance(target, dict) and "POSITION" in target:
+            d = doc.read_accessor(target["POSITION"], f"{where}/targets/{k}/POSITION")
+            size = np.linalg.norm(d, axis=1)
+            total = size if total is None else total + size
+    return total if total is not None else np.zeros(0)
+
+
+def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = None) -> Bodies:
+    """The `Bodies` of `skeleton` (read from `doc`) from the document's meshes and skins;
+    nodes without geometry get shell points at `shell` (None: see `Bodies.with_shell`)."""
+    from quatanim import kinematics
+
+    count = len(skeleton.joints)
+    joint_of_node = {j.node: i for i, j in enumerate(skeleton.joints) if j.node is not None}
+    radius = np.zeros(count)
+    kind = ["shell"] * count
+    rigid: dict[int, np.ndarray] = {}
+    skinned: list[SkinnedVertices] = []
+    nodes = doc.items("nodes")
+    meshes = doc.items("meshes")
+    skins = doc.items("skins")
+    for node_index, node in enumerate(nodes):
+        if not isinstance(node, dict) or "mesh" not in node or node_index not in joint_of_node:
+            continue
+        me = node["mesh"]
+        mesh = doc.get("meshes", me, f"/nodes/{node_index}/mesh")
+        prims = mesh.get("primitives", [])
+        owner = joint_of_node[node_index]
+        skin_index = node.get("skin")
+        if skin_index is not None:
+            skin = doc.get("skins", skin_index, f"/nodes/{node_index}/skin")
+            kind[owner] = "none"
+            skin_joints = [joint_of_node[n] for n in skin.get("joints", []) if n in joint_of_node]
+            ibm = np.tile(np.eye(4), (count, 1, 1))
+            if "inverseBindMatrices" in skin:
+                mats = doc.read_accessor(
+                    skin["inverseBindMatrices"], f"/skins/{skin_index}/inverseBindMatrices"
+                ).reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major
+                for k, j in enumerate(skin_joints[: len(mats)]):
+                    ibm[j] = mats[k]
+            for p, prim in enumerate(prims):
+                where = f"/meshes/{me}/primitives/{p}"
+                pos = _vertices(doc, prim, where)
+                reach = _morph_reach(doc, prim, where)
+                sets = []
+                for k in range(4):
+                    jk, wk = f"JOINTS_{k}", f"WEIGHTS_{k}"
+                    attrs = prim.get("attributes", {})
+                    if jk not in attrs or wk not in attrs:
+                        break
+                    js = doc.read_accessor(attrs[jk], f"{where}/attributes/{jk}").astype(np.intp)
+                    ws = doc.read_accessor(attrs[wk], f"{where}/attributes/{wk}")
+                    sets.append((js, ws))
+                if not sets or pos.shape[0] == 0:
+                    continue
+                local_joints = np.concatenate([s[0] for s in sets], axis=1)
+                weights = np.concatenate([s[1] for s in sets], axis=1)
+                if np.any(local_joints >= len(skin_joints)) or np.any(local_joints < 0):
+                    raise InputError(
+                        doc.path,
+                        f"{where}/attributes",
+                        "a JOINTS index is beyond the skin's joints",
+                    )
+                table = np.asarray(skin_joints, dtype=np.intp)
+                joints = table[local_joints]
+                skinned.append(SkinnedVertices(pos, joints, weights, ibm))
+                homo = np.concatenate([pos, np.ones((pos.shape[0], 1))], axis=1)
+                for col in range(joints.shape[1]):
+                    used = weights[:, col] > 0
+                    if not np.any(used):
+                        continue
+                    js = joints[used, col]
+                    u = np.einsum("nij,nj->ni", ibm[js], homo[used])[:, :3]
+                    dist = np.linalg.norm(u, axis=1)
+                    if reach.size:
+                        dist = dist + reach[used] * np.linalg.norm(ibm[js, :3, :3], axis=(1, 2))
+                    np.maximum.at(radius, js, dist)
+                    for j in np.unique(js):
+                        kind[int(j)] = "skin"
+        else:
+            points = []
+            for p, prim in enumerate(prims):
+                where = f"/meshes/{me}/primitives/{p}"
+                pos = _vertices(doc, prim, where)
+                if pos.shape[0]:
+                    reach = _morph_reach(doc, prim, where)
+                    dist = np.linalg.norm(pos, axis=1) + (reach if reach.size else 0.0)
+                    radius[owner] = max(radius[owner], float(dist.max()))
+                    points.append(pos)
+            if points:
+                rigid[owner] = np.concatenate(points)
+                kind[owner] = "mesh"
+    del meshes, skins
+    rest = kinematics.world_transforms(skeleton, None, np.zeros(1))
+    size = _rest_size(rest, rigid, skinned)
+    bodies = Bodies(radius, kind, rigid, skinned, size, 0.0)
+    return bodies.with_shell(shell) if shell is not None else bodies
+
+
+def _rest_size(rest: Any, rigid: dict[int, np.ndarray], skinned: list[SkinnedVertices]) -> float:
+    """The diagonal of the bounding box of every vertex in the rest pose (skinned vertices
+    by linear blend skinning), or of the joints when there is no vertex."""
+    points = []
+    for j, verts in rigid.items():
+        points.append(rest.world_position[j, 0] + verts @ rest.world_matrix[j, 0].T)
+    for skin in skinned:
+        points.append(skin_positions(skin, rest.world_position[:, 0], rest.world_matrix[:, 0]))
+    allp = np.concatenate(points) if points else rest.world_position[:, 0]
+    if allp.shape[0] == 0:
+        return 0.0
+    return float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))

@@ -1,0 +1,501 @@
+"""The error people see: how far the posed model moves between two animations.
+
+Two clips (a source and its resampled output) pose the same `Skeleton`. Every joint j
+carries a *body*: the points it moves, as a ball of radius ``radius[j]`` in its own frame
+(skinned vertices after the inverse bind matrix, the vertices of a mesh on the node, or
+shell points around a node that carries no geometry; see `quatanim.io.gltf_bodies`). A
+point u of joint j is at ``x(t) = P_j(t) + A_j(t) u`` in the world, with P_j the joint's
+world position and A_j its world linear map (rotation times scale of the whole chain). A
+skinned vertex is a convex combination of such points, so its displacement is at most
+the largest of its joints'.
+
+The displacement of body j at time t is bounded by
+
+    d_j(t) = |ΔP_j(t)| + σ_max(ΔA_j(t)) · radius[j]          (Δ = output − source)
+
+and `certify` bounds max_t d_j(t) over the whole animation, rigorously, for sources and
+outputs that play as piecewise slerp / piecewise linear tracks (LINEAR and STEP; curved
+sources are certified through their dense proxies by the caller):
+
+1. *Pieces.* Between consecutive key times of any track of either clip (the union), every
+   local rotation turns at a constant spatial angular velocity (slerp) and every local
+   translation and scale moves at a constant rate, so each piece's velocities follow
+   exactly from the piece's end values.
+2. *Values at the piece ends* come from exact forward kinematics of both clips.
+3. *A rate bound.* With L_j = R_j S_j the local linear map and τ_j the local translation,
+   A_j = A_p L_j and P_j = P_p + A_p τ_j (p the parent), so on a piece
+
+       ‖ΔȦ_j‖ ≤ ‖ΔȦ_p‖‖L'_j‖ + ‖Ȧ_p‖‖ΔL_j‖ + ‖ΔA_p‖‖L̇'_j‖ + ‖A_p‖‖ΔL̇_j‖
+       |ΔṖ_j| ≤ |ΔṖ_p| + ‖ΔȦ_p‖|τ'_j| + ‖Ȧ_p‖|Δτ_j| + ‖ΔA_p‖|τ̇'_j| + ‖A_p‖|Δτ̇_j|
+
+   with the local terms bounded from the piece's rotation error e_j (its sup from the end
+   values and the Lipschitz constant |w'_j − w_j|, the difference of the two angular
+   velocities, exactly as the per-channel certificate in `quatanim._certify`):
+   ‖ΔL_j‖ ≤ 2 sin(e_j/2)‖S'_j‖ + ‖ΔS_j‖, ‖ΔL̇_j‖ ≤ (|Δw_j| + 2 sin(e_j/2)|w_j|)‖S'_j‖ +
+   |w_j|‖ΔS_j‖ + 2 sin(e_j/2)‖Ṡ'_j‖ + ‖ΔṠ_j‖, ‖L̇_j‖ ≤ |w_j|‖S_j‖ + ‖Ṡ_j‖. These are
+   *differences*: where the output follows the motion, the rate is small.
+4. *Per piece*, d_j is Lipschitz with constant r_j = |ΔṖ_j| + ‖ΔȦ_j‖ radius[j], hence
+
+       max d_j ≤ (d_j(a) + d_j(b) + r_j (b − a)) / 2
+
+   and pieces whose bound is above the target are bisected (branch and bound) until it
+   holds or a measured value exceeds it.
+
+No I/O here. Times in seconds, lengths in scene units, angles in radians.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quatanim import kinematics, quat
+from quatanim.model import Clip, Skeleton
+
+#: Relative margin on every computed bound: float64 rounding of the forward kinematics, and
+#: slerp between stored keys a little off unit length (float32: |q| − 1 ~ 1e-7), whose speed
+#: is constant only to that order.
+RELATIVE_MARGIN = 1e-6
+#: Bisection levels of the branch and bound (a piece is split into at most 2**levels).
+MAX_LEVELS = 14
+#: Sample times kept as `Displacement.peaks`.
+PEAKS = 64
+#: A piece in which any local rotation turns more than this (rad) is split first, so the
+#: angular velocity read from its end values is that of the shorter arc players take.
+MAX_PIECE_TURN = math.pi / 2
+
+
+@dataclass
+class SkinnedVertices:
+    """One skinned primitive: bind-space positions (n, 3), for each of its k influences the
+    skeleton joint index (n, k) and weight (n, k), and each skeleton joint's inverse bind
+    matrix (J, 4, 4) (identity for joints this skin does not use)."""
+
+    positions: np.ndarray
+    joints: np.ndarray
+    weights: np.ndarray
+    inverse_bind: np.ndarray
+
+
+@dataclass
+class Bodies:
+    """The bodies of every joint of a skeleton.
+
+    Attributes
+    ----------
+    radius : ndarray, shape (J,)
+        Radius (scene units, the joint's own frame) of the ball holding the joint's points.
+    kind : list of str
+        Per joint: "skin", "mesh", "shell" or "none" (the node of a skinned mesh: its own
+        transform does not move the skinned vertices).
+    rigid : dict
+        Joint index -> its mesh's vertices (m, 3) in its frame.
+    skinned : list of SkinnedVertices
+    size : float
+        The model's size: the diagonal of the meshes' bounding box in the rest pose, or of
+        the joints' positions there when there is no mesh.
+    shell : float
+        The shell distance used.
+    """
+
+    radius: np.ndarray
+    kind: list[str]
+    rigid: dict[int, np.ndarray] = field(default_factory=dict)
+    skinned: list[SkinnedVertices] = field(default_factory=list)
+    size: float = 0.0
+    shell: float = 0.0
+
+    def with_shell(self, shell: float) -> Bodies:
+        """The same bodies with shell points at `shell` (scene units) around every joint
+        that carries no geometry."""
+        radius = np.where(np.asarray(self.kind) == "shell", float(shell), self.radius)
+        return Bodies(radius, list(self.kind), self.rigid, self.skinned, self.size, float(shell))
+
+
+
+def skin_positions(skin: SkinnedVertices, position: np.ndarray, linear: np.ndarray) -> np.ndarray:
+    """Linear blend skinning of `skin`'s vertices for joint world positions (J, 3) and
+    linear maps (J, 3, 3): Σ_k w_k (W_k · IBM_k) v, (n, 3)."""
+    homo = np.concatenate([skin.positions, np.ones((skin.positions.shape[0], 1))], axis=1)
+    out = np.zeros((skin.positions.shape[0], 3))
+    total = np.zeros(skin.positions.shape[0])
+    for col in range(skin.joints.shape[1]):
+        js = skin.joints[:, col]
+        w = skin.weights[:, col]
+        u = np.einsum("nij,nj->ni", skin.inverse_bind[js], homo)[:, :3]
+        out += w[:, None] * (position[js] + np.einsum("nij,nj->ni", linear[js], u))
+        total += w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # Weights that do not sum to one are normalized, as players do.
+        return np.where(total[:, None] > 0, out / total[:, None], out)
+
+
+def shell_bodies(skeleton: Skeleton, clip: Clip | None = None) -> Bodies:
+    """Bodies for a skeleton without geometry (BVH, CSV targets): shell points around every
+    joint (set their distance with `Bodies.with_shell`); the size is that of the joints'
+    positions at the first key of `clip` (the rest pose without one)."""
+    count = len(skeleton.joints)
+    times = posed_first_time(clip)
+    where = kinematics.world_transforms(skeleton, clip, times).world_position[:, 0]
+    size = float(np.linalg.norm(where.max(axis=0) - where.min(axis=0))) if count else 0.0
+    return Bodies(np.zeros(count), ["shell"] * count, size=size)
+
+
+def posed_first_time(clip: Clip | None) -> np.ndarray:
+    """The clip's first key time (as a (1,) array; 0 without a clip or keys)."""
+    if clip is None or not clip.tracks:
+        return np.zeros(1)
+    return np.array([min(float(t.times[0]) for t in clip.tracks)])
+
+
+def measure(
+    skeleton: Skeleton, bodies: Bodies, source: Clip, output: Clip, times: np.ndarray
+) -> tuple[float, int, int | None, float]:
+    """The largest displacement of actual points at `times` (skinned vertices by linear
+    blend skinning, mesh vertices, the six shell points of shell bodies): (distance, joint,
+    vertex (None for shell points), time)."""
+    times = np.asarray(times, dtype=np.float64)
+    if not times.size:
+        return (0.0, 0, None, 0.0)
+    worst: tuple[float, int, int | None, float] = (0.0, 0, None, float(times[0]))
+    src = kinematics.world_transforms(skeleton, source, times)
+    out = kinematics.world_transforms(skeleton, output, times)
+    shell_points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * bodies.shell
+    for m, t in enumerate(times):
+        for skin in bodies.skinned:
+            a = skin_positions(skin, src.world_position[:, m], src.world_matrix[:, m])
+            b = skin_positions(skin, out.world_position[:, m], out.world_matrix[:, m])
+            d = np.linalg.norm(a - b, axis=1)
+            v = int(np.argmax(d))
+            if d[v] > worst[0]:
+                w = int(np.argmax(skin.weights[v]))
+                worst = (float(d[v]), int(skin.joints[v, w]), v, float(t))
+        for j, verts in bodies.rigid.items():
+            a = src.world_position[j, m] + verts @ src.world_matrix[j, m].T
+            b = out.world_position[j, m] + verts @ out.world_matrix[j, m].T
+            d = np.linalg.norm(a - b, axis=1)
+            v = int(np.argmax(d))
+            if d[v] > worst[0]:
+                worst = (float(d[v]), j, v, float(t))
+        shells = [j for j, k in enumerate(bodies.kind) if k == "shell"]
+        if shells:
+            js = np.asarray(shells)
+            a = src.world_position[js, m][:, None] + np.einsum(
+                "jik,pk->jpi", src.world_matrix[js, m], shell_points
+            )
+            b = out.world_position[js, m][:, None] + np.einsum(
+                "jik,pk->jpi", out.world_matrix[js, m], shell_points
+            )
+            d = np.linalg.norm(a - b, axis=-1).max(axis=1)
+            k = int(np.argmax(d))
+            if d[k] > worst[0]:
+                worst = (float(d[k]), int(js[k]), None, float(t))
+    return worst
+
+
+@dataclass
+class Displacement:
+    """What `certify` found.
+
+    Attributes
+    ----------
+    bound : float
+        Certified upper bound on the displacement of any body point at any time.
+    measured : float
+        The largest displacement bound evaluated at a sample time (``d_j(t)``: the ball of
+        each body, exact forward kinematics); the true maximum over the actual points lies
+        between the vertices' measured value and `bound`.
+    joint, time : int, float
+        The joint (index into the skeleton) and time of `measured`.
+    per_joint : ndarray, shape (J,)
+        The certified bound per joint body.
+    samples : int
+        Sample times evaluated.
+    peaks : ndarray
+        The sample times with the largest displacements (at most `PEAKS`, largest first):
+        where to measure actual vertices.
+    """
+
+    bound: float
+    measured: float
+    joint: int
+    time: float
+    per_joint: np.ndarray
+    samples: int
+    peaks: np.ndarray
+
+
+def key_times(clips: list[Clip]) -> np.ndarray:
+    """Every key time of every track of `clips`, sorted and unique."""
+    parts = [t.times for clip in clips for t in clip.tracks]
+    if not parts:
+        return np.zeros(1)
+    return np.unique(np.concatenate(parts))
+
+
+def _sigma_max(m: np.ndarray) -> np.ndarray:
+    """Largest singular value of each 3×3 matrix of `m` (..., 3, 3), from the largest
+    eigenvalue of mᵀm by the closed form for symmetric 3×3 matrices."""
+    s = np.einsum("...ji,...jk->...ik", m, m)
+    a, b, c = s[..., 0, 0], s[..., 1, 1], s[..., 2, 2]
+    d, e, f = s[..., 0, 1], s[..., 0, 2], s[..., 1, 2]
+    q = (a + b + c) / 3.0
+    p1 = d * d + e * e + f * f
+    p2 = (a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2.0 * p1
+    p = np.sqrt(p2 / 6.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(p > 0, 1.0 / p, 0.0)
+        ba, bb, bc = (a - q) * inv, (b - q) * inv, (c - q) * inv
+        bd, be, bf = d * inv, e * inv, f * inv
+        det = ba * (bb * bc - bf * bf) - bd * (bd * bc - bf * be) + be * (bd * bf - bb * be)
+        phi = np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0
+    largest = np.where(p > 0, q + 2.0 * p * np.cos(phi), q)
+    # The trace bounds the largest eigenvalue of a PSD matrix: a safe cap on rounding.
+    largest = np.minimum(np.maximum(largest, 0.0), a + b + c)
+    return np.sqrt(largest) * (1.0 + 1e-7)
+
+
+@dataclass
+class _Sampled:
+    """Local and world values of every joint at m times (one clip)."""
+
+    rotation: np.ndarray  # (J, m, 4) unit, local
+    translation: np.ndarray  # (J, m, 3)
+    scale: np.ndarray  # (J, m, 3)
+    position: np.ndarray  # (J, m, 3) world
+    linear: np.ndarray  # (J, m, 3, 3) world
+
+
+def _sample(skeleton: Skeleton, clip: Clip, times: np.ndarray) -> _Sampled:
+    pose = kinematics.world_transforms(skeleton, clip, times)
+    return _Sampled(
+        pose.local_rotation,
+        pose.local_translation,
+        pose.local_scale,
+        pose.world_position,
+        pose.world_matrix,
+    )
+
+
+def _has_steps(clips: list[Clip]) -> bool:
+    return any(t.interpolation == "STEP" for c in clips for t in c.tracks)
+
+
+class _Evaluator:
+    """Both clips sampled at a set of times: right limits at every time and, when a STEP
+    track can jump there, left limits too."""
+
+    def __init__(self, skeleton: Skeleton, source: Clip, output: Clip, radius: np.ndarray):
+        self.skeleton = skeleton
+        self.source = source
+        self.output = output
+        self.radius = np.asarray(radius, dtype=np.float64)
+        self.steps = _has_steps([source, output])
+        self.parents = [j.parent for j in skeleton.joints]
+
+    def ends(self, a: np.ndarray, b: np.ndarray) -> tuple[_Sampled, ...]:
+        """(source at a, output at a, source at b⁻, output at b⁻) for pieces [a, b]."""
+        sa, oa = _sample(self.skeleton, self.source, a), _sample(self.skeleton, self.output, a)
+        left = np.nextafter(b, -np.inf) if self.steps else b
+        sb = _sample(self.skeleton, self.source, left)
+        ob = _sample(self.skeleton, self.output, left)
+        return sa, oa, sb, ob
+
+    def displacement(self, s: _Sampled, o: _Sampled) -> np.ndarray:
+        """d_j at each sample, shape (J, m)."""
+        dp = np.linalg.norm(o.position - s.position, axis=-1)
+        da = _sigma_max(o.linear - s.linear)
+        return (dp + da * self.radius[:, None]) * (1.0 + RELATIVE_MARGIN)
+
+    def piece_bounds(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(bound per joint and piece (J, k), d at the piece starts (J, k)) for pieces
+        [a, b] (k pieces, each inside one piece of the key time union)."""
+        sa, oa, sb, ob = self.ends(a, b)
+        h = b - a
+        da, db = self.displacement(sa, oa), self.displacement(sb, ob)
+        rate = self._rates(sa, oa, sb, ob, h)
+        return 0.5 * (da + db + rate * h[None, :]), da
+
+    def _rates(
+        self, sa: _Sampled, oa: _Sampled, sb: _Sampled, ob: _Sampled, h: np.ndarray
+    ) -> np.ndarray:
+        """r_j per piece (J, k): a bound on |d/dt (ΔP_j + ΔA_j u)| over the piece."""
+        count = len(self.parents)
+        k = h.shape[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_h = np.where(h > 0, 1.0 / h, 0.0)
+        # Local angular velocities (spatial, rad/s) of both clips on each piece.
+        w_src = _angular_speed(sa.rotation, sb.rotation) * inv_h  # (J, k) |w|
+        w_out = _angular_speed(oa.rotation, ob.rotation) * inv_h
+        dw = _velocity_difference(sa.rotation, sb.rotation, oa.rotation, ob.rotation) * inv_h
+        # Local rotation error: sup over the piece from its ends and Lipschitz |Δw|.
+        ea = quat.angle_between(sa.rotation, oa.rotation)
+        eb = quat.angle_between(sb.rotation, ob.rotation)
+        e_sup = np.minimum(0.5 * (ea + eb + dw * h), math.pi)
+        chord = 2.0 * np.sin(0.5 * e_sup)
+        # Scales (diagonal: operator norm = largest |component|) and their rates.
+        s_src = np.maximum(np.abs(sa.scale).max(-1), np.abs(sb.scale).max(-1))
+        s_out = np.maximum(np.abs(oa.scale).max(-1), np.abs(ob.scale).max(-1))
+        ds = np.maximum(
+            np.abs(oa.scale - sa.scale).max(-1), np.abs(ob.scale - sb.scale).max(-1)
+        )
+        sdot_src = np.abs(sb.scale - sa.scale).max(-1) * inv_h
+        sdot_out = np.abs(ob.scale - oa.scale).max(-1) * inv_h
+        dsdot = np.abs((ob.scale - oa.scale) - (sb.scale - sa.scale)).max(-1) * inv_h
+        # Translations: linear on the piece, so sups are at the ends.
+        tau_out = np.maximum(
+            np.linalg.norm(oa.translation, axis=-1), np.linalg.norm(ob.translation, axis=-1)
+        )
+        dtau = np.maximum(
+            np.linalg.norm(oa.translation - sa.translation, axis=-1),
+            np.linalg.norm(ob.translation - sb.translation, axis=-1),
+        )
+        taudot_out = np.linalg.norm(ob.translation - oa.translation, axis=-1) * inv_h
+        dtaudot = (
+            np.linalg.norm(
+                (ob.translation - oa.translation) - (sb.translation - sa.translation), axis=-1
+            )
+            * inv_h
+        )
+        # Local linear maps L = R S.
+        l_src = s_src
+        l_out = s_out
+        dl = chord * s_out + ds
+        ldot_src = w_src * s_src + sdot_src
+        ldot_out = w_out * s_out + sdot_out
+        dldot = (dw + chord * w_src) * s_out + w_src * ds + chord * sdot_out + dsdot
+        # World quantities, parents first.
+        norm_a = np.ones((count, k))  # ‖A_j‖ (source)
+        adot = np.zeros((count, k))  # ‖Ȧ_j‖ (source)
+        dadot = np.zeros((count, k))  # ‖ΔȦ_j‖
+        dpdot = np.zeros((count, k))  # |ΔṖ_j|
+        da_sup = np.zeros((count, k))  # sup ‖ΔA_j‖ over the piece
+        da_a = _sigma_max(oa.linear - sa.linear)
+        da_b = _sigma_max(ob.linear - sb.linear)
+        for j, parent in enumerate(self.parents):
+            if parent is None:
+                pa, padot, pdadot, pdpdot, pda = 1.0, 0.0, 0.0, 0.0, 0.0
+            else:
+                pa, padot = norm_a[parent], adot[parent]
+                pdadot, pdpdot, pda = dadot[parent], dpdot[parent], da_sup[parent]
+            norm_a[j] = pa * l_src[j]
+            adot[j] = padot * l_src[j] + pa * ldot_src[j]
+            dadot[j] = pdadot * l_out[j] + padot * dl[j] + pda * ldot_out[j] + pa * dldot[j]
+            dpdot[j] = (
+                pdpdot
+                + pdadot * tau_out[j]
+                + padot * dtau[j]
+                + pda * taudot_out[j]
+                + pa * dtaudot[j]
+            )
+            da_sup[j] = 0.5 * (da_a[j] + da_b[j] + dadot[j] * h)
+        rate = dpdot + dadot * self.radius[:, None]
+        return rate * (1.0 + RELATIVE_MARGIN)
+
+
+def _angular_speed(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Angle (rad) turned from qa to qb along the shorter arc, per (J, k)."""
+    return quat.angle_between(qa, qb)
+
+
+def _velocity_difference(
+    sa: np.ndarray, sb: np.ndarray, oa: np.ndarray, ob: np.ndarray
+) -> np.ndarray:
+    """|rotvec(ob oa⁻¹) − rotvec(sb sa⁻¹)| per (J, k): h times the difference of the two
+    constant spatial angular velocities on the piece."""
+    return np.linalg.norm(_rotvec(ob, oa) - _rotvec(sb, sa), axis=-1)
+
+
+def _rotvec(qb: np.ndarray, qa: np.ndarray) -> np.ndarray:
+    """The rotation vector of qb qa⁻¹ along the shorter arc, shape (..., 3)."""
+    rel = quat.multiply(qb, quat.conjugate(qa))
+    rel = np.where(rel[..., 3:4] < 0, -rel, rel)
+    vec = rel[..., :3]
+    sin_half = np.linalg.norm(vec, axis=-1)
+    angle = 2.0 * np.arctan2(sin_half, rel[..., 3])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(sin_half > 1e-12, angle / sin_half, 2.0)
+    return vec * factor[..., None]
+
+
+def certify(
+    skeleton: Skeleton,
+    source: Clip,
+    output: Clip,
+    radius: np.ndarray,
+    *,
+    target: float,
+    levels: int = MAX_LEVELS,
+) -> Displacement:
+    """Bound the displacement of every body point between `source` and `output` posing
+    `skeleton` at every instant (see the module docstring).
+
+    Pieces whose bound exceeds `target` are bisected up to `levels` times; the returned
+    bound is the largest piece bound that remains (so it may be above `target`: the caller
+    decides). `radius` (J,) is each joint's body radius (0: its origin only).
+    """
+    evaluator = _Evaluator(skeleton, source, output, radius)
+    times = key_times([source, output])
+    if times.size < 2:
+        times = np.array([times[0], times[0]])
+    a, b = times[:-1], times[1:]
+    a, b = _split_turns(evaluator, a, b)
+    count = len(skeleton.joints)
+    per_joint = np.zeros(count)
+    measured, where_joint, where_time = 0.0, 0, float(times[0])
+    samples = 0
+    peak_times: list[np.ndarray] = []
+    peak_values: list[np.ndarray] = []
+    for level in range(levels + 1):
+        bounds, starts = evaluator.piece_bounds(a, b)
+        samples += 2 * a.size
+        top = np.max(starts, axis=0) if starts.size else np.zeros(0)
+        keep = np.argsort(-top, kind="stable")[:PEAKS]
+        peak_times.append(a[keep])
+        peak_values.append(top[keep])
+        worst = np.unravel_index(int(np.argmax(starts)), starts.shape) if starts.size else None
+        if worst is not None and starts[worst] > measured:
+            measured = float(starts[worst])
+            where_joint, where_time = int(worst[0]), float(a[worst[1]])
+        over = np.max(bounds, axis=0) > target
+        done = ~over if level < levels else np.ones_like(over)
+        if np.any(done):
+            per_joint = np.maximum(per_joint, np.max(bounds[:, done], axis=1))
+        if not np.any(~done):
+            break
+        if float(np.max(starts)) > target:
+            # A measured value is already above the target: no refinement can certify it.
+            per_joint = np.maximum(per_joint, np.max(bounds[:, ~done], axis=1))
+            break
+        a, b = a[~done], b[~done]
+        mid = 0.5 * (a + b)
+        a, b = np.concatenate([a, mid]), np.concatenate([mid, b])
+    bound = float(per_joint.max()) if per_joint.size else 0.0
+    pt, pv = np.concatenate(peak_times), np.concatenate(peak_values)
+    order = np.argsort(-pv, kind="stable")
+    peaks = np.unique(pt[order][:PEAKS])
+    return Displacement(bound, measured, where_joint, where_time, per_joint, samples, peaks)
+
+
+def _split_turns(
+    evaluator: _Evaluator, a: np.ndarray, b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Split pieces in which a local rotation of either clip turns more than
+    `MAX_PIECE_TURN`, so end values determine each piece's arc."""
+    for _ in range(8):
+        sa, oa, sb, ob = evaluator.ends(a, b)
+        turn = np.maximum(
+            quat.angle_between(sa.rotation, sb.rotation),
+            quat.angle_between(oa.rotation, ob.rotation),
+        ).max(axis=0)
+        long = turn > MAX_PIECE_TURN
+        if not np.any(long):
+            break
+        mid = 0.5 * (a[long] + b[long])
+        a = np.concatenate([a[~long], a[long], mid])
+        b = np.concatenate([b[~long], mid, b[long]])
+        order = np.argsort(a, kind="stable")
+        a, b = a[order], b[order]
+    return a, b
