@@ -435,10 +435,14 @@ def _resample_summary(input_path: str, result: Any) -> None:
     if result.distance:
         worst = max(result.distance, key=lambda d: d.bound)
         measured = max(d.measured for d in result.distance)
-        share = f" = {100 * worst.tolerance / worst.size:.3g}% of size {worst.size:.4g}"
+        share = (
+            f" = {100 * worst.tolerance / worst.size:.3g}% of size {worst.size:.4g}"
+            if worst.size > 0
+            else ""
+        )
         parts.append(
             f"displacement <= {worst.bound:.4g} (measured {measured:.4g}, tolerance "
-            f"{worst.tolerance:.4g}{share if worst.size > 0 else ''})"
+            f"{worst.tolerance:.4g}{share})"
         )
     parts.append(f"{result.seconds:.2f} s")
     _log(", ".join(parts))

@@ -258,7 +258,10 @@ def resample_within_distance(
     def certify(out: Clip) -> posed.Displacement:
         nonlocal certifications
         certifications += 1
-        return posed.certify(skeleton, clip, as_stored(out), radius, target=distance)
+        moves = np.asarray(body_kind) != "none"
+        return posed.certify(
+            skeleton, clip, as_stored(out), radius, target=distance, moves=moves
+        )
 
     # Bracket the largest budget whose output certifies, then bisect (log scale).
     best: tuple[tuple[Clip, list[object], list[int]], posed.Displacement, float] | None = None

@@ -439,6 +439,14 @@ def distance_context(
             "expected a distance in scene units",
         )
     shell = options.shell(bodies.size)
+    if not shell > 0 and "shell" in bodies.kind:
+        raise InputError(
+            path,
+            None,
+            "--distance-tolerance measures nodes without geometry at shell points a share of "
+            "the model's size away, and this model has no size (no mesh, joints all at one "
+            "point); expected --shell-distance in scene units",
+        )
     bodies = bodies.with_shell(shell)
     return DistanceContext(path, skeleton, bodies, options.distance(bodies.size) or value, options)
 

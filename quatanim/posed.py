@@ -46,13 +46,14 @@ No I/O here. Times in seconds, lengths in scene units, angles in radians.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from quatanim import kinematics, quat
-from quatanim.model import Clip, Skeleton
+from quatanim.model import Clip, Skeleton, Track
 
 #: Relative margin on every computed bound: float64 rounding of the forward kinematics, and
 #: slerp between stored keys a little off unit length (float32: |q| − 1 ~ 1e-7), whose speed
@@ -112,6 +113,11 @@ class Bodies:
         that carries no geometry."""
         radius = np.where(np.asarray(self.kind) == "shell", float(shell), self.radius)
         return Bodies(radius, list(self.kind), self.rigid, self.skinned, self.size, float(shell))
+
+    @property
+    def moves(self) -> np.ndarray:
+        """Per joint: whether it has a body (the node of a skinned mesh has none)."""
+        return np.asarray(self.kind) != "none"
 
 
 
@@ -238,9 +244,13 @@ def key_times(clips: list[Clip]) -> np.ndarray:
 def _sigma_max(m: np.ndarray) -> np.ndarray:
     """Largest singular value of each 3×3 matrix of `m` (..., 3, 3), from the largest
     eigenvalue of mᵀm by the closed form for symmetric 3×3 matrices."""
-    s = np.einsum("...ji,...jk->...ik", m, m)
-    a, b, c = s[..., 0, 0], s[..., 1, 1], s[..., 2, 2]
-    d, e, f = s[..., 0, 1], s[..., 0, 2], s[..., 1, 2]
+    c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]  # columns
+    a = np.sum(c0 * c0, axis=-1)
+    b = np.sum(c1 * c1, axis=-1)
+    c = np.sum(c2 * c2, axis=-1)
+    d = np.sum(c0 * c1, axis=-1)
+    e = np.sum(c0 * c2, axis=-1)
+    f = np.sum(c1 * c2, axis=-1)
     q = (a + b + c) / 3.0
     p1 = d * d + e * e + f * f
     p2 = (a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2.0 * p1
@@ -279,6 +289,17 @@ def _sample(skeleton: Skeleton, clip: Clip, times: np.ndarray) -> _Sampled:
     )
 
 
+def _slice(s: _Sampled, which: slice) -> _Sampled:
+    """The samples `which` (along the time axis) of `s`."""
+    return _Sampled(
+        s.rotation[:, which],
+        s.translation[:, which],
+        s.scale[:, which],
+        s.position[:, which],
+        s.linear[:, which],
+    )
+
+
 def _has_steps(clips: list[Clip]) -> bool:
     return any(t.interpolation == "STEP" for c in clips for t in c.tracks)
 
@@ -303,16 +324,38 @@ class _Evaluator:
         ob = _sample(self.skeleton, self.output, left)
         return sa, oa, sb, ob
 
+    def consecutive(self, times: np.ndarray) -> tuple[_Sampled, ...]:
+        """The ends of the pieces between consecutive `times`, sampling each time once
+        (right limits at every time but the last, left limits at every time but the
+        first): (source at a, output at a, source at b⁻, output at b⁻)."""
+        src = _sample(self.skeleton, self.source, times)
+        out = _sample(self.skeleton, self.output, times)
+        if self.steps:
+            left = np.nextafter(times, -np.inf)
+            src_left = _sample(self.skeleton, self.source, left)
+            out_left = _sample(self.skeleton, self.output, left)
+        else:
+            src_left, out_left = src, out
+        head, tail = slice(0, -1), slice(1, None)
+        return (
+            _slice(src, head),
+            _slice(out, head),
+            _slice(src_left, tail),
+            _slice(out_left, tail),
+        )
+
     def displacement(self, s: _Sampled, o: _Sampled) -> np.ndarray:
         """d_j at each sample, shape (J, m)."""
         dp = np.linalg.norm(o.position - s.position, axis=-1)
         da = _sigma_max(o.linear - s.linear)
         return (dp + da * self.radius[:, None]) * (1.0 + RELATIVE_MARGIN)
 
-    def piece_bounds(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def piece_bounds(
+        self, a: np.ndarray, b: np.ndarray, ends: tuple[_Sampled, ...] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(bound per joint and piece (J, k), d at the piece starts (J, k)) for pieces
         [a, b] (k pieces, each inside one piece of the key time union)."""
-        sa, oa, sb, ob = self.ends(a, b)
+        sa, oa, sb, ob = ends if ends is not None else self.ends(a, b)
         h = b - a
         da, db = self.displacement(sa, oa), self.displacement(sb, ob)
         rate = self._rates(sa, oa, sb, ob, h)
@@ -428,20 +471,116 @@ def certify(
     *,
     target: float,
     levels: int = MAX_LEVELS,
+    moves: np.ndarray | None = None,
 ) -> Displacement:
     """Bound the displacement of every body point between `source` and `output` posing
     `skeleton` at every instant (see the module docstring).
 
     Pieces whose bound exceeds `target` are bisected up to `levels` times; the returned
     bound is the largest piece bound that remains (so it may be above `target`: the caller
-    decides). `radius` (J,) is each joint's body radius (0: its origin only).
+    decides). `radius` (J,) is each joint's body radius (0: its origin only); `moves` (J,
+    bool) says which joints have a body at all (default all; the node of a skinned mesh
+    moves none of its vertices).
+
+    A joint's pose depends only on its ancestors, so each chain from a root to a leaf is
+    certified on its own, its pieces cut at the key times of its own tracks only (a joint
+    on several chains gets the largest of their bounds).
     """
+    count = len(skeleton.joints)
+    has_body = np.ones(count, bool) if moves is None else np.asarray(moves, bool)
+    relevant = _relevant(skeleton, has_body)
+    radius = np.asarray(radius, dtype=np.float64)
+    per_joint = np.zeros(count)
+    best: Displacement | None = None
+    samples = 0
+    peaks: list[np.ndarray] = []
+    bound_tracks = kinematics.bind_tracks(skeleton, source)
+    out_tracks = kinematics.bind_tracks(skeleton, output)
+    for chain in _groups(skeleton, relevant, bound_tracks, out_tracks):
+        members = set(chain)
+        sub = _subset(skeleton, np.isin(np.arange(count), chain))
+        src = _only(source, [t for (j, _), t in bound_tracks.items() if j in members])
+        out = _only(output, [t for (j, _), t in out_tracks.items() if j in members])
+        part = _certify_tree(sub, src, out, radius[np.sort(chain)], target=target, levels=levels)
+        index = np.sort(chain)
+        per_joint[index] = np.maximum(per_joint[index], part.per_joint)
+        samples += part.samples
+        peaks.append(part.peaks)
+        if best is None or part.measured > best.measured:
+            best = dataclasses.replace(part, joint=int(index[part.joint]))
+    if best is None:
+        return Displacement(0.0, 0.0, 0, 0.0, per_joint, 0, np.zeros(0))
+    times = np.unique(np.concatenate(peaks))[-PEAKS:] if peaks else np.zeros(0)
+    return Displacement(
+        float(per_joint.max()), best.measured, best.joint, best.time, per_joint, samples, times
+    )
+
+
+def _groups(
+    skeleton: Skeleton,
+    relevant: np.ndarray,
+    source: dict[tuple[int, str], Track],
+    output: dict[tuple[int, str], Track],
+) -> list[list[int]]:
+    """The joint sets certified separately: every root-to-leaf chain, or every root's whole
+    tree, whichever costs less (joints × pieces, the pieces cut at the group's key times)."""
+
+    def cost(groups: list[list[int]]) -> int:
+        total = 0
+        for group in groups:
+            members = set(group)
+            times = [t.times for (j, _), t in (*source.items(), *output.items()) if j in members]
+            total += len(group) * (np.unique(np.concatenate(times)).size if times else 1)
+        return total
+
+    chains = _chains(skeleton, relevant)
+    trees: dict[int, list[int]] = {}
+    for chain in chains:
+        trees.setdefault(chain[0], []).extend(chain)
+    whole = [sorted(set(tree)) for tree in trees.values()]
+    return chains if cost(chains) < cost(whole) else whole
+
+
+def _chains(skeleton: Skeleton, relevant: np.ndarray) -> list[list[int]]:
+    """Every path from a root to a leaf of the relevant joints (joint indices)."""
+    children: list[list[int]] = [[] for _ in skeleton.joints]
+    for j, joint in enumerate(skeleton.joints):
+        if relevant[j] and joint.parent is not None:
+            children[joint.parent].append(j)
+    out = []
+    for j, joint in enumerate(skeleton.joints):
+        if relevant[j] and not children[j]:
+            path = [j]
+            parent = joint.parent
+            while parent is not None:
+                path.append(parent)
+                parent = skeleton.joints[parent].parent
+            out.append(path[::-1])
+    return out
+
+
+def _only(clip: Clip, tracks: list[Track]) -> Clip:
+    return Clip(clip.name, tracks, clip.source_index)
+
+
+def _certify_tree(
+    skeleton: Skeleton,
+    source: Clip,
+    output: Clip,
+    radius: np.ndarray,
+    *,
+    target: float,
+    levels: int,
+) -> Displacement:
+    """`certify` of one chain (every joint of `skeleton` has a body)."""
+    full_count = len(skeleton.joints)
+    relevant = np.ones(full_count, bool)
     evaluator = _Evaluator(skeleton, source, output, radius)
     times = key_times([source, output])
     if times.size < 2:
         times = np.array([times[0], times[0]])
+    times = _split_turns(evaluator, times)
     a, b = times[:-1], times[1:]
-    a, b = _split_turns(evaluator, a, b)
     count = len(skeleton.joints)
     per_joint = np.zeros(count)
     measured, where_joint, where_time = 0.0, 0, float(times[0])
@@ -449,7 +588,10 @@ def certify(
     peak_times: list[np.ndarray] = []
     peak_values: list[np.ndarray] = []
     for level in range(levels + 1):
-        bounds, starts = evaluator.piece_bounds(a, b)
+        if level == 0:
+            bounds, starts = _first_level(evaluator, times)
+        else:
+            bounds, starts = _chunked(evaluator, a, b)
         samples += 2 * a.size
         top = np.max(starts, axis=0) if starts.size else np.zeros(0)
         keep = np.argsort(-top, kind="stable")[:PEAKS]
@@ -476,26 +618,80 @@ def certify(
     pt, pv = np.concatenate(peak_times), np.concatenate(peak_values)
     order = np.argsort(-pv, kind="stable")
     peaks = np.unique(pt[order][:PEAKS])
-    return Displacement(bound, measured, where_joint, where_time, per_joint, samples, peaks)
+    full = np.zeros(full_count)
+    full[relevant] = per_joint
+    where_full = int(np.flatnonzero(relevant)[where_joint]) if relevant.any() else 0
+    return Displacement(bound, measured, where_full, where_time, full, samples, peaks)
 
 
-def _split_turns(
-    evaluator: _Evaluator, a: np.ndarray, b: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Split pieces in which a local rotation of either clip turns more than
-    `MAX_PIECE_TURN`, so end values determine each piece's arc."""
+#: Pieces evaluated at once (memory: about 1 KB per joint and piece).
+CHUNK = 4096
+
+
+def _first_level(evaluator: _Evaluator, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the pieces between consecutive `times`, in chunks of `CHUNK` pieces, each
+    time sampled once."""
+    parts = []
+    for i in range(0, times.size - 1, CHUNK):
+        chunk = times[i : i + CHUNK + 1]
+        parts.append(evaluator.piece_bounds(chunk[:-1], chunk[1:], evaluator.consecutive(chunk)))
+    return np.concatenate([p[0] for p in parts], axis=1), np.concatenate(
+        [p[1] for p in parts], axis=1
+    )
+
+
+def _chunked(evaluator: _Evaluator, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`_Evaluator.piece_bounds` over pieces in chunks of `CHUNK` (bounded memory)."""
+    parts = [
+        evaluator.piece_bounds(a[i : i + CHUNK], b[i : i + CHUNK])
+        for i in range(0, a.size, CHUNK)
+    ]
+    return np.concatenate([p[0] for p in parts], axis=1), np.concatenate(
+        [p[1] for p in parts], axis=1
+    )
+
+
+def _relevant(skeleton: Skeleton, has_body: np.ndarray) -> np.ndarray:
+    """Joints that move a point: those with a body, and every ancestor of one (the others,
+    such as the nodes of skinned meshes, move nothing a viewer sees)."""
+    keep = has_body.copy()
+    for j in range(len(skeleton.joints) - 1, -1, -1):
+        parent = skeleton.joints[j].parent
+        if keep[j] and parent is not None:
+            keep[parent] = True
+    return keep
+
+
+def _subset(skeleton: Skeleton, keep: np.ndarray) -> Skeleton:
+    """The joints of `skeleton` where `keep` (ancestors of kept joints must be kept)."""
+    import dataclasses as _dc
+
+    index = np.cumsum(keep) - 1
+    joints = []
+    for j, joint in enumerate(skeleton.joints):
+        if keep[j]:
+            parent = None if joint.parent is None else int(index[joint.parent])
+            joints.append(_dc.replace(joint, parent=parent))
+    return Skeleton(joints)
+
+
+def _split_turns(evaluator: _Evaluator, times: np.ndarray) -> np.ndarray:
+    """`times` with midpoints added in pieces where a local rotation of either clip turns
+    more than `MAX_PIECE_TURN`, so end values determine each piece's arc."""
     for _ in range(8):
-        sa, oa, sb, ob = evaluator.ends(a, b)
-        turn = np.maximum(
-            quat.angle_between(sa.rotation, sb.rotation),
-            quat.angle_between(oa.rotation, ob.rotation),
-        ).max(axis=0)
-        long = turn > MAX_PIECE_TURN
-        if not np.any(long):
+        turns = []
+        for i in range(0, times.size - 1, CHUNK):
+            chunk = times[i : i + CHUNK + 1]
+            src = _sample(evaluator.skeleton, evaluator.source, chunk).rotation
+            out = _sample(evaluator.skeleton, evaluator.output, chunk).rotation
+            turns.append(
+                np.maximum(
+                    quat.angle_between(src[:, :-1], src[:, 1:]),
+                    quat.angle_between(out[:, :-1], out[:, 1:]),
+                ).max(axis=0)
+            )
+        long = np.flatnonzero(np.concatenate(turns) > MAX_PIECE_TURN)
+        if not long.size:
             break
-        mid = 0.5 * (a[long] + b[long])
-        a = np.concatenate([a[~long], a[long], mid])
-        b = np.concatenate([b[~long], mid, b[long]])
-        order = np.argsort(a, kind="stable")
-        a, b = a[order], b[order]
-    return a, b
+        times = np.union1d(times, 0.5 * (times[long] + times[long + 1]))
+    return times
