@@ -43,6 +43,8 @@ from quatanim.options import ResampleOptions
 RUNGS = 25
 #: The tightest rung, as a fraction of the tolerance that alone would reach D.
 LOWEST_RUNG = 2.0**-8
+#: The rung whose tolerance sizes a curved source's proxy (full / 16: see `_ladder`).
+PROXY_RUNG = 8
 #: Bisection steps on the budget S (a factor of 1.1 after 6 from a bracket of 2^6).
 SEARCH_STEPS = 7
 
@@ -255,13 +257,18 @@ def resample_within_distance(
         rows = [chosen[i][1] for i in range(len(clip.tracks))]
         return Clip(clip.name, tracks, clip.source_index, list(clip.notes)), rows, rungs
 
+    reference, margin = certified_source(clip, items, options.method, len(skeleton.joints))
+
     def certify(out: Clip) -> posed.Displacement:
         nonlocal certifications
         certifications += 1
         moves = np.asarray(body_kind) != "none"
-        return posed.certify(
-            skeleton, clip, as_stored(out), radius, target=distance, moves=moves
+        cert = posed.certify(
+            skeleton, reference, as_stored(out), radius, target=distance - margin, moves=moves
         )
+        if margin:
+            cert = dataclasses.replace(cert, bound=cert.bound + margin)
+        return cert
 
     # Bracket the largest budget whose output certifies, then bisect (log scale).
     best: tuple[tuple[Clip, list[object], list[int]], posed.Displacement, float] | None = None
@@ -309,7 +316,9 @@ def resample_within_distance(
     vertex = None
     measured, where_joint, where_time = cert.measured, cert.joint, cert.time
     if measure is not None:
-        measured, where_joint, vertex, where_time = measure(clip, as_stored(out), cert.peaks)
+        measured, where_joint, vertex, where_time = measure(
+            reference, as_stored(out), cert.peaks
+        )
     per_joint: dict[int, dict[str, float]] = {}
     for item, rung in zip(items, rungs, strict=True):
         tol = item.tolerances[rung]
@@ -333,6 +342,7 @@ def resample_within_distance(
             )
         )
     report = DistanceReport(
+        bound_kind="proxy" if margin else "rigorous",
         animation=clip.name,
         tolerance=distance,
         size=size,
@@ -438,6 +448,41 @@ def _allocate(
         for c in children[j]:
             stack.append((c, used))
     return rungs
+
+
+def certified_source(
+    clip: Clip, items: list[_Item], method: str, bodies: int
+) -> tuple[Clip, float]:
+    """The source as the certificate sees it, and the margin that costs.
+
+    Tracks that play as piecewise slerp / piecewise linear with unit keys are the source
+    itself. Curved ones (CUBICSPLINE, or every track with ``method="squad"``) and rotations
+    with keys off unit length are replaced by dense piecewise-linear proxies
+    (`quatanim.resample.build_proxy`, within a small share of the channel's tightest
+    tolerance); each proxy's deviation e, spread over the bodies it moves (e × cost), adds
+    to the bound: the margin is the largest such sum over the bodies."""
+    from quatanim.resample import build_proxy
+
+    by_track = {item.track: item for item in items}
+    tracks = []
+    spread = np.zeros(bodies)
+    for i, track in enumerate(clip.tracks):
+        item = by_track.get(i)
+        if item is None or track.interpolation == "STEP":
+            tracks.append(track)
+            continue
+        # A proxy within 5% of a sixteenth of what alone would use D (`_ladder`): a margin
+        # of a few per cent of D along a chain, at a fraction of the points of a finer one.
+        rung = min(PROXY_RUNG, len(item.tolerances) - 1)
+        proxy = build_proxy(track, method, item.tolerances[rung])
+        if proxy.exact and proxy.error == 0.0:
+            tracks.append(track)
+            continue
+        tracks.append(
+            Track(track.target, track.path, proxy.times, proxy.values, "LINEAR", track.node)
+        )
+        spread += proxy.error * item.cost
+    return Clip(clip.name, tracks, clip.source_index), float(spread.max()) if bodies else 0.0
 
 
 def as_stored(clip: Clip) -> Clip:

@@ -614,6 +614,17 @@ def _certify_tree(
         a, b = a[~done], b[~done]
         mid = 0.5 * (a + b)
         a, b = np.concatenate([a, mid]), np.concatenate([mid, b])
+    if evaluator.steps:
+        # From the last key time on every track holds its last value: with STEP tracks that
+        # differs from the left limit the last piece ended with.
+        end = times[-1:]
+        last = evaluator.displacement(
+            _sample(skeleton, source, end), _sample(skeleton, output, end)
+        )[:, 0]
+        per_joint = np.maximum(per_joint, last)
+        if float(last.max()) > measured:
+            measured, where_joint = float(last.max()), int(np.argmax(last))
+            where_time = float(end[0])
     bound = float(per_joint.max()) if per_joint.size else 0.0
     pt, pv = np.concatenate(peak_times), np.concatenate(peak_values)
     order = np.argsort(-pv, kind="stable")
