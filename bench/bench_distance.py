@@ -134,14 +134,9 @@ class Evaluator:
                 a = kinematics.world_transforms(self.skeleton, src, chunk)
                 b = kinematics.world_transforms(self.skeleton, out, chunk)
                 for skin in self.skins:
-                    for m in range(chunk.size):
-                        pa = posed.skin_positions(
-                            skin, a.world_position[:, m], a.world_matrix[:, m]
-                        )
-                        pb = posed.skin_positions(
-                            skin, b.world_position[:, m], b.world_matrix[:, m]
-                        )
-                        worst = max(worst, float(np.linalg.norm(pa - pb, axis=1).max()))
+                    pa = posed.skin_positions_over_time(skin, a.world_position, a.world_matrix)
+                    pb = posed.skin_positions_over_time(skin, b.world_position, b.world_matrix)
+                    worst = max(worst, float(np.linalg.norm(pa - pb, axis=-1).max()))
                 sa = a.world_position[:, :, None] + np.einsum(
                     "jmik,pk->jmpi", a.world_matrix, points
                 )

@@ -138,6 +138,26 @@ def skin_positions(skin: SkinnedVertices, position: np.ndarray, linear: np.ndarr
         return np.where(total[:, None] > 0, out / total[:, None], out)
 
 
+def skin_positions_over_time(
+    skin: SkinnedVertices, position: np.ndarray, linear: np.ndarray
+) -> np.ndarray:
+    """`skin_positions` at m times at once: joint world positions (J, m, 3) and linear maps
+    (J, m, 3, 3) → vertex positions (m, n, 3)."""
+    homo = np.concatenate([skin.positions, np.ones((skin.positions.shape[0], 1))], axis=1)
+    out = np.zeros((position.shape[1], skin.positions.shape[0], 3))
+    total = skin.weights.sum(axis=1)
+    for col in range(skin.joints.shape[1]):
+        js = skin.joints[:, col]
+        w = skin.weights[:, col]
+        if not np.any(w):
+            continue
+        u = np.einsum("nij,nj->ni", skin.inverse_bind[js], homo)[:, :3]  # (n, 3)
+        placed = position[js] + np.einsum("nmij,nj->nmi", linear[js], u)  # (n, m, 3)
+        out += (w[:, None, None] * placed).transpose(1, 0, 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(total[None, :, None] > 0, out / total[None, :, None], out)
+
+
 def shell_bodies(skeleton: Skeleton, clip: Clip | None = None) -> Bodies:
     """Bodies for a skeleton without geometry (BVH, CSV targets): shell points around every
     joint (set their distance with `Bodies.with_shell`); the size is that of the joints'
@@ -169,15 +189,15 @@ def measure(
     src = kinematics.world_transforms(skeleton, source, times)
     out = kinematics.world_transforms(skeleton, output, times)
     shell_points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * bodies.shell
+    for skin in bodies.skinned:
+        a = skin_positions_over_time(skin, src.world_position, src.world_matrix)
+        b = skin_positions_over_time(skin, out.world_position, out.world_matrix)
+        d = np.linalg.norm(a - b, axis=-1)  # (m, n)
+        m, v = (int(x) for x in np.unravel_index(int(np.argmax(d)), d.shape))
+        if d[m, v] > worst[0]:
+            w = int(np.argmax(skin.weights[v]))
+            worst = (float(d[m, v]), int(skin.joints[v, w]), v, float(times[m]))
     for m, t in enumerate(times):
-        for skin in bodies.skinned:
-            a = skin_positions(skin, src.world_position[:, m], src.world_matrix[:, m])
-            b = skin_positions(skin, out.world_position[:, m], out.world_matrix[:, m])
-            d = np.linalg.norm(a - b, axis=1)
-            v = int(np.argmax(d))
-            if d[v] > worst[0]:
-                w = int(np.argmax(skin.weights[v]))
-                worst = (float(d[v]), int(skin.joints[v, w]), v, float(t))
         for j, verts in bodies.rigid.items():
             a = src.world_position[j, m] + verts @ src.world_matrix[j, m].T
             b = out.world_position[j, m] + verts @ out.world_matrix[j, m].T
