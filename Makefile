@@ -42,6 +42,7 @@ bench: install
 	$(PY) bench/bench_core.py
 	$(PY) bench/bench_startup.py
 	$(PY) bench/bench_resample.py
+	$(PY) bench/bench_distance.py
 
 lint: install
 	$(BIN)/ruff check quatanim tests bench
