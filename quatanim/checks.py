@@ -117,6 +117,27 @@ REGISTRY: dict[str, IssueType] = {
         ),
         IssueType("QUAT_ZERO", ERROR, "A rotation key is the zero quaternion."),
         IssueType(
+            "REFERENCE_MISMATCH",
+            ERROR,
+            "With --reference: the node hierarchy (node count, names, parents) or the "
+            "animations (matched by name, else by index) differ from the reference's, so "
+            "the file cannot be compared with it there.",
+        ),
+        IssueType(
+            "DISTANCE_EXCEEDED",
+            ERROR,
+            "With --reference: a point of the posed model (a skinned or mesh vertex, a shell "
+            "point) was measured farther than --distance-tolerance from where the reference "
+            "puts it.",
+        ),
+        IssueType(
+            "DISTANCE_UNCERTIFIED",
+            ERROR,
+            "With --reference: no point was measured beyond --distance-tolerance, but the "
+            "certified bound is above it (or the model could not be posed): the file is not "
+            "proved within the tolerance.",
+        ),
+        IssueType(
             "SIGN_FLIP",
             WARNING,
             "Consecutive rotation keys are on opposite hemispheres (dot < 0): nlerp "
@@ -144,6 +165,12 @@ REGISTRY: dict[str, IssueType] = {
             "NO_EFFECT_TRACK",
             INFO,
             "A constant channel equal to the node's rest pose: it changes nothing.",
+        ),
+        IssueType(
+            "DISTANCE_CERTIFIED",
+            INFO,
+            "With --reference: the posed model is certified within --distance-tolerance of "
+            "the reference at every instant (bound and measured displacement in the message).",
         ),
     ]
 }

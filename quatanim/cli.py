@@ -913,6 +913,27 @@ def plot(
     show_default=True,
     help="CSV Euler keys within this many degrees of gimbal lock get a warning.",
 )
+@click.option(
+    "--reference",
+    type=click.Path(dir_okay=False),
+    help="Compare every input with this file (e.g. the source of a processed asset) on the "
+    "posed model, with --distance-tolerance: the hierarchy and animations must match, and "
+    "every point a viewer sees must stay within the distance at every instant (certified, "
+    "and measured on the actual vertices).",
+)
+@click.option(
+    "--distance-tolerance",
+    metavar="LENGTH|PERCENT",
+    help="With --reference: the largest displacement of any point of the posed model "
+    "(skinned or mesh vertex, shell point around a node without geometry), in scene units "
+    "or as a percentage of the reference's model size ('0.1%').",
+)
+@click.option(
+    "--shell-distance",
+    metavar="LENGTH|PERCENT",
+    help="With --reference: how far around a node without geometry its shell points are "
+    "(scene units or a percentage of the model's size) [default: 1%].",
+)
 @_csv_input_options
 @_bvh_input_options
 @common_options
@@ -926,6 +947,9 @@ def validate(
     loop: bool,
     loop_tolerance: float,
     gimbal_tolerance: float,
+    reference: str | None,
+    distance_tolerance: str | None,
+    shell_distance: str | None,
     order: str | None,
     radians: bool,
     input_fps: float | None,
@@ -945,6 +969,7 @@ def validate(
       quatanim validate assets/ --format json > report.json
       quatanim validate assets/ --format junit > junit.xml
       quatanim validate keys.csv --order zxy --max-angular-speed 720
+      quatanim validate build/Fox.glb --reference Fox.glb --distance-tolerance 0.1%
     """
     from quatanim import validate as v
     from quatanim.batch import expand_inputs
@@ -965,15 +990,22 @@ def validate(
             csv=_csv_options(order, radians, input_fps, matrix_tolerance, densify=False),
             bvh=_bvh_options(bvh_scale, bvh_positions, densify=False),
             ignore=frozenset(codes),
+            reference=reference,
+            distance_tolerance=distance_tolerance,
+            shell_distance=shell_distance,
         )
     except OptionError as exc:
         raise click.UsageError(str(exc)) from None
     try:
         files = [path for path, _ in expand_inputs(inputs)]
+        # The reference is read once; one that cannot be read stops the run (exit 2).
+        ref = v.read_reference(options) if reference is not None else None
     except QuatanimError as exc:
+        if _State.debug:
+            raise
         click.echo(f"Error: {exc}", err=True)
         sys.exit(2)
-    reports = [v.validate_file(path, options) for path in files]
+    reports = [v.validate_file(path, options, reference=ref) for path in files]
     click.echo(render(reports, fmt), nl=False)
     sys.exit(exit_code(reports, strict=strict))
 

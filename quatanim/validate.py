@@ -7,6 +7,14 @@ line for CSV, plus the channel (node, path) and the key time when it is about a 
 Severities: what breaks playback or the spec is an **error**; what some players render
 wrong is a **warning**; the rest is **info**. Exit codes: 0 no errors, 1 errors (or
 warnings with ``strict``), 2 a file could not be read or a usage error.
+
+With a reference (``ValidateOptions.reference`` and ``distance_tolerance``), each file is
+also compared with it on the posed model (`quatanim.compare`): the hierarchy and the
+animations must match (REFERENCE_MISMATCH), and per animation the displacement of every
+point a viewer sees is certified within the distance (DISTANCE_CERTIFIED, info), measured
+beyond it (DISTANCE_EXCEEDED) or neither (DISTANCE_UNCERTIFIED). Both of the latter are
+errors: exit code 0 then means "proved within the distance", which is what a CI gate on a
+processed asset needs; the message says how far the bound and the measurement are.
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from quatanim.errors import InputError, OptionError, QuatanimError
 from quatanim.model import Track
 
 if TYPE_CHECKING:
+    from quatanim.compare import Comparison, Model
     from quatanim.io.csv_read import CsvOptions
     from quatanim.options import BvhOptions
 
@@ -43,6 +52,8 @@ class Finding:
     node: str | None = None
     path: str | None = None
     time: float | None = None
+    #: With --reference: the comparison's figures (`quatanim.compare.Comparison.as_dict`).
+    distance: dict[str, Any] | None = None
 
     @property
     def severity(self) -> str:
@@ -64,6 +75,8 @@ class Finding:
             out["path"] = self.path
         if self.time is not None:
             out["time"] = self.time
+        if self.distance is not None:
+            out["distance"] = self.distance
         return out
 
     def location(self) -> str:
@@ -72,7 +85,11 @@ class Finding:
             if self.pointer is not None
             else (f"line {self.line}" if self.line is not None else "")
         )
-        channel = f" {self.node} {self.path}" if self.node is not None else ""
+        channel = (
+            ""
+            if self.node is None
+            else f" {self.node}" + (f" {self.path}" if self.path is not None else "")
+        )
         when = f" t={self.time:g}s" if self.time is not None else ""
         return f"{where}{channel}{when}".strip()
 
@@ -88,11 +105,70 @@ class ValidateOptions:
     csv: CsvOptions | None = None
     bvh: BvhOptions | None = None
     ignore: frozenset[str] = frozenset()
+    #: A file every input is compared with on the posed model (needs `distance_tolerance`).
+    reference: str | None = None
+    #: The largest displacement allowed: scene units, or a share of the reference's model
+    #: size ("0.1%").
+    distance_tolerance: str | None = None
+    #: Shell points around nodes without geometry (default: 1% of the model's size).
+    shell_distance: str | None = None
 
     def __post_init__(self) -> None:
+        from quatanim.options import parse_length
+
         unknown = sorted(self.ignore - set(REGISTRY))
         if unknown:
             raise OptionError(f"--ignore: unknown code {unknown[0]}; see docs/VALIDATION.md")
+        if self.reference is not None and self.distance_tolerance is None:
+            raise OptionError(
+                "--reference needs --distance-tolerance (how far the posed model may move)"
+            )
+        if self.distance_tolerance is not None:
+            if self.reference is None:
+                raise OptionError(
+                    "--distance-tolerance needs --reference (the file to measure against)"
+                )
+            parse_length(self.distance_tolerance, "--distance-tolerance")
+        if self.shell_distance is not None:
+            if self.distance_tolerance is None:
+                raise OptionError("--shell-distance needs --reference and --distance-tolerance")
+            parse_length(self.shell_distance, "--shell-distance")
+
+
+@dataclass
+class Reference:
+    """The file inputs are compared with: its posed `model`, and the distance in scene
+    units (`tolerance`; `share_of` the model size when it was given as a percentage)."""
+
+    model: Model
+    tolerance: float
+    share_of: float | None = None
+
+
+def read_reference(options: ValidateOptions) -> Reference:
+    """Read `options.reference` (raises `QuatanimError` when it cannot be read, or when a
+    percentage tolerance meets a model without size)."""
+    from quatanim import compare
+    from quatanim.options import parse_length
+
+    assert options.reference is not None and options.distance_tolerance is not None
+    csv, bvh = _posing_options(options)
+    model = compare.read_model(options.reference, csv, bvh, shell=options.shell_distance)
+    _, relative = parse_length(options.distance_tolerance, "--distance-tolerance")
+    target = compare.tolerance(options.distance_tolerance, model)
+    return Reference(model, target, model.size if relative else None)
+
+
+def _posing_options(options: ValidateOptions) -> tuple[Any, Any]:
+    """How to read files for posing: as every other command reads them (CSV and BVH keys
+    densified where Euler angles step 180° or more, as a converted file plays)."""
+    from quatanim.io.csv_read import CsvOptions
+    from quatanim.options import BvhOptions
+
+    return (
+        dataclasses.replace(options.csv or CsvOptions(), densify=True),
+        dataclasses.replace(options.bvh or BvhOptions(), densify=True),
+    )
 
 
 @dataclass
@@ -105,8 +181,20 @@ class FileReport:
         return sum(1 for f in self.findings if f.severity == severity)
 
 
-def validate_file(path: str, options: ValidateOptions) -> FileReport:
-    """Run every check on one file (glTF or CSV)."""
+def validate_files(paths: list[str], options: ValidateOptions) -> list[FileReport]:
+    """`validate_file` for every path, the reference (if any) read once."""
+    reference = read_reference(options) if options.reference is not None else None
+    return [validate_file(path, options, reference=reference) for path in paths]
+
+
+def validate_file(
+    path: str, options: ValidateOptions, *, reference: Reference | None = None
+) -> FileReport:
+    """Run every check on one file (glTF, CSV or BVH); with `options.reference`, compare it
+    with the reference too (`reference`: already read by `read_reference`, else read here;
+    a reference that cannot be read raises)."""
+    if options.reference is not None and reference is None:
+        reference = read_reference(options)
     report = FileReport(path)
     ext = os.path.splitext(path)[1].lower()
     try:
@@ -125,8 +213,117 @@ def validate_file(path: str, options: ValidateOptions) -> FileReport:
     except QuatanimError as exc:
         report.readable = False
         report.findings.append(Finding("FILE_UNREADABLE", str(exc), path))
+    if reference is not None and report.readable:
+        report.findings.extend(_reference_findings(path, options, reference))
     report.findings = [f for f in report.findings if f.code not in options.ignore]
     return report
+
+
+# -- against a reference ------------------------------------------------------------------
+def _reference_findings(path: str, options: ValidateOptions, ref: Reference) -> list[Finding]:
+    """REFERENCE_MISMATCH, then per matched animation DISTANCE_EXCEEDED,
+    DISTANCE_UNCERTIFIED or DISTANCE_CERTIFIED (see the module docstring)."""
+    from quatanim import compare, pipeline
+
+    gltf = pipeline.file_kind(path) == "gltf"
+    model = ref.model
+    try:
+        clips, doc = pipeline.read_clips(path, *_posing_options(options))
+        skeleton = compare.model_skeleton(doc, clips)
+    except QuatanimError as exc:
+        return [
+            Finding(
+                "DISTANCE_UNCERTIFIED",
+                f"the posed model could not be compared with the reference {model.path}: {exc}",
+                path,
+            )
+        ]
+    pairing = compare.pair(model, skeleton, clips)
+    if pairing.hierarchy:
+        more = len(pairing.hierarchy) - 1
+        return [
+            Finding(
+                "REFERENCE_MISMATCH",
+                f"the node hierarchy differs from the reference {model.path}'s: "
+                f"{pairing.hierarchy[0]}" + (f" (and {more} more differences)" if more else ""),
+                path,
+                "/nodes" if gltf else None,
+            )
+        ]
+    out = [
+        Finding("REFERENCE_MISMATCH", f"{problem} ({model.path})", path)
+        for problem in pairing.animations
+    ]
+    for r, clip in pairing.pairs:
+        label = compare.clip_label(model.clips[r], r)
+        pointer = (
+            f"/animations/{clip.source_index}" if gltf and clip.source_index is not None else None
+        )
+        try:
+            found = compare.compare_clips(
+                model.skeleton, model.bodies, model.clips[r], clip, ref.tolerance, index=r
+            )
+        except (QuatanimError, ValueError) as exc:
+            out.append(
+                Finding(
+                    "DISTANCE_UNCERTIFIED",
+                    f"animation {label}: the posed model could not be compared: {exc}",
+                    path,
+                    pointer,
+                )
+            )
+            continue
+        code, message = _verdict(found, ref)
+        out.append(
+            Finding(
+                code,
+                f"animation {label}: {message}",
+                path,
+                pointer,
+                node=found.joint if found.measured > 0 else None,
+                time=found.time if found.measured > 0 else None,
+                distance=found.as_dict(),
+            )
+        )
+    return out
+
+
+def _verdict(c: Comparison, ref: Reference) -> tuple[str, str]:
+    """The code and message of one animation's comparison."""
+    where = (
+        f"vertex {c.vertex} of {c.joint}" if c.vertex is not None else f"a shell point of {c.joint}"
+    )
+    share = (
+        f" ({100 * c.tolerance / ref.share_of:.3g}% of the reference's size "
+        f"{ref.share_of:.4g})"
+        if ref.share_of
+        else ""
+    )
+    tolerance = f"the tolerance {c.tolerance:.4g}{share}"
+    proxy = (
+        f"; the bound includes a proxy part of {c.proxy:.3g} ({c.proxies} CUBICSPLINE or "
+        "non-unit rotation channel(s) compared through dense piecewise-linear proxies)"
+        if c.proxies
+        else ""
+    )
+    measured = f"{c.measured:.4g} at {where}, t={c.time:.6g} s" if c.measured > 0 else "0"
+    if c.measured > c.tolerance:
+        return (
+            "DISTANCE_EXCEEDED",
+            f"displacement measured {measured} exceeds {tolerance} "
+            f"(certified bound {c.bound:.4g}){proxy}",
+        )
+    if c.bound > c.tolerance:
+        return (
+            "DISTANCE_UNCERTIFIED",
+            f"certified bound {c.bound:.4g} is above {tolerance}, measured {measured}: "
+            f"not proved within the tolerance{proxy}",
+        )
+    return (
+        "DISTANCE_CERTIFIED",
+        f"displacement <= {c.bound:.4g} at every instant, measured {measured}; "
+        f"within {tolerance}{proxy}",
+    )
 
 
 def _finding(file: str, located: Located) -> Finding:

@@ -9,7 +9,15 @@ JSON schema (deterministic: no timestamps, files in input order, findings in che
                 "errors": int, "warnings": int, "infos": int,
                 "findings": [{"code": str, "severity": "error" | "warning" | "info",
                               "message": str, "pointer"?: str, "line"?: int,
-                              "node"?: str, "path"?: str, "time"?: float}]}]}
+                              "node"?: str, "path"?: str, "time"?: float,
+                              "distance"?: {"animation": str | null, "tolerance": float,
+                                            "bound": float,
+                                            "bound_kind": "rigorous" | "proxy",
+                                            "proxy": float, "measured": float,
+                                            "joint": str, "vertex": int | null,
+                                            "time": float}}]}]}
+
+(`distance`: on DISTANCE_* findings with --reference; see docs/VALIDATION.md.)
 """
 
 from __future__ import annotations

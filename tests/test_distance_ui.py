@@ -1,0 +1,315 @@
+"""The distance tolerance where users see it (issue #11): `validate --reference
+--distance-tolerance`, `info`'s model size and reaches, `plot --compare --displacement`.
+
+The figures are checked against independent evaluations (the resample's own --report, a
+known rigid shift of the whole model, vertices posed here by hand)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from quatanim import compare
+from quatanim.cli import main
+from quatanim.errors import OptionError
+from quatanim.io.gltf_doc import load_gltf
+from quatanim.validate import ValidateOptions
+
+from .conftest import ASSETS, SAMPLES
+
+FOX = ASSETS / "Fox" / "Fox.glb"
+CUBIC = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
+BRAINSTEM = ASSETS / "BrainStem" / "BrainStem.threejs-reexport.glb"
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+@pytest.fixture(scope="module")
+def fox_distance(tmp_path_factory) -> tuple[Path, dict]:
+    """Fox resampled within 0.1% of its size, and its --report."""
+    out = tmp_path_factory.mktemp("fox") / "fox.glb"
+    report = out.with_suffix(".json")
+    result = run("resample", FOX, "-o", out, "--distance-tolerance", "0.1%", "--report", report)
+    assert result.exit_code == 0, result.output
+    return out, json.loads(report.read_text())
+
+
+@pytest.fixture(scope="module")
+def fox_coarse(tmp_path_factory) -> Path:
+    """Fox resampled at 1° per channel: far beyond 0.1% of its size at the paws."""
+    out = tmp_path_factory.mktemp("fox") / "coarse.glb"
+    assert run("resample", FOX, "-o", out, "--tolerance", "1").exit_code == 0
+    return out
+
+
+def findings(result) -> list[dict]:
+    return [f for file in json.loads(result.output)["files"] for f in file["findings"]]
+
+
+def validate_json(*args):
+    return run("validate", *args, "--format", "json")
+
+
+# -- validate --reference ----------------------------------------------------------------
+def test_certified_output_matches_the_resample_report(fox_distance):
+    out, report = fox_distance
+    result = validate_json(out, FOX, "--reference", FOX, "--distance-tolerance", "0.1%")
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.output)
+    mine, itself = doc["files"]
+    assert [f["code"] for f in mine["findings"]] == ["DISTANCE_CERTIFIED"] * 3
+    assert mine["infos"] == 3 and mine["errors"] == 0
+    for finding, row in zip(mine["findings"], report["distance"], strict=True):
+        d = finding["distance"]
+        assert list(d) == [
+            "animation",
+            "tolerance",
+            "bound",
+            "bound_kind",
+            "proxy",
+            "measured",
+            "joint",
+            "vertex",
+            "time",
+        ]
+        # The same certificate as the resample's, on the file as written.
+        assert d["animation"] == row["animation"]
+        assert d["tolerance"] == pytest.approx(row["tolerance"], rel=1e-12)
+        assert d["bound"] == pytest.approx(row["bound"], rel=1e-9)
+        assert d["measured"] == pytest.approx(row["measured"], rel=1e-9)
+        assert (d["joint"], d["vertex"]) == (row["joint"], row["vertex"])
+        assert d["measured"] <= d["bound"] <= d["tolerance"]
+        assert d["bound_kind"] == "rigorous" and d["proxy"] == 0.0
+        assert finding["node"] == d["joint"] and finding["time"] == d["time"]
+    walk = mine["findings"][1]
+    d = walk["distance"]
+    assert walk["pointer"] == "/animations/1"
+    assert walk["message"] == (
+        f"animation 'Walk': displacement <= {d['bound']:.4g} at every instant, measured "
+        f"{d['measured']:.4g} at vertex {d['vertex']} of {d['joint']}, t={d['time']:.6g} s; "
+        f"within the tolerance {d['tolerance']:.4g} (0.1% of the reference's size 175.6)"
+    )
+    # The reference against itself: nothing moves.
+    assert [f["code"] for f in itself["findings"]] == ["DISTANCE_CERTIFIED"] * 3
+    assert all(f["distance"]["bound"] == 0.0 for f in itself["findings"])
+    assert itself["findings"][0]["message"] == (
+        "animation 'Survey': displacement <= 0 at every instant, measured 0; within the "
+        "tolerance 0.1756 (0.1% of the reference's size 175.6)"
+    )
+
+
+def test_exceeded_is_an_error_with_its_place(fox_coarse):
+    result = validate_json(fox_coarse, "--reference", FOX, "--distance-tolerance", "0.5")
+    assert result.exit_code == 1
+    found = findings(result)
+    assert [f["code"] for f in found] == ["DISTANCE_EXCEEDED"] * 3
+    for f in found:
+        d = f["distance"]
+        assert f["severity"] == "error"
+        assert d["tolerance"] == 0.5 and d["measured"] > 0.5 and d["bound"] >= d["measured"]
+        assert f["message"] == (
+            f"animation {d['animation']!r}: displacement measured {d['measured']:.4g} at "
+            f"vertex {d['vertex']} of {d['joint']}, t={d['time']:.6g} s exceeds the "
+            f"tolerance 0.5 (certified bound {d['bound']:.4g})"
+        )
+    text = run("validate", fox_coarse, "--reference", FOX, "--distance-tolerance", "0.5")
+    assert text.exit_code == 1
+    assert re.search(
+        r"^  error   DISTANCE_EXCEEDED: animation 'Walk': displacement measured [0-9.]+ at "
+        r"vertex \d+ of \w+, t=[0-9.]+ s exceeds the tolerance 0.5 \(certified bound [0-9.]+\) "
+        r"\(/animations/1 \w+ t=[0-9.]+s\)$",
+        text.output,
+        re.M,
+    ), text.output
+
+
+def test_uncertified_between_the_measured_vertices_and_the_bound(fox_coarse):
+    """A tolerance above every measured vertex but below the balls the certificate
+    samples: not proved, an error (exit 1), told apart from an excess by its code."""
+    ref = compare.read_model(str(FOX))
+    other = compare.read_model(str(fox_coarse))
+    walk = compare.compare_clips(ref.skeleton, ref.bodies, ref.clips[1], other.clips[1], 1e9)
+    assert walk.measured < walk.ball <= walk.bound
+    tol = 0.5 * (walk.measured + walk.ball)
+    result = validate_json(
+        fox_coarse,
+        "--reference",
+        FOX,
+        "--distance-tolerance",
+        repr(tol),
+        "--ignore",
+        "DISTANCE_EXCEEDED",
+    )
+    assert result.exit_code == 1
+    (found,) = [f for f in findings(result) if f["distance"]["animation"] == "Walk"]
+    d = found["distance"]
+    assert found["code"] == "DISTANCE_UNCERTIFIED" and found["severity"] == "error"
+    assert d["measured"] <= tol < d["bound"]
+    assert found["message"] == (
+        f"animation 'Walk': certified bound {d['bound']:.4g} is above the tolerance "
+        f"{tol:.4g}, measured {d['measured']:.4g} at vertex {d['vertex']} of {d['joint']}, "
+        f"t={d['time']:.6g} s: not proved within the tolerance"
+    )
+
+
+def _fox_copy(tmp_path: Path, name: str, change) -> Path:
+    doc = load_gltf(FOX)
+    change(doc.json)
+    path = tmp_path / name
+    doc.save(str(path))
+    return path
+
+
+def test_a_moved_rest_pose_is_measured(tmp_path: Path):
+    """The root node (not animated) rests 1 unit higher: every point moves by exactly 1."""
+
+    def lift(js):
+        js["nodes"][0]["translation"] = [0.0, 1.0, 0.0]
+
+    lifted = _fox_copy(tmp_path, "lifted.glb", lift)
+    result = validate_json(lifted, "--reference", FOX, "--distance-tolerance", "0.25")
+    assert result.exit_code == 1
+    for f in findings(result):
+        assert f["code"] == "DISTANCE_EXCEEDED"
+        assert f["distance"]["measured"] == pytest.approx(1.0, rel=1e-9)
+        assert f["distance"]["bound"] == pytest.approx(1.0, rel=3e-6)
+    # Within a tolerance of 1.01 it is certified.
+    assert validate_json(lifted, "--reference", FOX, "--distance-tolerance", "1.01").exit_code == 0
+
+
+def test_reference_mismatch(tmp_path: Path, fox_distance):
+    def rename(js):
+        js["nodes"][5]["name"] = "renamed"
+
+    renamed = _fox_copy(tmp_path, "renamed.glb", rename)
+    result = validate_json(renamed, "--reference", FOX, "--distance-tolerance", "0.1%")
+    assert result.exit_code == 1
+    (found,) = findings(result)
+    assert found["code"] == "REFERENCE_MISMATCH" and found["pointer"] == "/nodes"
+    name = load_gltf(FOX).json["nodes"][5]["name"]
+    assert found["message"] == (
+        f"the node hierarchy differs from the reference {FOX}'s: node 5 is named 'renamed' "
+        f"here and {name!r} in the reference"
+    )
+    other = validate_json(
+        fox_distance[0],
+        "--reference",
+        ASSETS / "CesiumMan" / "CesiumMan.glb",
+        "--distance-tolerance",
+        "0.1%",
+    )
+    (found,) = findings(other)
+    assert found["code"] == "REFERENCE_MISMATCH"
+    assert found["message"].endswith(": 26 nodes here and 22 in the reference")
+
+    def drop_survey(js):
+        del js["animations"][0]
+
+    fewer = _fox_copy(tmp_path, "fewer.glb", drop_survey)
+    result = validate_json(fewer, "--reference", FOX, "--distance-tolerance", "0.1%")
+    assert result.exit_code == 1
+    found = findings(result)
+    assert [f["code"] for f in found] == ["REFERENCE_MISMATCH"] + ["DISTANCE_CERTIFIED"] * 2
+    assert found[0]["message"] == f"animation 'Survey' of the reference is not here ({FOX})"
+    # By name: Walk is the input's animation 0 and the reference's 1.
+    assert [f["distance"]["animation"] for f in found[1:]] == ["Walk", "Run"]
+    assert [f["pointer"] for f in found[1:]] == ["/animations/0", "/animations/1"]
+    # The reverse: an animation the reference does not have.
+    reverse = validate_json(FOX, "--reference", fewer, "--distance-tolerance", "0.1%")
+    assert findings(reverse)[0]["message"] == (
+        f"animation 'Survey' is not in the reference ({fewer})"
+    )
+
+
+def test_curved_tracks_are_compared_through_proxies(tmp_path: Path):
+    """InterpolationTest's CUBICSPLINE channels, resampled onto a 30 fps LINEAR grid: the
+    bound includes the proxies' part, and says so."""
+    out = tmp_path / "it.glb"
+    assert run("resample", CUBIC, "-o", out, "--fps", "30").exit_code == 0
+    result = validate_json(out, "--reference", CUBIC, "--distance-tolerance", "0.05")
+    by_name = {f["distance"]["animation"]: f for f in findings(result)}
+    cubic = by_name["CubicSpline Rotation"]
+    d = cubic["distance"]
+    assert d["bound_kind"] == "proxy" and 0 < d["proxy"] < 0.01 * 0.05
+    assert d["measured"] <= d["bound"] <= 0.05
+    assert cubic["code"] == "DISTANCE_CERTIFIED"
+    assert cubic["message"].endswith(
+        f"; the bound includes a proxy part of {d['proxy']:.3g} (1 CUBICSPLINE or non-unit "
+        "rotation channel(s) compared through dense piecewise-linear proxies)"
+    )
+    assert by_name["Linear Rotation"]["distance"]["bound_kind"] == "rigorous"
+    # Untouched curved channels (the same in both files) add no proxy part at the root.
+    itself = validate_json(CUBIC, "--reference", CUBIC, "--distance-tolerance", "0.05")
+    assert itself.exit_code == 0
+    assert all(f["distance"]["bound"] == 0.0 for f in findings(itself))
+
+
+def test_bvh_and_csv_against_a_reference(tmp_path: Path):
+    bvh = ASSETS / "bvh" / "rigify_6ch.bvh"
+    out = tmp_path / "rigify.bvh"
+    assert run("resample", bvh, "-o", out, "--distance-tolerance", "0.5%").exit_code == 0
+    result = validate_json(out, "--reference", bvh, "--distance-tolerance", "0.5%")
+    assert result.exit_code == 0, result.output
+    assert {f["code"] for f in findings(result) if f["code"].startswith("DIST")} == {
+        "DISTANCE_CERTIFIED"
+    }
+    csv = SAMPLES / "walk.csv"
+    copy = tmp_path / "walk.csv"
+    shutil.copy(csv, copy)
+    result = validate_json(
+        copy, "--reference", csv, "--distance-tolerance", "0.01", "--order", "zxy"
+    )
+    assert result.exit_code == 0, result.output
+    assert {f["code"] for f in findings(result) if f["code"].startswith("DIST")} == {
+        "DISTANCE_CERTIFIED"
+    }
+
+
+def test_reference_usage_errors(tmp_path: Path):
+    cases = {
+        ("--reference", FOX): "--reference needs --distance-tolerance (how far the posed "
+        "model may move)",
+        ("--distance-tolerance", "0.1%"): "--distance-tolerance needs --reference (the file "
+        "to measure against)",
+        ("--reference", FOX, "--distance-tolerance", "1", "--shell-distance", "x"): (
+            "--shell-distance 'x': expected a length (scene units) or a percentage like '0.1%'"
+        ),
+        ("--reference", FOX, "--distance-tolerance", "-1"): "--distance-tolerance '-1': "
+        "expected > 0",
+        ("--shell-distance", "1"): "--shell-distance needs --reference and --distance-tolerance",
+    }
+    for args, message in cases.items():
+        result = run("validate", FOX, *args)
+        assert result.exit_code == 2, args
+        assert f"Error: {message}\n" in result.output, result.output
+    missing = tmp_path / "missing.glb"
+    result = run("validate", FOX, "--reference", missing, "--distance-tolerance", "1")
+    assert result.exit_code == 2
+    assert result.output.startswith(f"Error: {missing}")
+    # The library enforces the same rules.
+    with pytest.raises(OptionError, match="--reference needs --distance-tolerance"):
+        ValidateOptions(reference=str(FOX))
+
+
+def test_relative_tolerance_needs_a_model_size(tmp_path: Path):
+    flat = tmp_path / "flat.csv"
+    flat.write_text("time,target,qx,qy,qz,qw\n0,a,0,0,0,1\n1,a,0,0.7071068,0,0.7071068\n")
+    result = run("validate", flat, "--reference", flat, "--distance-tolerance", "1%")
+    assert result.exit_code == 2
+    assert result.output == (
+        f"Error: {flat}: --distance-tolerance '1%' is a share of the model's size, and this "
+        "file's model has no size (no mesh, joints all at one point); expected a distance in "
+        "scene units\n"
+    )
+
+
+def test_reference_report_is_deterministic(fox_coarse):
+    args = (fox_coarse, "--reference", FOX, "--distance-tolerance", "0.1%")
+    assert validate_json(*args).output == validate_json(*args).output
