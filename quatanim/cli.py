@@ -606,7 +606,11 @@ def info(
 
     Per channel: target node, path, interpolation, keys, time range, mean key rate, maximum
     angular speed (deg/s), sign flips between consecutive keys, largest deviation from unit
-    length, and steps of 180° between keys (ambiguous for any player).
+    length, and steps of 180° between keys (ambiguous for any player). Then the posed
+    model: its size (what --distance-tolerance percentages are of) and per node what it
+    moves (skinned vertices, a mesh, shell points) and its reach (the farthest point it
+    moves from its origin, over every animation: a rotation error of θ rad there moves a
+    point by up to θ·reach).
 
     \b
     Examples:
@@ -623,9 +627,26 @@ def info(
     )
     for warning in pipeline.reader_warnings(doc):
         _log(f"warning: {warning}")
-    document = info_module.describe(input_path, clips)
+    document = info_module.describe(input_path, clips, _info_model(input_path, clips, doc))
     text = info_module.to_json(document) if as_json else info_module.to_text(document)
     click.echo(text, nl=False)
+
+
+def _info_model(path: str, clips: list[Any], doc: Any) -> Any:
+    """`info`'s model figures, or None (with a warning) when the file's meshes, skins or
+    hierarchy cannot be read: the animations are shown all the same."""
+    from quatanim import compare
+    from quatanim import info as info_module
+    from quatanim.errors import QuatanimError
+
+    try:
+        return info_module.model_figures(compare.make_model(path, clips, doc))
+    except (QuatanimError, ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
+        if _State.debug:
+            raise
+        what = str(exc) if isinstance(exc, QuatanimError) else f"{type(exc).__name__}: {exc}"
+        _log(f"warning: {path}: no model figures (size, reaches): {what}")
+        return None
 
 
 # -- resample / retime ----------------------------------------------------------------------

@@ -19,8 +19,28 @@ JSON schema (stable key order; numbers in seconds, degrees, degrees per second):
             "max_unit_deviation": float | null,  # max | |q| - 1 |, rotations only
             "steps_180": int | null}       # consecutive keys 180° or more apart (ambiguous)
          ]}
-      ]
+      ],
+      "model": {                           # the posed model (null if it cannot be read)
+        "size": float,                     # scene units: the diagonal of the bounding box
+        "size_from": "meshes" | "joints",  # ... of every vertex in the rest pose, or of the
+                                           # joints (no geometry; BVH/CSV: first frame)
+        "shell": float,                    # shell points' distance (1% of the size)
+        "joints": [
+          {"index": int,                   # position in this list (parents come first)
+           "node": int | null,             # glTF node index
+           "name": str,                    # as channels name it
+           "parent": int | null,           # index of the parent joint
+           "body": "skin" | "mesh" | "shell" | "none",   # what the node moves ("none":
+                                           # the node of a skinned mesh moves nothing)
+           "radius": float,                # ball around the node holding its points
+           "reach": float}                 # farthest any point it moves gets from its
+        ]                                  # origin, over every animation
+      }
     }
+
+A joint's reach is what a rotation error there costs: θ rad moves some point by up to
+θ·reach (measured at up to `REACH_SAMPLES` key times per animation, the rest pose when
+there is none; see `quatanim.compare.reaches`).
 """
 
 from __future__ import annotations
@@ -36,6 +56,8 @@ from quatanim.model import Clip, Track
 
 #: Re-exported for callers of this module (the rule lives in quatanim.checks).
 STEP_180_DEG = checks.STEP_180_DEG
+#: Key times per animation at which reaches are measured (info stays fast on big files).
+REACH_SAMPLES = 256
 
 
 def channel_stats(track: Track) -> dict[str, Any]:
@@ -76,8 +98,37 @@ def max_angular_speed(track: Track) -> float:
     return checks.max_angular_speed(track)[0]
 
 
-def describe(path: str, clips: list[Clip]) -> dict[str, Any]:
-    """The `info` document for `clips` read from `path` (see the module docstring)."""
+def model_figures(model: Any, max_samples: int = REACH_SAMPLES) -> dict[str, Any]:
+    """The ``model`` part of the document for a `quatanim.compare.Model`."""
+    from quatanim import compare
+
+    reach = compare.reaches(model, max_samples)
+    bodies = model.bodies
+    joints = [
+        {
+            "index": i,
+            "node": joint.node,
+            "name": joint.name,
+            "parent": joint.parent,
+            "body": bodies.kind[i],
+            "radius": float(bodies.radius[i]),
+            "reach": float(reach[i]),
+        }
+        for i, joint in enumerate(model.skeleton.joints)
+    ]
+    return {
+        "size": model.size,
+        "size_from": model.size_from,
+        "shell": model.shell,
+        "joints": joints,
+    }
+
+
+def describe(
+    path: str, clips: list[Clip], model: dict[str, Any] | None | bool = False
+) -> dict[str, Any]:
+    """The `info` document for `clips` read from `path` (see the module docstring), with
+    `model` (`model_figures`, or None when it could not be read) unless it is False."""
     ext = os.path.splitext(path)[1].lower().lstrip(".")
     animations = []
     for index, clip in enumerate(clips):
@@ -102,7 +153,10 @@ def describe(path: str, clips: list[Clip]) -> dict[str, Any]:
                 "channels": channels,
             }
         )
-    return {"file": path, "format": ext, "animations": animations}
+    out: dict[str, Any] = {"file": path, "format": ext, "animations": animations}
+    if model is not False:
+        out["model"] = model
+    return out
 
 
 def to_json(info: dict[str, Any]) -> str:
@@ -182,4 +236,51 @@ def to_text(info: dict[str, Any]) -> str:
                 f"  warning: {ch['target']} rotation has {ch['steps_180']} step(s) of 180° "
                 "between keys: players may turn either way"
             )
+    if info.get("model"):
+        out.extend(_model_text(info["model"]))
     return "\n".join(out) + "\n"
+
+
+_SIZE_FROM = {
+    "meshes": "the diagonal of the meshes' bounding box in the rest pose",
+    "joints": "the diagonal of the joints' bounding box (no geometry)",
+}
+
+
+def _model_text(model: dict[str, Any]) -> list[str]:
+    """The model's size and a table of joints (indented by depth), bodies and reaches."""
+    size = model["size"]
+    share = f" ({100 * model['shell'] / size:.3g}% of the size)" if size > 0 else ""
+    out = [
+        "",
+        f"model: size {size:.4g} ({_SIZE_FROM[model['size_from']]}), shell points at "
+        f"{model['shell']:.4g}{share}",
+    ]
+    depth: list[int] = []
+    rows = []
+    for j in model["joints"]:
+        depth.append(0 if j["parent"] is None else depth[j["parent"]] + 1)
+        rows.append(
+            [
+                "-" if j["node"] is None else f"#{j['node']}",
+                "  " * depth[-1] + j["name"],
+                j["body"],
+                f"{j['radius']:.4g}",
+                f"{j['reach']:.4g}",
+            ]
+        )
+    headers = ["node", "joint", "body", "radius", "reach"]
+    widths = [
+        max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)
+    ]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(
+            c.rjust(w) if i in (0, 3, 4) else c.ljust(w)
+            for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
+
+    out.append(line(headers))
+    out.append(line(["-" * w for w in widths]))
+    out.extend(line(r) for r in rows)
+    return out

@@ -11,6 +11,7 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -20,7 +21,7 @@ from quatanim.errors import OptionError
 from quatanim.io.gltf_doc import load_gltf
 from quatanim.validate import ValidateOptions
 
-from .conftest import ASSETS, SAMPLES
+from .conftest import ASSETS, GLTF_ASSETS, SAMPLES
 
 FOX = ASSETS / "Fox" / "Fox.glb"
 CUBIC = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
@@ -313,3 +314,90 @@ def test_relative_tolerance_needs_a_model_size(tmp_path: Path):
 def test_reference_report_is_deterministic(fox_coarse):
     args = (fox_coarse, "--reference", FOX, "--distance-tolerance", "0.1%")
     assert validate_json(*args).output == validate_json(*args).output
+
+
+# -- info: the model's size and each joint's reach ------------------------------------------
+def test_info_model_json_on_fox():
+    result = run("info", FOX, "--json")
+    assert result.exit_code == 0
+    model = json.loads(result.output)["model"]
+    assert list(json.loads(result.output)) == ["file", "format", "animations", "model"]
+    assert list(model) == ["size", "size_from", "shell", "joints"]
+    assert model["size_from"] == "meshes"
+    # Independent: Fox rests in its bind pose, so the skinned vertices are the POSITION
+    # accessor's, whose min/max the file states.
+    doc = load_gltf(FOX)
+    acc = doc.json["accessors"][doc.json["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]
+    assert model["size"] == pytest.approx(
+        float(np.linalg.norm(np.subtract(acc["max"], acc["min"]))), rel=1e-6
+    )
+    assert model["shell"] == pytest.approx(0.01 * model["size"], rel=1e-12)
+    joints = model["joints"]
+    assert len(joints) == len(doc.json["nodes"])
+    assert list(joints[0]) == ["index", "node", "name", "parent", "body", "radius", "reach"]
+    assert [j["index"] for j in joints] == list(range(len(joints)))
+    by_name = {j["name"]: j for j in joints}
+    assert by_name["fox"]["body"] == "none"  # the skinned mesh's node moves nothing
+    assert by_name["root"]["body"] == "shell" and by_name["root"]["parent"] is None
+    head = by_name["b_Head_05"]
+    assert head["body"] == "skin" and joints[head["parent"]]["name"] == "b_Neck_04"
+    # A leaf's reach is its body's radius: the farthest vertex it weighs, IBM · v.
+    skin = doc.json["skins"][0]
+    k = [doc.json["nodes"][n].get("name") for n in skin["joints"]].index("b_Head_05")
+    prim = doc.json["meshes"][0]["primitives"][0]["attributes"]
+    pos = doc.read_accessor(prim["POSITION"])
+    js, ws = doc.read_accessor(prim["JOINTS_0"]), doc.read_accessor(prim["WEIGHTS_0"])
+    ibm = doc.read_accessor(skin["inverseBindMatrices"]).reshape(-1, 4, 4)[k].T
+    weighed = pos[np.any((js == k) & (ws > 0), axis=1)]
+    u = weighed @ ibm[:3, :3].T + ibm[:3, 3]
+    assert head["radius"] == pytest.approx(float(np.linalg.norm(u, axis=1).max()), rel=1e-9)
+    assert head["reach"] == pytest.approx(head["radius"], rel=1e-9)
+    assert all(j["reach"] >= j["radius"] - 1e-9 for j in joints)
+
+
+def test_info_model_text_on_fox():
+    text = run("info", FOX).output
+    lines = text.splitlines()
+    start = lines.index(
+        "model: size 175.6 (the diagonal of the meshes' bounding box in the rest pose), "
+        "shell points at 1.756 (1% of the size)"
+    )
+    assert re.fullmatch(r"node  joint +body   radius  reach", lines[start + 1])
+    assert re.fullmatch(r"  #0  root +shell   1\.756  124\.7", lines[start + 3])
+    assert re.fullmatch(r"  #2    _rootJoint +shell .*", lines[start + 4])
+    assert re.fullmatch(r"  #8 {16}b_Head_05 +skin +31\.27 +31\.27", lines[start + 10])
+
+
+def test_info_model_without_geometry():
+    bvh = run("info", ASSETS / "bvh" / "rigify_6ch.bvh", "--json")
+    model = json.loads(bvh.output)["model"]
+    assert model["size_from"] == "joints"
+    assert {j["body"] for j in model["joints"]} == {"shell"}
+    assert all(j["radius"] == model["shell"] and j["node"] is None for j in model["joints"])
+    csv = json.loads(run("info", SAMPLES / "arm.csv", "--json").output)["model"]
+    assert csv["size_from"] == "joints" and all(j["parent"] is None for j in csv["joints"])
+
+
+@pytest.mark.parametrize("path", GLTF_ASSETS, ids=lambda p: p.name)
+def test_info_model_on_every_asset(path: Path):
+    result = run("info", path, "--json")
+    assert result.exit_code == 0
+    assert "no model figures" not in result.output
+    model = json.loads(result.output[result.output.index("{") :])["model"]
+    assert model["size"] > 0
+    assert all(j["reach"] >= 0 and np.isfinite(j["reach"]) for j in model["joints"])
+
+
+@pytest.mark.gltf_invalid_ok
+def test_info_model_unreadable_is_a_warning(tmp_path: Path):
+    def break_positions(js):
+        js["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = 999
+
+    broken = _fox_copy(tmp_path, "broken.glb", break_positions)
+    result = run("info", broken, "--json")
+    assert result.exit_code == 0
+    assert (
+        f"warning: {broken}: no model figures (size, reaches): {broken}: "
+        "/meshes/0/primitives/0/attributes/POSITION:" in result.output
+    )
+    assert json.loads(result.output[result.output.index("{") :])["model"] is None
