@@ -840,6 +840,26 @@ def retime(
 )
 @click.option("--channel", help="Only the rotation channel of this node.")
 @click.option("--animation", help="Only the animation with this name.")
+@click.option(
+    "--displacement",
+    is_flag=True,
+    help="With --compare: a panel per animation of how far the posed model moves between "
+    "the two files over time (measured on every skinned and mesh vertex and shell point; "
+    "and the per-joint ball bound the certificate samples). Both files must have the same "
+    "node hierarchy; the model is INPUT's.",
+)
+@click.option(
+    "--distance-tolerance",
+    metavar="LENGTH|PERCENT",
+    help="With --displacement: draw this tolerance (scene units or a percentage of INPUT's "
+    "model size, '0.1%').",
+)
+@click.option(
+    "--shell-distance",
+    metavar="LENGTH|PERCENT",
+    help="With --displacement: how far around a node without geometry its shell points are "
+    "[default: 1% of the model's size].",
+)
 @_csv_input_options
 @_bvh_input_options
 @common_options
@@ -850,6 +870,9 @@ def plot(
     compare: str | None,
     channel: str | None,
     animation: str | None,
+    displacement: bool,
+    distance_tolerance: str | None,
+    shell_distance: str | None,
     order: str | None,
     radians: bool,
     input_fps: float | None,
@@ -858,26 +881,41 @@ def plot(
     bvh_positions: str,
 ) -> None:
     """Draw rotation channels: angular speed over time, key times, and with --compare the
-    angular error between two files. Needs the `plot` extra (matplotlib).
+    angular error between two files; with --displacement too, how far the posed model
+    moves between them. Needs the `plot` extra (matplotlib).
 
     \b
     Examples:
       quatanim plot walk.glb -o walk.png
       quatanim plot walk.glb --compare build/walk.glb -o walk.png
       quatanim plot Fox.glb --animation Walk --channel b_Head_05 -o head.svg
+      quatanim plot Fox.glb --compare out.glb --displacement --distance-tolerance 0.1% -o f.png
     """
     from quatanim import pipeline
     from quatanim.errors import QuatanimError
     from quatanim.plot import plot_clips
 
+    if displacement and compare is None:
+        raise click.UsageError("--displacement needs --compare (the file to measure against)")
+    lengths = (("--distance-tolerance", distance_tolerance), ("--shell-distance", shell_distance))
+    for flag, value in lengths:
+        if value is not None and not displacement:
+            raise click.UsageError(f"{flag} needs --displacement")
     options = _csv_options(order, radians, input_fps, matrix_tolerance)
     bvh = _bvh_options(bvh_scale, bvh_positions)
-    clips, _ = pipeline.read_clips(input_path, options, bvh)
+    clips, doc = pipeline.read_clips(input_path, options, bvh)
+    every = clips
     if animation is not None:
         clips = [c for c in clips if c.name == animation]
         if not clips:
             raise QuatanimError(f"{input_path}: no animation named {animation!r}")
-    other = pipeline.read_clips(compare, options, bvh)[0] if compare else None
+    other, other_doc = pipeline.read_clips(compare, options, bvh) if compare else (None, None)
+    moved: dict[str, Any] = {}
+    if displacement:
+        assert compare is not None and other is not None
+        moved = _plot_displacement(
+            input_path, every, doc, compare, other, other_doc, distance_tolerance, shell_distance
+        )
     written = plot_clips(
         clips,
         output_path,
@@ -885,8 +923,50 @@ def plot(
         channel=channel,
         title=os.path.basename(input_path),
         compare_label=os.path.basename(compare) if compare else "compare",
+        **moved,
     )
     _log(f"{input_path} -> {', '.join(written)}")
+
+
+def _plot_displacement(
+    input_path: str,
+    clips: list[Any],
+    doc: Any,
+    compare_path: str,
+    other: list[Any],
+    other_doc: Any,
+    distance_tolerance: str | None,
+    shell_distance: str | None,
+) -> dict[str, Any]:
+    """`plot_clips`'s displacement arguments: the input's posed model, the compare file's
+    animations matched with its own (the hierarchies must match)."""
+    from quatanim import compare
+    from quatanim.errors import OptionError, QuatanimError
+
+    try:
+        model = compare.make_model(input_path, clips, doc, shell=shell_distance)
+        target = compare.tolerance(distance_tolerance, model) if distance_tolerance else None
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
+    pairing = compare.pair(model, compare.model_skeleton(other_doc, other), other)
+    if pairing.hierarchy:
+        raise QuatanimError(
+            f"{compare_path}: --displacement poses both files on {input_path}'s model, and "
+            f"their node hierarchies differ: {pairing.hierarchy[0]}"
+        )
+    paired = {id(model.clips[r]): clip for r, clip in pairing.pairs}
+
+    def curve(clip: Any, times: Any) -> Any:
+        counterpart = paired.get(id(clip))
+        if counterpart is None:
+            return None
+        return compare.displacement_curve(model.skeleton, model.bodies, clip, counterpart, times)
+
+    return {
+        "displacement": curve,
+        "points": compare.point_count(model.bodies),
+        "tolerance": target,
+    }
 
 
 # -- validate -------------------------------------------------------------------------------

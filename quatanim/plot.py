@@ -4,12 +4,19 @@ One figure per animation, a grid of rotation channels. Each panel shows the angu
 (deg/s) of the source curve over time, the key times (ticks along the bottom; those of the
 `--compare` file along the top), and with ``--compare`` the angle (degrees) between the two
 files' curves on a second axis. matplotlib (the ``plot`` extra) is imported here only.
+
+With a `displacement` function (``--compare --displacement``), a panel across the top
+shows, over the whole animation, how far the posed model moves between the two files: the
+largest displacement of an actual point (every skinned and mesh vertex and shell point,
+measured at each sample time) and the largest per-joint ball bound ``d_j(t)`` the
+certificate samples (`quatanim.compare.displacement_curve`), with the tolerance when given.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -21,6 +28,12 @@ from quatanim.model import Clip, Track
 #: Curve samples per second of animation, and at most (see `quatanim.limits`).
 SAMPLES_PER_SECOND = limits.PLOT_SAMPLES_PER_SECOND
 MAX_SAMPLES = limits.PLOT_MAX_SAMPLES
+#: The displacement panel evaluates at most about this many points x times (so a model of
+#: many vertices is sampled more coarsely; never fewer than `limits.PLOT_MIN_SAMPLES`).
+DISPLACEMENT_WORK = 2_000_000
+
+#: (clip, times) -> (measured (m,), ball bound (m,)), or None for a clip with no counterpart.
+DisplacementFunction = Callable[[Clip, np.ndarray], "tuple[np.ndarray, np.ndarray] | None"]
 
 
 def _matplotlib() -> Any:
@@ -68,8 +81,14 @@ def plot_clips(
     channel: str | None = None,
     title: str = "",
     compare_label: str = "compare",
+    displacement: DisplacementFunction | None = None,
+    points: int = 1,
+    tolerance: float | None = None,
 ) -> list[str]:
-    """Draw one figure per clip (see the module docstring); returns the files written."""
+    """Draw one figure per clip (see the module docstring); returns the files written.
+
+    `displacement` (with `points`, the number of points it measures, and the distance
+    `tolerance` to draw, if any) adds the posed model's displacement panel."""
     ext = os.path.splitext(output)[1].lower()
     if ext not in (".png", ".svg"):
         raise QuatanimError(
@@ -104,9 +123,22 @@ def plot_clips(
         other_tracks = {(t.target, t.path): t for t in other.tracks} if other else {}
         cols = min(4, len(tracks))
         rows = math.ceil(len(tracks) / cols)
-        fig, axes = plt.subplots(
-            rows, cols, figsize=(4.2 * cols, 2.8 * rows), squeeze=False, sharex=True
-        )
+        moved = displacement(clip, _clip_grid(clip, points)) if displacement else None
+        if moved is None:
+            fig, axes = plt.subplots(
+                rows, cols, figsize=(4.2 * cols, 2.8 * rows), squeeze=False, sharex=True
+            )
+        else:
+            fig = plt.figure(figsize=(4.2 * max(cols, 2), 2.8 * rows + 3.2))
+            grid_spec = fig.add_gridspec(rows + 1, cols, height_ratios=[1.3] + [1.0] * rows)
+            top = fig.add_subplot(grid_spec[0, :])
+            axes = np.empty((rows, cols), dtype=object)
+            for r in range(rows):
+                for c in range(cols):
+                    axes[r, c] = fig.add_subplot(grid_spec[r + 1, c], sharex=top)
+            _displacement_panel(
+                top, _clip_grid(clip, points), moved, tolerance, compare_label, points
+            )
         start = min(float(t.times[0]) for t in tracks)
         end = max(float(t.times[-1]) for t in tracks)
         n = limits.plot_samples(end - start)
@@ -158,7 +190,7 @@ def plot_clips(
         fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
         name = clip.name or f"animation {clip.source_index}"
         fig.suptitle(f"{title} — {name}" if title else name, fontsize=11)
-        fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+        fig.tight_layout(rect=(0, 0.06 if moved is None else 0.04, 1, 0.95))
         import io
 
         buf = io.BytesIO()
@@ -168,3 +200,55 @@ def plot_clips(
         write_files_atomically([(path, buf.getvalue())])
         written.append(path)
     return written
+
+
+def _clip_grid(clip: Clip, points: int) -> np.ndarray:
+    """Sample times over the whole clip for the displacement panel: `limits.plot_samples`,
+    fewer when `points` points are measured at each (`DISPLACEMENT_WORK`)."""
+    start = min(float(t.times[0]) for t in clip.tracks)
+    end = max(float(t.times[-1]) for t in clip.tracks)
+    n = min(
+        limits.plot_samples(end - start),
+        max(limits.PLOT_MIN_SAMPLES, DISPLACEMENT_WORK // max(points, 1)),
+    )
+    if not end > start:
+        return np.array([start])
+    return np.unique(np.linspace(start, end, n))
+
+
+def _displacement_panel(
+    ax: Any,
+    grid: np.ndarray,
+    moved: tuple[np.ndarray, np.ndarray],
+    tolerance: float | None,
+    label: str,
+    points: int,
+) -> None:
+    """The posed model's displacement over time: measured points, ball bound, tolerance."""
+    measured, ball = moved
+    ax.plot(
+        grid,
+        measured,
+        color="tab:green",
+        lw=1.1,
+        label=f"measured: largest displacement of the model's {points} points "
+        f"(vertices, shell points) at {grid.size} times",
+    )
+    ax.plot(
+        grid,
+        ball,
+        color="tab:purple",
+        lw=0.8,
+        ls="--",
+        label="ball bound per joint, |ΔP_j| + σ_max(ΔA_j)·radius_j (what the certificate samples)",
+    )
+    top = max(float(ball.max()) if ball.size else 0.0, 1e-12)
+    if tolerance is not None:
+        ax.axhline(tolerance, color="tab:red", lw=1.0, label=f"tolerance {tolerance:.4g}")
+        top = max(top, tolerance)
+    ax.set_ylim(0, top * 1.15)
+    ax.set_title(f"posed model: displacement vs {label}", fontsize=9)
+    ax.set_ylabel("distance (scene units)", fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.tick_params(labelsize=7)
+    ax.legend(loc="upper right", fontsize=7, frameon=False)

@@ -401,3 +401,83 @@ def test_info_model_unreadable_is_a_warning(tmp_path: Path):
         "/meshes/0/primitives/0/attributes/POSITION:" in result.output
     )
     assert json.loads(result.output[result.output.index("{") :])["model"] is None
+
+
+# -- plot --compare --displacement ---------------------------------------------------------
+def test_displacement_curve_is_posed_measure(fox_coarse):
+    """The plot's vectorized evaluation equals `posed.measure` (a loop over times and
+    vertices) at every time, and the ball bound is above it."""
+    from quatanim import posed
+
+    ref = compare.read_model(str(FOX))
+    other = compare.read_model(str(fox_coarse))
+    times = np.linspace(0.0, ref.clips[1].duration, 37)
+    measured, ball = compare.displacement_curve(
+        ref.skeleton, ref.bodies, ref.clips[1], other.clips[1], times
+    )
+    expected = [
+        posed.measure(ref.skeleton, ref.bodies, ref.clips[1], other.clips[1], np.array([t]))[0]
+        for t in times
+    ]
+    np.testing.assert_allclose(measured, expected, rtol=1e-12, atol=1e-12)
+    assert np.all(ball >= measured - 1e-9) and measured.max() > 0.5
+    assert compare.point_count(ref.bodies) == 1728 + 7 * 3  # Fox: one skin, 3 shell nodes
+
+
+def test_plot_displacement_svg_is_deterministic(tmp_path: Path, fox_coarse):
+    a, b = tmp_path / "a.svg", tmp_path / "b.svg"
+    for out in (a, b):
+        result = run(
+            "plot",
+            FOX,
+            "--compare",
+            fox_coarse,
+            "--displacement",
+            "--distance-tolerance",
+            "0.1%",
+            "--animation",
+            "Walk",
+            "--channel",
+            "b_Head_05",
+            "-o",
+            out,
+        )
+        assert result.exit_code == 0, result.output
+    text = a.read_text()
+    assert a.read_bytes() == b.read_bytes()
+    assert "posed model: displacement vs coarse.glb" in text
+    assert "tolerance 0.1756" in text
+    assert "measured: largest displacement of the model" in text and "ball bound per joint" in text
+    png = tmp_path / "fox.png"
+    result = run(
+        "plot", FOX, "--compare", fox_coarse, "--displacement", "--channel", "b_Hip_01", "-o", png
+    )
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [
+        "fox-Run.png",
+        "fox-Survey.png",
+        "fox-Walk.png",
+    ]
+
+
+def test_plot_displacement_usage(tmp_path: Path):
+    out = tmp_path / "x.png"
+    result = run("plot", FOX, "--displacement", "-o", out)
+    assert result.exit_code == 2
+    assert "Error: --displacement needs --compare (the file to measure against)" in result.output
+    for flag in ("--distance-tolerance", "--shell-distance"):
+        result = run("plot", FOX, "--compare", FOX, flag, "1", "-o", out)
+        assert result.exit_code == 2 and f"Error: {flag} needs --displacement" in result.output
+    result = run(
+        "plot", FOX, "--compare", FOX, "--displacement", "--distance-tolerance", "abc", "-o", out
+    )
+    assert result.exit_code == 2
+    assert "--distance-tolerance 'abc': expected a length" in result.output
+    man = ASSETS / "CesiumMan" / "CesiumMan.glb"
+    result = run("plot", FOX, "--compare", man, "--displacement", "-o", out)
+    assert result.exit_code == 1
+    assert result.output == (
+        f"Error: {man}: --displacement poses both files on {FOX}'s model, and their node "
+        "hierarchies differ: 22 nodes here and 26 in the reference\n"
+    )
+    assert list(tmp_path.iterdir()) == []
