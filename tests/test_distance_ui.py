@@ -21,25 +21,18 @@ from quatanim.errors import OptionError
 from quatanim.io.gltf_doc import load_gltf
 from quatanim.validate import ValidateOptions
 
+from . import distance_fixtures
 from .conftest import ASSETS, GLTF_ASSETS, SAMPLES
 
 FOX = ASSETS / "Fox" / "Fox.glb"
+#: Fox resampled within 0.1% of its size, and its --report (one per session).
+fox_distance = distance_fixtures.fox_distance
 CUBIC = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
 BRAINSTEM = ASSETS / "BrainStem" / "BrainStem.threejs-reexport.glb"
 
 
 def run(*args):
     return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
-@pytest.fixture(scope="module")
-def fox_distance(tmp_path_factory) -> tuple[Path, dict]:
-    """Fox resampled within 0.1% of its size, and its --report."""
-    out = tmp_path_factory.mktemp("fox") / "fox.glb"
-    report = out.with_suffix(".json")
-    result = run("resample", FOX, "-o", out, "--distance-tolerance", "0.1%", "--report", report)
-    assert result.exit_code == 0, result.output
-    return out, json.loads(report.read_text())
 
 
 @pytest.fixture(scope="module")
