@@ -10,8 +10,8 @@ How the budget is spent:
 
 1. *Costs.* A rotation error θ at joint k moves a point of body b (k or a descendant) by
    at most θ·r_kb, with r_kb the farthest that body's points get from k's origin over the
-   animation; a translation error δ by ‖A_parent‖·δ; a relative scale error σ by
-   σ·r_kb·‖A_parent‖. Summed along the chain, this is a worst case per body.
+   animation (in the world); a translation error δ by ‖A_parent‖·δ; a relative scale error
+   σ by σ·r_kb. Summed along the chain, this is a worst case per body.
 2. *Choices.* Each channel is resampled at a ladder of tolerances (a factor of 2 apart),
    giving its key count at each. Starting from the tightest rung, the channel whose next
    rung with fewer keys saves the most keys per unit of (slack-weighted) cost moves up,
@@ -165,8 +165,8 @@ def _ladder(path: str, distance: float, reach: float, parent_scale: float, cap: 
         full = 2 * math.asin(min(distance / (2 * reach), 1.0)) if reach > 0 else math.pi
     elif path == "translation":
         full = distance / parent_scale
-    else:  # scale, relative
-        full = distance / (reach * parent_scale) if reach > 0 else 1.0
+    else:  # scale, relative: σ moves points by σ times their (world) distance
+        full = distance / reach if reach > 0 else 1.0
     rungs = [full * LOWEST_RUNG * 2.0 ** (i / 2) for i in range(RUNGS)]
     if path == "rotation":
         rungs = [min(r, math.radians(179.0)) for r in rungs]
@@ -226,8 +226,8 @@ def resample_within_distance(
             cost[sub] = table[j, sub]
         elif track.path == "translation":
             cost[sub] = parent_scale[j]
-        else:
-            cost[sub] = table[j, sub] * parent_scale[j]
+        else:  # a relative scale error σ moves a point by σ times its world distance
+            cost[sub] = table[j, sub]
         tolerances = _ladder(track.path, distance, reach[j], parent_scale[j], caps[track.path])
         item = _Item(i, j, track.path, cost, float(cost.max()), tolerances, [])
         for rung, tol in enumerate(tolerances):
