@@ -148,7 +148,7 @@ def _outputs(func: F) -> F:
             "--output",
             "output_path",
             type=click.Path(dir_okay=False),
-            help="Output file (one input): .glb, .gltf (+ .bin next to it) or .csv.",
+            help="Output file (one input): .glb, .gltf (+ .bin next to it), .csv or .bvh.",
         ),
         click.option(
             "--out-dir",
@@ -158,8 +158,8 @@ def _outputs(func: F) -> F:
         click.option(
             "--ext",
             "out_ext",
-            type=click.Choice([".glb", ".gltf", ".csv"]),
-            help="With --out-dir: output type (default: the input's; CSV -> .glb).",
+            type=click.Choice([".glb", ".gltf", ".csv", ".bvh"]),
+            help="With --out-dir: output type (default: the input's; CSV and BVH -> .glb).",
         ),
         click.option(
             "-j",
@@ -186,7 +186,8 @@ def _csv_input_options(func: F) -> F:
         default=None,
         help="Euler sequence: lowercase letters = extrinsic (fixed axes), "
         "uppercase = intrinsic, e.g. xyz, ZXY; or a preset: hpr, blender, "
-        "maya, unity, three. [default: xyz]",
+        "maya, unity, three. For CSV Euler angles read (default: xyz) and for the "
+        "rotation channels of a BVH written (default: each BVH joint's own order, else ZXY).",
     )(func)
     func = click.option(
         "--radians", is_flag=True, help="CSV angles are radians (default: degrees)."
@@ -205,6 +206,63 @@ def _csv_input_options(func: F) -> F:
         "rotation; beyond it the row is an error.",
     )(func)
     return func
+
+
+def _bvh_input_options(func: F) -> F:
+    """Options that say how BVH numbers map to the scene (reading and writing BVH)."""
+    func = click.option(
+        "--bvh-scale",
+        default="1",
+        show_default=True,
+        metavar="FACTOR|cm|mm|in",
+        help="Size of one BVH unit in scene units: BVH lengths are multiplied by it on "
+        "reading and divided by it on writing (cm = 0.01: a file in centimetres becomes "
+        "metres). Default: keep the file's units.",
+    )(func)
+    func = click.option(
+        "--bvh-positions",
+        type=click.Choice(["replace", "add"]),
+        default="replace",
+        show_default=True,
+        help="BVH position channels: 'replace' = they are the joint's translation, OFFSET "
+        "only its rest pose (Blender); 'add' = translation is OFFSET + channels (three.js).",
+    )(func)
+    return func
+
+
+def _bvh_options(bvh_scale: str, bvh_positions: str, *, densify: bool = True) -> Any:
+    from quatanim.errors import OptionError
+    from quatanim.options import BvhOptions, parse_bvh_scale
+
+    try:
+        return BvhOptions(
+            scale=parse_bvh_scale(bvh_scale), positions=bvh_positions, densify=densify
+        )
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
+def _animation_option(func: F) -> F:
+    return click.option(
+        "--animation",
+        help="BVH out: the animation to write (a BVH file holds one; default: the only one).",
+    )(func)
+
+
+def _bvh_write_options(
+    planned: list[Any], order: str | None, fps: float | None, animation: str | None, bvh: Any
+) -> Any:
+    """The BVH output options; a usage error for an --order BVH cannot write."""
+    from quatanim.io.bvh_write import BvhWriteOptions, intrinsic_sequence
+
+    if order is not None and any(job.output.lower().endswith(".bvh") for job in planned):
+        from quatanim.errors import QuatanimError
+
+        try:
+            intrinsic_sequence(order)
+        except (QuatanimError, ValueError) as exc:
+            raise click.UsageError(str(exc)) from None
+    return BvhWriteOptions(order=order, fps=fps, animation=animation, bvh=bvh)
 
 
 def _csv_options(
@@ -330,6 +388,15 @@ def _encode_tolerances(func: F) -> F:
     return _options_from(EncodeTolerances, "tolerances", lambda v: EncodeTolerances(**v))(func)
 
 
+def _check_compress(compression: Any, options: Any) -> None:
+    """--compress does not combine with --distance-tolerance (yet): a usage error."""
+    if compression.enabled and options is not None and options.distance_tolerance is not None:
+        raise click.UsageError(
+            "--compress does not combine with --distance-tolerance yet; compress with "
+            "per-channel tolerances (--tolerance, --translation-tolerance, ...)"
+        )
+
+
 def _bytes_text(result: Any) -> str | None:
     """``animation bytes IN -> OUT`` of a job (None when no glTF was written)."""
     if result.bytes_out is None:
@@ -405,6 +472,18 @@ def _resample_summary(input_path: str, result: Any) -> None:
         errs = [r.max_error for r in rows if r.path == path]
         if errs:
             parts.append(f"{path} {max(errs):.3g}{unit}")
+    if result.distance:
+        worst = max(result.distance, key=lambda d: d.bound)
+        measured = max(d.measured for d in result.distance)
+        share = (
+            f" = {100 * worst.tolerance / worst.size:.3g}% of size {worst.size:.4g}"
+            if worst.size > 0
+            else ""
+        )
+        parts.append(
+            f"displacement <= {worst.bound:.4g} (measured {measured:.4g}, tolerance "
+            f"{worst.tolerance:.4g}{share})"
+        )
     parts.append(f"{result.seconds:.2f} s")
     _log(", ".join(parts))
 
@@ -417,8 +496,11 @@ def _resample_summary(input_path: str, result: Any) -> None:
 @click.option(
     "--fps",
     type=click.FloatRange(min=0, min_open=True),
-    help="Same as --input-fps: frames per second of a CSV 'frame' column.",
+    help="Frame rate: of a CSV 'frame' column read (unless --input-fps gives it) and of a "
+    "BVH written (default: the source's frame rate or key spacing).",
 )
+@_animation_option
+@_bvh_input_options
 @click.option(
     "--target",
     help="Node name for a CSV without target column or prefixes (default: the file name).",
@@ -469,6 +551,9 @@ def convert(
     input_fps: float | None,
     matrix_tolerance: float,
     fps: float | None,
+    animation: str | None,
+    bvh_scale: str,
+    bvh_positions: str,
     target: str | None,
     mesh_path: str | None,
     onto: str | None,
@@ -483,9 +568,13 @@ def convert(
     CSV in: Euler angles, matrices, quaternions or axis-angle rotations (plus translation,
     scale, weights) become unit quaternions with shortest-arc sign fixing; Euler keys 180°
     or more apart are densified so keyed spins survive. glTF in: every animation is kept,
-    rotations sign-fixed, everything else unchanged. CSV out: every channel's keys, in the
-    format this command reads back. --compress quantize|meshopt (glTF out) keeps every key
-    and stores each value within --tolerance (default 0.1°) and the other tolerances.
+    rotations sign-fixed, everything else unchanged. BVH in: a node per joint (rotation and
+    position channels animated, End Sites as leaves) and a skinned stick figure; BVH is
+    Y-up like glTF, rotations intrinsic in channel order, degrees. CSV out: every channel's
+    keys, in the format this command reads back. BVH out: one animation's node hierarchy,
+    Euler angles continuous in --order, sampled at --fps. --compress quantize|meshopt (glTF
+    out) keeps every key and stores each value within --tolerance (default 0.1°) and the
+    other tolerances.
 
     \b
     Examples:
@@ -495,6 +584,8 @@ def convert(
       quatanim convert Fox.glb -o Fox.csv
       quatanim convert Fox.csv --onto Fox.glb -o Fox2.glb
       quatanim convert BrainStem.gltf -o BrainStem.glb
+      quatanim convert walk.bvh -o walk.glb --bvh-scale cm
+      quatanim convert Fox.glb -o walk.bvh --animation Walk --fps 30
       quatanim convert anims/ --out-dir build/ --jobs 2
     """
     from quatanim import pipeline
@@ -506,13 +597,22 @@ def convert(
             "every value is kept as float32)"
         )
     read = _csv_options(
-        order, radians, fps or input_fps, matrix_tolerance, target=target, densify=not no_densify
+        order,
+        radians,
+        input_fps if input_fps is not None else fps,
+        matrix_tolerance,
+        target=target,
+        densify=not no_densify,
     )
     write = CsvWriteOptions(wide=wide, rotation=rotation_format, order=order or "xyz")
+    bvh = _bvh_options(bvh_scale, bvh_positions, densify=not no_densify)
+    planned = _plan(inputs, output_path, out_dir, out_ext)
     func = functools.partial(
         pipeline.convert_job,
         csv_options=read,
         csv_write=write,
+        bvh_options=bvh,
+        bvh_write=_bvh_write_options(planned, order, fps, animation, bvh),
         mesh_path=mesh_path,
         onto=onto,
         embed=embed,
@@ -530,7 +630,7 @@ def convert(
             f"{result.keys} keys" + (f", {sizes}" if sizes else "")
         )
 
-    _run_batch(_plan(inputs, output_path, out_dir, out_ext), func, jobs, report, "converted")
+    _run_batch(planned, func, jobs, report, "converted")
 
 
 # -- info -----------------------------------------------------------------------------------
@@ -543,6 +643,7 @@ def convert(
     help="Print a JSON document (stable schema, see quatanim.info) instead of tables.",
 )
 @_csv_input_options
+@_bvh_input_options
 @common_options
 @handle_errors
 def info(
@@ -552,14 +653,19 @@ def info(
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
 ) -> None:
     """Show animations, channels, key counts, durations, speeds and problems.
 
     Per channel: target node, path, interpolation, keys, time range, mean key rate, maximum
     angular speed (deg/s), sign flips between consecutive keys, largest deviation from unit
     length, steps of 180° between keys (ambiguous for any player), and how the keys are
-    stored (component type, meshopt filter and bits, key times shared or own). Per file and
-    animation: the bytes of animation data as stored.
+    stored (component type, meshopt filter and bits, key times shared or own); per file and
+    animation, the bytes of animation data as stored. Then the posed model: its size (what
+    --distance-tolerance percentages are of) and per node what it moves (skinned vertices,
+    a mesh, shell points) and its reach (the farthest point it moves from its origin, over
+    every animation: a rotation error of θ rad there moves a point by up to θ·reach).
 
     \b
     Examples:
@@ -570,11 +676,34 @@ def info(
     from quatanim import pipeline
 
     clips, doc = pipeline.read_clips(
-        input_path, _csv_options(order, radians, input_fps, matrix_tolerance, densify=False)
+        input_path,
+        _csv_options(order, radians, input_fps, matrix_tolerance, densify=False),
+        _bvh_options(bvh_scale, bvh_positions, densify=False),
     )
-    document = info_module.describe(input_path, clips, doc)
+    for warning in pipeline.reader_warnings(doc):
+        _log(f"warning: {warning}")
+    document = info_module.describe(
+        input_path, clips, _info_model(input_path, clips, doc), doc=doc
+    )
     text = info_module.to_json(document) if as_json else info_module.to_text(document)
     click.echo(text, nl=False)
+
+
+def _info_model(path: str, clips: list[Any], doc: Any) -> Any:
+    """`info`'s model figures, or None (with a warning) when the file's meshes, skins or
+    hierarchy cannot be read: the animations are shown all the same."""
+    from quatanim import compare
+    from quatanim import info as info_module
+    from quatanim.errors import QuatanimError
+
+    try:
+        return info_module.model_figures(compare.make_model(path, clips, doc))
+    except (QuatanimError, ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
+        if _State.debug:
+            raise
+        what = str(exc) if isinstance(exc, QuatanimError) else f"{type(exc).__name__}: {exc}"
+        _log(f"warning: {path}: no model figures (size, reaches): {what}")
+        return None
 
 
 # -- resample / retime ----------------------------------------------------------------------
@@ -583,6 +712,8 @@ def info(
 @_outputs
 @_resample_options
 @_csv_input_options
+@_bvh_input_options
+@_animation_option
 @click.option(
     "--mesh",
     "mesh_path",
@@ -606,6 +737,9 @@ def resample(
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
+    animation: str | None,
     mesh_path: str | None,
     compression: Any,
 ) -> None:
@@ -618,6 +752,7 @@ def resample(
     channels stay STEP. Prints one summary line per file (keys in -> out, animation bytes in
     -> out, max certified error, time). With --compress quantize|meshopt, keys, values and
     times are stored together so that what a player decodes stays within the tolerances.
+    A .bvh output is sampled at --fps (default: the input's frame rate).
 
     \b
     Examples:
@@ -629,11 +764,15 @@ def resample(
     """
     from quatanim import pipeline
 
+    _check_compress(compression, options)
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    bvh = _bvh_options(bvh_scale, bvh_positions)
     func = functools.partial(
         pipeline.resample_job,
         options=options,
         csv_options=_csv_options(order, radians, input_fps, matrix_tolerance),
+        bvh_options=bvh,
+        bvh_write=_bvh_write_options(planned, order, None, animation, bvh),
         report_path=report_path if len(planned) == 1 else None,
         mesh_path=mesh_path,
         embed=embed,
@@ -667,6 +806,8 @@ def _print_notes_verbose(result: Any) -> None:
 @_retime_options
 @_optional_resample_options
 @_csv_input_options
+@_bvh_input_options
+@_animation_option
 @click.option(
     "--mesh",
     "mesh_path",
@@ -691,6 +832,9 @@ def retime(
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
+    animation: str | None,
     mesh_path: str | None,
     compression: Any,
 ) -> None:
@@ -698,13 +842,15 @@ def retime(
     (--start/--end, inserting exact boundary keys evaluated on the source curve).
 
     Every channel of an animation is retimed together; times stay >= 0. With --fps,
-    --tolerance or --max-keys the result is also resampled (as `quatanim resample`).
+    --tolerance or --max-keys the result is also resampled (as `quatanim resample`). A
+    .bvh output keeps the input's frame rate unless --fps is given.
 
     \b
     Examples:
       quatanim retime in.glb -o out.glb --speed 1.25
       quatanim retime in.glb -o out.glb --duration 2.4
       quatanim retime in.glb -o out.glb --start 0.5 --end 1.5 --fps 30
+      quatanim retime captures/ --out-dir fast/ --ext .bvh --speed 1.25
     """
     from quatanim import pipeline
 
@@ -713,12 +859,16 @@ def retime(
         raise click.UsageError(
             "--report needs --fps, --tolerance or --max-keys (a resample), or --compress"
         )
+    _check_compress(compression, options)
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    bvh = _bvh_options(bvh_scale, bvh_positions)
     func = functools.partial(
         pipeline.retime_job,
         options=timing,
         resample_options=options,
         csv_options=_csv_options(order, radians, input_fps, matrix_tolerance),
+        bvh_options=bvh,
+        bvh_write=_bvh_write_options(planned, order, None, animation, bvh),
         report_path=report_path if len(planned) == 1 else None,
         mesh_path=mesh_path,
         embed=embed,
@@ -761,7 +911,28 @@ def retime(
 )
 @click.option("--channel", help="Only the rotation channel of this node.")
 @click.option("--animation", help="Only the animation with this name.")
+@click.option(
+    "--displacement",
+    is_flag=True,
+    help="With --compare: a panel per animation of how far the posed model moves between "
+    "the two files over time (measured on every skinned and mesh vertex and shell point; "
+    "and the per-joint ball bound the certificate samples). Both files must have the same "
+    "node hierarchy; the model is INPUT's.",
+)
+@click.option(
+    "--distance-tolerance",
+    metavar="LENGTH|PERCENT",
+    help="With --displacement: draw this tolerance (scene units or a percentage of INPUT's "
+    "model size, '0.1%').",
+)
+@click.option(
+    "--shell-distance",
+    metavar="LENGTH|PERCENT",
+    help="With --displacement: how far around a node without geometry its shell points are "
+    "[default: 1% of the model's size].",
+)
 @_csv_input_options
+@_bvh_input_options
 @common_options
 @handle_errors
 def plot(
@@ -770,31 +941,52 @@ def plot(
     compare: str | None,
     channel: str | None,
     animation: str | None,
+    displacement: bool,
+    distance_tolerance: str | None,
+    shell_distance: str | None,
     order: str | None,
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
 ) -> None:
     """Draw rotation channels: angular speed over time, key times, and with --compare the
-    angular error between two files. Needs the `plot` extra (matplotlib).
+    angular error between two files; with --displacement too, how far the posed model
+    moves between them. Needs the `plot` extra (matplotlib).
 
     \b
     Examples:
       quatanim plot walk.glb -o walk.png
       quatanim plot walk.glb --compare build/walk.glb -o walk.png
       quatanim plot Fox.glb --animation Walk --channel b_Head_05 -o head.svg
+      quatanim plot Fox.glb --compare out.glb --displacement --distance-tolerance 0.1% -o f.png
     """
     from quatanim import pipeline
     from quatanim.errors import QuatanimError
     from quatanim.plot import plot_clips
 
+    if displacement and compare is None:
+        raise click.UsageError("--displacement needs --compare (the file to measure against)")
+    lengths = (("--distance-tolerance", distance_tolerance), ("--shell-distance", shell_distance))
+    for flag, value in lengths:
+        if value is not None and not displacement:
+            raise click.UsageError(f"{flag} needs --displacement")
     options = _csv_options(order, radians, input_fps, matrix_tolerance)
-    clips, _ = pipeline.read_clips(input_path, options)
+    bvh = _bvh_options(bvh_scale, bvh_positions)
+    clips, doc = pipeline.read_clips(input_path, options, bvh)
+    every = clips
     if animation is not None:
         clips = [c for c in clips if c.name == animation]
         if not clips:
             raise QuatanimError(f"{input_path}: no animation named {animation!r}")
-    other = pipeline.read_clips(compare, options)[0] if compare else None
+    other, other_doc = pipeline.read_clips(compare, options, bvh) if compare else (None, None)
+    moved: dict[str, Any] = {}
+    if displacement:
+        assert compare is not None and other is not None
+        moved = _plot_displacement(
+            input_path, every, doc, compare, other, other_doc, distance_tolerance, shell_distance
+        )
     written = plot_clips(
         clips,
         output_path,
@@ -802,8 +994,50 @@ def plot(
         channel=channel,
         title=os.path.basename(input_path),
         compare_label=os.path.basename(compare) if compare else "compare",
+        **moved,
     )
     _log(f"{input_path} -> {', '.join(written)}")
+
+
+def _plot_displacement(
+    input_path: str,
+    clips: list[Any],
+    doc: Any,
+    compare_path: str,
+    other: list[Any],
+    other_doc: Any,
+    distance_tolerance: str | None,
+    shell_distance: str | None,
+) -> dict[str, Any]:
+    """`plot_clips`'s displacement arguments: the input's posed model, the compare file's
+    animations matched with its own (the hierarchies must match)."""
+    from quatanim import compare
+    from quatanim.errors import OptionError, QuatanimError
+
+    try:
+        model = compare.make_model(input_path, clips, doc, shell=shell_distance)
+        target = compare.tolerance(distance_tolerance, model) if distance_tolerance else None
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
+    pairing = compare.pair(model, compare.model_skeleton(other_doc, other), other)
+    if pairing.hierarchy:
+        raise QuatanimError(
+            f"{compare_path}: --displacement poses both files on {input_path}'s model, and "
+            f"their node hierarchies differ: {pairing.hierarchy[0]}"
+        )
+    paired = {id(model.clips[r]): clip for r, clip in pairing.pairs}
+
+    def curve(clip: Any, times: Any) -> Any:
+        counterpart = paired.get(id(clip))
+        if counterpart is None:
+            return None
+        return compare.displacement_curve(model.skeleton, model.bodies, clip, counterpart, times)
+
+    return {
+        "displacement": curve,
+        "points": compare.point_count(model.bodies),
+        "tolerance": target,
+    }
 
 
 # -- validate -------------------------------------------------------------------------------
@@ -851,7 +1085,29 @@ def plot(
     show_default=True,
     help="CSV Euler keys within this many degrees of gimbal lock get a warning.",
 )
+@click.option(
+    "--reference",
+    type=click.Path(dir_okay=False),
+    help="Compare every input with this file (e.g. the source of a processed asset) on the "
+    "posed model, with --distance-tolerance: the hierarchy and animations must match, and "
+    "every point a viewer sees must stay within the distance at every instant (certified, "
+    "and measured on the actual vertices).",
+)
+@click.option(
+    "--distance-tolerance",
+    metavar="LENGTH|PERCENT",
+    help="With --reference: the largest displacement of any point of the posed model "
+    "(skinned or mesh vertex, shell point around a node without geometry), in scene units "
+    "or as a percentage of the reference's model size ('0.1%').",
+)
+@click.option(
+    "--shell-distance",
+    metavar="LENGTH|PERCENT",
+    help="With --reference: how far around a node without geometry its shell points are "
+    "(scene units or a percentage of the model's size) [default: 1%].",
+)
 @_csv_input_options
+@_bvh_input_options
 @common_options
 def validate(
     inputs: tuple[str, ...],
@@ -863,14 +1119,19 @@ def validate(
     loop: bool,
     loop_tolerance: float,
     gimbal_tolerance: float,
+    reference: str | None,
+    distance_tolerance: str | None,
+    shell_distance: str | None,
     order: str | None,
     radians: bool,
     input_fps: float | None,
     matrix_tolerance: float,
+    bvh_scale: str,
+    bvh_positions: str,
 ) -> None:
     """Check animation files for CI: exit 0 clean, 1 problems found, 2 could not run.
 
-    Inputs are files, folders (searched for .glb, .gltf, .csv) or glob patterns. Every
+    Inputs are files, folders (searched for .glb, .gltf, .csv, .bvh) or glob patterns. Every
     finding has a stable code, a severity (error, warning, info) and a place (JSON pointer
     or CSV line, node and path, key time); the codes are listed in docs/VALIDATION.md.
 
@@ -880,6 +1141,7 @@ def validate(
       quatanim validate assets/ --format json > report.json
       quatanim validate assets/ --format junit > junit.xml
       quatanim validate keys.csv --order zxy --max-angular-speed 720
+      quatanim validate build/Fox.glb --reference Fox.glb --distance-tolerance 0.1%
     """
     from quatanim import validate as v
     from quatanim.batch import expand_inputs
@@ -898,16 +1160,24 @@ def validate(
             ),
             gimbal_tolerance_deg=gimbal_tolerance,
             csv=_csv_options(order, radians, input_fps, matrix_tolerance, densify=False),
+            bvh=_bvh_options(bvh_scale, bvh_positions, densify=False),
             ignore=frozenset(codes),
+            reference=reference,
+            distance_tolerance=distance_tolerance,
+            shell_distance=shell_distance,
         )
     except OptionError as exc:
         raise click.UsageError(str(exc)) from None
     try:
         files = [path for path, _ in expand_inputs(inputs)]
+        # The reference is read once; one that cannot be read stops the run (exit 2).
+        ref = v.read_reference(options) if reference is not None else None
     except QuatanimError as exc:
+        if _State.debug:
+            raise
         click.echo(f"Error: {exc}", err=True)
         sys.exit(2)
-    reports = [v.validate_file(path, options) for path in files]
+    reports = [v.validate_file(path, options, reference=ref) for path in files]
     click.echo(render(reports, fmt), nl=False)
     sys.exit(exit_code(reports, strict=strict))
 

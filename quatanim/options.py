@@ -48,6 +48,8 @@ class OptionSpec:
         """What is wrong with `value` (None: nothing)."""
         if value is None or self.kind is bool:
             return None
+        if self.kind is str and self.choices is None:
+            return None if isinstance(value, str) else f"expected text, got {type(value).__name__}"
         if self.choices is not None:
             if value not in self.choices:
                 return f"expected one of {', '.join(self.choices)}"
@@ -102,6 +104,23 @@ def check_fields(obj: Any) -> None:
             raise OptionError(f"{spec.flag} {value!r}: {problem}")
 
 
+def parse_length(text: str, flag: str) -> tuple[float, bool]:
+    """A length option: ``"0.002"`` (scene units) or ``"0.1%"`` (of the model's size) as
+    (value, relative); relative values are fractions (0.1% → 0.001)."""
+    raw = text.strip()
+    relative = raw.endswith("%")
+    number = raw[:-1].strip() if relative else raw
+    try:
+        value = float(number)
+    except ValueError:
+        raise OptionError(
+            f"{flag} {text!r}: expected a length (scene units) or a percentage like '0.1%'"
+        ) from None
+    if not (math.isfinite(value) and value > 0):
+        raise OptionError(f"{flag} {text!r}: expected > 0")
+    return (value / 100.0 if relative else value), relative
+
+
 def as_dict(obj: Any) -> dict[str, Any]:
     """The option fields of `obj` by name (stable order: the declaration's)."""
     return {name: getattr(obj, name) for name, _, _ in specs(type(obj))}
@@ -121,6 +140,8 @@ DEFAULT_WEIGHTS_TOLERANCE = 1e-4
 #: move it, so every player takes the same arc. Sources with exact 180° steps get keys
 #: pulled back 0.02° along the motion when the tolerance allows (see `_certify`).
 MAX_STEP_LIMIT_DEG = 179.98
+#: Default --shell-distance: this percentage of the model's size.
+DEFAULT_SHELL_PERCENT = 1.0
 
 
 @dataclass(frozen=True)
@@ -162,21 +183,23 @@ class ResampleOptions:
         minimum=0.0,
         minimum_open=True,
     )
-    translation_tolerance: float = option(
+    translation_tolerance: float | None = option(
         "--translation-tolerance",
         "Max translation error, scene units.",
-        DEFAULT_TRANSLATION_TOLERANCE,
+        None,
         kind=float,
         minimum=0.0,
         minimum_open=True,
+        default_text=f"{DEFAULT_TRANSLATION_TOLERANCE:g} unless --distance-tolerance",
     )
-    scale_tolerance: float = option(
+    scale_tolerance: float | None = option(
         "--scale-tolerance",
         "Max scale error, relative per component.",
-        DEFAULT_SCALE_TOLERANCE,
+        None,
         kind=float,
         minimum=0.0,
         minimum_open=True,
+        default_text=f"{DEFAULT_SCALE_TOLERANCE:g} unless --distance-tolerance",
     )
     weights_tolerance: float = option(
         "--weights-tolerance",
@@ -219,9 +242,31 @@ class ResampleOptions:
         False,
         kind=bool,
     )
+    distance_tolerance: str | None = option(
+        "--distance-tolerance",
+        "Certified max distance between where the source and the output put any point of "
+        "the posed model (skinned vertices, meshes on animated nodes, shell points around "
+        "nodes without geometry), at every instant: scene units, or a percentage of the "
+        "model's size ('0.1%'). With --tolerance and the other tolerances, all hold.",
+        None,
+        kind=str,
+    )
+    shell_distance: str | None = option(
+        "--shell-distance",
+        "With --distance-tolerance: how far around a node without geometry its shell points "
+        "are (scene units, or a percentage of the model's size).",
+        None,
+        kind=str,
+        default_text=f"{DEFAULT_SHELL_PERCENT:g}% of the model's size",
+    )
 
     #: The fields that say where keys go: a resample is asked for when one of them is set.
-    PLACEMENT: ClassVar[tuple[str, ...]] = ("tolerance_deg", "fps", "max_keys")
+    PLACEMENT: ClassVar[tuple[str, ...]] = (
+        "tolerance_deg",
+        "fps",
+        "max_keys",
+        "distance_tolerance",
+    )
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -231,6 +276,17 @@ class ResampleOptions:
             raise OptionError("--max-keys and --fps are exclusive")
         if self.optimal and self.fps is not None:
             raise OptionError("--optimal places adaptive keys: it does not combine with --fps")
+        if self.distance_tolerance is not None:
+            parse_length(self.distance_tolerance, "--distance-tolerance")
+            if self.fps is not None or self.max_keys is not None:
+                raise OptionError(
+                    "--distance-tolerance places adaptive keys: it does not combine with "
+                    "--fps or --max-keys"
+                )
+        if self.shell_distance is not None:
+            if self.distance_tolerance is None:
+                raise OptionError("--shell-distance needs --distance-tolerance")
+            parse_length(self.shell_distance, "--shell-distance")
 
     @classmethod
     def if_requested(cls, **values: Any) -> ResampleOptions | None:
@@ -243,19 +299,40 @@ class ResampleOptions:
         return cls(**values)
 
     def as_dict(self) -> dict[str, Any]:
-        """The options by field name, for reports (stable order)."""
-        return as_dict(self)
+        """The options by field name, for reports (stable order); per-channel tolerances
+        left at their defaults are given as the values used."""
+        out = as_dict(self)
+        if self.distance_tolerance is None:
+            out["translation_tolerance"] = self.tolerance_for("translation")
+            out["scale_tolerance"] = self.tolerance_for("scale")
+        return out
+
+    def distance(self, size: float) -> float | None:
+        """`distance_tolerance` in scene units for a model of `size` (None when not set)."""
+        if self.distance_tolerance is None:
+            return None
+        value, relative = parse_length(self.distance_tolerance, "--distance-tolerance")
+        return value * size if relative else value
+
+    def shell(self, size: float) -> float:
+        """`shell_distance` in scene units for a model of `size`."""
+        if self.shell_distance is None:
+            return DEFAULT_SHELL_PERCENT / 100.0 * size
+        value, relative = parse_length(self.shell_distance, "--shell-distance")
+        return value * size if relative else value
 
     def tolerance_for(self, path: str) -> float:
         """Tolerance in kernel units: radians for rotations, else the path's own unit."""
         if path == "rotation":
             deg = self.tolerance_deg if self.tolerance_deg is not None else DEFAULT_TOLERANCE_DEG
             return math.radians(deg)
-        return {
-            "translation": self.translation_tolerance,
-            "scale": self.scale_tolerance,
-            "weights": self.weights_tolerance,
-        }[path]
+        if path == "translation":
+            given = self.translation_tolerance
+            return given if given is not None else DEFAULT_TRANSLATION_TOLERANCE
+        if path == "scale":
+            given = self.scale_tolerance
+            return given if given is not None else DEFAULT_SCALE_TOLERANCE
+        return self.weights_tolerance
 
 
 #: The glTF extension names of --meshopt-extension.
@@ -393,8 +470,8 @@ class EncodeTolerances:
     same options as `ResampleOptions`'s, declared there."""
 
     tolerance_deg: float | None = _same_field(ResampleOptions, "tolerance_deg")
-    translation_tolerance: float = _same_field(ResampleOptions, "translation_tolerance")
-    scale_tolerance: float = _same_field(ResampleOptions, "scale_tolerance")
+    translation_tolerance: float | None = _same_field(ResampleOptions, "translation_tolerance")
+    scale_tolerance: float | None = _same_field(ResampleOptions, "scale_tolerance")
     weights_tolerance: float = _same_field(ResampleOptions, "weights_tolerance")
 
     def __post_init__(self) -> None:
@@ -459,3 +536,56 @@ class RetimeOptions:
             raise OptionError("--speed and --duration are exclusive")
         if self.start is not None and self.end is not None and self.end < self.start:
             raise OptionError("--end must not be before --start")
+
+
+#: ``--bvh-scale`` presets: the size of one BVH unit in scene units (glTF: metres).
+BVH_SCALE_PRESETS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+#: How a BVH joint's position channels combine with its OFFSET (``--bvh-positions``).
+BVH_POSITION_MODES = ("replace", "add")
+
+
+def parse_bvh_scale(text: str | float) -> float:
+    """A ``--bvh-scale`` value: a preset name (``cm`` = 0.01 ...) or a number > 0."""
+    if isinstance(text, str):
+        preset = BVH_SCALE_PRESETS.get(text.strip().lower())
+        if preset is not None:
+            return preset
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+    else:
+        value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        names = ", ".join(BVH_SCALE_PRESETS)
+        raise OptionError(
+            f"--bvh-scale {text!r}: expected a number > 0 (scene units per BVH unit) "
+            f"or one of {names}"
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class BvhOptions:
+    """How BVH numbers map to the scene, for reading and writing alike.
+
+    `scale`: the size of one BVH unit in scene units (reading multiplies OFFSETs and
+    position channels by it, writing divides; 0.01 reads a file in centimetres as metres).
+    `positions`: "replace" (a joint with position channels is translated by exactly those
+    values; its OFFSET is only the rest pose: Blender's importer and exporter) or "add"
+    (translation = OFFSET + position channels: three.js's BVHLoader and the classic
+    Biovision description of the root). `densify`: add keys where consecutive frames are
+    180° or more apart in Euler space (see `quatanim.io.bvh_read`).
+    """
+
+    scale: float = 1.0
+    positions: str = "replace"
+    densify: bool = True
+
+    def __post_init__(self) -> None:
+        parse_bvh_scale(self.scale)
+        if self.positions not in BVH_POSITION_MODES:
+            raise OptionError(
+                f"--bvh-positions {self.positions!r}: expected one of "
+                f"{', '.join(BVH_POSITION_MODES)}"
+            )

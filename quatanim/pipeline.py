@@ -18,11 +18,12 @@ from quatanim.model import Clip, Track
 if TYPE_CHECKING:
     from quatanim.batch import Job
     from quatanim.compress import AnimationReport, CompressedClip
+    from quatanim.io.bvh_write import BvhWriteOptions
     from quatanim.io.csv_read import CsvOptions
     from quatanim.io.csv_write import CsvWriteOptions
     from quatanim.io.gltf_doc import GltfDocument
     from quatanim.limits import KeyBudget
-    from quatanim.options import CompressOptions, EncodeTolerances
+    from quatanim.options import BvhOptions, CompressOptions, EncodeTolerances
     from quatanim.resample import ChannelReport, ResampleOptions
     from quatanim.retime import RetimeOptions
 
@@ -41,6 +42,8 @@ class JobResult:
     keys_in: int = 0
     seconds: float = 0.0
     reports: list[ChannelReport] = field(default_factory=list)
+    #: With --distance-tolerance: one `quatanim.distance.DistanceReport` per animation.
+    distance: list[Any] = field(default_factory=list)
     #: Animation bytes (`quatanim.io.gltf_bytes`) of the input and of the glTF written (None
     #: when no glTF is written); a CSV input counts as the float32 glTF of its keys.
     bytes_in: int | None = None
@@ -54,13 +57,19 @@ class JobResult:
         self.keys = sum(t.key_count for c in clips for t in c.tracks)
 
 
+#: What each kind of file is called in messages about types.
+INPUT_TYPES = ".csv, .bvh, .glb or .gltf"
+OUTPUT_TYPES = ".glb, .gltf, .csv or .bvh"
+
+
 def file_kind(path: str) -> str:
-    """ "gltf" for .glb/.gltf, "csv" for .csv, else the extension (or "(none)")."""
+    """ "gltf" for .glb/.gltf, "csv" for .csv, "bvh" for .bvh, else the extension (or
+    "(none)")."""
     ext = os.path.splitext(path)[1].lower()
     if ext in (".glb", ".gltf"):
         return "gltf"
-    if ext == ".csv":
-        return "csv"
+    if ext in (".csv", ".bvh"):
+        return ext[1:]
     return ext or "(none)"
 
 
@@ -74,12 +83,24 @@ def check_output(inputs: list[str], output: str, *, in_place: bool = False) -> N
 
 
 def read_clips(
-    path: str, csv_options: CsvOptions | None = None, *, budget: KeyBudget | None = None
+    path: str,
+    csv_options: CsvOptions | None = None,
+    bvh_options: BvhOptions | None = None,
+    *,
+    budget: KeyBudget | None = None,
 ) -> tuple[list[Clip], object]:
-    """Read any supported input: (clips, the glTF document or None for CSV). The keys read
-    are added to `budget` (the file's `quatanim.limits.KeyBudget`), when given; CSV
-    densification takes from it."""
+    """Read any supported input: (clips, the document they came from: the glTF document,
+    the BVH file's `BvhDocument` (its skeleton and frame time), or None for CSV). The keys
+    read are added to `budget` (the file's `quatanim.limits.KeyBudget`), when given; Euler
+    densification (CSV, BVH) takes from it."""
     kind = file_kind(path)
+    if kind == "bvh":
+        from quatanim.io.bvh_read import read_bvh
+        from quatanim.ops import fix_clip_signs
+
+        # Euler angles give quaternions of either sign: shortest arcs between frames.
+        clips, bvh = read_bvh(path, bvh_options, budget=budget)
+        return [fix_clip_signs(c) for c in clips], bvh
     if kind == "csv":
         from quatanim.io.csv_read import read_csv
         from quatanim.ops import fix_clip_signs, normalize_clip_rotations
@@ -97,7 +118,39 @@ def read_clips(
         if budget is not None:
             budget.add_input(sum(t.key_count for c in clips for t in c.tracks))
         return clips, doc
-    raise InputError(path, None, f"unsupported input type {kind}; expected .csv, .glb or .gltf")
+    raise InputError(path, None, f"unsupported input type {kind}; expected {INPUT_TYPES}")
+
+
+def reader_warnings(doc: object) -> list[str]:
+    """What the reader warned about without stopping (a BVH file's Frames count)."""
+    from quatanim.io.bvh_read import BvhDocument
+
+    return doc.warnings if isinstance(doc, BvhDocument) else []
+
+
+def source_frame_time(clip: Clip, doc: object) -> tuple[float, bool]:
+    """The source's frame time for a BVH output (seconds, and whether it is exact): a BVH
+    file's Frame Time, else the spacing of the clip's densest keys."""
+    from quatanim.io.bvh_read import BvhDocument
+    from quatanim.io.bvh_write import key_frame_time
+
+    if isinstance(doc, BvhDocument):
+        return doc.frame_time, True
+    return key_frame_time(clip), False
+
+
+def _bvh_clip(
+    clips: list[Clip], output_path: str, write: BvhWriteOptions | None, input_path: str
+) -> list[Clip]:
+    """For a BVH output: the one clip to write (a list of it); other outputs: all clips."""
+    from quatanim.io.bvh_write import choose_clip
+
+    animation = write.animation if write is not None else None
+    if file_kind(output_path) != "bvh":
+        if animation is not None:
+            raise OutputError(f"{output_path}: --animation chooses the animation of a BVH output")
+        return clips
+    return [choose_clip(clips, animation, input_path)]
 
 
 def convert(
@@ -106,6 +159,8 @@ def convert(
     *,
     csv_options: CsvOptions | None = None,
     csv_write: CsvWriteOptions | None = None,
+    bvh_options: BvhOptions | None = None,
+    bvh_write: BvhWriteOptions | None = None,
     mesh_path: str | None = None,
     onto: str | None = None,
     embed: bool = False,
@@ -121,6 +176,10 @@ def convert(
     - glTF → glTF: every animation re-encoded with rotations sign-fixed (shortest arc); all
       else kept byte for byte.
     - glTF → CSV: every channel's keys (see `quatanim.io.csv_write`).
+    - BVH → glTF: a node per joint, its rotation (and translation) animated, and a skinned
+      stick figure (`quatanim.io.scene.build_skeleton_scene`); → CSV: every joint's keys.
+    - any → BVH: one animation (`bvh_write.animation`) on its node hierarchy, sampled at
+      `bvh_write.fps` or the source's frame rate (see `quatanim.io.bvh_write`).
 
     With `compression` (glTF out), every key is kept and stored as it says, each value
     within `tolerances` (default: 0.1° and resample's other defaults).
@@ -130,11 +189,19 @@ def convert(
     check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
     if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
         raise OutputError(f"{output_path}: --onto needs a CSV input and a glTF output")
+    if mesh_path is not None and in_kind == "bvh" and out_kind == "gltf":
+        raise OutputError(
+            f"{output_path}: --mesh is for CSV input (a BVH becomes a skinned stick figure)"
+        )
     compressing = compression is not None and compression.enabled
     if compressing and out_kind != "gltf":
         raise OutputError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
-    clips, doc = read_clips(input_path, csv_options)
-    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    clips, doc = read_clips(input_path, csv_options, bvh_options)
+    clips = _bvh_clip(clips, output_path, bvh_write, input_path)
+    result = JobResult(
+        notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
+        warnings=reader_warnings(doc),
+    )
     result.bytes_in = _input_bytes(clips, doc)
     if in_kind == "gltf":
         from quatanim.ops import fix_clip_signs
@@ -174,8 +241,10 @@ def convert(
             doc,
             output_path,
             csv_write=csv_write,
+            bvh_write=bvh_write,
             mesh_path=mesh_path,
             embed=embed,
+            warnings=result.warnings,
             factory=factory,
         )
     for made_factory in made:
@@ -258,18 +327,35 @@ def _output_bytes(doc: GltfDocument) -> int:
     return animation_bytes(doc).total
 
 
+
 def write_clips(
     clips: list[Clip],
     doc: object,
     output_path: str,
     *,
     csv_write: CsvWriteOptions | None = None,
+    bvh_write: BvhWriteOptions | None = None,
     mesh_path: str | None = None,
     embed: bool = False,
+    frame_time: tuple[float, bool] | None = None,
+    warnings: list[str] | None = None,
 ) -> list[str]:
-    """Write clips by the output's extension: CSV; the glTF they came from (`doc`) with its
-    animations replaced; or, for clips from CSV, a new scene. Returns the files written."""
-    return _write(clips, doc, output_path, csv_write=csv_write, mesh_path=mesh_path, embed=embed)[0]
+    """Write clips by the output's extension: CSV; BVH (one clip on the hierarchy of `doc`:
+    a BVH file's skeleton, a glTF's nodes, or one root per CSV target; at `frame_time`,
+    (seconds, exact), default the source's); the glTF they came from (`doc`) with its
+    animations replaced; or, for clips from CSV, a new scene (from BVH: the skeleton with a
+    skinned stick figure). Returns the files written; warnings go to `warnings`."""
+    return _write(
+        clips,
+        doc,
+        output_path,
+        csv_write=csv_write,
+        bvh_write=bvh_write,
+        mesh_path=mesh_path,
+        embed=embed,
+        frame_time=frame_time,
+        warnings=warnings,
+    )[0]
 
 
 def _write(
@@ -278,17 +364,57 @@ def _write(
     output_path: str,
     *,
     csv_write: CsvWriteOptions | None = None,
+    bvh_write: BvhWriteOptions | None = None,
     mesh_path: str | None = None,
     embed: bool = False,
+    frame_time: tuple[float, bool] | None = None,
+    warnings: list[str] | None = None,
     factory: Any = None,
 ) -> tuple[list[str], int | None]:
-    """`write_clips`, new animation data written through `factory` (a writer class for the
-    document; None: float32), and the animation bytes of the glTF written (None for CSV)."""
-    if file_kind(output_path) == "csv":
+    """`write_clips`, new glTF animation data written through `factory` (a writer for the
+    document; None: float32), and the animation bytes of the glTF written (None for CSV
+    and BVH)."""
+    from quatanim.io.bvh_read import BvhDocument
+    from quatanim.io.gltf_doc import GltfDocument
+
+    kind = file_kind(output_path)
+    if kind == "bvh":
+        from quatanim.io.bvh_write import BvhWriteOptions, write_bvh
+        from quatanim.io.gltf_read import read_skeleton
+
+        skeleton = None
+        if isinstance(doc, BvhDocument):
+            skeleton = doc.skeleton
+        elif isinstance(doc, GltfDocument):
+            skeleton = read_skeleton(doc)
+        if frame_time is None and clips:
+            frame_time = source_frame_time(clips[0], doc)
+        seconds, exact = frame_time if frame_time is not None else (None, False)
+        files, notes = write_bvh(
+            clips,
+            skeleton,
+            output_path,
+            bvh_write or BvhWriteOptions(),
+            seconds,
+            exact_frame_time=exact,
+        )
+        if warnings is not None:
+            warnings.extend(notes)
+        return files, None
+    if kind == "csv":
         from quatanim.io.csv_write import write_csv
 
-        return write_csv(clips, output_path, doc, csv_write), None
+        files = write_csv(
+            clips, output_path, doc if isinstance(doc, GltfDocument) else None, csv_write
+        )
+        return files, None
     extra = {} if factory is None else {"writer_factory": factory}
+    if isinstance(doc, BvhDocument):
+        from quatanim.io.scene import build_skeleton_scene
+
+        stem = os.path.splitext(os.path.basename(doc.path))[0]
+        scene = build_skeleton_scene(clips, doc.skeleton, stem, **extra)
+        return scene.save(output_path, embed=embed), _output_bytes(scene)
     if doc is not None:
         from quatanim.io.gltf_rewrite import replace_animations
 
@@ -309,6 +435,8 @@ def resample(
     *,
     retime: RetimeOptions | None = None,
     csv_options: CsvOptions | None = None,
+    bvh_options: BvhOptions | None = None,
+    bvh_write: BvhWriteOptions | None = None,
     report_path: str | None = None,
     mesh_path: str | None = None,
     embed: bool = False,
@@ -318,8 +446,11 @@ def resample(
     """Retime (when `retime` is given) then resample (when `options` is given) every
     animation of a file; see `quatanim.resample` for the curves and the certified error.
     With `compression`, keys are placed and stored together (`quatanim.compress`; without
-    `options`, every key is kept and stored within the default tolerances). Writes
-    `report_path` (JSON, one row per channel) when given."""
+    `options`, every key is kept and stored within the default tolerances).
+    Writes `report_path` (JSON, one row per channel) when given. A BVH output holds one
+    animation (`bvh_write.animation`), at `bvh_write.fps`, else `options.fps`, else the
+    input's frame rate (measured before retiming)."""
+    import dataclasses
     import time
 
     from quatanim.limits import KeyBudget
@@ -333,8 +464,21 @@ def resample(
         check_output([input_path], report_path, in_place=False)
     # One budget for everything that makes keys from this file's values (quatanim.limits).
     budget = KeyBudget(input_path)
-    clips, doc = read_clips(input_path, csv_options, budget=budget)
-    result = JobResult(notes=[f"{input_path}: {n}" for c in clips for n in c.notes])
+    clips, doc = read_clips(input_path, csv_options, bvh_options, budget=budget)
+    clips = _bvh_clip(clips, output_path, bvh_write, input_path)
+    result = JobResult(
+        notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
+        warnings=reader_warnings(doc),
+    )
+    frame_time = None
+    if file_kind(output_path) == "bvh":
+        frame_time = source_frame_time(clips[0], doc)
+        if options is not None and options.fps is not None:
+            from quatanim.io.bvh_write import BvhWriteOptions
+
+            write = bvh_write or BvhWriteOptions()
+            if write.fps is None:
+                bvh_write = dataclasses.replace(write, fps=options.fps)
     result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
     result.bytes_in = _input_bytes(clips, doc)
     compressing = compression is not None and compression.enabled
@@ -370,10 +514,19 @@ def resample(
         clips = [c.clip for c in compressed]
         result.animations_written = [c.animation for c in compressed]
     elif options is not None:
+        context = (
+            distance_context(input_path, doc, clips, options)
+            if options.distance_tolerance is not None
+            else None
+        )
         resampled = []
         for clip in clips:
             try:
-                new, rows = resample_clip(clip, options, budget=budget)
+                if context is not None:
+                    new, rows, moved = context.resample(clip)
+                    result.distance.append(moved)
+                else:
+                    new, rows = resample_clip(clip, options, budget=budget)
             except SourceCurveError as exc:
                 raise UnsupportedError(input_path, _track_pointer(exc.track), str(exc)) from None
             resampled.append(new)
@@ -382,7 +535,15 @@ def resample(
         clips = resampled
     factory = _writer_factory(compression, compressed)
     result.outputs, result.bytes_out = _write(
-        clips, doc, output_path, mesh_path=mesh_path, embed=embed, factory=factory
+        clips,
+        doc,
+        output_path,
+        bvh_write=bvh_write,
+        mesh_path=mesh_path,
+        embed=embed,
+        frame_time=frame_time,
+        warnings=result.warnings,
+        factory=factory,
     )
     if factory is not None:
         factory.settle()
@@ -394,6 +555,7 @@ def resample(
                 output_path,
                 options,
                 result.reports,
+                result.distance,
                 compression=compression,
                 result=result,
             )
@@ -401,6 +563,85 @@ def resample(
     result.count(clips)
     result.seconds = time.perf_counter() - started
     return result
+
+
+@dataclass
+class DistanceContext:
+    """What a --distance-tolerance resample of one file needs: its node hierarchy, the
+    bodies the nodes move, the distance in scene units and the options."""
+
+    path: str
+    skeleton: Any
+    bodies: Any
+    distance: float
+    options: ResampleOptions
+
+    def resample(self, clip: Clip) -> tuple[Clip, list[Any], Any]:
+        from quatanim import distance, posed
+        from quatanim.resample import resample_jobs
+
+        return distance.resample_within_distance(
+            clip,
+            self.skeleton,
+            self.bodies.radius,
+            self.bodies.kind,
+            self.distance,
+            self.options,
+            lambda jobs: resample_jobs(jobs, clip.name),
+            size=self.bodies.size,
+            shell=self.bodies.shell,
+            measure=lambda src, out, times: posed.measure(
+                self.skeleton, self.bodies, src, out, times
+            ),
+        )
+
+
+def distance_context(
+    path: str, doc: object, clips: list[Clip], options: ResampleOptions
+) -> DistanceContext:
+    """The hierarchy and bodies of an input for --distance-tolerance: a glTF's nodes with
+    its skinned and rigid meshes (`gltf_bodies`), a BVH skeleton or a CSV file's targets
+    (shell points only). A hierarchy that is not a tree is an error here (NODE_LOOP)."""
+    import numpy as np
+
+    from quatanim import posed
+    from quatanim.io.bvh_read import BvhDocument
+    from quatanim.model import Joint, Skeleton
+    from quatanim.options import parse_length
+
+    if isinstance(doc, BvhDocument):
+        skeleton = doc.skeleton
+        bodies = posed.shell_bodies(skeleton, clips[0] if clips else None)
+    elif doc is not None:
+        from quatanim.io.gltf_bodies import read_bodies
+        from quatanim.io.gltf_read import read_skeleton
+
+        skeleton = read_skeleton(doc)  # type: ignore[arg-type]
+        bodies = read_bodies(doc, skeleton)  # type: ignore[arg-type]
+    else:  # CSV: every target its own node, at the origin unless it has a translation
+        names = list(dict.fromkeys(t.target for c in clips for t in c.tracks))
+        skeleton = Skeleton([Joint(name, None, np.zeros(3)) for name in names])
+        bodies = posed.shell_bodies(skeleton, clips[0] if clips else None)
+    value, relative = parse_length(options.distance_tolerance or "", "--distance-tolerance")
+    if relative and not bodies.size > 0:
+        raise InputError(
+            path,
+            None,
+            f"--distance-tolerance {options.distance_tolerance!r} is a share of the model's "
+            "size, and this file's model has no size (no mesh, joints all at one point); "
+            "expected a distance in scene units",
+        )
+    shell = options.shell(bodies.size)
+    if not shell > 0 and "shell" in bodies.kind:
+        raise InputError(
+            path,
+            None,
+            "--distance-tolerance measures nodes without geometry at shell points a share of "
+            "the model's size away, and this model has no size (no mesh, joints all at one "
+            "point); expected --shell-distance in scene units",
+        )
+    bodies = bodies.with_shell(shell)
+    return DistanceContext(path, skeleton, bodies, options.distance(bodies.size) or value, options)
 
 
 def _rest_values(doc: object) -> dict[tuple[int, str], Any] | None:
@@ -459,13 +700,13 @@ def retime(
 
 def _check_kinds(input_path: str, output_path: str) -> None:
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
-    if in_kind not in ("csv", "gltf"):
+    if in_kind not in ("csv", "gltf", "bvh"):
         raise InputError(
-            input_path, None, f"unsupported input type {in_kind}; expected .csv, .glb or .gltf"
+            input_path, None, f"unsupported input type {in_kind}; expected {INPUT_TYPES}"
         )
-    if out_kind not in ("csv", "gltf"):
+    if out_kind not in ("csv", "gltf", "bvh"):
         raise OutputError(
-            f"{output_path}: unsupported output type {out_kind}; expected .glb, .gltf or .csv"
+            f"{output_path}: unsupported output type {out_kind}; expected {OUTPUT_TYPES}"
         )
 
 
@@ -475,6 +716,7 @@ def write_report(
     output_path: str,
     options: ResampleOptions | None,
     rows: list[ChannelReport],
+    distance: list[Any] | None = None,
     *,
     compression: CompressOptions | None = None,
     result: JobResult | None = None,
@@ -494,6 +736,8 @@ def write_report(
     if compression is not None and compression.enabled and result is not None:
         document.update(_compression_part(compression, result))
     document["channels"] = [r.as_dict() for r in rows]
+    if distance:
+        document["distance"] = [d.as_dict() for d in distance]
     text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
     write_files_atomically([(path, text.encode("utf-8"))])
     return path
@@ -620,6 +864,7 @@ def write_batch_report(
                 **part(result),
                 "channels": [r.as_dict() for r in result.reports],
             }
+            | ({"distance": [d.as_dict() for d in result.distance]} if result.distance else {})
             for job, result in results
         ],
     }

@@ -544,6 +544,20 @@ def test_contradictory_options_are_usage_errors(tmp_path: Path, args, message):
         )
 
 
+def test_compress_does_not_combine_with_distance_tolerance(tmp_path: Path):
+    result = run(
+        "resample",
+        FOX,
+        "-o",
+        tmp_path / "x.glb",
+        "--compress",
+        "meshopt",
+        "--distance-tolerance",
+        "0.1%",
+    )
+    assert result.exit_code == 2 and "--distance-tolerance" in result.output
+
+
 def test_convert_tolerances_need_compress(tmp_path: Path):
     result = run("convert", FOX, "-o", tmp_path / "x.glb", "--tolerance", "0.2")
     assert result.exit_code == 2 and "need --compress" in result.output

@@ -27,6 +27,7 @@ OPERATIONS = {
     "quatanim.compress",
     "quatanim.options",
     "quatanim.errors",
+    "quatanim.kinematics",
 }
 STDLIB = set(sys.stdlib_module_names)
 
