@@ -186,6 +186,29 @@ def _store(dest: FloatArray, rows: FloatArray) -> None:
     np.copyto(dest, rows.T)
 
 
+def _axis_and_norm(v: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(``v / |v|``, ``|v|``) for each 3-vector along the last axis (the axis 0 for a zero
+    vector), also where ``|v|^2`` underflows into the denormals (components below 1e-154:
+    their squares, and quotients of denormals, keep too few bits) or overflows: those rows
+    are scaled by their largest component first."""
+    with np.errstate(over="ignore"):
+        s = np.einsum("...i,...i->...", v, v)
+    norm = np.sqrt(s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        axis = np.where((norm > 0)[..., None], v / np.where(norm > 0, norm, 1.0)[..., None], 0.0)
+    risky = (s < 1e-280) | np.isinf(s)
+    if np.any(risky):
+        norm, axis = np.array(norm), np.array(axis)
+        rows = v[risky]
+        big = np.max(np.abs(rows), axis=-1)
+        ok = (big > 0) & np.isfinite(big)
+        scaled = np.where(ok[:, None], rows / np.where(ok, big, 1.0)[:, None], 0.0)
+        length = np.sqrt(np.einsum("ij,ij->i", scaled, scaled))
+        norm[risky] = np.where(ok, big * length, norm[risky])
+        axis[risky] = np.where(ok[:, None], scaled / np.where(ok, length, 1.0)[:, None], 0.0)
+    return axis, norm
+
+
 def _sinc(x: FloatArray) -> FloatArray:
     """``sin(x)/x`` with the limit 1 at ``x = 0`` (unnormalized sinc, no factor pi).
 
@@ -473,7 +496,7 @@ def exp(q: ArrayLike) -> FloatArray:
     """
     q = as_quat_array(q)
     v = q[..., :3]
-    theta = np.sqrt(np.einsum("...i,...i->...", v, v))
+    theta = _axis_and_norm(v)[1]
     ew = np.exp(q[..., 3])
     out = np.empty(q.shape)
     out[..., :3] = v * (ew * _sinc(theta))[..., None]
@@ -488,7 +511,8 @@ def log(q: ArrayLike) -> FloatArray:
 
         log(q) = (phi v/|v|,  ln|q|),   phi = atan2(|v|, w)  in [0, pi]
 
-    ``phi/|v|`` is evaluated directly (atan2 keeps full relative precision for tiny ``|v|``);
+    ``v/|v|`` times ``phi`` (atan2 keeps full relative precision for tiny ``|v|``; the norm
+    is taken without underflow);
     when ``v = 0`` the vector part is 0, except for a negative real ``q``, where the axis is
     arbitrary and the x axis is used: ``log(-r) = (pi, 0, 0, ln r)``.  For a unit quaternion
     ``(sin(theta/2) n, cos(theta/2))`` this returns ``((theta/2) n, 0)``.  A zero quaternion
@@ -505,11 +529,11 @@ def log(q: ArrayLike) -> FloatArray:
     q = as_quat_array(q)
     v = q[..., :3]
     w = q[..., 3]
-    vn = np.sqrt(np.einsum("...i,...i->...", v, v))
+    axis, vn = _axis_and_norm(v)
     phi = np.arctan2(vn, w)
-    factor = np.divide(phi, vn, out=np.zeros_like(vn), where=vn > 0)
     out = np.empty(q.shape)
-    out[..., :3] = v * factor[..., None]
+    # The axis times phi (phi / |v| would overflow for |v| in the denormals, phi near pi).
+    out[..., :3] = axis * phi[..., None]
     neg_real = (vn == 0) & (w < 0)
     if np.any(neg_real):
         out[..., 0] = np.where(neg_real, np.pi, out[..., 0])

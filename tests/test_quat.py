@@ -369,3 +369,14 @@ def test_fix_signs_long_track_is_vectorized_and_exact() -> None:
     np.testing.assert_array_equal(fixed[:2000], sequential_fix(raw[:2000]))
     assert np.all(np.einsum("ij,ij->i", fixed[1:], fixed[:-1]) >= 0)
     assert float(np.max(rotation_distance(fixed, raw))) == 0.0
+
+
+@pytest.mark.parametrize("tiny", [5.6e-161, 1e-170, 1e-300, 3e-320])
+def test_power_and_log_of_a_tiny_vector_part(tiny: float) -> None:
+    """|v|^2 in the denormals (found by hypothesis: (0, 0, 5.6e-161, -1) came back 0.04° off)."""
+    for w in (1.0, -1.0):
+        q = np.array([0.0, 0.0, tiny, w])
+        q = q / np.linalg.norm(q)
+        np.testing.assert_allclose(quat.power(q, 1.0), q, atol=1e-14)
+        np.testing.assert_allclose(quat.exp(quat.log(q)), q, atol=1e-14)
+        assert_same_rotation(quat.power(q, 2.0), quat.multiply(q, q), atol=1e-12)
