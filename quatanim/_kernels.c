@@ -597,10 +597,11 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
         /* The next breakpoint: the end of source segment k, or tb. */
         double tau;
         Quat r;
-        if (k + 1 < n && S->s[k + 1] < tb) {
+        if (k + 1 < n && S->s[k + 1] < tb && S->s[k + 1] > tau_prev) {
             tau = S->s[k + 1];
             r = src_q(S, k + 1);
         } else {
+            /* tb itself (also past the source's last key, where it holds its end value) */
             tau = tb;
             r = ref_at(S, tb, k);
         }

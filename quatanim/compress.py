@@ -734,7 +734,7 @@ def compress_clip(
     total = sum(t.key_count for t in clip.tracks)
     shares = [budget.share(t.key_count, total) for t in clip.tracks]
     fixed = options.fps is not None or options.max_keys is not None
-    nlerp = options.player == "nlerp"
+    nlerp = options.nlerp
     max_step = math.radians(min(options.max_step_deg, MAX_STEP_LIMIT_DEG))
 
     def prepare(i: int) -> Channel:

@@ -140,6 +140,8 @@ DEFAULT_WEIGHTS_TOLERANCE = 1e-4
 #: move it, so every player takes the same arc. Sources with exact 180° steps get keys
 #: pulled back 0.02° along the motion when the tolerance allows (see `_certify`).
 MAX_STEP_LIMIT_DEG = 179.98
+#: Blender's default scene frame rate (--blender-fps).
+DEFAULT_BLENDER_FPS = 24.0
 #: Default --shell-distance: this percentage of the model's size.
 DEFAULT_SHELL_PERCENT = 1.0
 
@@ -218,12 +220,23 @@ class ResampleOptions:
     )
     player: str = option(
         "--player",
-        "Rotation interpolation the certificate assumes: slerp (the glTF spec) or nlerp "
-        "(normalized lerp, used by some engines: steps are then kept short enough that "
-        "nlerp also stays within the tolerance).",
+        "Rotation interpolation the certificate assumes: slerp (the glTF spec); nlerp "
+        "(normalized lerp, as engines that interpolate components do: steps are kept short "
+        "enough that nlerp also stays within the tolerance); blender (Blender's glTF "
+        "importer: nlerp between key times stored as float32 frames at --blender-fps).",
         "slerp",
         kind=str,
-        choices=("slerp", "nlerp"),
+        choices=("slerp", "nlerp", "blender"),
+    )
+    blender_fps: float | None = option(
+        "--blender-fps",
+        "With --player blender: the frame rate of the Blender scene the file is imported "
+        "into (Blender stores key times as float32 frames at it).",
+        None,
+        kind=float,
+        minimum=0.0,
+        minimum_open=True,
+        default_text=f"{DEFAULT_BLENDER_FPS:g}",
     )
     max_step_deg: float = option(
         "--max-step",
@@ -283,6 +296,8 @@ class ResampleOptions:
                     "--distance-tolerance places adaptive keys: it does not combine with "
                     "--fps or --max-keys"
                 )
+        if self.blender_fps is not None and self.player != "blender":
+            raise OptionError("--blender-fps needs --player blender")
         if self.shell_distance is not None:
             if self.distance_tolerance is None:
                 raise OptionError("--shell-distance needs --distance-tolerance")
@@ -306,6 +321,16 @@ class ResampleOptions:
             out["translation_tolerance"] = self.tolerance_for("translation")
             out["scale_tolerance"] = self.tolerance_for("scale")
         return out
+
+    @property
+    def nlerp(self) -> bool:
+        """Whether the player interpolates components then normalizes (nlerp, blender)."""
+        return self.player in ("nlerp", "blender")
+
+    @property
+    def scene_fps(self) -> float:
+        """The Blender scene's frame rate (--blender-fps, default 24)."""
+        return self.blender_fps if self.blender_fps is not None else DEFAULT_BLENDER_FPS
 
     def distance(self, size: float) -> float | None:
         """`distance_tolerance` in scene units for a model of `size` (None when not set)."""

@@ -349,7 +349,7 @@ def resample_track(
     report.sign_flips_fixed = proxy.flips
     report.bound = "rigorous" if proxy.exact else "proxy"
     rotation = track.path == "rotation"
-    nlerp = options.player == "nlerp"
+    nlerp = options.nlerp
     max_step = math.radians(min(options.max_step_deg, MAX_STEP_LIMIT_DEG))
     budget = tol - proxy.error - (FLOAT32_MARGIN_RAD if rotation else 0.0)
     if budget <= 0 and options.fps is None and options.max_keys is None:
@@ -371,9 +371,7 @@ def resample_track(
             proxy, track.path, options.max_keys, nlerp, max_step, options.optimal
         )
     else:
-        times, values, err, where = _greedy(
-            proxy, track.path, max(budget, 0.0), nlerp, max_step, options.optimal
-        )
+        times, values, err, where = _placed(proxy, track.path, max(budget, 0.0), options, max_step)
     err += proxy.error + (FLOAT32_MARGIN_RAD if rotation else 0.0)
     if (
         track.interpolation == "CUBICSPLINE"
@@ -437,6 +435,158 @@ def _stored_values(values: np.ndarray, rotation: bool) -> np.ndarray:
     if rotation:
         values, _ = quat.fix_signs(quat.normalize(values))
     return np.asarray(values, dtype=np.float32).astype(np.float64)
+
+
+def _placed(
+    proxy: Proxy, path: str, tol: float, options: ResampleOptions, max_step: float
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The greedy placement within `tol`, with keys kept `MIN_KEY_GAP_S` apart at the end
+    (`_spaced`) and, for ``--player blender``, certified at the key times Blender plays
+    (`blender_times`): where those cost more than `tol`, the greedy is run again a little
+    tighter."""
+    nlerp = options.nlerp
+    target = tol
+    for _ in range(6):
+        times, values, err, where = _greedy(proxy, path, target, nlerp, max_step, options.optimal)
+        times, values, err, where = _spaced(proxy, path, tol, nlerp, times, values, err, where)
+        if options.player != "blender":
+            return times, values, err, where
+        played, at = _blender_error(proxy, path, times, values, options.scene_fps)
+        if played <= tol or target <= 0:
+            return times, values, played, at
+        target = max(0.0, target * min(0.999 * tol / played, 0.999))
+    return times, values, played, at
+
+
+#: Keys are kept at least this far apart (s) where the greedy would end on a very short
+#: segment: Blender's importer merges keys closer than 0.01 frame (0.42 ms at its default
+#: 24 fps), and such a key rarely buys anything (it is dropped when the certificate allows,
+#: else moved back). The source's own keys may be closer; they are kept where needed.
+MIN_KEY_GAP_S = 5e-4
+
+
+def _spaced(
+    proxy: Proxy,
+    path: str,
+    tol: float,
+    nlerp: bool,
+    times: np.ndarray,
+    values: np.ndarray,
+    err: float,
+    where: float,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Keys `times` with the last two at least `MIN_KEY_GAP_S` apart where the certificate
+    allows: the second to last dropped; else moved back by 1, 2, 4 or 8 gaps (keeping its
+    value, or taking the source curve's there); else the keys after the third to last
+    placed again up to a gap before the end (possibly one key more). Only the changed end
+    of the track is certified again."""
+    if times.size < 3 or times[-1] - times[-2] >= MIN_KEY_GAP_S:
+        return times, values, err, where
+    head = max(times.size - 4, 0)  # keys before it are unchanged, and so are their segments
+
+    def fits(t2: np.ndarray, v2: np.ndarray, start: int) -> tuple[float, float] | None:
+        e, w = _certify_output(proxy, t2[start:], v2[start:], path, nlerp)
+        return (max(e, err), w if e > err else where) if e <= tol else None
+
+    keep = np.ones(times.size, bool)
+    keep[-2] = False
+    done = fits(times[keep], values[keep], head)
+    if done is not None:
+        return times[keep], values[keep], *done
+    for back in (1.0, 2.0, 4.0, 8.0):
+        moved = _f32_at_most(times[-1] - back * MIN_KEY_GAP_S)
+        if moved <= times[-3]:
+            break
+        on_curve = _stored_values(
+            _proxy_value(proxy, path, np.array([moved])), path == "rotation"
+        )[0]
+        for value in (values[-2], on_curve):
+            t2, v2 = times.copy(), values.copy()
+            t2[-2] = moved
+            v2[-2] = value
+            if path == "rotation" and np.dot(v2[-2], v2[-3]) < 0:
+                v2[-2] = -v2[-2]
+            done = fits(t2, v2, head)
+            if done is not None:
+                return t2, v2, *done
+    # The source needs a key near its end: place the keys after the third to last again,
+    # up to one gap before the end (this may take a key more than the pair it replaces).
+    cut = _f32_at_most(times[-1] - MIN_KEY_GAP_S)
+    if cut > times[-3]:
+        sub = _sub_proxy(proxy, path, float(times[-3]), cut)
+        st, sv, _, _ = _greedy(sub, path, tol, nlerp, math.radians(MAX_STEP_LIMIT_DEG))
+        for first in (values[-3], sv[0]):
+            sv = sv.copy()
+            sv[0] = first
+            t2 = np.concatenate([times[:-3], st, times[-1:]])
+            v2 = np.concatenate([values[:-3], sv, values[-1:]])
+            if path == "rotation":
+                v2, _ = quat.fix_signs(v2)
+            if t2.size > 1 and np.all(np.diff(t2) > 0):
+                done = fits(t2, v2, head)
+                if done is not None:
+                    return t2, v2, *done
+    return times, values, err, where
+
+
+def _f32_at_most(x: float) -> float:
+    """The largest float32 value not above `x`."""
+    f = np.float32(x)
+    if float(f) > x:
+        f = np.nextafter(f, np.float32(-np.inf))
+    return float(f)
+
+
+def _sub_proxy(proxy: Proxy, path: str, start: float, end: float) -> Proxy:
+    """The part of `proxy` between `start` and `end` (its values there on the proxy)."""
+    from quatanim import _certify
+
+    inside = (proxy.times > start) & (proxy.times < end)
+    times = np.concatenate([[start], proxy.times[inside], [end]])
+    values = _proxy_value(proxy, path, times)
+    if path == "rotation":
+        values, _ = quat.fix_signs(quat.normalize(values))
+    sub = Proxy(times, np.ascontiguousarray(values), error=proxy.error, exact=proxy.exact)
+    if path == "rotation":
+        sub.rates = _certify.source_rates(sub.times, sub.values)
+    return sub
+
+
+def _proxy_value(proxy: Proxy, path: str, t: np.ndarray) -> np.ndarray:
+    """The proxy (piecewise slerp or linear) at times `t`."""
+    if path == "rotation":
+        return interp.sample_linear_quat(proxy.times, proxy.values, t)
+    return interp.sample_linear(proxy.times, proxy.values, t)
+
+
+def blender_times(times: np.ndarray, fps: float) -> np.ndarray:
+    """The key times Blender's glTF importer plays: it turns each stored (float32) time
+    into a frame at the scene rate and stores that as float32: f32(f32(t)·fps) / fps."""
+    frames = (np.asarray(times, dtype=np.float32).astype(np.float64) * fps).astype(np.float32)
+    return frames.astype(np.float64) / fps
+
+
+def _blender_error(
+    proxy: Proxy, path: str, times: np.ndarray, values: np.ndarray, fps: float
+) -> tuple[float, float]:
+    """The certified error of keys played by nlerp at `blender_times` (plus, where those
+    move the first or last key inward, the source's motion over the gap, which Blender
+    holds at the end values)."""
+    played = blender_times(times, fps)
+    if played.size > 1 and not np.all(np.diff(played) > 0):
+        return math.inf, float(times[int(np.argmin(np.diff(played)))])  # keys merged
+    shift = max(abs(played[0] - times[0]), abs(played[-1] - times[-1]))
+    # The source holds its end values: keys moved past its ends are certified there.
+    played = np.clip(played, proxy.times[0], proxy.times[-1])
+    err, where = _certify_output(proxy, played, values, path, True)
+    if shift > 0 and proxy.times.size > 1:
+        dt = np.diff(proxy.times)
+        if path == "rotation" and proxy.rates is not None:
+            speed = float(np.max(np.linalg.norm(proxy.rates, axis=1)))
+        else:
+            speed = float(np.max(np.abs(np.diff(proxy.values, axis=0)).max(axis=1) / dt))
+        err += speed * shift
+    return err, where
 
 
 def _greedy(
