@@ -10,7 +10,10 @@ at distance tolerances of 0.1% and 0.01% of the model's size:
 - quatanim ``--tolerance`` at the largest angle whose *measured* displacement is within
   the distance mode's measured displacement (bisection);
 - gltf-transform ``resample`` and gltfpack (``-kn -ac -noq``, ``-af 0/30/60`` × ``-ar
-  12/14/16``) at their best settings (fewest rotation keys) within that displacement.
+  12/14/16``) at their best settings (fewest rotation keys) within that displacement;
+- compressed: quatanim ``--distance-tolerance --compress meshopt`` against gltfpack ``-kn
+  -cc`` (``-af 0/30/60`` × ``-ar 10..16``) at its smallest animation bytes (as stored:
+  compressed views at their compressed length) within the same measured displacement.
 
 One evaluator measures every output, independent of the certificate: the source model
 posed by the output's tracks (matched to the source's nodes by name), linear blend skinning
@@ -158,19 +161,11 @@ def rotation_keys(path: Path) -> int:
 
 
 def animation_bytes(path: Path) -> int:
-    """Bytes of the accessors animation samplers use (each accessor counted once)."""
-    doc = load_gltf(path)
-    used = set()
-    for anim in doc.items("animations"):
-        for s in anim.get("samplers", []):
-            used.update((s["input"], s["output"]))
-    total = 0
-    sizes = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
-    width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}
-    for i in used:
-        acc = doc.json["accessors"][i]
-        total += acc["count"] * width[acc["type"]] * sizes[acc["componentType"]]
-    return total
+    """Bytes of the animation samplers' accessors as stored (compressed views at their
+    compressed length): `quatanim.io.gltf_bytes.animation_bytes`."""
+    from quatanim.io.gltf_bytes import animation_bytes as stored
+
+    return stored(load_gltf(path)).total
 
 
 def run(cmd: list[str]) -> float:
@@ -224,6 +219,7 @@ def main() -> None:
     )
     print("|---|---:|---|---:|---:|---:|---:|---:|---:|")
     summary = []
+    squeezed: list[tuple[str, float, int, int | None]] = []
     gt, gp = str(BIN / "gltf-transform"), str(BIN / "gltfpack")
     for src in files:
         ev = Evaluator(src)
@@ -305,6 +301,35 @@ def main() -> None:
                         f"| {src.stem} | {100 * share:g} | {name}: no setting within | | | | | | |"
                     )
             summary.append((src.stem, share, d_keys, u_keys, d_bytes))
+            # Compressed: quatanim --distance-tolerance --compress meshopt against gltfpack's
+            # smallest -cc output within the same measured displacement.
+            out = out_dir / f"{src.stem}.d{share:g}.meshopt.glb"
+            wall = run(
+                QUATANIM
+                + ["resample", str(src), "-o", str(out), "--distance-tolerance", pct]
+                + ["--compress", "meshopt"]
+            )
+            _, c_bytes, c_worst = row(
+                ev, src, share, raw, "quatanim --distance-tolerance --compress meshopt", out, wall
+            )
+            packed = []
+            for af in (0, 30, 60):
+                for ar in range(10, 17):
+                    cand = out_dir / f"{src.stem}.gpcc{af}.{ar}.glb"
+                    run(
+                        [gp, "-i", str(src), "-o", str(cand), "-kn", "-cc", "-af", str(af)]
+                        + ["-ar", str(ar)]
+                    )
+                    if ev.displacement(cand)[0] <= c_worst:
+                        packed.append((animation_bytes(cand), f"gltfpack -cc -af {af} -ar {ar}"))
+            if packed:
+                b, tool = min(packed)
+                print(f"| {src.stem} | {100 * share:g} | {tool} (best within) | | {b} | | | | |")
+                squeezed.append((src.stem, share, c_bytes, b))
+            else:
+                none = "gltfpack -cc: no setting within"
+                print(f"| {src.stem} | {100 * share:g} | {none} | | | | | | |")
+                squeezed.append((src.stem, share, c_bytes, None))
     print("\n| file | D | distance keys / uniform-angle keys |")
     print("|---|---:|---:|")
     for stem, share, d, u, _ in summary:
@@ -315,6 +340,18 @@ def main() -> None:
         f"\ntotal rotation keys: distance {total_d}, uniform angle {total_u} "
         f"({total_d / max(total_u, 1):.3f}x)"
     )
+    print("\n| file | D | meshopt bytes: quatanim --distance-tolerance / gltfpack -cc best |")
+    print("|---|---:|---:|")
+    for stem, share, mine, theirs in squeezed:
+        ratio = f"{mine / theirs:.3f}" if theirs else "gltfpack: none within"
+        print(f"| {stem} | {100 * share:g}% | {ratio} |")
+    paired = [(m, t) for _, _, m, t in squeezed if t]
+    if paired:
+        mine_total, theirs_total = sum(m for m, _ in paired), sum(t for _, t in paired)
+        print(
+            f"\ntotal meshopt bytes: quatanim {mine_total}, gltfpack -cc {theirs_total} "
+            f"({mine_total / theirs_total:.3f}x)"
+        )
 
 
 if __name__ == "__main__":

@@ -389,13 +389,7 @@ def _encode_tolerances(func: F) -> F:
 
 
 def _check_compress(compression: Any, options: Any) -> None:
-    """--compress does not combine with --distance-tolerance or --player blender (yet): a
-    usage error."""
-    if compression.enabled and options is not None and options.distance_tolerance is not None:
-        raise click.UsageError(
-            "--compress does not combine with --distance-tolerance yet; compress with "
-            "per-channel tolerances (--tolerance, --translation-tolerance, ...)"
-        )
+    """--compress does not combine with --player blender: a usage error."""
     if compression.enabled and options is not None and options.player == "blender":
         raise click.UsageError(
             "--player blender certifies float32 keys as Blender's importer plays them; it "

@@ -709,6 +709,7 @@ def compress_clip(
     rest: dict[tuple[int, str], np.ndarray] | None = None,
     threads: int | None = None,
     budget: limits.KeyBudget | None = None,
+    per_track: dict[int, ResampleOptions] | None = None,
 ) -> CompressedClip:
     """Place and store every track of `clip` (see the module docstring).
 
@@ -717,8 +718,10 @@ def compress_clip(
     tolerances the values are stored within). `rest`: the value each (node, path) has
     without animation; a channel that stays within its tolerance of it is left out, as
     gltfpack does (players then show the node's own value: three.js's mixer restores it when
-    a clip stops, and blends towards it), except the last channel of an animation. Raises
-    `InputError` (via `limits`) as `resample_clip` does.
+    a clip stops, and blends towards it), except the last channel of an animation.
+    `per_track`: options for track i instead of `options` (its tolerances, as
+    --distance-tolerance chooses them). Raises `InputError` (via `limits`) as
+    `resample_clip` does.
     """
     assert comp.enabled
     if options is None:
@@ -739,10 +742,11 @@ def compress_clip(
 
     def prepare(i: int) -> Channel:
         track = clip.tracks[i]
+        own = per_track.get(i, options) if per_track else options
         try:
             return _prepare(
                 track,
-                options,
+                own,
                 comp,
                 clip.name,
                 shares[i],
@@ -807,6 +811,63 @@ def compress_clip(
         layout = min(tried, key=lambda name: (tried[name], list(tried).index(name)))
         chosen = candidates[layout]
     return _finish(clip, channels, chosen, layout, tried, comp, meshopt)
+
+
+def channel_bytes(
+    clip: Clip,
+    jobs: list[tuple[int, ResampleOptions]],
+    comp: CompressOptions,
+    *,
+    budget: limits.KeyBudget | None = None,
+    threads: int | None = None,
+) -> list[int]:
+    """Bytes (stored on its own, per-channel layout) of track i of `clip` placed and stored
+    within the tolerances of each (i, options) job: what --distance-tolerance weighs a
+    channel's tolerances by under --compress."""
+    assert comp.enabled
+    meshopt = comp.compress == "meshopt"
+    version = 1 if comp.meshopt_extension == "khr" else 0
+    if budget is None:
+        budget = limits.KeyBudget(f"animation {clip.name!r}", sum(t.key_count for t in clip.tracks))
+    total = sum(t.key_count for t in clip.tracks)
+
+    def one(n: int) -> int:
+        i, options = jobs[n]
+        track = clip.tracks[i]
+        max_step = math.radians(min(options.max_step_deg, MAX_STEP_LIMIT_DEG))
+        share = budget.share(track.key_count, total)
+        try:
+            ch = _prepare(
+                track,
+                options,
+                comp,
+                clip.name,
+                share,
+                False,
+                False,
+                meshopt,
+                version,
+                options.nlerp,
+                max_step,
+            )
+        except ChannelLimit as exc:
+            raise limits.exceeded(
+                budget.path,
+                limits.track_where(exc.track),
+                exc.what,
+                budget.share_text(track.key_count, share),
+                exc.instead,
+            ) from None
+        assert ch.best is not None
+        return int(ch.best.cost)
+
+    workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
+    if workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            return list(pool.map(one, range(len(jobs))))
+    return [one(n) for n in range(len(jobs))]
 
 
 def _drop_rest(channels: list[Channel], rest: dict[tuple[int, str], np.ndarray]) -> None:

@@ -47,6 +47,9 @@ LOWEST_RUNG = 2.0**-8
 PROXY_RUNG = 8
 #: Bisection steps on the budget S (a factor of 1.1 after 6 from a bracket of 2^6).
 SEARCH_STEPS = 7
+#: With compression: stored attempts bracketing the budget, then bisection steps.
+STORED_BRACKET = 4
+STORED_STEPS = 3
 
 
 @dataclass
@@ -95,9 +98,13 @@ class DistanceReport:
     bound_kind: str = "rigorous"
     joints: list[JointReport] = field(default_factory=list)
     certifications: int = 0
+    #: With compression: what the writer stores (not in `as_dict`).
+    stored: Any = field(default=None, repr=False, compare=False)
 
     def as_dict(self) -> dict[str, object]:
-        out = dataclasses.asdict(self)
+        out = {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "stored"
+        }
         out["joints"] = [j.as_dict() for j in self.joints]
         return out
 
@@ -154,9 +161,15 @@ class _Item:
     weight: float  # displacement per unit tolerance anywhere in the subtree (the reach)
     tolerances: list[float]
     outputs: list[tuple[Track, object]]
+    #: With compression: the channel's bytes at each rung (what the allocation minimizes).
+    stored_bytes: list[int] | None = None
 
     def keys(self, rung: int) -> int:
         return self.outputs[rung][0].key_count
+
+    def price(self, rung: int) -> int:
+        """What the allocation minimizes: the channel's keys, or its bytes when stored."""
+        return self.stored_bytes[rung] if self.stored_bytes is not None else self.keys(rung)
 
 
 def _ladder(path: str, distance: float, reach: float, parent_scale: float, cap: float | None):
@@ -189,14 +202,24 @@ def resample_within_distance(
     size: float = 0.0,
     shell: float = 0.0,
     measure: Callable[[Clip, Clip, np.ndarray], tuple[float, int, int | None, float]] | None = None,
+    store: Callable[[dict[int, ResampleOptions]], tuple[Clip, list[Any], Any]] | None = None,
+    stored_bytes: Callable[[list[tuple[int, ResampleOptions]]], list[int]] | None = None,
+    check: Callable[[Clip, Clip], float] | None = None,
 ) -> tuple[Clip, list[object], DistanceReport]:
     """Resample `clip` so that the posed `skeleton` stays within `distance` of the source.
 
     `resample_many(jobs)` resamples (track, options) pairs (the caller passes
     `quatanim.resample`'s, which runs them on all cores) and returns (track, report) pairs.
     `measure(source, output, times)`, when given, measures actual vertices at `times` and
-    returns (displacement, joint, vertex, time) for the report. Returns the output clip, its
-    channel reports (in track order) and the `DistanceReport`.
+    returns (displacement, joint, vertex, time) for the report. `store(per_track)`, when
+    given, stores the clip compressed with those per-track options and returns (the decoded
+    clip, its channel reports, what the writer needs): the certificate then covers what is
+    decoded (`DistanceReport.stored` keeps the last); `stored_bytes(jobs)` gives the bytes
+    of track i stored within each (i, options) job, and the allocation then minimizes
+    bytes instead of keys; `check(source, stored)`, when given, is a second certified bound
+    the stored output must meet (`quatanim.compare`'s, what `validate --reference` uses).
+    Returns the output clip, its channel
+    reports (in track order) and the `DistanceReport`.
     """
     bound = kinematics.bind_tracks(skeleton, clip)
     joint_of = {id(t): j for (j, _), t in bound.items()}
@@ -208,13 +231,14 @@ def resample_within_distance(
         "translation": options.translation_tolerance,
         "scale": options.scale_tolerance,
     }
+    plain_options = dataclasses.replace(options, distance_tolerance=None, shell_distance=None)
     items: list[_Item] = []
     fixed: dict[int, ResampleOptions] = {}
     jobs: list[tuple[Track, ResampleOptions]] = []
     owners: list[tuple[int, int]] = []  # (item index or -1, rung or track)
     for i, track in enumerate(clip.tracks):
         j = joint_of.get(id(track))
-        plain = dataclasses.replace(options, distance_tolerance=None, shell_distance=None)
+        plain = plain_options
         if j is None or track.path == "weights" or track.interpolation == "STEP":
             fixed[i] = plain
             jobs.append((track, plain))
@@ -241,6 +265,19 @@ def resample_within_distance(
             fixed_out[which] = result
         else:
             items[owner].outputs.append(result)
+    if stored_bytes is not None:
+        priced = [
+            (n, (item.track, _at(plain_options, item.path, tol)))
+            for n, item in enumerate(items)
+            for tol in item.tolerances
+        ]
+        prices = stored_bytes([job for _, job in priced])
+        for item in items:
+            item.stored_bytes = []
+        for (n, _), price in zip(priced, prices, strict=True):
+            stored = items[n].stored_bytes
+            assert stored is not None
+            stored.append(price)
     certifications = 0
 
     def build(budget: float) -> tuple[Clip, list[object], list[int]] | None:
@@ -313,12 +350,79 @@ def resample_within_distance(
         best = (built, certify(built[0]), math.inf)
     (out, rows, chosen_rungs), cert, budget = best
     rungs = chosen_rungs
+    stored_as: Any = None
+    kind = "proxy" if margin else "rigorous"
+    if store is not None:
+        # Stored compressed, every channel within the tolerance its rung gives it (the codec
+        # certified per channel), the posed model certified again on what players decode.
+        # Rounding spends a channel's tolerance differently from placement alone, so the
+        # budget is searched again on the stored output (bracketed from the float32 one).
+        moves = np.asarray(body_kind) != "none"
+
+        def stored_at(budget: float) -> tuple[list[int], Clip, list[Any], Any, float, Any] | None:
+            nonlocal certifications
+            built = build(budget)
+            if built is None:
+                return None
+            rungs = built[2]
+            per_track = {
+                item.track: _at(plain_options, item.path, item.tolerances[rung])
+                for item, rung in zip(items, rungs, strict=True)
+            }
+            decoded, stored_rows, stored_as = store(per_track)
+            extra = _decoded_margin(decoded, clip, items, len(skeleton.joints))
+            certifications += 1
+            got = posed.certify(
+                skeleton,
+                reference,
+                as_stored(decoded),
+                radius,
+                target=distance - margin - extra,
+                moves=moves,
+            )
+            got = dataclasses.replace(got, bound=got.bound + margin + extra)
+            if check is not None and got.bound <= distance:
+                # What `validate --reference` certifies (its own proxies for decoded keys off
+                # unit length) must accept it too: the stricter of the two is reported.
+                got = dataclasses.replace(
+                    got, bound=max(got.bound, check(clip, as_stored(decoded)))
+                )
+            return rungs, decoded, stored_rows, stored_as, extra, got
+
+        found: tuple[list[int], Clip, list[Any], Any, float, Any] | None = None
+        if math.isfinite(budget):
+            lo = hi = None
+            trial = budget
+            for _ in range(STORED_BRACKET):
+                stored_try = stored_at(trial)
+                if stored_try is not None and stored_try[5].bound <= distance:
+                    found, lo = stored_try, trial
+                    if hi is not None:
+                        break
+                    trial *= 2.0
+                else:
+                    hi = trial
+                    if lo is not None:
+                        break
+                    trial *= 0.5
+            if lo is not None and hi is not None:
+                for _ in range(STORED_STEPS):
+                    mid = math.sqrt(lo * hi)
+                    stored_try = stored_at(mid)
+                    if stored_try is not None and stored_try[5].bound <= distance:
+                        found, lo = stored_try, mid
+                    else:
+                        hi = mid
+        if found is None:
+            found = stored_at(math.inf)  # the tightest rungs: their bound is reported
+            assert found is not None
+        rungs, out, rows, stored_as, extra, cert = found
+        if extra:
+            kind = "proxy"
     vertex = None
     measured, where_joint, where_time = cert.measured, cert.joint, cert.time
     if measure is not None:
-        measured, where_joint, vertex, where_time = measure(
-            reference, as_stored(out), cert.peaks
-        )
+        measured, where_joint, vertex, where_time = measure(reference, as_stored(out), cert.peaks)
     per_joint: dict[int, dict[str, float]] = {}
     for item, rung in zip(items, rungs, strict=True):
         tol = item.tolerances[rung]
@@ -342,7 +446,7 @@ def resample_within_distance(
             )
         )
     report = DistanceReport(
-        bound_kind="proxy" if margin else "rigorous",
+        bound_kind=kind,
         animation=clip.name,
         tolerance=distance,
         size=size,
@@ -356,6 +460,7 @@ def resample_within_distance(
         joints=joints,
         certifications=certifications,
     )
+    report.stored = stored_as
     return out, rows, report
 
 
@@ -374,32 +479,30 @@ BUDGET_BINS = 96
 
 def _options(group: list[_Item]) -> tuple[np.ndarray, np.ndarray, list[tuple[int, ...]]]:
     """The choices for one joint's channels: every combination of their useful rungs (a
-    rung with fewer keys than the one below it), as (keys, cost per unit reach, rungs)."""
+    rung with a lower price than the one below it), as (price, cost per unit reach, rungs)."""
     per_item = []
     for item in group:
         useful = [0]
         for rung in range(1, len(item.tolerances)):
-            if item.keys(rung) < item.keys(useful[-1]):
+            if item.price(rung) < item.price(useful[-1]):
                 useful.append(rung)
         per_item.append(useful)
     combos: list[tuple[int, ...]] = [()]
     for useful in per_item:
         combos = [c + (r,) for c in combos for r in useful]
-    keys = np.array([sum(it.keys(r) for it, r in zip(group, c, strict=True)) for c in combos])
+    keys = np.array([sum(it.price(r) for it, r in zip(group, c, strict=True)) for c in combos])
     cost = np.array(
         [sum(it.tolerances[r] * it.weight for it, r in zip(group, c, strict=True)) for c in combos]
     )
     return keys, cost, combos
 
 
-def _allocate(
-    items: list[_Item], budget: float, skeleton: Skeleton
-) -> list[int] | None:
-    """A rung per item minimizing the total keys such that, along every chain from a root,
-    the channels' worst cases (tolerance × the joint's reach) add up to at most `budget`:
-    a dynamic program over the hierarchy, the budget used by the ancestors as its state
-    (rounded up to `BUDGET_BINS` bins, so the result is within the budget). None when even
-    the tightest rungs exceed it."""
+def _allocate(items: list[_Item], budget: float, skeleton: Skeleton) -> list[int] | None:
+    """A rung per item minimizing the total price (keys, or bytes) such that, along every
+    chain from a root, the channels' worst cases (tolerance × the joint's reach) add up to
+    at most `budget`: a dynamic program over the hierarchy, the budget used by the ancestors
+    as its state (rounded up to `BUDGET_BINS` bins, so the result is within the budget).
+    None when even the tightest rungs exceed it."""
     count = len(skeleton.joints)
     by_joint: dict[int, list[int]] = {}
     for n, item in enumerate(items):
@@ -407,7 +510,7 @@ def _allocate(
     step = budget / BUDGET_BINS
     bins = BUDGET_BINS + 1
     children = skeleton.children()
-    # best[j][u]: fewest keys in j's subtree when its ancestors used u bins; choice[j][u].
+    # best[j][u]: lowest price in j's subtree when its ancestors used u bins; choice[j][u].
     best = np.zeros((count, bins))
     choice: list[np.ndarray | None] = [None] * count
     combos_of: list[list[tuple[int, ...]]] = [[] for _ in range(count)]
@@ -483,6 +586,24 @@ def certified_source(
         )
         spread += proxy.error * item.cost
     return Clip(clip.name, tracks, clip.source_index), float(spread.max()) if bodies else 0.0
+
+
+def _decoded_margin(decoded: Clip, source: Clip, items: list[_Item], bodies: int) -> float:
+    """What decoded rotation keys off unit length add to the displacement: slerp between
+    them strays from slerp between the normalized keys (the certificate's) by at most the
+    channel's `quatanim.resample.non_unit_deviation`, spread over the bodies it moves."""
+    from quatanim.resample import non_unit_deviation
+
+    spread = np.zeros(bodies)
+    by_key = {(t.node if t.node is not None else t.target, t.path): t for t in decoded.tracks}
+    for item in items:
+        src = source.tracks[item.track]
+        track = by_key.get((src.node if src.node is not None else src.target, src.path))
+        if track is None:
+            continue  # left out: players show the node's own value, certified as such
+        if item.path == "rotation" and track.interpolation == "LINEAR" and track.key_count > 1:
+            spread += non_unit_deviation(track.times, track.values) * item.cost
+    return float(spread.max()) if bodies else 0.0
 
 
 def as_stored(clip: Clip) -> Clip:

@@ -7,6 +7,7 @@ Heavy modules (trimesh) are imported only by the jobs that need them.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -327,7 +328,6 @@ def _output_bytes(doc: GltfDocument) -> int:
     return animation_bytes(doc).total
 
 
-
 def write_clips(
     clips: list[Clip],
     doc: object,
@@ -496,16 +496,26 @@ def resample(
         from quatanim.ops import fix_clip_signs
 
         rest = _rest_values(doc)
+        context = (
+            distance_context(input_path, doc, clips, options)
+            if options is not None and options.distance_tolerance is not None
+            else None
+        )
         for clip in clips:
             try:
-                done = compress_clip(
-                    fix_clip_signs(clip),
-                    options,
-                    compression,
-                    keep_keys=options is None,
-                    rest=rest,
-                    budget=budget,
-                )
+                if context is not None:
+                    _, _, moved = context.resample(clip, compression, rest, budget)
+                    result.distance.append(moved)
+                    done = moved.stored
+                else:
+                    done = compress_clip(
+                        fix_clip_signs(clip),
+                        options,
+                        compression,
+                        keep_keys=options is None,
+                        rest=rest,
+                        budget=budget,
+                    )
             except SourceCurveError as exc:
                 raise UnsupportedError(input_path, _track_pointer(exc.track), str(exc)) from None
             compressed.append(done)
@@ -576,9 +586,37 @@ class DistanceContext:
     distance: float
     options: ResampleOptions
 
-    def resample(self, clip: Clip) -> tuple[Clip, list[Any], Any]:
+    def resample(
+        self,
+        clip: Clip,
+        compression: CompressOptions | None = None,
+        rest: dict[tuple[int, str], Any] | None = None,
+        budget: KeyBudget | None = None,
+    ) -> tuple[Clip, list[Any], Any]:
+        """`distance.resample_within_distance` of `clip`; with `compression`, stored
+        compressed (`compress.compress_clip` with the per-channel tolerances it chooses)
+        and certified as decoded: the report's `stored` is then the `CompressedClip`."""
         from quatanim import distance, posed
         from quatanim.resample import resample_jobs
+
+        store = None
+        stored_bytes = None
+        if compression is not None and compression.enabled:
+            from quatanim.compress import channel_bytes, compress_clip
+            from quatanim.ops import fix_clip_signs
+
+            plain = dataclasses.replace(self.options, distance_tolerance=None, shell_distance=None)
+            fixed = fix_clip_signs(clip)
+
+            def store(per_track: dict[int, ResampleOptions]) -> tuple[Clip, list[Any], Any]:
+                done = compress_clip(
+                    fixed, plain, compression, rest=rest, budget=budget, per_track=per_track
+                )
+                return done.clip, list(done.reports), done
+
+            def stored_bytes(jobs: list[tuple[int, ResampleOptions]]) -> list[int]:
+                assert compression is not None
+                return channel_bytes(fixed, jobs, compression, budget=budget)
 
         return distance.resample_within_distance(
             clip,
@@ -593,7 +631,18 @@ class DistanceContext:
             measure=lambda src, out, times: posed.measure(
                 self.skeleton, self.bodies, src, out, times
             ),
+            store=store,
+            stored_bytes=stored_bytes,
+            check=None if store is None else self._check,
         )
+
+    def _check(self, source: Clip, stored: Clip) -> float:
+        """The bound `validate --reference` certifies for `stored` against `source`."""
+        from quatanim import compare
+
+        return compare.compare_clips(
+            self.skeleton, self.bodies, source, stored, self.distance
+        ).bound
 
 
 def distance_context(

@@ -26,7 +26,7 @@ from quatanim.compress import compress_clip
 from quatanim.errors import OptionError
 from quatanim.io.gltf_bytes import accessor_encoding, animation_bytes
 from quatanim.io.gltf_doc import load_gltf
-from quatanim.io.gltf_read import read_clips
+from quatanim.io.gltf_read import read_clips, read_skeleton
 from quatanim.model import Clip, Track
 from quatanim.ops import fix_clip_signs
 from quatanim.options import CompressOptions, ResampleOptions
@@ -544,18 +544,67 @@ def test_contradictory_options_are_usage_errors(tmp_path: Path, args, message):
         )
 
 
-def test_compress_does_not_combine_with_distance_tolerance(tmp_path: Path):
-    result = run(
-        "resample",
-        FOX,
-        "-o",
-        tmp_path / "x.glb",
-        "--compress",
-        "meshopt",
-        "--distance-tolerance",
-        "0.1%",
+@pytest.mark.gltf_baseline(CESIUM_MAN)
+@pytest.mark.parametrize("mode", MODES[:2], ids=MODE_IDS[:2])
+def test_distance_tolerance_holds_on_what_players_decode(tmp_path: Path, mode):
+    """--distance-tolerance with --compress: the skinned mesh posed by the decoded keys (the
+    reader decodes as three.js does: `test_reader_decodes_compressed_output_as_three`)
+    stays within D at dense times, by an evaluator independent of the certificate (skinning
+    by hand); `validate --reference` accepts it; and it stores fewer bytes than float32
+    keys placed within the same distance."""
+    from .test_posed import _dense, _skin, _world
+
+    out, plain = tmp_path / "out.glb", tmp_path / "plain.glb"
+    report_path = tmp_path / "report.json"
+    args = ["--distance-tolerance", "0.1%"]
+    result = run("resample", CESIUM_MAN, "-o", out, *args, *mode, "--report", report_path)
+    assert result.exit_code == 0, result.output
+    assert run("resample", CESIUM_MAN, "-o", plain, *args).exit_code == 0
+    report = json.loads(report_path.read_text())
+    (entry,) = report["distance"]
+    assert entry["bound"] <= entry["tolerance"] == pytest.approx(0.001 * entry["size"])
+    doc_in = load_gltf(CESIUM_MAN)
+    skeleton = read_skeleton(doc_in)
+    (source,) = read_clips(doc_in)
+    (decoded,) = read_clips(load_gltf(out))
+    t = np.union1d(_dense([source, decoded], per=6), [entry["time"]])
+    a = _skin(skeleton, doc_in, _world(skeleton, source, t))
+    b = _skin(skeleton, doc_in, _world(skeleton, decoded, t))
+    worst = max(float(np.linalg.norm(x - y, axis=-1).max()) for x, y in zip(a, b, strict=True))
+    assert worst <= entry["bound"] * (1 + 1e-5)
+    assert entry["measured"] >= 0.5 * worst  # the report measures the decoded keys
+    stored = animation_bytes(load_gltf(out)).total
+    assert stored == report["animation_bytes"]["out"]
+    assert stored < 0.5 * animation_bytes(load_gltf(plain)).total
+    check = run("validate", out, "--reference", CESIUM_MAN, "--distance-tolerance", "0.1%", "-q")
+    assert check.exit_code == 0, check.output
+
+
+def test_distance_allocation_prices_channels_by_their_bytes():
+    """With compression the allocation minimizes bytes: a channel's price at a rung is what
+    `channel_bytes` stores it in, and a looser tolerance never costs more bytes there than
+    the tightest (so the allocation can always trade slack for bytes)."""
+    from quatanim.compress import STREAM_OVERHEAD, channel_bytes
+
+    (clip,) = read_clips(load_gltf(CESIUM_MAN))
+    clip = fix_clip_signs(clip)
+    rotation = next(i for i, t in enumerate(clip.tracks) if t.path == "rotation")
+    comp = CompressOptions(compress="meshopt")
+    jobs = [(rotation, ResampleOptions(tolerance_deg=tol)) for tol in (0.005, 0.05, 0.5)]
+    sizes = channel_bytes(clip, jobs, comp, threads=1)
+    assert sizes == channel_bytes(clip, jobs, comp, threads=2)  # deterministic
+    assert sizes[0] >= sizes[1] >= sizes[2] > 0
+    alone = [
+        compress_clip(
+            Clip(clip.name, [clip.tracks[rotation]]), options, comp, threads=1
+        ).animation.tried["per-channel"]
+        for _, options in jobs
+    ]
+    # On its own the clip is that one channel plus the fixed cost of its two streams (times,
+    # values), which a channel shares with the others in a file.
+    assert all(
+        0 <= a - s <= 2 * STREAM_OVERHEAD + 16 for s, a in zip(sizes, alone, strict=True)
     )
-    assert result.exit_code == 2 and "--distance-tolerance" in result.output
 
 
 def test_convert_tolerances_need_compress(tmp_path: Path):
