@@ -2,14 +2,21 @@
 
 Run: ``.venv/bin/python bench/bench_resample.py [--quick]`` (``make bench`` runs it).
 
-For every animated asset in tests/assets and a generated large clip (100 nodes x 20,000
-keys at 1 kHz, noisy, capture-like), in one run:
+For every animated asset in tests/assets and two generated capture clips (100 nodes x 20,000
+keys at 1 kHz: "large_capture", smooth motion with 0.02° sensor noise, about 6% of its keys
+survive at 0.1°; "noisy_capture", the same motion with 0.05° noise, about 30% survive), in
+one run:
 
 - quatanim ``resample --tolerance 0.1``;
 - ``gltf-transform resample`` at its default (1e-4) and at 1e-3, plus a sweep of
   ``--tolerance`` (1e-4 ... 1e-2) to find, per file, its setting with the fewest rotation
   keys whose measured error stays within 0.1°;
 - ``gltfpack`` at its default and with ``-af 0``.
+
+On the capture clips, the speed comparisons are also repeated `--repeat` times, alternating
+tool and peer, and their medians printed: ``resample --tolerance 0.1`` against
+``gltf-transform resample``, ``convert`` (glTF to glTF) against ``gltf-transform copy`` and
+``retime --fps 30`` against ``gltf-transform resample``.
 
 Every output is compared with its input by one evaluator (quatanim's glTF sampler) on a
 dense grid: all key times of both, midpoints, and 16 points per input key interval. Rotation
@@ -44,6 +51,9 @@ ASSETS = ROOT / "tests" / "assets"
 BIN = ROOT / "node_modules" / ".bin"
 QUATANIM = [str(ROOT / ".venv" / "bin" / "quatanim")]
 TOLERANCE_DEG = 0.1
+#: Sensor noise (degrees per Euler angle) of the noisy capture clip: about 30% of its keys
+#: survive at 0.1°.
+NOISY_DEG = 0.05
 SWEEP = [1e-4, 1.5e-4, 2e-4, 3e-4, 5e-4, 7e-4, 1e-3, 2e-3, 5e-3, 1e-2]
 
 
@@ -58,9 +68,16 @@ def asset_files() -> list[Path]:
 
 
 def make_large_clip(
-    path: Path, nodes: int = 100, keys: int = 20000, rate: float = 1000.0, seed: int = 7
+    path: Path,
+    nodes: int = 100,
+    keys: int = 20000,
+    rate: float = 1000.0,
+    seed: int = 7,
+    noise_deg: float = 0.02,
 ) -> None:
-    """Capture-like motion: a few smooth sines per axis per joint plus sensor noise."""
+    """Capture-like motion: a few smooth sines per axis per joint plus sensor noise (normal,
+    `noise_deg` per Euler angle). At 0.02° about 6% of the keys survive a 0.1° resample (the
+    smooth clip); at `NOISY_DEG` about 30% (the noisy clip, as dense captures are)."""
     rng = np.random.default_rng(seed)
     t = np.arange(keys) / rate
     tracks = []
@@ -71,7 +88,7 @@ def make_large_clip(
                 freq = rng.uniform(0.1, 2.0)
                 amp = math.radians(rng.uniform(2.0, 40.0))
                 angles[:, axis] += amp * np.sin(2 * math.pi * freq * t + rng.uniform(0, 6.3))
-        angles += math.radians(0.02) * rng.standard_normal((keys, 3))  # ~0.02° sensor noise
+        angles += math.radians(noise_deg) * rng.standard_normal((keys, 3))  # sensor noise
         from quatanim import convert
 
         q = convert.quat_from_euler(angles, "ZXY")
@@ -134,6 +151,9 @@ def measure(src: Path, out: Path) -> tuple[int, float]:
     return keys, worst
 
 
+CAPTURES = ("large_capture.glb", "noisy_capture.glb")
+
+
 def run(cmd: list[str]) -> float:
     start = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -168,9 +188,61 @@ def tools(src: Path, out_dir: Path) -> dict[str, tuple[list[str], Path]]:
     }
 
 
+def speed_pairs(src: Path, out_dir: Path) -> list[tuple[str, list[str], list[str]]]:
+    """(label, quatanim command, peer command) for the same-run speed comparisons."""
+    gt = str(BIN / "gltf-transform")
+
+    def out(tag: str) -> str:
+        return str(out_dir / f"{src.stem}.{tag}.glb")
+
+    return [
+        (
+            "resample --tolerance 0.1 | gltf-transform resample",
+            QUATANIM + ["-q", "resample", str(src), "-o", out("rq"), "--tolerance", "0.1"],
+            [gt, "resample", str(src), out("rg")],
+        ),
+        (
+            "convert | gltf-transform copy",
+            QUATANIM + ["-q", "convert", str(src), "-o", out("cq")],
+            [gt, "copy", str(src), out("cg")],
+        ),
+        (
+            "retime --fps 30 | gltf-transform resample",
+            QUATANIM + ["-q", "retime", str(src), "-o", out("tq"), "--fps", "30"],
+            [gt, "resample", str(src), out("tg")],
+        ),
+    ]
+
+
+def speed_table(files: list[Path], out_dir: Path, repeat: int) -> list[dict]:
+    """Median wall times of quatanim and its peer, alternating runs, for the capture clips."""
+    rows = []
+    print(f"\n## Capture clips: median wall time of {repeat} runs each, alternating")
+    print("| file | quatanim | peer | quatanim s | peer s | ratio |")
+    print("|---|---|---|---:|---:|---:|")
+    for src in files:
+        if src.name not in CAPTURES:
+            continue
+        for label, mine, peer in speed_pairs(src, out_dir):
+            a, b = [], []
+            for _ in range(repeat):
+                a.append(run(mine))
+                b.append(run(peer))
+            qa, pe = float(np.median(a)), float(np.median(b))
+            ours, theirs = (x.strip() for x in label.split("|"))
+            rows.append(
+                {"file": src.name, "command": ours, "peer": theirs, "wall_s": qa, "peer_s": pe}
+            )
+            print(f"| {src.name} | {ours} | {theirs} | {qa:.2f} | {pe:.2f} | {qa / pe:.2f} |")
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="skip the large clip")
+    parser.add_argument("--quick", action="store_true", help="skip the capture clips")
+    parser.add_argument(
+        "--repeat", type=int, default=5, help="runs of each capture-clip speed comparison"
+    )
     parser.add_argument("--json", type=Path, help="also write the rows as JSON here")
     args = parser.parse_args()
     out_dir = Path(tempfile.mkdtemp(prefix="quatanim-bench-"))
@@ -178,7 +250,9 @@ def main() -> None:
     if not args.quick:
         large = out_dir / "large_capture.glb"
         make_large_clip(large)
-        files.append(large)
+        noisy = out_dir / "noisy_capture.glb"
+        make_large_clip(noisy, noise_deg=NOISY_DEG)
+        files += [large, noisy]
     print(f"# bench_resample: {' '.join(sys.argv)}  (outputs in {out_dir})")
     node = subprocess.run(["node", "--version"], capture_output=True, text=True).stdout.strip()
     print(f"# node {node}, numpy {np.__version__}, tolerance {TOLERANCE_DEG}°")
@@ -243,7 +317,7 @@ def main() -> None:
             tags += [("gt-best", best[1])]
             for tag, keys in tags:
                 totals[tag] = totals.get(tag, 0) + keys
-                if src.name != "large_capture.glb":
+                if src.name not in CAPTURES:
                     totals["assets " + tag] = totals.get("assets " + tag, 0) + keys
     print("\n## Key economy (files with >= 100 rotation keys)")
     for scope in ("", "assets "):
@@ -264,16 +338,18 @@ def main() -> None:
         for f in {r["file"] for r in rows}
     )
     print(f"no more keys than gltf-transform's best on every file: {per_file_ok}")
-    large_rows = [r for r in rows if r["file"] == "large_capture.glb"]
-    if large_rows:
-        qa = next(r for r in large_rows if r["tool"].startswith("quatanim"))
-        gt = next(r for r in large_rows if r["tool"] == "gltf-transform resample")
-        print(
-            f"large clip wall time: quatanim {qa['wall_s']:.2f} s vs gltf-transform "
-            f"{gt['wall_s']:.2f} s (ratio {qa['wall_s'] / gt['wall_s']:.2f})"
-        )
+    for name in CAPTURES:
+        clip_rows = [r for r in rows if r["file"] == name]
+        if clip_rows:
+            qa = next(r for r in clip_rows if r["tool"].startswith("quatanim"))
+            gt = next(r for r in clip_rows if r["tool"] == "gltf-transform resample")
+            print(
+                f"{name} wall time (one run): quatanim {qa['wall_s']:.2f} s vs gltf-transform "
+                f"{gt['wall_s']:.2f} s (ratio {qa['wall_s'] / gt['wall_s']:.2f})"
+            )
+    speed = speed_table(files, out_dir, args.repeat) if not args.quick else []
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=1) + "\n")
+        args.json.write_text(json.dumps({"rows": rows, "speed": speed}, indent=1) + "\n")
 
 
 if __name__ == "__main__":
