@@ -50,8 +50,46 @@ typedef struct {
     const double *vstep;
     double tstep;
     double tsnap; /* > 0: each key time the coarsest dyadic within this share of its segment */
-    double *rounding; /* when set, propose writes how far storage moved the proposed value */
+    double *rounding; /* when set, how far storage moved the proposed value (take_rounding) */
+    struct Work *work; /* the greedy's scratch (see Work), or NULL */
 } Config;
+
+/* A piece that a decide-mode certification (certify_decide) accepted by the convex bound,
+ * without its branch-and-bound value: what computing that value later needs. */
+typedef struct {
+    Py_ssize_t k, index; /* source segment; position among the segment's pieces */
+    double t0, e0, t1, e1, d;
+} Pending;
+
+/* One decide-mode certification of an output segment that passed with pieces pending. */
+typedef struct {
+    Pending *p;
+    Py_ssize_t count, cap;
+    double ta, ox, oy, oz, inner, extra;
+    Quat qa;
+    double worst, where; /* the largest value among the pieces not pending, and where */
+    Py_ssize_t worst_index;
+} Trial;
+
+/* Scratch of one greedy call (never shared between threads): the two trials (the one being
+ * certified, and the last one that passed with pieces pending), the source value at the
+ * current key's time (every trial from that key needs it), the proposed value before
+ * storage (for its rounding), and constants of the step limit. */
+typedef struct Work {
+    Trial trial[2];
+    Trial *cur, *kept;
+    int memo_ok;
+    double memo_t;
+    Py_ssize_t memo_k;
+    Quat memo_src;
+    int end_ok; /* end_src: the source at the last proposed key time end_t (segment end_k) */
+    double end_t;
+    Py_ssize_t end_k;
+    Quat end_src;
+    Quat pre;
+    double cos_half_step;  /* cos(max_step / 2) */
+    double cos_half_limit; /* cos(max_step / 2 - STEP_MARGIN) */
+} Work;
 
 /* Value codecs: how a key value is stored, and so what a player decodes. Keys of the
  * greedy and the certifiers are held as the codec's integer codes (as doubles), except
@@ -129,7 +167,7 @@ static inline double angle_between(Quat a, Quat b) {
 
 /* Spatial angular velocity (rad/s) taking a to b in dt along the shortest arc; returns the
  * angle. */
-static inline double rate(Quat a, Quat b, double dt, double *ox, double *oy, double *oz) {
+static inline Quat rate_parts(Quat a, Quat b, double *vn) {
     Quat r = qmul(b, qconj(a));
     if (r.w < 0) {
         r.x = -r.x;
@@ -137,13 +175,24 @@ static inline double rate(Quat a, Quat b, double dt, double *ox, double *oy, dou
         r.z = -r.z;
         r.w = -r.w;
     }
-    double vn = sqrt(r.x * r.x + r.y * r.y + r.z * r.z);
+    *vn = sqrt(r.x * r.x + r.y * r.y + r.z * r.z);
+    return r;
+}
+
+/* rate's result from rate_parts' r and vn. */
+static inline double rate_of(Quat r, double vn, double dt, double *ox, double *oy, double *oz) {
     double angle = 2.0 * atan2(vn, r.w);
     double scale = vn > 1e-12 ? angle / vn / dt : 2.0 / dt;
     *ox = r.x * scale;
     *oy = r.y * scale;
     *oz = r.z * scale;
     return angle;
+}
+
+static inline double rate(Quat a, Quat b, double dt, double *ox, double *oy, double *oz) {
+    double vn;
+    Quat r = rate_parts(a, b, &vn);
+    return rate_of(r, vn, dt, ox, oy, oz);
 }
 
 static inline Quat load_q(const double *q) {
@@ -166,6 +215,28 @@ static inline Quat ref_at(const Source *S, double t, Py_ssize_t k) {
     if (S->n == 1) return src_q(S, 0);
     const double *w = S->w + 3 * k;
     return exp_apply(w[0], w[1], w[2], t - S->s[k], src_q(S, k));
+}
+
+/* The source at t (and its segment, into *kout when given): every trial from one key asks
+ * for the same t, so the last one is kept in the work area. seg_of's answer does not depend
+ * on its hint, so the value is the one ref_at(S, t, seg_of(S, t, hint)) gives. */
+static inline Quat src_at(const Source *S, const Config *C, double t, Py_ssize_t hint,
+                          Py_ssize_t *kout) {
+    struct Work *W = C ? C->work : NULL;
+    if (W && W->memo_ok && memcmp(&W->memo_t, &t, sizeof t) == 0) {
+        if (kout) *kout = W->memo_k;
+        return W->memo_src;
+    }
+    Py_ssize_t k = seg_of(S, t, hint);
+    Quat q = ref_at(S, t, k);
+    if (W) {
+        W->memo_ok = 1;
+        W->memo_t = t;
+        W->memo_k = k;
+        W->memo_src = q;
+    }
+    if (kout) *kout = k;
+    return q;
 }
 
 /* Round to float32 as glTF stores it, renormalize, and put on ref's hemisphere. */
@@ -499,6 +570,33 @@ static inline double key_time(const Source *S, const Config *C, double ta, doubl
 }
 
 /* -- rotation certificate --------------------------------------------------------------- */
+/* ref_at(S, t, k), from the work area's memos when they hold it: the source at the current
+ * key's time, and at the last proposed key time (the candidate's, in the same segment). */
+static inline Quat source_at(const Source *S, const struct Work *W, double t, Py_ssize_t k) {
+    if (W && W->memo_ok && W->memo_k == k && memcmp(&W->memo_t, &t, sizeof t) == 0)
+        return W->memo_src;
+    return ref_at(S, t, k);
+}
+
+static inline Quat source_end(const Source *S, const struct Work *W, double t, Py_ssize_t k) {
+    if (W && W->end_ok && W->end_k == k && memcmp(&W->end_t, &t, sizeof t) == 0)
+        return W->end_src;
+    return ref_at(S, t, k);
+}
+
+/* fmax(1.0, x), inline (libm's fmax is a call): the same for every x, NaN included. */
+static inline double at_least_1(double x) { return x > 1.0 ? x : 1.0; }
+
+/* Room for one more pending piece; 0 when out of memory (the piece is then refined now). */
+static int grow_pending(Trial *tr) {
+    Py_ssize_t cap = tr->cap ? 2 * tr->cap : 64;
+    Pending *p = realloc(tr->p, (size_t)cap * sizeof(Pending));
+    if (!p) return 0;
+    tr->p = p;
+    tr->cap = cap;
+    return 1;
+}
+
 #define STACK_DEPTH 50
 
 /* Evaluations one piece may spend on branch and bound; past it the remaining bounds are
@@ -530,7 +628,7 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
         double hi = ea > eb ? ea : eb;
         double bound = 0.5 * (ea + eb + d * (b - a));
         if (bound < hi) bound = hi;
-        int stop = b - a <= 1e-12 * fmax(1.0, fabs(b)) || top >= depth_cap - 1 || budget <= 0;
+        int stop = b - a <= 1e-12 * at_least_1(fabs(b)) || top >= depth_cap - 1 || budget <= 0;
         if (bound <= limit && (bound - *lower <= slack || stop)) {
             if (bound > worst) {
                 worst = bound;
@@ -575,7 +673,7 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
 static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Quat qb,
                                double na, double nb, double spread, Py_ssize_t ka,
                                double limit, int nlerp, double max_step, double slack,
-                               const double *table, double *where) {
+                               const double *table, const struct Work *W, double *where) {
     double ox, oy, oz;
     double seg_angle = rate(qa, qb, tb - ta, &ox, &oy, &oz);
     *where = ta;
@@ -589,7 +687,7 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
     double inner = limit - extra;
     const Py_ssize_t n = S->n;
     Py_ssize_t k = seg_of(S, ta, ka);
-    double e_prev = angle_between(ref_at(S, ta, k), qa);
+    double e_prev = angle_between(source_at(S, W, ta, k), qa);
     if (isnan(e_prev)) return INFINITY; /* a NaN never certifies */
     double worst = e_prev, lower = e_prev;
     double tau_prev = ta;
@@ -602,7 +700,7 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
             r = src_q(S, k + 1);
         } else {
             tau = tb;
-            r = ref_at(S, tb, k);
+            r = source_end(S, W, tb, k);
         }
         double e = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
         if (e > lower) lower = e;
@@ -644,6 +742,174 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
     return worst + extra;
 }
 
+/* Whether branch and bound (piece_bound with slack +inf) surely brings the piece [t0, t1]
+ * of source segment k under `limit`, without running it: then a certification that only
+ * needs to know whether it passes can skip it.
+ *
+ * On the piece both curves are geodesics: the source q_ref(t0 + u) = exp(u w / 2) A and the
+ * output exp(u W / 2) B (spatial rates w, W). The error rotation is G(u) = A* Z(u) B with
+ * Z(u) = exp(-u w / 2) exp(u W / 2). Against the geodesic G_Y(u) = A* Y(u) B, Y(u) =
+ * exp(u (W - w) / 2), the angle differs by at most the angle of D = Y* Z (the angle is a
+ * bi-invariant metric), and D' = (1/2) Y* (Z W Z* - W) Z turns at |R_Z W - W| = |R(-u w) W -
+ * W| <= u |w x W| = u c, so angle(D(u)) <= c u^2 / 2. The angle from the identity along a
+ * geodesic (acos of |a sinusoid|) is convex while it stays below pi (e0 + d L < pi), so
+ * with s = u / L the error is at most (1 - s) e0 + s (e1 + c L^2 / 2) + c L^2 s^2 / 2; the
+ * same from the other end (time reversed) with 1 - s for s; the smaller of the two is at
+ * most max(e0, e1) + (c L^2 / 2) min(s + s^2, (1 - s) + (1 - s)^2) <= max(e0, e1) +
+ * 0.375 c L^2: a bound on the error's true maximum on the piece.
+ * Branch and bound accepts every sub-piece of width h once its bound (ea + eb + d h) / 2
+ * <= limit, which holds for h <= L / 4096 when max + d L / 8192 is under the limit (with a
+ * margin for rounding, far above the evaluations' own): at most 4095 evaluations, 12 levels
+ * deep, never narrower than its 1e-12 floor (checked), so none of its stops is reached and
+ * it accepts the piece. */
+static inline int piece_convex(const Source *S, Py_ssize_t k, double ox, double oy, double oz,
+                               double t0, double e0, double t1, double e1, double d,
+                               double limit) {
+    double L = t1 - t0;
+    if (!(L > 4.2e-9 * at_least_1(fabs(t1))) || !(e0 + d * L < 3.0) || !(e1 < 3.0))
+        return 0;
+    double cx = 0.0, cy = 0.0, cz = 0.0;
+    if (S->n > 1) {
+        const double *w = S->w + 3 * k;
+        cx = w[1] * oz - w[2] * oy;
+        cy = w[2] * ox - w[0] * oz;
+        cz = w[0] * oy - w[1] * ox;
+    }
+    double c = sqrt(cx * cx + cy * cy + cz * cz);
+    double peak = (e0 > e1 ? e0 : e1) + 0.375 * L * L * c * (1.0 + 1e-9);
+    return peak + d * L * (1.0 / 8000) + 1e-12 <= limit;
+}
+
+/* certify_rotation with slack +inf for a caller that only needs to know whether the segment
+ * certifies within `limit` (and, when it does not, the value): the same pass or fail, and
+ * the same value for a failure (pieces are taken in order, each accepted or refused as
+ * certify_rotation does), but a piece that piece_convex shows branch and bound would accept
+ * is left pending instead of refined. A pass with pieces pending returns a value <= limit
+ * and keeps them in *tr: finish_trial gives certify_rotation's value and where. Used only
+ * when limit - extra + extra <= limit (any value under `inner` then passes, as there). */
+static double certify_decide(const Source *S, double ta, Quat qa, double tb, Quat qb, double na,
+                             double nb, double spread, Py_ssize_t ka, double limit, int nlerp,
+                             double max_step, const double *table, const struct Work *W,
+                             Trial *tr, double *where) {
+    double ox, oy, oz;
+    double seg_angle = rate(qa, qb, tb - ta, &ox, &oy, &oz);
+    *where = ta;
+    tr->count = 0;
+    if (!(seg_angle <= max_step)) return INFINITY;
+    double extra = 0.0;
+    if (nlerp) {
+        int deg = (int)ceil(seg_angle * (180.0 / M_PI));
+        extra = table[deg > 180 ? 180 : deg];
+    }
+    extra += nonunit_margin(seg_angle, na, nb, nlerp, table) + SPREAD_FACTOR * spread;
+    double inner = limit - extra;
+    const int convex = inner + extra <= limit;
+    const Py_ssize_t n = S->n;
+    Py_ssize_t k = seg_of(S, ta, ka);
+    double e_prev = angle_between(source_at(S, W, ta, k), qa);
+    if (isnan(e_prev)) return INFINITY;
+    double worst = e_prev, lower = e_prev;
+    Py_ssize_t index = 0, worst_index = 0;
+    double tau_prev = ta;
+    while (tau_prev < tb) {
+        double tau;
+        Quat r;
+        if (k + 1 < n && S->s[k + 1] < tb) {
+            tau = S->s[k + 1];
+            r = src_q(S, k + 1);
+        } else {
+            tau = tb;
+            r = source_end(S, W, tb, k);
+        }
+        index++;
+        double e = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
+        if (e > lower) lower = e;
+        double dx, dy, dz;
+        if (n > 1) {
+            const double *w = S->w + 3 * k;
+            dx = w[0] - ox;
+            dy = w[1] - oy;
+            dz = w[2] - oz;
+        } else {
+            dx = -ox;
+            dy = -oy;
+            dz = -oz;
+        }
+        double d = sqrt(dx * dx + dy * dy + dz * dz);
+        double hi = e_prev > e ? e_prev : e;
+        double bound = 0.5 * (e_prev + e + d * (tau - tau_prev));
+        if (bound < hi) bound = hi;
+        double at;
+        if (bound <= inner) {
+            at = 0.5 * (tau_prev + tau);
+        } else if (convex && hi <= inner &&
+                   piece_convex(S, k, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner) &&
+                   (tr->count < tr->cap || grow_pending(tr))) {
+            Pending *pc = &tr->p[tr->count++];
+            pc->k = k;
+            pc->index = index;
+            pc->t0 = tau_prev;
+            pc->e0 = e_prev;
+            pc->t1 = tau;
+            pc->e1 = e;
+            pc->d = d;
+            e_prev = e;
+            tau_prev = tau;
+            if (tau < tb && k < n - 2) k++;
+            continue;
+        } else {
+            bound = piece_bound(S, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner,
+                                INFINITY, &lower, &at);
+        }
+        if (isnan(bound)) {
+            *where = at;
+            return INFINITY;
+        }
+        if (bound > worst) {
+            worst = bound;
+            *where = at;
+            worst_index = index;
+            if (worst > inner) return worst + extra;
+        }
+        e_prev = e;
+        tau_prev = tau;
+        if (tau < tb && k < n - 2) k++;
+    }
+    if (tr->count > 0) {
+        tr->ta = ta;
+        tr->qa = qa;
+        tr->ox = ox;
+        tr->oy = oy;
+        tr->oz = oz;
+        tr->inner = inner;
+        tr->extra = extra;
+        tr->worst = worst;
+        tr->where = *where;
+        tr->worst_index = worst_index;
+    }
+    return worst + extra;
+}
+
+/* certify_rotation's value (and where) of a trial that certify_decide passed with pieces
+ * pending: their branch-and-bound values, and the first piece (in time) with the largest. */
+static double finish_trial(const Source *S, const Trial *tr, double *where) {
+    double worst = tr->worst, at_worst = tr->where;
+    Py_ssize_t index = tr->worst_index;
+    for (Py_ssize_t i = 0; i < tr->count; i++) {
+        const Pending *pc = &tr->p[i];
+        double lower = 0.0, at;
+        double v = piece_bound(S, pc->k, tr->ta, tr->qa, tr->ox, tr->oy, tr->oz, pc->t0, pc->e0,
+                               pc->t1, pc->e1, pc->d, tr->inner, INFINITY, &lower, &at);
+        if (v > worst || (v == worst && pc->index < index)) {
+            worst = v;
+            at_worst = at;
+            index = pc->index;
+        }
+    }
+    *where = at_worst;
+    return worst + tr->extra;
+}
+
 /* Largest angle between the piecewise-slerp source and the constant q: on each source
  * segment the error is Lipschitz with the segment's angular speed. */
 static double certify_constant(const Source *S, Quat q, double *where) {
@@ -678,20 +944,27 @@ static double certify_constant(const Source *S, Quat q, double *where) {
  * back towards qa on the great circle through both, in the source's sign-continuous frame, to
  * just under max_step: an exact 180-degree step then becomes one unambiguous 179.98-degree
  * step whose end is 0.02 degrees off the source, if the tolerance allows it. */
-static Quat candidate(const Source *S, double ta, double tb, int fit, double shift,
-                      Py_ssize_t hint, Quat qa, double max_step) {
+static Quat candidate(const Source *S, const Config *C, double ta, double tb, int fit,
+                      double shift, Py_ssize_t hint, Quat qa, double max_step) {
     /* (Returns the unit value before storage: the caller stores it with its codec.) */
+    struct Work *W = C->work;
     Py_ssize_t kb = seg_of(S, tb, hint);
     Quat c = ref_at(S, tb, kb);
-    Py_ssize_t ka = seg_of(S, ta, hint);
-    Quat a = ref_at(S, ta, ka);
+    if (W) {
+        W->end_ok = 1;
+        W->end_t = tb;
+        W->end_k = kb;
+        W->end_src = c;
+    }
+    Py_ssize_t ka;
+    Quat a = src_at(S, C, ta, hint, &ka);
     /* No fit across a turn too long for one step (the chord's arc would be ambiguous). */
-    if (fit && qdot(a, c) > cos(0.5 * max_step)) {
+    if (fit && qdot(a, c) > (W ? W->cos_half_step : cos(0.5 * max_step))) {
         double ox, oy, oz;
         rate(a, c, tb - ta, &ox, &oy, &oz);
         /* Where the on-curve chord misses the source most: a source key (corner) inside, or
          * the midpoint when there is none. */
-        double best = -1.0, bx = 0.0, by = 0.0, bz = 0.0;
+        double best = -1.0, bx = 0.0, by = 0.0, bz = 0.0, best_vn = 0.0, best_w = 0.0;
         Py_ssize_t k = ka;
         const Py_ssize_t n = S->n;
         double tm = 0.5 * (ta + tb);
@@ -710,10 +983,23 @@ static Quat candidate(const Source *S, double ta, double tb, int fit, double shi
                 last = 1;
             }
             Quat chord = exp_apply(ox, oy, oz, tau - ta, a);
+            double vn;
+            Quat m = rate_parts(chord, r, &vn);
+            /* The miss's angle is 2 atan2(vn, m.w), increasing in vn / m.w: a miss whose
+             * ratio is surely below the largest one's (by far more than atan2's rounding, for
+             * ratios up to 1, where atan's relative slope is at least 0.6) cannot win, and
+             * needs no atan2. Otherwise as always. */
+            if (best >= 0.0 && vn <= m.w && best_vn <= best_w && best_vn * m.w > 1e-280 &&
+                vn * best_w < (1.0 - 1e-9) * (best_vn * m.w)) {
+                k++;
+                continue;
+            }
             double vx, vy, vz;
-            double ang = rate(chord, r, 1.0, &vx, &vy, &vz);
+            double ang = rate_of(m, vn, 1.0, &vx, &vy, &vz); /* rate(chord, r, 1.0, ...) */
             if (ang > best) {
                 best = ang;
+                best_vn = vn;
+                best_w = m.w;
                 bx = vx;
                 by = vy;
                 bz = vz;
@@ -727,7 +1013,7 @@ static Quat candidate(const Source *S, double ta, double tb, int fit, double shi
         /* 4-D angle from qa (in the source's sign-continuous frame: no shortest-arc flip). */
         double d = qdot(qa, c);
         double half_limit = 0.5 * max_step - STEP_MARGIN;
-        if (d < cos(half_limit)) {
+        if (d < (W ? W->cos_half_limit : cos(half_limit))) {
             double theta = acos(d > 1.0 ? 1.0 : (d < -1.0 ? -1.0 : d));
             double st = sin(theta);
             if (st > 1e-9) {
@@ -805,10 +1091,10 @@ static double certify_vector(const Source *S, double ta, const double *va, doubl
 /* The previous key qa as a unit rotation on the source's side at ta (NULL: the source there). */
 static Quat prev_quat(const Source *S, const Config *C, double ta, Py_ssize_t hint,
                       const double *qa) {
-    if (qa == NULL) return ref_at(S, ta, seg_of(S, ta, hint));
+    if (qa == NULL) return src_at(S, C, ta, hint, NULL);
     double length;
     Quat q = key_quat(C, qa, &length);
-    if (C->vcodec != VALUE_FLOAT32 && qdot(q, ref_at(S, ta, seg_of(S, ta, hint))) < 0) {
+    if (C->vcodec != VALUE_FLOAT32 && qdot(q, src_at(S, C, ta, hint, NULL)) < 0) {
         q.x = -q.x;
         q.y = -q.y;
         q.z = -q.z;
@@ -823,9 +1109,11 @@ static void propose(const Source *S, const Config *C, double ta, double tb, int 
                     Py_ssize_t hint, const double *qa, double *out) {
     if (C->kind == ROTATION) {
         Quat prev = prev_quat(S, C, ta, hint, qa);
-        Quat q = candidate(S, ta, tb, fit, C->fit_shift, hint, prev, C->max_step);
+        Quat q = candidate(S, C, ta, tb, fit, C->fit_shift, hint, prev, C->max_step);
         encode_rot(C, q, prev, qa, out);
-        if (C->rounding) {
+        if (C->work) {
+            C->work->pre = q; /* take_rounding measures it when it is asked for */
+        } else if (C->rounding) {
             double length;
             *C->rounding = angle_between(key_quat(C, out, &length), q);
         }
@@ -840,15 +1128,31 @@ static void propose(const Source *S, const Config *C, double ta, double tb, int 
     }
 }
 
-/* Certified error of one output segment between stored keys qa, qb. */
-static double check(const Source *S, const Config *C, double ta, const double *qa, double tb,
-                    const double *qb, Py_ssize_t ka, double limit, double max_step,
-                    double *where) {
+/* How far storage moved the value the last propose made (stored into `out`). */
+static double take_rounding(const Source *S, const Config *C, const double *out) {
+    if (!C->rounding) return 0.0;
+    if (C->work && C->kind == ROTATION) {
+        double length;
+        *C->rounding = angle_between(key_quat(C, out, &length), C->work->pre);
+    }
+    return *C->rounding;
+}
+
+/* Certified error of one output segment between stored keys qa, qb. With `tr` (rotations,
+ * greedy work area), only whether it passes is sure: see certify_decide (a pass may leave
+ * pieces pending in *tr, counted by tr->count). */
+static double check_trial(const Source *S, const Config *C, double ta, const double *qa,
+                          double tb, const double *qb, Py_ssize_t ka, double limit,
+                          double max_step, Trial *tr, double *where) {
     if (C->kind == ROTATION) {
         double na, nb, sa, sb;
         Quat a = key_quat_spread(C, qa, &na, &sa), b = key_quat_spread(C, qb, &nb, &sb);
+        if (C->work) src_at(S, C, ta, ka, NULL); /* (for source_at) */
+        if (tr)
+            return certify_decide(S, ta, a, tb, b, na, nb, sa + sb, ka, limit, C->nlerp,
+                                  max_step, C->nlerp_table, C->work, tr, where);
         return certify_rotation(S, ta, a, tb, b, na, nb, sa + sb, ka, limit, C->nlerp,
-                                max_step, INFINITY, C->nlerp_table, where);
+                                max_step, INFINITY, C->nlerp_table, C->work, where);
     }
     if (C->vcodec == VALUE_FLOAT32)
         return certify_vector(S, ta, qa, tb, qb, ka, C->mode, limit, C->scratch, where);
@@ -856,6 +1160,12 @@ static double check(const Source *S, const Config *C, double ta, const double *q
     key_vec(C, qa, S->width, va);
     key_vec(C, qb, S->width, vb);
     return certify_vector(S, ta, va, tb, vb, ka, C->mode, limit, C->scratch, where);
+}
+
+static double check(const Source *S, const Config *C, double ta, const double *qa, double tb,
+                    const double *qb, Py_ssize_t ka, double limit, double max_step,
+                    double *where) {
+    return check_trial(S, C, ta, qa, tb, qb, ka, limit, max_step, NULL, where);
 }
 
 /* Error of keeping the single stored value q over the whole source. */
@@ -884,7 +1194,15 @@ static double constant_error(const Source *S, const Config *C, const double *q, 
 typedef struct {
     double t, e, where;
     double round; /* how far storage moved the key's value (see propose) */
+    int pending;  /* e and where are not known yet: finish_found gives them */
 } Found;
+
+/* A Found whose value a decide-mode trial left pending: its certified error and where. */
+static void finish_found(const Source *S, const Config *C, Found *f) {
+    if (!f->pending) return;
+    f->e = finish_trial(S, C->work->kept, &f->where);
+    f->pending = 0;
+}
 
 /* Propose the key at tb (near source segment `hint`) for the segment from (ta, qa), into qb,
  * and certify it within tol; if it passes, it becomes *good, its value copied to qt.
@@ -899,7 +1217,35 @@ static double try_key(const Source *S, const Config *C, double ta, const double 
         good->t = tb;
         good->e = e;
         good->where = where;
-        good->round = C->rounding ? *C->rounding : 0.0;
+        good->round = take_rounding(S, C, qb);
+        good->pending = 0;
+        memcpy(qt, qb, (size_t)S->width * sizeof(double));
+    }
+    return e;
+}
+
+/* try_key for a search that needs only pass or fail (and a failure's value): with a work
+ * area, rotations are certified in decide mode, and a pass may leave its value pending
+ * (good->pending; finish_found gives it). */
+static double try_decide(const Source *S, const Config *C, double ta, const double *qa,
+                         double tb, Py_ssize_t hint, Py_ssize_t ka, double tol, double *qb,
+                         double *qt, Found *good) {
+    struct Work *W = C->work;
+    if (!W || C->kind != ROTATION) return try_key(S, C, ta, qa, tb, hint, ka, tol, qb, qt, good);
+    double where;
+    propose(S, C, ta, tb, C->fit, hint, qa, qb);
+    double e = check_trial(S, C, ta, qa, tb, qb, ka, tol, C->max_step, W->cur, &where);
+    if (e <= tol) {
+        good->t = tb;
+        good->e = e;
+        good->where = where;
+        good->round = take_rounding(S, C, qb);
+        good->pending = W->cur->count > 0;
+        if (good->pending) {
+            Trial *t = W->kept;
+            W->kept = W->cur;
+            W->cur = t;
+        }
         memcpy(qt, qb, (size_t)S->width * sizeof(double));
     }
     return e;
@@ -966,7 +1312,8 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
     if (j > n - 1) j = n - 1;
     Py_ssize_t step = 1;
     for (;;) {
-        double e = try_key(S, C, ta, qa, key_time(S, C, ta, s[j]), j - 1, ka, tol, qb, qt, &good);
+        double e =
+            try_decide(S, C, ta, qa, key_time(S, C, ta, s[j]), j - 1, ka, tol, qb, qt, &good);
         if (e <= tol) {
             j_ok = j;
             if (j == n - 1 || j_fail < n) break;
@@ -983,8 +1330,8 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
         Py_ssize_t lo = j_ok, hi = j_fail;
         while (hi - lo > 1) {
             Py_ssize_t mid = (lo + hi) / 2;
-            double e =
-                try_key(S, C, ta, qa, key_time(S, C, ta, s[mid]), mid - 1, ka, tol, qb, qt, &good);
+            double e = try_decide(S, C, ta, qa, key_time(S, C, ta, s[mid]), mid - 1, ka, tol, qb,
+                                  qt, &good);
             if (e <= tol) {
                 lo = mid;
             } else {
@@ -1001,6 +1348,8 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
                                     : (C->bisect_steps < 2 ? C->bisect_steps : 2);
         double lo_t = j_ok >= 0 ? good.t : ta;
         double hi_t = j_ok >= 0 ? s[j_ok + 1] : s[j0];
+        /* (The first step's guess uses the last pass's error: its value now.) */
+        if (steps > 0 && j_ok >= 0 && isfinite(e_fail)) finish_found(S, C, &good);
         double e_lo = good.e, e_hi = e_fail;
         for (int it = 0; it < steps; it++) {
             double frac = 0.5;
@@ -1015,7 +1364,7 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
             }
             double mid_t = key_time(S, C, ta, lo_t + frac * (hi_t - lo_t));
             if (mid_t >= hi_t || mid_t <= lo_t) break;
-            double e = try_key(S, C, ta, qa, mid_t, ka, ka, tol, qb, qt, &good);
+            double e = try_decide(S, C, ta, qa, mid_t, ka, ka, tol, qb, qt, &good);
             if (e <= tol) {
                 lo_t = mid_t;
                 e_lo = e;
@@ -1028,10 +1377,12 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
             /* Nothing certified: the next breakpoint, on the source. */
             good.t = next_time(ta, s[j0]); /* exact, also off the time lattice */
             propose(S, C, ta, good.t, 0, j0 - 1, qa, qt);
-            good.round = C->rounding ? *C->rounding : 0.0;
+            good.round = take_rounding(S, C, qt);
             good.e = check(S, C, ta, qa, good.t, qt, ka, INFINITY, INFINITY, &good.where);
+            good.pending = 0;
         }
     }
+    finish_found(S, C, &good);
     *found = good;
     *span = j_ok >= 0 ? (j_ok - j0 + 1 > 1 ? j_ok - j0 + 1 : 1) : 1;
 }
@@ -1086,7 +1437,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
     out->m = 1;
     out->worst = 0.0;
     out->worst_t = ta;
-    out->rounding = C->rounding ? *C->rounding : 0.0;
+    out->rounding = take_rounding(S, C, qa);
     const double first_round = out->rounding;
     if (n == 1) {
         free(qa);
@@ -1717,11 +2068,20 @@ static PyObject *py_greedy(PyObject *self, PyObject *args) {
     C.scratch = scratch;
     double rounding = 0.0;
     C.rounding = &rounding;
+    Work W;
+    memset(&W, 0, sizeof W);
+    W.cur = &W.trial[0];
+    W.kept = &W.trial[1];
+    W.cos_half_step = cos(0.5 * max_step);
+    W.cos_half_limit = cos(0.5 * max_step - STEP_MARGIN);
+    C.work = &W;
     Placement pl;
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = greedy(&S, &C, tol, &pl);
     Py_END_ALLOW_THREADS
+    free(W.trial[0].p);
+    free(W.trial[1].p);
     free(scratch);
     release_codec(&A);
     release(&B);
@@ -1790,7 +2150,7 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
                 Quat a = key_quat_spread(&C, vals + 4 * i, &na, &sa);
                 Quat b = key_quat_spread(&C, vals + 4 * i + 4, &nb, &sb);
                 e = certify_rotation(&S, times[i], a, times[i + 1], b, na, nb, sa + sb, ka,
-                                     INFINITY, nlerp, INFINITY, slack, table, &at);
+                                     INFINITY, nlerp, INFINITY, slack, table, NULL, &at);
             } else {
                 key_vec(&C, vals + width * i, width, va);
                 key_vec(&C, vals + width * (i + 1), width, vb);
