@@ -24,6 +24,19 @@ A player using nlerp adds at most ``nlerp_deviation(angle(Qa, Qb))``.
 
 Vector channels (translation, scale, weights) are piecewise linear in and out, so their
 error is piecewise linear between breakpoints and its maximum is at a breakpoint: exact.
+
+Search cost. On a dense noisy source (every source key a breakpoint, about 30% of them
+kept) the greedy certifies about 10 trial segments per output key, each a few pieces long:
+~3 galloping and bisecting over source keys, ~6.5 continuous-time steps inside the last
+source interval. Most trials only need to know *whether* they certify: a passing trial's
+value is needed only for the last pass before the continuous steps (their first guess) and
+for the key finally kept (a failure's value comes out exact anyway). So trials run in
+"decide mode" (``certify_decide`` in _kernels.c): a
+piece whose Lipschitz bound is too loose is not refined by branch and bound when a convex
+bound shows that branch and bound would accept it (on one piece both curves are geodesics:
+the error is within 0.375 |w × Ω| L² of the larger end value, see ``piece_convex``), and is
+refined only if the trial's value is later needed. Every decision, value and key is the one
+full refinement gives (bit-identical placements).
 """
 
 from __future__ import annotations

@@ -82,6 +82,9 @@ typedef struct Work {
     double memo_t;
     Py_ssize_t memo_k;
     Quat memo_src;
+    int start_ok; /* start_e: the error at the key time memo_t of the key start_q */
+    Quat start_q;
+    double start_e;
     int end_ok; /* end_src: the source at the last proposed key time end_t (segment end_k) */
     double end_t;
     Py_ssize_t end_k;
@@ -234,6 +237,7 @@ static inline Quat src_at(const Source *S, const Config *C, double t, Py_ssize_t
         W->memo_t = t;
         W->memo_k = k;
         W->memo_src = q;
+        W->start_ok = 0;
     }
     if (kout) *kout = k;
     return q;
@@ -578,6 +582,20 @@ static inline Quat source_at(const Source *S, const struct Work *W, double t, Py
     return ref_at(S, t, k);
 }
 
+/* angle_between(source_at(S, W, t, k), q): every trial from one key measures it. */
+static inline double start_error(const Source *S, struct Work *W, double t, Py_ssize_t k,
+                                 Quat q) {
+    int memo = W && W->memo_ok && W->memo_k == k && memcmp(&W->memo_t, &t, sizeof t) == 0;
+    if (memo && W->start_ok && memcmp(&W->start_q, &q, sizeof q) == 0) return W->start_e;
+    double e = angle_between(memo ? W->memo_src : ref_at(S, t, k), q);
+    if (memo) {
+        W->start_ok = 1;
+        W->start_q = q;
+        W->start_e = e;
+    }
+    return e;
+}
+
 static inline Quat source_end(const Source *S, const struct Work *W, double t, Py_ssize_t k) {
     if (W && W->end_ok && W->end_k == k && memcmp(&W->end_t, &t, sizeof t) == 0)
         return W->end_src;
@@ -789,7 +807,7 @@ static inline int piece_convex(const Source *S, Py_ssize_t k, double ox, double 
  * when limit - extra + extra <= limit (any value under `inner` then passes, as there). */
 static double certify_decide(const Source *S, double ta, Quat qa, double tb, Quat qb, double na,
                              double nb, double spread, Py_ssize_t ka, double limit, int nlerp,
-                             double max_step, const double *table, const struct Work *W,
+                             double max_step, const double *table, struct Work *W,
                              Trial *tr, double *where) {
     double ox, oy, oz;
     double seg_angle = rate(qa, qb, tb - ta, &ox, &oy, &oz);
@@ -806,23 +824,44 @@ static double certify_decide(const Source *S, double ta, Quat qa, double tb, Qua
     const int convex = inner + extra <= limit;
     const Py_ssize_t n = S->n;
     Py_ssize_t k = seg_of(S, ta, ka);
-    double e_prev = angle_between(source_at(S, W, ta, k), qa);
+    double e_prev = start_error(S, W, ta, k, qa);
     if (isnan(e_prev)) return INFINITY;
     double worst = e_prev, lower = e_prev;
     Py_ssize_t index = 0, worst_index = 0;
     double tau_prev = ta;
+    /* Breakpoints are taken BLOCK at a time: their errors are independent, so they are
+     * measured together (the processor overlaps them), then the pieces in order. */
+    enum { BLOCK = 4 };
+    double taus[BLOCK], errs[BLOCK];
+    Py_ssize_t ks[BLOCK];
+    int have = 0, next = 0;
+    Py_ssize_t kx = k;
+    double tx = ta;
     while (tau_prev < tb) {
-        double tau;
-        Quat r;
-        if (k + 1 < n && S->s[k + 1] < tb) {
-            tau = S->s[k + 1];
-            r = src_q(S, k + 1);
-        } else {
-            tau = tb;
-            r = source_end(S, W, tb, k);
+        if (next == have) {
+            have = next = 0;
+            while (have < BLOCK && tx < tb) {
+                double tau;
+                Quat r;
+                if (kx + 1 < n && S->s[kx + 1] < tb) {
+                    tau = S->s[kx + 1];
+                    r = src_q(S, kx + 1);
+                } else {
+                    tau = tb;
+                    r = source_end(S, W, tb, kx);
+                }
+                taus[have] = tau;
+                ks[have] = kx;
+                errs[have] = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
+                have++;
+                tx = tau;
+                if (tau < tb && kx < n - 2) kx++;
+            }
         }
+        double tau = taus[next], e = errs[next];
+        k = ks[next];
+        next++;
         index++;
-        double e = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
         if (e > lower) lower = e;
         double dx, dy, dz;
         if (n > 1) {
@@ -855,7 +894,6 @@ static double certify_decide(const Source *S, double ta, Quat qa, double tb, Qua
             pc->d = d;
             e_prev = e;
             tau_prev = tau;
-            if (tau < tb && k < n - 2) k++;
             continue;
         } else {
             bound = piece_bound(S, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner,
@@ -873,7 +911,6 @@ static double certify_decide(const Source *S, double ta, Quat qa, double tb, Qua
         }
         e_prev = e;
         tau_prev = tau;
-        if (tau < tb && k < n - 2) k++;
     }
     if (tr->count > 0) {
         tr->ta = ta;
@@ -964,48 +1001,50 @@ static Quat candidate(const Source *S, const Config *C, double ta, double tb, in
         rate(a, c, tb - ta, &ox, &oy, &oz);
         /* Where the on-curve chord misses the source most: a source key (corner) inside, or
          * the midpoint when there is none. */
-        double best = -1.0, bx = 0.0, by = 0.0, bz = 0.0, best_vn = 0.0, best_w = 0.0;
-        Py_ssize_t k = ka;
+        double bx = 0.0, by = 0.0, bz = 0.0;
         const Py_ssize_t n = S->n;
-        double tm = 0.5 * (ta + tb);
-        if (kb - ka > 8) k = n; /* long spans of dense keys: the midpoint shows the bulge */
-        for (;;) {
-            double tau;
-            Quat r;
-            int last = 0;
-            if (k + 1 < n - 1 && S->s[k + 1] < tb) {
-                tau = S->s[k + 1];
-                r = src_q(S, k + 1);
-            } else {
-                tau = tm;
-                r = ref_at(S, tm, seg_of(S, tm, ka));
-                if (best >= 0) break;
-                last = 1;
+        /* The misses at the source keys inside (at most 8: long spans of dense keys use the
+         * midpoint, which shows the bulge), each rate(chord, key, 1.0) in parts. */
+        Quat miss[8];
+        double vn[8];
+        int count = 0;
+        if (kb - ka <= 8) {
+            for (Py_ssize_t k = ka; k + 1 < n - 1 && S->s[k + 1] < tb && count < 8; k++) {
+                Quat chord = exp_apply(ox, oy, oz, S->s[k + 1] - ta, a);
+                miss[count] = rate_parts(chord, src_q(S, k + 1), &vn[count]);
+                count++;
             }
-            Quat chord = exp_apply(ox, oy, oz, tau - ta, a);
-            double vn;
-            Quat m = rate_parts(chord, r, &vn);
-            /* The miss's angle is 2 atan2(vn, m.w), increasing in vn / m.w: a miss whose
-             * ratio is surely below the largest one's (by far more than atan2's rounding, for
-             * ratios up to 1, where atan's relative slope is at least 0.6) cannot win, and
-             * needs no atan2. Otherwise as always. */
-            if (best >= 0.0 && vn <= m.w && best_vn <= best_w && best_vn * m.w > 1e-280 &&
-                vn * best_w < (1.0 - 1e-9) * (best_vn * m.w)) {
-                k++;
-                continue;
+        }
+        if (count == 0) {
+            double tm = 0.5 * (ta + tb);
+            Quat chord = exp_apply(ox, oy, oz, tm - ta, a);
+            rate(chord, ref_at(S, tm, seg_of(S, tm, ka)), 1.0, &bx, &by, &bz);
+        } else {
+            /* The first key (in time) with the largest angle 2 atan2(vn, w). The angle
+             * increases with vn / w, so the likeliest winner is measured first, and a miss
+             * whose ratio is surely below the winner's (by far more than atan2's rounding,
+             * for ratios up to 1, where atan's relative slope is at least 0.6) needs no
+             * atan2; ties go to the earlier key, as a scan in time order gives. */
+            int first = 0;
+            for (int i = 1; i < count; i++)
+                if (vn[i] * miss[first].w > vn[first] * miss[i].w) first = i;
+            double best = rate_of(miss[first], vn[first], 1.0, &bx, &by, &bz);
+            int best_i = first;
+            for (int i = 0; i < count; i++) {
+                if (i == first) continue;
+                const double bv = vn[best_i], bw = miss[best_i].w, v = vn[i], w = miss[i].w;
+                if (v <= w && bv <= bw && bv * w > 1e-280 && v * bw < (1.0 - 1e-9) * (bv * w))
+                    continue;
+                double vx, vy, vz;
+                double ang = rate_of(miss[i], v, 1.0, &vx, &vy, &vz);
+                if (ang > best || (ang == best && i < best_i)) {
+                    best = ang;
+                    best_i = i;
+                    bx = vx;
+                    by = vy;
+                    bz = vz;
+                }
             }
-            double vx, vy, vz;
-            double ang = rate_of(m, vn, 1.0, &vx, &vy, &vz); /* rate(chord, r, 1.0, ...) */
-            if (ang > best) {
-                best = ang;
-                best_vn = vn;
-                best_w = m.w;
-                bx = vx;
-                by = vy;
-                bz = vz;
-            }
-            if (last) break;
-            k++;
         }
         c = exp_apply(bx, by, bz, shift, c);
     }
@@ -1145,8 +1184,15 @@ static double check_trial(const Source *S, const Config *C, double ta, const dou
                           double tb, const double *qb, Py_ssize_t ka, double limit,
                           double max_step, Trial *tr, double *where) {
     if (C->kind == ROTATION) {
-        double na, nb, sa, sb;
-        Quat a = key_quat_spread(C, qa, &na, &sa), b = key_quat_spread(C, qb, &nb, &sb);
+        double na = 1.0, nb = 1.0, sa = 0.0, sb = 0.0;
+        Quat a, b;
+        if (C->vcodec == VALUE_FLOAT32) { /* (key_quat_spread's first case, inline) */
+            a = load_q(qa);
+            b = load_q(qb);
+        } else {
+            a = key_quat_spread(C, qa, &na, &sa);
+            b = key_quat_spread(C, qb, &nb, &sb);
+        }
         if (C->work) src_at(S, C, ta, ka, NULL); /* (for source_at) */
         if (tr)
             return certify_decide(S, ta, a, tb, b, na, nb, sa + sb, ka, limit, C->nlerp,
