@@ -947,6 +947,63 @@ static double finish_trial(const Source *S, const Trial *tr, double *where) {
     return worst + tr->extra;
 }
 
+/* An upper bound on certify_rotation's value for the same segment (limit and max_step
+ * +inf), without branch and bound: every piece's Lipschitz bound (branch and bound only
+ * lowers it: a sub-piece's bound is within the piece's, the errors being Lipschitz with the
+ * same constant), plus a margin for rounding. NaN (never below anything) where
+ * certify_rotation could give +inf. */
+static double certify_rotation_upper(const Source *S, double ta, Quat qa, double tb, Quat qb,
+                                     double na, double nb, double spread, Py_ssize_t ka,
+                                     int nlerp, const double *table) {
+    double ox, oy, oz;
+    double seg_angle = rate(qa, qb, tb - ta, &ox, &oy, &oz);
+    if (!isfinite(seg_angle)) return NAN;
+    double extra = 0.0;
+    if (nlerp) {
+        int deg = (int)ceil(seg_angle * (180.0 / M_PI));
+        extra = table[deg > 180 ? 180 : deg];
+    }
+    extra += nonunit_margin(seg_angle, na, nb, nlerp, table) + SPREAD_FACTOR * spread;
+    const Py_ssize_t n = S->n;
+    Py_ssize_t k = seg_of(S, ta, ka);
+    double e_prev = angle_between(ref_at(S, ta, k), qa);
+    double worst = e_prev;
+    double tau_prev = ta;
+    while (tau_prev < tb) {
+        double tau;
+        Quat r;
+        if (k + 1 < n && S->s[k + 1] < tb) {
+            tau = S->s[k + 1];
+            r = src_q(S, k + 1);
+        } else {
+            tau = tb;
+            r = ref_at(S, tb, k);
+        }
+        double e = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
+        double dx, dy, dz;
+        if (n > 1) {
+            const double *w = S->w + 3 * k;
+            dx = w[0] - ox;
+            dy = w[1] - oy;
+            dz = w[2] - oz;
+        } else {
+            dx = -ox;
+            dy = -oy;
+            dz = -oz;
+        }
+        double d = sqrt(dx * dx + dy * dy + dz * dz);
+        double hi = e_prev > e ? e_prev : e;
+        double bound = 0.5 * (e_prev + e + d * (tau - tau_prev));
+        if (bound < hi) bound = hi;
+        if (!(bound <= INFINITY)) return NAN; /* NaN */
+        if (bound > worst) worst = bound;
+        e_prev = e;
+        tau_prev = tau;
+        if (tau < tb && k < n - 2) k++;
+    }
+    return (worst + extra) * (1.0 + 1e-12) + 1e-13;
+}
+
 /* Largest angle between the piecewise-slerp source and the constant q: on each source
  * segment the error is Lipschitz with the segment's angular speed. */
 static double certify_constant(const Source *S, Quat q, double *where) {
@@ -2195,6 +2252,11 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
                 double na, nb, sa, sb;
                 Quat a = key_quat_spread(&C, vals + 4 * i, &na, &sa);
                 Quat b = key_quat_spread(&C, vals + 4 * i + 4, &nb, &sb);
+                /* A segment whose plain Lipschitz bounds stay under the largest error so far
+                 * cannot change it (nor where it is): no need to refine them. */
+                if (worst > 0.0 && certify_rotation_upper(&S, times[i], a, times[i + 1], b, na,
+                                                          nb, sa + sb, ka, nlerp, table) < worst)
+                    continue;
                 e = certify_rotation(&S, times[i], a, times[i + 1], b, na, nb, sa + sb, ka,
                                      INFINITY, nlerp, INFINITY, slack, table, NULL, &at);
             } else {
