@@ -1005,8 +1005,9 @@ static double certify_rotation_upper(const Source *S, double ta, Quat qa, double
 }
 
 /* Largest angle between the piecewise-slerp source and the constant q: on each source
- * segment the error is Lipschitz with the segment's angular speed. */
-static double certify_constant(const Source *S, Quat q, double *where) {
+ * segment the error is Lipschitz with the segment's angular speed. Stops at the first bound
+ * above `limit` (+inf: never), returning it. */
+static double certify_constant(const Source *S, Quat q, double limit, double *where) {
     double worst = 0.0;
     *where = S->s[0];
     double e_prev = angle_between(src_q(S, 0), q);
@@ -1020,6 +1021,7 @@ static double certify_constant(const Source *S, Quat q, double *where) {
         if (bound > worst) {
             worst = bound;
             *where = 0.5 * (S->s[k] + S->s[k + 1]);
+            if (worst > limit) return worst; /* (the caller only needs to know) */
         }
         e_prev = e;
     }
@@ -1272,12 +1274,14 @@ static double check(const Source *S, const Config *C, double ta, const double *q
 }
 
 /* Error of keeping the single stored value q over the whole source. */
-static double constant_error(const Source *S, const Config *C, const double *q, double *where) {
+/* (A value above `limit` may stop early: the greedy only needs to know.) */
+static double constant_error(const Source *S, const Config *C, const double *q, double limit,
+                             double *where) {
     if (C->kind == ROTATION) {
         double length;
         double spread;
         Quat k = key_quat_spread(C, q, &length, &spread);
-        return certify_constant(S, k, where) + 2.0 * spread;
+        return certify_constant(S, k, limit, where) + 2.0 * spread;
     }
     double *v = C->scratch + 2 * S->width;
     key_vec(C, q, S->width, v);
@@ -1547,7 +1551,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
         return 0;
     }
     double t0;
-    double e0 = constant_error(S, C, qa, &t0);
+    double e0 = constant_error(S, C, qa, tol, &t0);
     if (e0 <= tol) {
         out->worst = e0;
         out->worst_t = t0;
@@ -2231,7 +2235,7 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
         double length;
         double spread;
         Quat k = key_quat_spread(&C, vals, &length, &spread);
-        worst = certify_constant(&S, k, &where) + 2.0 * spread;
+        worst = certify_constant(&S, k, INFINITY, &where) + 2.0 * spread;
     } else if (m == 1) {
         where = S.s[0];
         key_vec(&C, vals, width, va);
