@@ -844,7 +844,7 @@ static double certify_decide(const Source *S, double ta, Quat qa, double tb, Qua
             while (have < BLOCK && tx < tb) {
                 double tau;
                 Quat r;
-                if (kx + 1 < n && S->s[kx + 1] < tb) {
+                if (kx + 1 < n && S->s[kx + 1] < tb && S->s[kx + 1] > tx) {
                     tau = S->s[kx + 1];
                     r = src_q(S, kx + 1);
                 } else {
@@ -973,10 +973,11 @@ static double certify_rotation_upper(const Source *S, double ta, Quat qa, double
     while (tau_prev < tb) {
         double tau;
         Quat r;
-        if (k + 1 < n && S->s[k + 1] < tb) {
+        if (k + 1 < n && S->s[k + 1] < tb && S->s[k + 1] > tau_prev) {
             tau = S->s[k + 1];
             r = src_q(S, k + 1);
         } else {
+            /* tb itself (also past the source's last key, where it holds its end value) */
             tau = tb;
             r = ref_at(S, tb, k);
         }

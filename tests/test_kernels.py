@@ -181,3 +181,35 @@ def test_dense_proxy_lies_on_the_curve_and_its_chords_stay_within_its_error(case
 
 def interp_linear_rotation(times: np.ndarray, quats: np.ndarray, t: np.ndarray) -> np.ndarray:
     return Slerp(times, Rotation.from_quat(quats))(t).as_quat()
+
+
+_PAST_THE_END = """
+import numpy as np
+from scipy.spatial.transform import Rotation
+from quatanim import _certify, quat
+rng = np.random.default_rng(3)
+s = np.linspace(0.0, 1.0, 12)
+p, _ = quat.fix_signs(Rotation.from_rotvec(rng.normal(0, 0.4, (12, 3))).as_quat())
+w = _certify.source_rates(s, p)
+for slack in (0.0, 1e-6):
+    for times in (np.array([0.0, 0.5, 1.25]), np.array([0.0, 0.95, 1.5, 2.0])):
+        out = np.vstack([p[0], p[6], p[-1], p[-1]])[: len(times)]
+        out = quat.normalize(out.astype(np.float32).astype(np.float64))
+        bound, where = _certify.certify_output_rotation(s, p, w, times, out, False, slack)
+        print(bound, where)
+"""
+
+
+def test_output_segments_past_the_source_end_terminate():
+    """An output key later than the source's last key (a player's frame rounding, a
+    retime's grid) meets a source that holds its end value: every certificate loop steps
+    past the last source key once, instead of meeting it again for ever."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", _PAST_THE_END], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    bounds = [float(line.split()[0]) for line in done.stdout.split("\n") if line]
+    assert len(bounds) == 4 and all(math.isfinite(b) for b in bounds)
