@@ -820,10 +820,12 @@ def channel_bytes(
     *,
     budget: limits.KeyBudget | None = None,
     threads: int | None = None,
+    keep_keys: bool = False,
 ) -> list[int]:
     """Bytes (stored on its own, per-channel layout) of track i of `clip` placed and stored
     within the tolerances of each (i, options) job: what --distance-tolerance weighs a
-    channel's tolerances by under --compress."""
+    channel's tolerances by under --compress. `keep_keys`: every source key kept, only
+    quantized (the all-keys layout's price of the channel)."""
     assert comp.enabled
     meshopt = comp.compress == "meshopt"
     version = 1 if comp.meshopt_extension == "khr" else 0
@@ -843,7 +845,7 @@ def channel_bytes(
                 comp,
                 clip.name,
                 share,
-                False,
+                keep_keys,
                 False,
                 meshopt,
                 version,

@@ -50,6 +50,8 @@ SEARCH_STEPS = 7
 #: With compression: stored attempts bracketing the budget, then bisection steps.
 STORED_BRACKET = 4
 STORED_STEPS = 3
+#: The all-keys layout's bracket (its budget is typically several times the per-channel one).
+ALL_KEYS_BRACKET = 6
 
 
 @dataclass
@@ -203,8 +205,9 @@ def resample_within_distance(
     shell: float = 0.0,
     measure: Callable[[Clip, Clip, np.ndarray], tuple[float, int, int | None, float]] | None = None,
     store: Callable[[dict[int, ResampleOptions]], tuple[Clip, list[Any], Any]] | None = None,
-    stored_bytes: Callable[[list[tuple[int, ResampleOptions]]], list[int]] | None = None,
+    stored_bytes: Callable[..., list[int]] | None = None,
     check: Callable[[Clip, Clip], float] | None = None,
+    store_all: Callable[[dict[int, ResampleOptions]], tuple[Clip, list[Any], Any]] | None = None,
 ) -> tuple[Clip, list[object], DistanceReport]:
     """Resample `clip` so that the posed `skeleton` stays within `distance` of the source.
 
@@ -218,6 +221,11 @@ def resample_within_distance(
     of track i stored within each (i, options) job, and the allocation then minimizes
     bytes instead of keys; `check(source, stored)`, when given, is a second certified bound
     the stored output must meet (`quatanim.compare`'s, what `validate --reference` uses).
+    `store_all(per_track)`, when given with `stored_bytes` (which then takes
+    `keep_keys=True` for the all-keys prices), stores every source key, only quantized: the
+    budget is searched for it too, with the rungs priced in what it stores, and the output
+    that stores fewer bytes is kept (on dense sources at tight distances, keys placed per
+    channel can cost more bytes than every key quantized, as gltfpack keeps them).
     Returns the output clip, its channel
     reports (in track order) and the `DistanceReport`.
     """
@@ -359,7 +367,9 @@ def resample_within_distance(
         # budget is searched again on the stored output (bracketed from the float32 one).
         moves = np.asarray(body_kind) != "none"
 
-        def stored_at(budget: float) -> tuple[list[int], Clip, list[Any], Any, float, Any] | None:
+        def stored_at(
+            budget: float, store_fn: Callable[[dict[int, ResampleOptions]], Any]
+        ) -> tuple[list[int], Clip, list[Any], Any, float, Any] | None:
             nonlocal certifications
             built = build(budget)
             if built is None:
@@ -369,7 +379,7 @@ def resample_within_distance(
                 item.track: _at(plain_options, item.path, item.tolerances[rung])
                 for item, rung in zip(items, rungs, strict=True)
             }
-            decoded, stored_rows, stored_as = store(per_track)
+            decoded, stored_rows, stored_as = store_fn(per_track)
             extra = _decoded_margin(decoded, clip, items, len(skeleton.joints))
             certifications += 1
             got = posed.certify(
@@ -389,12 +399,17 @@ def resample_within_distance(
                 )
             return rungs, decoded, stored_rows, stored_as, extra, got
 
-        found: tuple[list[int], Clip, list[Any], Any, float, Any] | None = None
-        if math.isfinite(budget):
-            lo = hi = None
-            trial = budget
-            for _ in range(STORED_BRACKET):
-                stored_try = stored_at(trial)
+        def search(
+            store_fn: Callable[[dict[int, ResampleOptions]], Any], start: float, bracket: int
+        ) -> tuple[list[int], Clip, list[Any], Any, float, Any] | None:
+            """The largest budget (bracketed from `start`, then bisected) whose stored
+            output certifies."""
+            found = None
+            lo: float | None = None
+            hi: float | None = None
+            trial = start
+            for _ in range(bracket):
+                stored_try = stored_at(trial, store_fn)
                 if stored_try is not None and stored_try[5].bound <= distance:
                     found, lo = stored_try, trial
                     if hi is not None:
@@ -408,14 +423,39 @@ def resample_within_distance(
             if lo is not None and hi is not None:
                 for _ in range(STORED_STEPS):
                     mid = math.sqrt(lo * hi)
-                    stored_try = stored_at(mid)
+                    stored_try = stored_at(mid, store_fn)
                     if stored_try is not None and stored_try[5].bound <= distance:
                         found, lo = stored_try, mid
                     else:
                         hi = mid
+            return found
+
+        found = search(store, budget, STORED_BRACKET) if math.isfinite(budget) else None
         if found is None:
-            found = stored_at(math.inf)  # the tightest rungs: their bound is reported
+            found = stored_at(math.inf, store)  # the tightest rungs: their bound is reported
             assert found is not None
+        if store_all is not None and stored_bytes is not None:
+            # Every key kept, only quantized: rungs priced in what that layout stores; its
+            # errors are rounding alone, so the budget it allows is larger (bracketed up).
+            per_channel_prices = [item.stored_bytes for item in items]
+            prices = stored_bytes(
+                [
+                    (item.track, _at(plain_options, item.path, tol))
+                    for item in items
+                    for tol in item.tolerances
+                ],
+                keep_keys=True,
+            )
+            at = 0
+            for item in items:
+                item.stored_bytes = prices[at : at + len(item.tolerances)]
+                at += len(item.tolerances)
+            start = budget if math.isfinite(budget) else distance
+            kept = search(store_all, start, ALL_KEYS_BRACKET)
+            if kept is not None and kept[3].animation.bytes < found[3].animation.bytes:
+                found = kept
+            for item, stored in zip(items, per_channel_prices, strict=True):
+                item.stored_bytes = stored
         rungs, out, rows, stored_as, extra, cert = found
         if extra:
             kind = "proxy"

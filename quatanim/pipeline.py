@@ -600,6 +600,7 @@ class DistanceContext:
         from quatanim.resample import resample_jobs
 
         store = None
+        store_all = None
         stored_bytes = None
         if compression is not None and compression.enabled:
             from quatanim.compress import channel_bytes, compress_clip
@@ -614,9 +615,23 @@ class DistanceContext:
                 )
                 return done.clip, list(done.reports), done
 
-            def stored_bytes(jobs: list[tuple[int, ResampleOptions]]) -> list[int]:
+            def stored_bytes(
+                jobs: list[tuple[int, ResampleOptions]], keep_keys: bool = False
+            ) -> list[int]:
                 assert compression is not None
-                return channel_bytes(fixed, jobs, compression, budget=budget)
+                return channel_bytes(fixed, jobs, compression, budget=budget, keep_keys=keep_keys)
+
+            def store_all(per_track: dict[int, ResampleOptions]) -> tuple[Clip, list[Any], Any]:
+                done = compress_clip(
+                    fixed,
+                    plain,
+                    compression,
+                    keep_keys=True,
+                    rest=rest,
+                    budget=budget,
+                    per_track=per_track,
+                )
+                return done.clip, list(done.reports), done
 
         return distance.resample_within_distance(
             clip,
@@ -633,6 +648,7 @@ class DistanceContext:
             ),
             store=store,
             stored_bytes=stored_bytes,
+            store_all=store_all,
             check=None if store is None else self._check,
         )
 

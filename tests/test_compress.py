@@ -580,6 +580,33 @@ def test_distance_tolerance_holds_on_what_players_decode(tmp_path: Path, mode):
     assert check.exit_code == 0, check.output
 
 
+@pytest.mark.gltf_baseline(FOX)
+def test_distance_tolerance_with_compression_tries_every_key_quantized(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    """At a tight distance on dense keys (Fox at 0.01%), keys placed per channel store more
+    bytes than every source key quantized (gltfpack's way): the all-keys layout gets its own
+    budget search and wins there, within the same distance on what players decode, and
+    never stores more than the per-channel search alone."""
+    from quatanim import distance
+
+    args = ["--distance-tolerance", "0.01%", "--compress", "meshopt"]
+    both, alone = tmp_path / "both.glb", tmp_path / "alone.glb"
+    report_path = tmp_path / "report.json"
+    result = run("resample", FOX, "-o", both, *args, "--report", report_path)
+    assert result.exit_code == 0, result.output
+    with monkeypatch.context() as patch:
+        patch.setattr(distance, "ALL_KEYS_BRACKET", 0)  # the per-channel search only
+        assert run("resample", FOX, "-o", alone, *args).exit_code == 0
+    stored = animation_bytes(load_gltf(both)).total
+    assert stored < animation_bytes(load_gltf(alone)).total
+    report = json.loads(report_path.read_text())
+    assert report["animation_bytes"]["out"] == stored
+    assert all(e["bound"] <= e["tolerance"] for e in report["distance"])
+    check = run("validate", both, "--reference", FOX, "--distance-tolerance", "0.01%", "-q")
+    assert check.exit_code == 0, check.output
+
+
 def test_distance_allocation_prices_channels_by_their_bytes():
     """With compression the allocation minimizes bytes: a channel's price at a rung is what
     `channel_bytes` stores it in, and a looser tolerance never costs more bytes there than
