@@ -34,8 +34,6 @@ certified error includes it. ``convert`` and a plain ``retime`` keep every key.
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,10 +49,10 @@ from quatanim.resample import (
     MAX_STEP_LIMIT_DEG,
     UNITS,
     VECTOR_MODE,
-    ChannelLimit,
     ChannelReport,
     Proxy,
     build_proxy,
+    job_mapper,
     resample_track,
 )
 
@@ -734,39 +732,33 @@ def compress_clip(
     from quatanim.resample import _reserve_grids
 
     reserved = 0 if keep_keys else _reserve_grids(clip, options, budget)
-    total = sum(t.key_count for t in clip.tracks)
-    shares = [budget.share(t.key_count, total) for t in clip.tracks]
     fixed = options.fps is not None or options.max_keys is not None
     nlerp = options.nlerp
     max_step = math.radians(min(options.max_step_deg, MAX_STEP_LIMIT_DEG))
 
-    def prepare(i: int) -> Channel:
-        track = clip.tracks[i]
+    def prepare(i: int, share: int) -> Channel:
         own = per_track.get(i, options) if per_track else options
-        try:
-            return _prepare(
-                track,
-                own,
-                comp,
-                clip.name,
-                shares[i],
-                keep_keys,
-                fixed,
-                meshopt,
-                version,
-                nlerp,
-                max_step,
-            )
-        except ChannelLimit as exc:
-            raise limits.exceeded(
-                budget.path,
-                limits.track_where(exc.track),
-                exc.what,
-                budget.share_text(track.key_count, shares[i]),
-                exc.instead,
-            ) from None
+        return _prepare(
+            clip.tracks[i],
+            own,
+            comp,
+            clip.name,
+            share,
+            keep_keys,
+            fixed,
+            meshopt,
+            version,
+            nlerp,
+            max_step,
+        )
 
-    channels = _run(prepare, len(clip.tracks), threads)
+    channels = limits.run_in_shares(
+        budget,
+        [t.key_count for t in clip.tracks],
+        prepare,
+        lambda ch: ch.report.generated,
+        job_mapper(threads, len(clip.tracks)),
+    )
     made = sum(max(c.plain.keys - c.track.key_count, 0) for c in channels)
     budget.settle(reserved, made)
     if rest is not None and not keep_keys:
@@ -831,45 +823,36 @@ def channel_bytes(
     version = 1 if comp.meshopt_extension == "khr" else 0
     if budget is None:
         budget = limits.KeyBudget(f"animation {clip.name!r}", sum(t.key_count for t in clip.tracks))
-    total = sum(t.key_count for t in clip.tracks)
 
-    def one(n: int) -> int:
+    def one(n: int, share: int) -> int:
         i, options = jobs[n]
-        track = clip.tracks[i]
         max_step = math.radians(min(options.max_step_deg, MAX_STEP_LIMIT_DEG))
-        share = budget.share(track.key_count, total)
-        try:
-            ch = _prepare(
-                track,
-                options,
-                comp,
-                clip.name,
-                share,
-                keep_keys,
-                False,
-                meshopt,
-                version,
-                options.nlerp,
-                max_step,
-            )
-        except ChannelLimit as exc:
-            raise limits.exceeded(
-                budget.path,
-                limits.track_where(exc.track),
-                exc.what,
-                budget.share_text(track.key_count, share),
-                exc.instead,
-            ) from None
+        ch = _prepare(
+            clip.tracks[i],
+            options,
+            comp,
+            clip.name,
+            share,
+            keep_keys,
+            False,
+            meshopt,
+            version,
+            options.nlerp,
+            max_step,
+        )
         assert ch.best is not None
         return int(ch.best.cost)
 
-    workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
-    if workers > 1 and len(jobs) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            return list(pool.map(one, range(len(jobs))))
-    return [one(n) for n in range(len(jobs))]
+    # The jobs are alternatives for their channels (run one after another, nothing kept):
+    # each has its channel's share of the clip, and what is left when it needs more.
+    return limits.run_in_shares(
+        budget,
+        [clip.tracks[i].key_count for i, _ in jobs],
+        one,
+        lambda _: 0,
+        job_mapper(threads, len(jobs)),
+        total=sum(t.key_count for t in clip.tracks),
+    )
 
 
 def _drop_rest(channels: list[Channel], rest: dict[tuple[int, str], np.ndarray]) -> None:
@@ -902,16 +885,6 @@ def _drop_rest(channels: list[Channel], rest: dict[tuple[int, str], np.ndarray])
             )
         if err + _margin(c) <= c.tol:
             c.dropped = True
-
-
-def _run(func: Callable[[int], Channel], count: int, threads: int | None) -> list[Channel]:
-    workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
-    if workers > 1 and count > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            return list(pool.map(func, range(count)))
-    return [func(i) for i in range(count)]
 
 
 def _prepare(*args: Any) -> Channel:
@@ -987,6 +960,7 @@ def _plan_channel(
                 ch.best = plan
         return ch
     proxy = build_proxy(track, options.method, tol, max_points=track.key_count + share)
+    report.generated = max(report.generated, proxy.times.size - track.key_count)
     ch.proxy = proxy
     ch.budget = tol - proxy.error - (FLOAT32_MARGIN_RAD if ch.rotation else 0.0)
     if keep_keys or fixed:

@@ -21,7 +21,8 @@ and what to do instead.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from quatanim import checks
 from quatanim.errors import InputError
@@ -30,6 +31,8 @@ if TYPE_CHECKING:
     import numpy as np
 
     from quatanim.model import Track
+
+T = TypeVar("T")
 
 #: Keys one key interval may be split into: a densified Euler / heading-pitch-roll /
 #: axis-angle step (pieces of at most 90°, so 4,096 keep a spin of 1,024 turns between two
@@ -164,14 +167,81 @@ class KeyBudget:
     def share_text(self, keys: int, share: int) -> str:
         """The limit of a channel with `keys` keys and `share` (see `share`), for messages."""
         return (
-            f"{keys + share:,} for this channel: its {keys:,} keys and {share:,} more, its "
-            f"share of the {self.limit:,} keys this file may generate"
+            f"{keys + share:,} for this channel: its {keys:,} keys and {share:,} more, what is "
+            f"left of the {self.limit:,} keys this file may generate"
         )
 
     def settle(self, reserved: int, made: int) -> None:
         """Replace keys `reserved` by `take` with the `made` keys (beyond the input's)
         actually generated, within the reservation and the shares."""
         self.used += max(int(made), 0) - int(reserved)
+
+
+class ChannelLimit(ValueError):
+    """Work found while resampling a channel (a curved source's proxy points, keys added in
+    --fps steps over `max_step`) would go beyond its share (`KeyBudget.share`);
+    `run_in_shares` gives it more if the file has it, else reports an `InputError` naming
+    the file and the channel.
+
+    Attributes: `track`, `what` (what would be made) and `instead` (what to do).
+    """
+
+    def __init__(self, track: Track, what: str, instead: str) -> None:
+        super().__init__(f"{track.target} {track.path}: {what}")
+        self.track = track
+        self.what = str(self)
+        self.instead = instead
+
+
+def run_in_shares(
+    budget: KeyBudget,
+    keys: Sequence[int],
+    run: Callable[[int, int], T],
+    made: Callable[[T], int],
+    map_jobs: Callable[..., Iterable[Any]],
+    *,
+    total: int | None = None,
+) -> list[T]:
+    """Run job i (a channel with `keys[i]` keys) as `run(i, share)`, each within its share
+    of what `budget` has left (`KeyBudget.share`: the shares sum to at most what is left, so
+    jobs may run in any order, on any threads: `map_jobs` is `map` or a pool's). A job that
+    raises `ChannelLimit` runs again, after all others, one at a time in job order, with
+    everything the others left (`made(result)`: the keys a finished job used beyond its
+    own): a channel that needs more than its share (a squad proxy of a wavy channel) gets
+    what the file's budget still holds, the total stays within it, and the result does not
+    depend on threads. Beyond it, the `InputError` of `exceeded`. `total`: the keys the
+    shares are of (default: the jobs'; more when jobs are alternatives of the same
+    channels)."""
+    if total is None:
+        total = sum(keys)
+    shares = [budget.share(k, total) for k in keys]
+
+    def first(i: int) -> T | ChannelLimit:
+        try:
+            return run(i, shares[i])
+        except ChannelLimit as exc:
+            return exc
+
+    done = list(map_jobs(first, range(len(keys))))
+    failed = [i for i, r in enumerate(done) if isinstance(r, ChannelLimit)]
+    if not failed:
+        return done
+    left = budget.remaining - sum(made(r) for r in done if not isinstance(r, ChannelLimit))
+    for i in failed:
+        share = max(left, shares[i])
+        try:
+            result = run(i, share)
+        except ChannelLimit as exc:
+            raise exceeded(
+                budget.path,
+                track_where(exc.track),
+                exc.what,
+                budget.share_text(keys[i], share),
+                exc.instead,
+            ) from None
+        done[i] = result
+        left -= made(result)
+    return done
 
 
 def track_where(track: Track) -> str | None:

@@ -21,11 +21,14 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from quatanim import checks, interp, limits, quat
+from quatanim.limits import ChannelLimit
 from quatanim.model import Clip, Track
 from quatanim.options import (  # noqa: F401  (the options are declared with the others)
     DEFAULT_SCALE_TOLERANCE,
@@ -123,6 +126,9 @@ class ChannelReport:
     collapsed: bool = False
     bound: str = "rigorous"
     warning: str | None = None
+    #: Keys beyond the channel's own its work made (proxy points, --fps step midpoints):
+    #: what it used of its share (`limits.run_in_shares`); not part of the report.
+    generated: int = 0
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -251,21 +257,6 @@ def non_unit_deviation(times: np.ndarray, keys: np.ndarray) -> float:
     return 1.25 * float(quat.angle_between(raw, unit).max())
 
 
-class ChannelLimit(ValueError):
-    """Work found while resampling a channel (a curved source's proxy points, keys added in
-    --fps steps over `max_step`) would go beyond what it may make (see `quatanim.limits`);
-    `resample_clip` reports it as an `InputError` naming the file and the channel.
-
-    Attributes: `track`, `what` (what would be made) and `instead` (what to do).
-    """
-
-    def __init__(self, track: Track, what: str, instead: str) -> None:
-        super().__init__(f"{track.target} {track.path}: {what}")
-        self.track = track
-        self.what = str(self)
-        self.instead = instead
-
-
 def _dense_proxy(
     track: Track, method: str, times: np.ndarray, eps: float, max_points: int
 ) -> Proxy:
@@ -346,6 +337,7 @@ def resample_track(
         return _resample_step(track, report)
     tol = options.tolerance_for(track.path)
     proxy = build_proxy(track, options.method, tol, max_points=track.key_count + share)
+    report.generated = max(proxy.times.size - track.key_count, 0)
     report.sign_flips_fixed = proxy.flips
     report.bound = "rigorous" if proxy.exact else "proxy"
     rotation = track.path == "rotation"
@@ -364,7 +356,8 @@ def resample_track(
             f"uncertainty ({shown:.3g} {UNITS[track.path]}: {cause}); {kept}"
         )
     if options.fps is not None:
-        times, values = _uniform_keys(track, options, proxy, rotation, max_step, share)
+        times, values, added = _uniform_keys(track, options, proxy, rotation, max_step, share)
+        report.generated = max(report.generated, added)
         err, where = _certify_output(proxy, times, values, track.path, nlerp)
     elif options.max_keys is not None:
         times, values, err, where = _best_under_key_budget(
@@ -400,16 +393,18 @@ def _uniform_keys(
     rotation: bool,
     max_step: float,
     share: int,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, int]:
     """The --fps grid sampled on the source, with a midpoint added in every rotation step
     that would exceed `max_step` (a grid too coarse for a fast turn, or an exact 180° key
-    step falling on the grid): at most `share` of them (else `ChannelLimit`)."""
+    step falling on the grid): at most `share` of them (else `ChannelLimit`); returns the
+    times, values and how many midpoints were added."""
     assert options.fps is not None
     sample = source_sampler(track, options.method)
     times = uniform_times(proxy.times[0], proxy.times[-1], options.fps)
     values = _stored_values(sample(times), rotation)
     _check_curve(track, options.method, times, values)
-    most = times.size + share
+    grid = times.size
+    most = grid + share
     for _ in range(60):
         if not rotation or len(times) < 2:
             break
@@ -427,7 +422,7 @@ def _uniform_keys(
             )
         times = np.union1d(times, mids)
         values = _stored_values(sample(times), rotation)
-    return times, values
+    return times, values, times.size - grid
 
 
 def _stored_values(values: np.ndarray, rotation: bool) -> np.ndarray:
@@ -670,13 +665,8 @@ def resample_jobs(
 ) -> list[tuple[Track, ChannelReport]]:
     """`resample_track` for each (track, options) pair, on `threads` threads (default: one
     per CPU; the kernels release the GIL); results in the order of `jobs`."""
-    workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
-    if workers > 1 and len(jobs) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            return list(pool.map(lambda j: resample_track(j[0], j[1], animation), jobs))
-    return [resample_track(t, o, animation) for t, o in jobs]
+    run = job_mapper(threads, len(jobs))
+    return list(run(lambda j: resample_track(j[0], j[1], animation), jobs))
 
 
 def resample_clip(
@@ -699,29 +689,13 @@ def resample_clip(
         keys = sum(t.key_count for t in clip.tracks)
         budget = limits.KeyBudget(f"animation {clip.name!r}", keys)
     reserved = _reserve_grids(clip, options, budget)
-    total = sum(t.key_count for t in clip.tracks)
-    shares = [budget.share(t.key_count, total) for t in clip.tracks]
-
-    def run(i: int) -> tuple[Track, ChannelReport]:
-        try:
-            return resample_track(clip.tracks[i], options, clip.name, share=shares[i])
-        except ChannelLimit as exc:
-            raise limits.exceeded(
-                budget.path,
-                limits.track_where(exc.track),
-                exc.what,
-                budget.share_text(clip.tracks[i].key_count, shares[i]),
-                exc.instead,
-            ) from None
-
-    workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
-    if workers > 1 and len(clip.tracks) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            done = list(pool.map(run, range(len(clip.tracks))))
-    else:
-        done = [run(i) for i in range(len(clip.tracks))]
+    done = limits.run_in_shares(
+        budget,
+        [t.key_count for t in clip.tracks],
+        lambda i, share: resample_track(clip.tracks[i], options, clip.name, share=share),
+        lambda result: result[1].generated,
+        job_mapper(threads, len(clip.tracks)),
+    )
     tracks = [t for t, _ in done]
     reports = [r for _, r in done]
     made = sum(
@@ -729,6 +703,22 @@ def resample_clip(
     )
     budget.settle(reserved, made)
     return Clip(clip.name, tracks, clip.source_index, list(clip.notes)), reports
+
+
+def job_mapper(threads: int | None, jobs: int) -> Callable[..., Iterable[Any]]:
+    """`map`, or a thread pool's (`threads`, default one per CPU, at most 8) for more than
+    one job: the compiled kernels release the GIL."""
+    workers = threads if threads is not None else min(os.cpu_count() or 1, 8)
+    if workers <= 1 or jobs <= 1:
+        return map
+
+    def pooled(fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            return list(pool.map(fn, items))
+
+    return pooled
 
 
 def _reserve_grids(clip: Clip, options: ResampleOptions, budget: limits.KeyBudget) -> int:

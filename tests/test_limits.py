@@ -345,9 +345,47 @@ def test_a_proxy_beyond_its_share_is_an_input_error():
     assert str(exc.value) == (
         "walk.glb: Hips rotation: the dense proxy of its squad curve would need more than 140 "
         "points (from the key interval at 0 s on); the limit is 140 for this channel: its 40 "
-        "keys and 100 more, its share of the 1,048,576 keys this file may generate; use a "
+        "keys and 100 more, what is left of the 1,048,576 keys this file may generate; use a "
         "larger --tolerance (a proxy within it needs fewer points), or --method slerp"
     )
+
+
+def test_a_channel_beyond_its_share_gets_what_the_others_left():
+    """A wavy channel's squad proxy needs far more points than its share (in proportion to
+    its keys) while the smooth channels beside it need few: it runs again with what they
+    left, the result is the one an unlimited budget gives (on any threads), and the file's
+    limit still holds (one point less and it is an error)."""
+    rng = np.random.default_rng(5)
+    times = np.arange(40.0)
+    wavy = rng.normal(size=(40, 4))
+    wavy /= np.linalg.norm(wavy, axis=1)[:, None]
+    tracks = [Track("wavy", "rotation", times, wavy)]
+    for j in range(6):
+        angle = np.radians(5.0) * np.sin(times / 5.0 + j)
+        smooth = np.stack([np.sin(angle / 2), 0 * times, 0 * times, np.cos(angle / 2)], axis=1)
+        tracks.append(Track(f"smooth{j}", "rotation", times, smooth))
+    clip = Clip("a", tracks)
+    options = ResampleOptions(method="squad")
+    tol = options.tolerance_for("rotation")
+    need = [
+        build_proxy(t, "squad", tol, max_points=10**7).times.size - t.key_count for t in tracks
+    ]
+    left = sum(need)
+    assert need[0] > 5 * (left * 40 // 280)  # far beyond its share
+
+    def run(left: int, threads: int) -> Clip:
+        budget = limits.KeyBudget("a.glb", 280)
+        budget.used = budget.limit - left
+        return resample_clip(clip, options, threads=threads, budget=budget)[0]
+
+    free, _ = resample_clip(clip, options)
+    for threads in (1, 3):
+        out = run(left, threads)
+        for a, b in zip(out.tracks, free.tracks, strict=True):
+            np.testing.assert_array_equal(a.times, b.times)
+            np.testing.assert_array_equal(a.values, b.values)
+    with pytest.raises(InputError, match="wavy rotation: the dense proxy of its squad curve"):
+        run(left - 1, 1)
 
 
 def test_shares_do_not_depend_on_threads():
