@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -42,10 +41,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from quatanim import interp, quat  # noqa: E402
-from quatanim.io.gltf_doc import GltfDocument, load_gltf  # noqa: E402
+from quatanim.io.gltf_doc import load_gltf  # noqa: E402
 from quatanim.io.gltf_read import read_clips  # noqa: E402
-from quatanim.io.gltf_write import encode_clips  # noqa: E402
-from quatanim.model import Clip, Track  # noqa: E402
+from quatanim.model import Track  # noqa: E402
 
 ASSETS = ROOT / "tests" / "assets"
 BIN = ROOT / "node_modules" / ".bin"
@@ -75,37 +73,13 @@ def make_large_clip(
     seed: int = 7,
     noise_deg: float = 0.02,
 ) -> None:
-    """Capture-like motion: a few smooth sines per axis per joint plus sensor noise (normal,
-    `noise_deg` per Euler angle). At 0.02° about 6% of the keys survive a 0.1° resample (the
-    smooth clip); at `NOISY_DEG` about 30% (the noisy clip, as dense captures are)."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(keys) / rate
-    tracks = []
-    for j in range(nodes):
-        angles = np.zeros((keys, 3))
-        for axis in range(3):
-            for _ in range(3):
-                freq = rng.uniform(0.1, 2.0)
-                amp = math.radians(rng.uniform(2.0, 40.0))
-                angles[:, axis] += amp * np.sin(2 * math.pi * freq * t + rng.uniform(0, 6.3))
-        angles += math.radians(noise_deg) * rng.standard_normal((keys, 3))  # sensor noise
-        from quatanim import convert
+    """Capture-like motion (`bench_bytes.make_capture`: three sines per Euler axis per joint
+    plus normal sensor noise, `noise_deg` per angle). At 0.02° about 6% of the keys survive a
+    0.1° resample (the smooth clip); at `NOISY_DEG` about 30% (the noisy clip, as dense
+    captures are)."""
+    from bench_bytes import make_capture
 
-        q = convert.quat_from_euler(angles, "ZXY")
-        q, _ = quat.fix_signs(q)
-        tracks.append(Track(f"joint{j:03d}", "rotation", t, q, node=j))
-    clip = Clip("capture", tracks)
-    doc = GltfDocument(
-        json={
-            "asset": {"version": "2.0", "generator": "quatanim bench"},
-            "scene": 0,
-            "scenes": [{"nodes": list(range(nodes))}],
-            "nodes": [{"name": f"joint{j:03d}"} for j in range(nodes)],
-        },
-        buffers=[],
-    )
-    doc.json["animations"] = encode_clips(doc, [clip], {})
-    doc.save(str(path))
+    make_capture(path, nodes, keys, rate, seed=seed, noise_deg=noise_deg)
 
 
 def rotation_channels(path: Path) -> dict[tuple[str, str], Track]:
