@@ -12,7 +12,7 @@ How the budget is spent:
    at most θ·r_kb, with r_kb the farthest that body's points get from k's origin over the
    animation (in the world); a translation error δ by ‖A_parent‖·δ; a relative scale error
    σ by σ·r_kb. Summed along the chain, this is a worst case per body.
-2. *Choices.* Each channel is resampled at a ladder of tolerances (a factor of 2 apart),
+2. *Choices.* Each channel is resampled at a ladder of tolerances (a factor of √2 apart),
    giving its key count at each. Starting from the tightest rung, the channel whose next
    rung with fewer keys saves the most keys per unit of (slack-weighted) cost moves up,
    as long as every body's summed worst case stays within a budget S.
@@ -39,7 +39,8 @@ from quatanim import kinematics, posed
 from quatanim.model import Clip, Skeleton, Track
 from quatanim.options import ResampleOptions
 
-#: Rungs of the tolerance ladder (each a factor of 2 above the previous).
+#: Rungs of the tolerance ladder, each a factor of √2 above the previous: from `LOWEST_RUNG`
+#: to 2^4 times the tolerance that alone would reach D.
 RUNGS = 25
 #: The tightest rung, as a fraction of the tolerance that alone would reach D.
 LOWEST_RUNG = 2.0**-8
