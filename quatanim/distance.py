@@ -109,6 +109,8 @@ class DistanceReport:
             f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "stored"
         }
         out["joints"] = [j.as_dict() for j in self.joints]
+        if not math.isfinite(self.budget):
+            out["budget"] = None  # no budget certified: the tightest rungs (JSON has no inf)
         return out
 
 
@@ -402,9 +404,9 @@ def resample_within_distance(
 
         def search(
             store_fn: Callable[[dict[int, ResampleOptions]], Any], start: float, bracket: int
-        ) -> tuple[list[int], Clip, list[Any], Any, float, Any] | None:
+        ) -> tuple[tuple[list[int], Clip, list[Any], Any, float, Any], float] | None:
             """The largest budget (bracketed from `start`, then bisected) whose stored
-            output certifies."""
+            output certifies: (that output, the budget)."""
             found = None
             lo: float | None = None
             hi: float | None = None
@@ -429,12 +431,14 @@ def resample_within_distance(
                         found, lo = stored_try, mid
                     else:
                         hi = mid
-            return found
+            return None if found is None or lo is None else (found, lo)
 
-        found = search(store, budget, STORED_BRACKET) if math.isfinite(budget) else None
-        if found is None:
-            found = stored_at(math.inf, store)  # the tightest rungs: their bound is reported
-            assert found is not None
+        searched = search(store, budget, STORED_BRACKET) if math.isfinite(budget) else None
+        if searched is None:
+            tightest = stored_at(math.inf, store)  # the tightest rungs: their bound is reported
+            assert tightest is not None
+            searched = (tightest, math.inf)
+        found, stored_budget = searched
         if store_all is not None and stored_bytes is not None:
             # Every key kept, only quantized: rungs priced in what that layout stores; its
             # errors are rounding alone, so the budget it allows is larger (bracketed up).
@@ -453,11 +457,12 @@ def resample_within_distance(
                 at += len(item.tolerances)
             start = budget if math.isfinite(budget) else distance
             kept = search(store_all, start, ALL_KEYS_BRACKET)
-            if kept is not None and kept[3].animation.bytes < found[3].animation.bytes:
-                found = kept
+            if kept is not None and kept[0][3].animation.bytes < found[3].animation.bytes:
+                found, stored_budget = kept
             for item, stored in zip(items, per_channel_prices, strict=True):
                 item.stored_bytes = stored
         rungs, out, rows, stored_as, extra, cert = found
+        budget = stored_budget  # the one the stored output's rungs come from
         if extra:
             kind = "proxy"
     vertex = None

@@ -149,3 +149,15 @@ def test_three_skins_as_quatanim_and_stays_within_the_certified_bound(fox_distan
         at = int(np.flatnonzero(times == row["time"])[0])
         assert moved[at, row["vertex"]] == pytest.approx(row["measured"], abs=nlerp + float32)
         assert worst >= row["measured"] - nlerp - float32
+
+
+def test_distance_report_is_strict_json_when_no_budget_certifies():
+    """Where even the tightest rungs do not certify the budget is infinite: the report says
+    null (strict JSON parsers reject Infinity)."""
+    from quatanim.distance import DistanceReport
+
+    report = DistanceReport("a", 0.1, 100.0, 1.0, math.inf, 0.2, 0.15, "hips", 0.5, None)
+    text = json.dumps(report.as_dict(), allow_nan=False)
+    assert json.loads(text)["budget"] is None
+    finite = DistanceReport("a", 0.1, 100.0, 1.0, 0.25, 0.09, 0.08, "hips", 0.5, None)
+    assert finite.as_dict()["budget"] == 0.25
