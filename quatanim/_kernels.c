@@ -602,6 +602,32 @@ static inline Quat source_end(const Source *S, const struct Work *W, double t, P
     return ref_at(S, t, k);
 }
 
+/* |w[k] - Omega|: how fast the error angle between source segment k (spatial angular
+ * velocity w[k]; a single-key source stands still) and an output segment turning at Omega can
+ * change (rad/s), the Lipschitz constant of the certificate (see _certify.py). */
+static inline double rate_gap(const Source *S, Py_ssize_t k, double ox, double oy, double oz) {
+    double dx, dy, dz;
+    if (S->n > 1) {
+        const double *w = S->w + 3 * k;
+        dx = w[0] - ox;
+        dy = w[1] - oy;
+        dz = w[2] - oz;
+    } else {
+        dx = -ox;
+        dy = -oy;
+        dz = -oz;
+    }
+    return sqrt(dx * dx + dy * dy + dz * dz);
+}
+
+/* The largest error on a piece of length L with end errors e0, e1 and Lipschitz constant d:
+ * (e0 + e1 + d L) / 2, and never below the larger end. */
+static inline double lipschitz_bound(double e0, double e1, double d, double L) {
+    double hi = e0 > e1 ? e0 : e1;
+    double bound = 0.5 * (e0 + e1 + d * L);
+    return bound < hi ? hi : bound;
+}
+
 /* fmax(1.0, x), inline (libm's fmax is a call): the same for every x, NaN included. */
 static inline double at_least_1(double x) { return x > 1.0 ? x : 1.0; }
 
@@ -644,8 +670,7 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
         double a = stack[top][0], ea = stack[top][1], b = stack[top][2], eb = stack[top][3];
         top--;
         double hi = ea > eb ? ea : eb;
-        double bound = 0.5 * (ea + eb + d * (b - a));
-        if (bound < hi) bound = hi;
+        double bound = lipschitz_bound(ea, eb, d, b - a);
         int stop = b - a <= 1e-12 * at_least_1(fabs(b)) || top >= depth_cap - 1 || budget <= 0;
         if (bound <= limit && (bound - *lower <= slack || stop)) {
             if (bound > worst) {
@@ -723,21 +748,8 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
         }
         double e = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
         if (e > lower) lower = e;
-        double dx, dy, dz;
-        if (n > 1) {
-            const double *w = S->w + 3 * k;
-            dx = w[0] - ox;
-            dy = w[1] - oy;
-            dz = w[2] - oz;
-        } else {
-            dx = -ox;
-            dy = -oy;
-            dz = -oz;
-        }
-        double d = sqrt(dx * dx + dy * dy + dz * dz);
-        double hi = e_prev > e ? e_prev : e;
-        double bound = 0.5 * (e_prev + e + d * (tau - tau_prev));
-        if (bound < hi) bound = hi;
+        const double d = rate_gap(S, k, ox, oy, oz);
+        double bound = lipschitz_bound(e_prev, e, d, tau - tau_prev);
         double at;
         if (bound <= inner && bound - lower <= slack) {
             at = 0.5 * (tau_prev + tau); /* the Lipschitz bound suffices (the usual case) */
@@ -864,21 +876,9 @@ static double certify_decide(const Source *S, double ta, Quat qa, double tb, Qua
         next++;
         index++;
         if (e > lower) lower = e;
-        double dx, dy, dz;
-        if (n > 1) {
-            const double *w = S->w + 3 * k;
-            dx = w[0] - ox;
-            dy = w[1] - oy;
-            dz = w[2] - oz;
-        } else {
-            dx = -ox;
-            dy = -oy;
-            dz = -oz;
-        }
-        double d = sqrt(dx * dx + dy * dy + dz * dz);
-        double hi = e_prev > e ? e_prev : e;
-        double bound = 0.5 * (e_prev + e + d * (tau - tau_prev));
-        if (bound < hi) bound = hi;
+        const double d = rate_gap(S, k, ox, oy, oz);
+        const double hi = e_prev > e ? e_prev : e;
+        double bound = lipschitz_bound(e_prev, e, d, tau - tau_prev);
         double at;
         if (bound <= inner) {
             at = 0.5 * (tau_prev + tau);
@@ -982,21 +982,8 @@ static double certify_rotation_upper(const Source *S, double ta, Quat qa, double
             r = ref_at(S, tb, k);
         }
         double e = angle_between(r, exp_apply(ox, oy, oz, tau - ta, qa));
-        double dx, dy, dz;
-        if (n > 1) {
-            const double *w = S->w + 3 * k;
-            dx = w[0] - ox;
-            dy = w[1] - oy;
-            dz = w[2] - oz;
-        } else {
-            dx = -ox;
-            dy = -oy;
-            dz = -oz;
-        }
-        double d = sqrt(dx * dx + dy * dy + dz * dz);
-        double hi = e_prev > e ? e_prev : e;
-        double bound = 0.5 * (e_prev + e + d * (tau - tau_prev));
-        if (bound < hi) bound = hi;
+        const double d = rate_gap(S, k, ox, oy, oz);
+        double bound = lipschitz_bound(e_prev, e, d, tau - tau_prev);
         if (!(bound <= INFINITY)) return NAN; /* NaN */
         if (bound > worst) worst = bound;
         e_prev = e;
