@@ -2271,26 +2271,54 @@ static PyObject *py_certify_output(PyObject *self, PyObject *args) {
     return Py_BuildValue("dd", worst, where);
 }
 
+/* The arguments of encode_keys and decode_keys (kind, width, keys buffer, codec), parsed and
+ * checked: the keys' buffer taken, their count, and the codec's configuration (its source
+ * a single zero key: a codec only needs the width). -1 with the exception set. */
+typedef struct {
+    int kind;
+    Py_ssize_t width, n;
+    Buffers B;
+    Config C;
+    CodecArg A;
+} KeyArgs;
+
+static int key_args(PyObject *args, const char *name, KeyArgs *K) {
+    PyObject *objs[1], *codec;
+    if (!PyArg_ParseTuple(args, "inOO", &K->kind, &K->width, &objs[0], &codec)) return -1;
+    const int kind = K->kind;
+    const Py_ssize_t width = K->width;
+    if ((kind != ROTATION && kind != VECTOR) || width < 1 || (kind == ROTATION && width != 4)) {
+        PyErr_Format(PyExc_ValueError, "%s: bad kind or width", name);
+        return -1;
+    }
+    if (take(&K->B, 1, objs, "-") < 0) return -1;
+    K->n = NDOUBLES(K->B.view[0]) / width;
+    if (K->n * width != NDOUBLES(K->B.view[0])) {
+        PyErr_Format(PyExc_ValueError, "%s: inconsistent sizes", name);
+        release(&K->B);
+        return -1;
+    }
+    static const double zero = 0.0;
+    Source S = {&zero, NULL, NULL, 1, width};
+    Config C = {kind, 0, 0, 0, 0.0, 0, 0, INFINITY, NULL, NULL};
+    K->C = C;
+    if (parse_codec(codec, kind, width, &S, &K->C, &K->A, name) < 0) {
+        release(&K->B);
+        return -1;
+    }
+    return 0;
+}
+
 /* encode_keys(kind, width, values, codec) -> codes bytes: each key (unit rotations, or
  * vectors) stored with the codec, as the greedy stores proposed keys (on the value given). */
 static PyObject *py_encode_keys(PyObject *self, PyObject *args) {
-    int kind;
-    Py_ssize_t width;
-    PyObject *objs[1], *codec;
-    if (!PyArg_ParseTuple(args, "inOO", &kind, &width, &objs[0], &codec)) return NULL;
-    if ((kind != ROTATION && kind != VECTOR) || width < 1 || (kind == ROTATION && width != 4)) {
-        PyErr_SetString(PyExc_ValueError, "encode_keys: bad kind or width");
-        return NULL;
-    }
-    Buffers B;
-    if (take(&B, 1, objs, "-") < 0) return NULL;
-    Py_ssize_t n = NDOUBLES(B.view[0]) / width;
-    if (n * width != NDOUBLES(B.view[0])) return fail(&B, "encode_keys: inconsistent sizes");
-    double zero = 0.0;
-    Source S = {&zero, NULL, NULL, 1, width};
-    Config C = {kind, 0, 0, 0, 0.0, 0, 0, INFINITY, NULL, NULL};
-    CodecArg A;
-    if (parse_codec(codec, kind, width, &S, &C, &A, "encode_keys") < 0) return fail(&B, NULL);
+    KeyArgs K;
+    if (key_args(args, "encode_keys", &K) < 0) return NULL;
+    const int kind = K.kind;
+    const Py_ssize_t width = K.width, n = K.n;
+    Buffers B = K.B;
+    Config C = K.C;
+    CodecArg A = K.A;
     PyObject *out = PyByteArray_FromStringAndSize(NULL, n * width * (Py_ssize_t)sizeof(double));
     if (!out) {
         release_codec(&A);
@@ -2318,23 +2346,13 @@ static PyObject *py_encode_keys(PyObject *self, PyObject *args) {
  * lengths = their lengths, spreads = how far decoders may place them apart, see
  * key_quat_spread; vectors: lengths 1, spreads 0). */
 static PyObject *py_decode_keys(PyObject *self, PyObject *args) {
-    int kind;
-    Py_ssize_t width;
-    PyObject *objs[1], *codec;
-    if (!PyArg_ParseTuple(args, "inOO", &kind, &width, &objs[0], &codec)) return NULL;
-    if ((kind != ROTATION && kind != VECTOR) || width < 1 || (kind == ROTATION && width != 4)) {
-        PyErr_SetString(PyExc_ValueError, "decode_keys: bad kind or width");
-        return NULL;
-    }
-    Buffers B;
-    if (take(&B, 1, objs, "-") < 0) return NULL;
-    Py_ssize_t n = NDOUBLES(B.view[0]) / width;
-    if (n * width != NDOUBLES(B.view[0])) return fail(&B, "decode_keys: inconsistent sizes");
-    double zero = 0.0;
-    Source S = {&zero, NULL, NULL, 1, width};
-    Config C = {kind, 0, 0, 0, 0.0, 0, 0, INFINITY, NULL, NULL};
-    CodecArg A;
-    if (parse_codec(codec, kind, width, &S, &C, &A, "decode_keys") < 0) return fail(&B, NULL);
+    KeyArgs K;
+    if (key_args(args, "decode_keys", &K) < 0) return NULL;
+    const int kind = K.kind;
+    const Py_ssize_t width = K.width, n = K.n;
+    Buffers B = K.B;
+    Config C = K.C;
+    CodecArg A = K.A;
     PyObject *vals = PyByteArray_FromStringAndSize(NULL, n * width * (Py_ssize_t)sizeof(double));
     PyObject *lens = PyByteArray_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
     PyObject *sprd = PyByteArray_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
