@@ -13,61 +13,11 @@
 // integers already scaled). Textures are stubbed (no image decoding in node); nothing else is.
 'use strict';
 import fs from 'fs';
-import path from 'path';
-import url from 'url';
 import * as THREE from 'three';
-import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
-import { MeshoptDecoder } from 'three/examples/jsm/libs/meshopt_decoder.module.js';
+import { load, nodeIndex } from './three_load.mjs';
 
 function readStdin() {
   return fs.readFileSync(0, 'utf8');
-}
-
-// FileLoader reports progress with the browser's ProgressEvent, which node lacks.
-globalThis.ProgressEvent ??= class ProgressEvent extends Event {
-  constructor(type, init = {}) {
-    super(type);
-    Object.assign(this, init);
-  }
-};
-
-class StubTextures {
-  constructor() {
-    this.name = 'quatanim_stub_textures';
-  }
-  loadTexture() {
-    return Promise.resolve(new THREE.Texture());
-  }
-}
-
-function load(file) {
-  const data = fs.readFileSync(file);
-  const buffer = data.buffer.slice(data.byteOffset, data.byteOffset + data.byteLength);
-  const loader = new GLTFLoader();
-  loader.setMeshoptDecoder(MeshoptDecoder);
-  loader.register(() => new StubTextures());
-  // External .bin files: three's FileLoader fetches them, and node's fetch reads no file:
-  // URLs, so those are read here (only below the asset's own folder, as quatanim does).
-  const dir = path.dirname(path.resolve(file));
-  const base = url.pathToFileURL(dir + path.sep).href;
-  const nodeFetch = globalThis.fetch;
-  globalThis.fetch = async (input, init) => {
-    const href = typeof input === 'string' ? input : input.url;
-    if (!href.startsWith('file:')) return nodeFetch(input, init);
-    const target = url.fileURLToPath(href);
-    if (!target.startsWith(dir + path.sep)) throw new Error(`outside the asset's folder: ${href}`);
-    return new Response(fs.readFileSync(target), { status: 200 });
-  };
-  return new Promise((resolve, reject) => loader.parse(buffer, base, resolve, reject));
-}
-
-/** glTF node index of an object (or of the nearest ancestor that is a glTF node). */
-function nodeIndex(gltf, object) {
-  for (let o = object; o; o = o.parent) {
-    const assoc = gltf.parser.associations.get(o);
-    if (assoc && assoc.nodes !== undefined) return assoc.nodes;
-  }
-  return null;
 }
 
 function trackInterpolation(track) {

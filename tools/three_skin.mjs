@@ -19,46 +19,8 @@
 // then the mesh's world matrix. Textures are stubbed (no image decoding in node).
 'use strict';
 import fs from 'fs';
-import path from 'path';
-import url from 'url';
 import * as THREE from 'three';
-import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
-import { MeshoptDecoder } from 'three/examples/jsm/libs/meshopt_decoder.module.js';
-
-globalThis.ProgressEvent ??= class ProgressEvent extends Event {
-  constructor(type, init = {}) {
-    super(type);
-    Object.assign(this, init);
-  }
-};
-
-class StubTextures {
-  constructor() {
-    this.name = 'quatanim_stub_textures';
-  }
-  loadTexture() {
-    return Promise.resolve(new THREE.Texture());
-  }
-}
-
-function load(file) {
-  const data = fs.readFileSync(file);
-  const buffer = data.buffer.slice(data.byteOffset, data.byteOffset + data.byteLength);
-  const loader = new GLTFLoader();
-  loader.setMeshoptDecoder(MeshoptDecoder);
-  loader.register(() => new StubTextures());
-  const dir = path.dirname(path.resolve(file));
-  const base = url.pathToFileURL(dir + path.sep).href;
-  const nodeFetch = globalThis.fetch;
-  globalThis.fetch = async (input, init) => {
-    const href = typeof input === 'string' ? input : input.url;
-    if (!href.startsWith('file:')) return nodeFetch(input, init);
-    const target = url.fileURLToPath(href);
-    if (!target.startsWith(dir + path.sep)) throw new Error(`outside the asset's folder: ${href}`);
-    return new Response(fs.readFileSync(target), { status: 200 });
-  };
-  return new Promise((resolve, reject) => loader.parse(buffer, base, resolve, reject));
-}
+import { load, nodeIndex } from './three_load.mjs';
 
 function skinnedMeshes(gltf, root) {
   const out = [];
@@ -66,11 +28,7 @@ function skinnedMeshes(gltf, root) {
     if (!object.isSkinnedMesh) return;
     const assoc = gltf.parser.associations.get(object) || {};
     // A glTF mesh of one primitive is the node's object itself; of several, children.
-    let node = assoc.nodes;
-    for (let o = object.parent; node === undefined && o; o = o.parent) {
-      const a = gltf.parser.associations.get(o);
-      if (a && a.nodes !== undefined) node = a.nodes;
-    }
+    const node = assoc.nodes ?? nodeIndex(gltf, object.parent);
     out.push({ object, node, primitive: assoc.primitives ?? 0 });
   });
   out.sort((a, b) => a.node - b.node || a.primitive - b.primitive);

@@ -11,56 +11,8 @@
 // `nodeName` its name in the file (null if unnamed) and `rest` every animated node's value
 // as loaded (before any clip plays). Or {"file", "error"}.
 'use strict';
-import fs from 'fs';
-import path from 'path';
-import url from 'url';
 import * as THREE from 'three';
-import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
-import { MeshoptDecoder } from 'three/examples/jsm/libs/meshopt_decoder.module.js';
-
-globalThis.ProgressEvent ??= class ProgressEvent extends Event {
-  constructor(type, init = {}) {
-    super(type);
-    Object.assign(this, init);
-  }
-};
-
-class StubTextures {
-  constructor() {
-    this.name = 'quatanim_stub_textures';
-  }
-  loadTexture() {
-    return Promise.resolve(new THREE.Texture());
-  }
-}
-
-const nodeFetch = globalThis.fetch;
-
-function load(file) {
-  const data = fs.readFileSync(file);
-  const buffer = data.buffer.slice(data.byteOffset, data.byteOffset + data.byteLength);
-  const loader = new GLTFLoader();
-  loader.setMeshoptDecoder(MeshoptDecoder);
-  loader.register(() => new StubTextures());
-  const dir = path.dirname(path.resolve(file));
-  const base = url.pathToFileURL(dir + path.sep).href;
-  globalThis.fetch = async (input, init) => {
-    const href = typeof input === 'string' ? input : input.url;
-    if (!href.startsWith('file:')) return nodeFetch(input, init);
-    const target = url.fileURLToPath(href);
-    if (!target.startsWith(dir + path.sep)) throw new Error(`outside the asset's folder: ${href}`);
-    return new Response(fs.readFileSync(target), { status: 200 });
-  };
-  return new Promise((resolve, reject) => loader.parse(buffer, base, resolve, reject));
-}
-
-function nodeIndex(gltf, object) {
-  for (let o = object; o; o = o.parent) {
-    const assoc = gltf.parser.associations.get(o);
-    if (assoc && assoc.nodes !== undefined) return assoc.nodes;
-  }
-  return null;
-}
+import { load, nodeIndex } from './three_load.mjs';
 
 function interpolation(track) {
   const mode = track.getInterpolation();
@@ -119,7 +71,6 @@ async function describe(file) {
 }
 
 async function main() {
-  await MeshoptDecoder.ready;
   for (const file of process.argv.slice(2)) {
     let line;
     try {
