@@ -34,7 +34,7 @@ certified error includes it. ``convert`` and a plain ``retime`` keep every key.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -1163,26 +1163,15 @@ def _finish(
     return CompressedClip(new, reports, encoded, anim)
 
 
+def _stored_report(base: ChannelReport, **stored: Any) -> CompressedChannelReport:
+    """`base`'s row with how the channel is stored (the fields of CompressedChannelReport,
+    and any of base's that storing changes)."""
+    row = {f.name: getattr(base, f.name) for f in fields(ChannelReport)}
+    return CompressedChannelReport(**{**row, **stored})
+
+
 def _dropped_report(c: Channel) -> CompressedChannelReport:
-    base = c.report
-    return CompressedChannelReport(
-        animation=base.animation,
-        target=base.target,
-        path=base.path,
-        interpolation_in=base.interpolation_in,
-        interpolation_out=base.interpolation_out,
-        keys_before=base.keys_before,
-        keys_after=0,
-        max_error=base.max_error,
-        unit=base.unit,
-        max_error_time=base.max_error_time,
-        sign_flips_fixed=base.sign_flips_fixed,
-        collapsed=True,
-        bound=base.bound,
-        warning=base.warning,
-        layout="dropped",
-        bytes=0,
-    )
+    return _stored_report(c.report, keys_after=0, collapsed=True, layout="dropped", bytes=0)
 
 
 def _report(
@@ -1201,21 +1190,13 @@ def _report(
         "time_snap": plan.time_snap,
     }
     shared = uses.get(plan.times.astype(np.float32).tobytes(), 1) > 1
-    return CompressedChannelReport(
-        animation=base.animation,
-        target=base.target,
-        path=base.path,
-        interpolation_in=base.interpolation_in,
+    return _stored_report(
+        base,
         interpolation_out=plan.interpolation,
-        keys_before=base.keys_before,
         keys_after=plan.keys,
         max_error=error,
-        unit=base.unit,
         max_error_time=float(plan.where) if not kept_plain else base.max_error_time,
-        sign_flips_fixed=base.sign_flips_fixed,
         collapsed=plan.keys == 1 and base.keys_before > 1,
-        bound=base.bound,
-        warning=base.warning,
         encoding=plan.encoding.as_dict(extension),
         time={"shared": shared, "keys": plan.keys, "snap": plan.time_snap},
         budget=budget,
