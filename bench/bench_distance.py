@@ -27,16 +27,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from bench_bytes import run  # noqa: E402  (one way of timing a command for every bench)
 
 from quatanim import kinematics, posed  # noqa: E402
 from quatanim.io.gltf_bodies import read_bodies  # noqa: E402
@@ -166,14 +166,6 @@ def animation_bytes(path: Path) -> int:
     from quatanim.io.gltf_bytes import animation_bytes as stored
 
     return stored(load_gltf(path)).total
-
-
-def run(cmd: list[str]) -> float:
-    start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.strip()[-800:]}")
-    return time.perf_counter() - start
 
 
 def row(
