@@ -513,6 +513,18 @@ class Comparison:
         }
 
 
+def certify_target(target: float, prox: Proxied, moves: np.ndarray) -> float:
+    """The target the posed certificate refines to, so that its bound plus what the proxies
+    may hide (``bound · (1 + relative) + margin``, per body) stays within `target`: refining
+    only to `target` itself would leave a file whose displacement is well within it failing
+    by the proxies' share. (Never below half of `target`: a body whose margins need more
+    fails however far the others are refined.)"""
+    if not np.any(moves):
+        return target
+    inner = (target - prox.margin[moves]) / (1.0 + prox.relative[moves])
+    return float(max(np.min(inner), 0.5 * target))
+
+
 def compare_clips(
     skeleton: Skeleton,
     bodies: posed.Bodies,
@@ -528,7 +540,12 @@ def compare_clips(
     moves = bodies.moves
     prox = proxied(skeleton, bodies, reference, other, target)
     cert = posed.certify(
-        skeleton, prox.source, prox.output, bodies.radius, target=target, moves=moves
+        skeleton,
+        prox.source,
+        prox.output,
+        bodies.radius,
+        target=certify_target(target, prox, moves),
+        moves=moves,
     )
     margin = np.where(moves, prox.margin + prox.relative * cert.per_joint, 0.0)
     total = np.where(moves, cert.per_joint + margin, 0.0)

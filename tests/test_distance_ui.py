@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from quatanim import compare
+from quatanim import compare, quat
 from quatanim.cli import main
 from quatanim.errors import OptionError
 from quatanim.io.gltf_doc import load_gltf
+from quatanim.model import Clip
 from quatanim.validate import ValidateOptions
 
 from . import distance_fixtures
@@ -243,6 +244,36 @@ def test_curved_tracks_are_compared_through_proxies(tmp_path: Path):
     itself = validate_json(CUBIC, "--reference", CUBIC, "--distance-tolerance", "0.05")
     assert itself.exit_code == 0
     assert all(f["distance"]["bound"] == 0.0 for f in findings(itself))
+
+
+def test_a_proxied_comparison_within_the_tolerance_passes_however_close():
+    """Keys off unit length are compared through proxies, whose part adds to the posed
+    certificate's bound: the certificate refines until the sum fits, so a file that can be
+    certified within the tolerance is, at every tolerance from just above what the sampled
+    displacement and the proxies' part allow (refining only to the tolerance itself left
+    such files failing by the proxies' share, as decoded meshopt keys are)."""
+    ref = compare.read_model(str(ASSETS / "CesiumMan" / "CesiumMan.glb"))
+    clip = ref.clips[0]
+    rng = np.random.default_rng(5)
+    tracks = []
+    for track in clip.tracks:
+        if track.path == "rotation":
+            moved = quat.normalize(track.values + rng.normal(0.0, 2e-4, track.values.shape))
+            # Lengths off unit by up to 1e-4, varying from key to key: compared by proxies.
+            lengths = 1.0 + 1e-4 * rng.uniform(-1.0, 1.0, (len(moved), 1))
+            track = track.with_keys(track.times, moved * lengths)
+        tracks.append(track)
+    other = Clip(clip.name, tracks, clip.source_index)
+    loose = compare.compare_clips(ref.skeleton, ref.bodies, clip, other, 1.0)
+    assert loose.proxy > 0 and loose.bound_kind == "proxy"
+    prox = compare.proxied(ref.skeleton, ref.bodies, clip, other, loose.ball)
+    moves = ref.bodies.moves
+    # No bound can be below the sampled displacement plus the proxies' part.
+    floor = float(np.max((loose.ball * (1 + prox.relative) + prox.margin)[moves]))
+    for step in range(1, 13):
+        target = floor * (1.0 + 5e-4 * step)
+        got = compare.compare_clips(ref.skeleton, ref.bodies, clip, other, target)
+        assert got.measured <= got.bound <= target, step
 
 
 def test_bvh_and_csv_against_a_reference(tmp_path: Path):
