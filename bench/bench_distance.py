@@ -137,9 +137,10 @@ class Evaluator:
                 a = kinematics.world_transforms(self.skeleton, src, chunk)
                 b = kinematics.world_transforms(self.skeleton, out, chunk)
                 for skin in self.skins:
-                    pa = posed.skin_positions_over_time(skin, a.world_position, a.world_matrix)
-                    pb = posed.skin_positions_over_time(skin, b.world_position, b.world_matrix)
-                    worst = max(worst, float(np.linalg.norm(pa - pb, axis=-1).max()))
+                    moved = posed.skin_displacements(
+                        skin, a.world_position, a.world_matrix, b.world_position, b.world_matrix
+                    )
+                    worst = max(worst, float(moved.max()))
                 sa = a.world_position[:, :, None] + np.einsum(
                     "jmik,pk->jmpi", a.world_matrix, points
                 )

@@ -627,7 +627,6 @@ def displacement_curve(
     moves = bodies.moves
     shells = np.flatnonzero(np.asarray(bodies.kind) == "shell")
     shell_points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * bodies.shell
-    skins = [_skin_frames(skin) for skin in bodies.skinned]
     for start in range(0, m, CURVE_CHUNK):
         t = times[start : start + CURVE_CHUNK]
         a = kinematics.world_transforms(skeleton, reference, t)
@@ -637,10 +636,11 @@ def displacement_curve(
         d = np.where(moves[:, None], dp + da * bodies.radius[:, None], 0.0)
         ball[start : start + t.size] = d.max(axis=0) if d.size else 0.0
         worst = np.zeros(t.size)
-        for weights, homo, inverse_bind in skins:
-            pa = _skinned(a.world_position, a.world_matrix, weights, homo, inverse_bind)
-            pb = _skinned(b.world_position, b.world_matrix, weights, homo, inverse_bind)
-            worst = np.maximum(worst, np.linalg.norm(pa - pb, axis=-1).max(axis=0))
+        for skin in bodies.skinned:
+            moved = posed.skin_displacements(
+                skin, a.world_position, a.world_matrix, b.world_position, b.world_matrix
+            )
+            worst = np.maximum(worst, moved.max(axis=1))
         for j, verts in bodies.rigid.items():
             pa = a.world_position[j][:, None] + np.einsum("kij,nj->kni", a.world_matrix[j], verts)
             pb = b.world_position[j][:, None] + np.einsum("kij,nj->kni", b.world_matrix[j], verts)
@@ -665,46 +665,6 @@ def point_count(bodies: posed.Bodies) -> int:
         + sum(v.shape[0] for v in bodies.rigid.values())
         + 7 * int(np.count_nonzero(np.asarray(bodies.kind) == "shell"))
     )
-
-
-def _skin_frames(skin: posed.SkinnedVertices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What does not depend on time in a skin: every vertex's weight on every joint (n, J),
-    normalized as players do, its homogeneous bind-space position (n, 4), and the inverse
-    bind matrices (J, 4, 4)."""
-    n, count = skin.positions.shape[0], skin.inverse_bind.shape[0]
-    dense = np.zeros((n, count))
-    rows = np.repeat(np.arange(n), skin.joints.shape[1])
-    np.add.at(dense, (rows, skin.joints.reshape(-1)), skin.weights.reshape(-1))
-    total = dense.sum(axis=1, keepdims=True)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dense = np.where(total > 0, dense / total, dense)
-    homo = np.concatenate([skin.positions, np.ones((n, 1))], axis=1)
-    return dense, homo, skin.inverse_bind
-
-
-#: Vertices x times skinned at once (memory: 96 bytes each).
-_SKIN_BLOCK = 1 << 17
-
-
-def _skinned(
-    position: np.ndarray,
-    linear: np.ndarray,
-    weights: np.ndarray,
-    homo: np.ndarray,
-    inverse_bind: np.ndarray,
-) -> np.ndarray:
-    """Linear blend skinning at k times at once, Σ_j w_j (W_j · IBM_j) v: positions
-    (n, k, 3) from joint world positions (J, k, 3) and linear maps (J, k, 3, 3)."""
-    count, k = position.shape[:2]
-    world = np.concatenate([linear, position[..., None]], axis=-1)  # (J, k, 3, 4)
-    per_joint = (world @ inverse_bind[:, None]).reshape(count, k * 12)
-    n = homo.shape[0]
-    out = np.empty((n, k, 3))
-    step = max(1, _SKIN_BLOCK // max(k, 1))
-    for i in range(0, n, step):
-        blended = (weights[i : i + step] @ per_joint).reshape(-1, k, 3, 4)
-        out[i : i + step] = np.einsum("nkij,nj->nki", blended, homo[i : i + step])
-    return out
 
 
 __all__ = [

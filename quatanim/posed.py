@@ -122,40 +122,72 @@ class Bodies:
 
 
 def skin_positions(skin: SkinnedVertices, position: np.ndarray, linear: np.ndarray) -> np.ndarray:
-    """Linear blend skinning of `skin`'s vertices for joint world positions (J, 3) and
-    linear maps (J, 3, 3): Σ_k w_k (W_k · IBM_k) v, (n, 3)."""
-    homo = np.concatenate([skin.positions, np.ones((skin.positions.shape[0], 1))], axis=1)
-    out = np.zeros((skin.positions.shape[0], 3))
-    total = np.zeros(skin.positions.shape[0])
-    for col in range(skin.joints.shape[1]):
-        js = skin.joints[:, col]
-        w = skin.weights[:, col]
-        u = np.einsum("nij,nj->ni", skin.inverse_bind[js], homo)[:, :3]
-        out += w[:, None] * (position[js] + np.einsum("nij,nj->ni", linear[js], u))
-        total += w
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # Weights that do not sum to one are normalized, as players do.
-        return np.where(total[:, None] > 0, out / total[:, None], out)
+    """`skin_positions_over_time` at one time: joint world positions (J, 3) and linear maps
+    (J, 3, 3) → vertex positions (n, 3)."""
+    return skin_positions_over_time(skin, position[:, None], linear[:, None])[0]
+
+
+#: Vertices × times skinned at once by `skin_positions_over_time` (its blended matrices,
+#: 96 bytes each, stay in cache).
+SKIN_BLOCK = 1 << 12
 
 
 def skin_positions_over_time(
     skin: SkinnedVertices, position: np.ndarray, linear: np.ndarray
 ) -> np.ndarray:
-    """`skin_positions` at m times at once: joint world positions (J, m, 3) and linear maps
-    (J, m, 3, 3) → vertex positions (m, n, 3)."""
-    homo = np.concatenate([skin.positions, np.ones((skin.positions.shape[0], 1))], axis=1)
-    out = np.zeros((position.shape[1], skin.positions.shape[0], 3))
-    total = skin.weights.sum(axis=1)
-    for col in range(skin.joints.shape[1]):
-        js = skin.joints[:, col]
-        w = skin.weights[:, col]
-        if not np.any(w):
-            continue
-        u = np.einsum("nij,nj->ni", skin.inverse_bind[js], homo)[:, :3]  # (n, 3)
-        placed = position[js] + np.einsum("nmij,nj->nmi", linear[js], u)  # (n, m, 3)
-        out += (w[:, None, None] * placed).transpose(1, 0, 2)
+    """Linear blend skinning at m times: joint world positions (J, m, 3) and linear maps
+    (J, m, 3, 3) → vertex positions (m, n, 3).
+
+    Each vertex v (homogeneous, bind space) goes to ``Σ_k w_k (W_k · IBM_k) v`` (the xyz of
+    the product, as three.js computes it), with W_k = [linear | position] of its k-th
+    joint and the weights normalized when they do not sum to one, as players do. The
+    joints' matrices are blended first (one matrix product of the weights with them, for
+    a block of vertices at every time, small enough to stay in cache), then applied."""
+    n, m = skin.positions.shape[0], position.shape[1]
+    if n == 0 or m == 0:
+        return np.zeros((m, n, 3))
+    used, weights = _skin_weights(skin)
+    world = np.concatenate([linear[used], position[used][..., None]], axis=-1)  # (U, m, 3, 4)
+    # Per joint, W · IBM with its 4 columns first, over every time: (U, 4 m 3).
+    per_joint = (world @ skin.inverse_bind[used][:, None]).transpose(0, 3, 1, 2)
+    per_joint = np.ascontiguousarray(per_joint).reshape(used.size, 4 * m * 3)
+    out = np.empty((m, n, 3))
+    step = max(1, SKIN_BLOCK // max(m, 1))
+    for i in range(0, n, step):
+        blended = (weights[i : i + step] @ per_joint).reshape(-1, 4, m, 3)
+        v = skin.positions[i : i + step]
+        block = blended[:, 3].copy()  # the homogeneous coordinate is 1
+        for c in range(3):
+            block += blended[:, c] * v[:, c, None, None]
+        out[:, i : i + step] = block.transpose(1, 0, 2)
+    return out
+
+
+def skin_displacements(
+    skin: SkinnedVertices,
+    position_a: np.ndarray,
+    linear_a: np.ndarray,
+    position_b: np.ndarray,
+    linear_b: np.ndarray,
+) -> np.ndarray:
+    """How far each vertex of `skin` is between two poses at m times (m, n): skinning is
+    linear in the joints' matrices, so this skins their differences (one pass, and no
+    cancellation between two nearly equal positions)."""
+    moved = skin_positions_over_time(skin, position_b - position_a, linear_b - linear_a)
+    return np.sqrt(np.einsum("mni,mni->mn", moved, moved))
+
+
+def _skin_weights(skin: SkinnedVertices) -> tuple[np.ndarray, np.ndarray]:
+    """The joints `skin` refers to (U,) and every vertex's weight on each of them (n, U),
+    normalized where they sum to more than zero."""
+    used, column = np.unique(skin.joints, return_inverse=True)
+    n = skin.positions.shape[0]
+    dense = np.zeros((n, used.size))
+    rows = np.repeat(np.arange(n), skin.joints.shape[1])
+    np.add.at(dense, (rows, column.reshape(-1)), skin.weights.reshape(-1))
+    total = dense.sum(axis=1, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(total[None, :, None] > 0, out / total[None, :, None], out)
+        return used, np.where(total > 0, dense / total, dense)
 
 
 def shell_bodies(skeleton: Skeleton, clip: Clip | None = None) -> Bodies:
@@ -190,9 +222,9 @@ def measure(
     out = kinematics.world_transforms(skeleton, output, times)
     shell_points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * bodies.shell
     for skin in bodies.skinned:
-        a = skin_positions_over_time(skin, src.world_position, src.world_matrix)
-        b = skin_positions_over_time(skin, out.world_position, out.world_matrix)
-        d = np.linalg.norm(a - b, axis=-1)  # (m, n)
+        d = skin_displacements(
+            skin, src.world_position, src.world_matrix, out.world_position, out.world_matrix
+        )  # (m, n)
         m, v = (int(x) for x in np.unravel_index(int(np.argmax(d)), d.shape))
         if d[m, v] > worst[0]:
             w = int(np.argmax(skin.weights[v]))

@@ -364,3 +364,52 @@ def test_distance_output_is_deterministic(tmp_path: Path):
     for out in (a, b):
         assert run("resample", src, "-o", out, "--distance-tolerance", "0.1%").exit_code == 0
     assert a.read_bytes() == b.read_bytes()
+
+
+def test_linear_blend_skinning_against_the_formula_vertex_by_vertex():
+    """`skin_positions_over_time` against Σ_k w_k (W_k · IBM_k) v written out per vertex and
+    time (weights normalized, as players do): weights that do not sum to one, a joint in
+    two influence columns, a vertex with no weight, affine inverse binds; and
+    `skin_displacements` against the distance between two such posings."""
+    rng = np.random.default_rng(11)
+    joints, n, m = 9, 37, 23
+    influence = rng.integers(0, joints, (n, 4))
+    influence[0, 1] = influence[0, 0]  # the same joint twice
+    weights = rng.uniform(0.0, 1.0, (n, 4))
+    weights[:, 3] = 0.0
+    weights[1] = 0.0  # no weight: stays at the origin
+    inverse_bind = np.tile(np.eye(4), (joints, 1, 1))
+    inverse_bind[:, :3, :] = rng.normal(size=(joints, 3, 4))
+    skin = posed.SkinnedVertices(rng.normal(size=(n, 3)), influence, weights, inverse_bind)
+
+    def pose() -> tuple[np.ndarray, np.ndarray]:
+        return rng.normal(size=(joints, m, 3)), rng.normal(size=(joints, m, 3, 3))
+
+    def by_hand(position: np.ndarray, linear: np.ndarray) -> np.ndarray:
+        out = np.zeros((m, n, 3))
+        for t in range(m):
+            for v in range(n):
+                total = weights[v].sum()
+                for k in range(4):
+                    j = influence[v, k]
+                    world = np.eye(4)
+                    world[:3, :3], world[:3, 3] = linear[j, t], position[j, t]
+                    placed = (world @ inverse_bind[j] @ np.append(skin.positions[v], 1.0))[:3]
+                    out[t, v] += weights[v, k] / (total if total > 0 else 1.0) * placed
+        return out
+
+    a, b = pose(), pose()
+    expected_a, expected_b = by_hand(*a), by_hand(*b)
+    got = posed.skin_positions_over_time(skin, *a)
+    np.testing.assert_allclose(got, expected_a, rtol=1e-12, atol=1e-12)
+    assert np.all(got[:, 1] == 0.0)
+    np.testing.assert_allclose(
+        posed.skin_positions(skin, a[0][:, 5], a[1][:, 5]), expected_a[5], rtol=1e-12, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        posed.skin_displacements(skin, *a, *b),
+        np.linalg.norm(expected_b - expected_a, axis=-1),
+        rtol=1e-10,
+        atol=1e-12,
+    )
+    assert posed.skin_positions_over_time(skin, a[0][:, :0], a[1][:, :0]).shape == (0, n, 3)
