@@ -158,6 +158,18 @@ def _f64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
+def sample_slerp(s: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """`quatanim.interp.sample_linear_quat(s, p, t)` compiled, for n >= 2 keys: glTF LINEAR
+    rotation samples (x, y, z, w), shape ``t.shape + (4,)``, by the same formula operation
+    by operation (libm's sin and atan2 may round differently from numpy's). Raises
+    ValueError, as it does, for times not strictly increasing and finite."""
+    tt = np.asarray(t, dtype=np.float64)
+    out = np.empty(tt.shape + (4,))
+    if not _kernels.sample_slerp(_f64(s), _f64(p), _f64(tt).reshape(-1), out):
+        raise ValueError("`times` must be strictly increasing (and finite).")
+    return out
+
+
 def source_rates(s: np.ndarray, p: np.ndarray) -> np.ndarray:
     """w[k]: spatial angular velocity (rad/s) of each source segment, shape (n-1, 3), for
     breakpoints `s` (n,) and sign-continuous unit quaternions `p` (n, 4)."""

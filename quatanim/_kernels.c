@@ -2009,6 +2009,96 @@ static PyObject *py_source_rates(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* sinc(x) = sin(x) / x, 1 at 0 (quat._sinc). */
+static inline double sinc0(double x) { return x != 0.0 ? sin(x) / x : 1.0; }
+
+/* sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation sampling, as
+ * interp.sample_linear_quat computes it (interp.segment_index, then quat.slerp with
+ * shortest=True, operation by operation): each t clamped to [s[0], s[n-1]], its interval the
+ * last one starting at or before it, slerp between the raw keys p (n, 4) along the shorter
+ * arc (a dot of exactly 0 does not flip), renormalized, the keys themselves at u = 0 and 1;
+ * into out (m, 4). ok is False (nothing written) when the n >= 2 times are not strictly
+ * increasing and finite. */
+static PyObject *py_sample_slerp(PyObject *self, PyObject *args) {
+    PyObject *objs[4];
+    if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+    Buffers B;
+    if (take(&B, 4, objs, "---w") < 0) return NULL;
+    const Py_ssize_t n = NDOUBLES(B.view[0]), m = NDOUBLES(B.view[2]);
+    if (n < 2 || NDOUBLES(B.view[1]) != 4 * n || NDOUBLES(B.view[3]) != 4 * m)
+        return fail(&B, "sample_slerp: inconsistent sizes");
+    const double *s = B.view[0].buf, *p = B.view[1].buf, *t = B.view[2].buf;
+    double *out = B.view[3].buf;
+    int ok = isfinite(s[0]);
+    for (Py_ssize_t k = 0; ok && k + 1 < n; k++) ok = s[k + 1] > s[k] && isfinite(s[k + 1]);
+    if (ok) {
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t j = 0; j < m; j++) {
+            double tc = t[j];
+            if (tc < s[0]) tc = s[0];
+            if (tc > s[n - 1]) tc = s[n - 1];
+            Py_ssize_t i = n - 2; /* (NaN: the last interval, as searchsorted puts it) */
+            if (!isnan(tc)) {
+                Py_ssize_t lo = 0, hi = n; /* the count of s <= tc, by bisection */
+                while (lo < hi) {
+                    Py_ssize_t mid = lo + (hi - lo) / 2;
+                    if (s[mid] <= tc) lo = mid + 1;
+                    else hi = mid;
+                }
+                i = lo - 1;
+                if (i < 0) i = 0;
+                if (i > n - 2) i = n - 2;
+            }
+            double u = (tc - s[i]) / (s[i + 1] - s[i]);
+            if (u < 0.0) u = 0.0;
+            if (u > 1.0) u = 1.0;
+            const double *a = p + 4 * i, *b0 = p + 4 * i + 4;
+            double d = a[0] * b0[0];
+            d += a[1] * b0[1];
+            d += a[2] * b0[2];
+            d += a[3] * b0[3];
+            const double sign = d < 0 ? -1.0 : 1.0;
+            double b[4], dd[4], ss[4], q[4];
+            for (int c = 0; c < 4; c++) {
+                b[c] = b0[c] * sign;
+                dd[c] = a[c] - b[c];
+                ss[c] = a[c] + b[c];
+                dd[c] *= dd[c];
+                ss[c] *= ss[c];
+            }
+            double x = dd[0] + dd[1];
+            x += dd[2];
+            x += dd[3];
+            double y = ss[0] + ss[1];
+            y += ss[2];
+            y += ss[3];
+            double phi = atan2(sqrt(x), sqrt(y));
+            phi *= 2.0;
+            const double inv_s = 1.0 / sinc0(phi);
+            const double v = 1.0 - u;
+            double w0 = sinc0(v * phi);
+            w0 *= inv_s;
+            w0 *= v;
+            double w1 = sinc0(u * phi);
+            w1 *= inv_s;
+            w1 *= u;
+            for (int c = 0; c < 4; c++) {
+                q[c] = a[c] * w0;
+                q[c] += b[c] * w1;
+            }
+            double nn = q[0] * q[0] + q[1] * q[1];
+            nn += q[2] * q[2];
+            nn += q[3] * q[3];
+            const double scale = 1.0 / sqrt(nn);
+            double *o = out + 4 * j;
+            for (int c = 0; c < 4; c++) o[c] = u == 0.0 ? a[c] : (u == 1.0 ? b[c] : q[c] * scale);
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release(&B);
+    return PyBool_FromLong(ok);
+}
+
 /* prepare_rotation(values, out) -> (flips, max |norm - 1|, ok): normalized, sign-continuous
  * keys into out (both (n, 4)); ok is False when a key is zero-length or not finite (the
  * caller then reports it with its own message). Flips follow quat.fix_signs: a key is negated
@@ -2631,6 +2721,8 @@ static PyMethodDef methods[] = {
      "decode_keys(kind, width, codes, codec) -> (values, lengths): what a player decodes."},
     {"strip", py_strip, METH_VARARGS,
      "strip(frames, channels) -> (kept, codes, worst, where): shared key frames."},
+    {"sample_slerp", py_sample_slerp, METH_VARARGS,
+     "sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation samples (interp's formula)."},
     {"source_rates", py_source_rates, METH_VARARGS,
      "source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out."},
     {"prepare_rotation", py_prepare_rotation, METH_VARARGS,

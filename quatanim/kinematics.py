@@ -51,7 +51,14 @@ class Pose:
 
 
 def sample(track: Track, times: np.ndarray) -> np.ndarray:
-    """A track's value at `times` (glTF sampler semantics; rotations unit length)."""
+    """A track's value at `times` (glTF sampler semantics; rotations unit length). LINEAR
+    rotations, what the posed certificate samples most, by the compiled
+    `quatanim._certify.sample_slerp` (interp's formula, without its per-call overhead)."""
+    if track.path == "rotation" and track.interpolation == "LINEAR" and track.key_count > 1:
+        from quatanim import _certify
+
+        values = _certify.sample_slerp(track.times, track.values, times)
+        return values / np.linalg.norm(values, axis=-1, keepdims=True)
     values = interp.sample_track(
         track.times, track.values, track.interpolation, times, path=track.path
     )

@@ -213,3 +213,34 @@ def test_output_segments_past_the_source_end_terminate():
     assert done.returncode == 0, done.stderr
     bounds = [float(line.split()[0]) for line in done.stdout.split("\n") if line]
     assert len(bounds) == 4 and all(math.isfinite(b) for b in bounds)
+
+
+@PROPERTY
+@given(st.integers(0, 2**32 - 1), st.integers(2, 30))
+def test_compiled_slerp_samples_as_interp_does(seed: int, n: int):
+    """`_certify.sample_slerp` (what the posed certificate samples with) against
+    `interp.sample_linear_quat`, the glTF sampler: keys off unit length, sign flips and
+    opposite keys, times before, between, at and after the keys, NaN; equal to rounding,
+    and the keys themselves exactly at key times."""
+    from quatanim import interp
+
+    rng = np.random.default_rng(seed)
+    times = np.cumsum(rng.uniform(0.01, 1.0, n))
+    keys = rng.normal(size=(n, 4))
+    if seed % 2:
+        keys = quat.normalize(keys)
+    if n > 2 and seed % 3 == 0:
+        keys[2] = -keys[1]  # opposite: the same rotation, a dot below zero
+    at = np.concatenate([rng.uniform(times[0] - 1, times[-1] + 1, 64), times, [np.nan]])
+    want = interp.sample_linear_quat(times, keys, at)
+    got = _certify.sample_slerp(times, keys, at)
+    assert np.array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got[:-1], want[:-1], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(got[64:-1], want[64:-1])  # at the keys: the keys
+
+
+def test_compiled_slerp_rejects_what_interp_rejects():
+    keys = quat.normalize(np.ones((3, 4)))
+    for times in ([0.0, 1.0, 1.0], [0.0, np.nan, 2.0], [0.0, 2.0, 1.0]):
+        with pytest.raises(ValueError, match="strictly increasing"):
+            _certify.sample_slerp(np.array(times), keys, np.array([0.5]))
