@@ -16,11 +16,13 @@ at distance tolerances of 0.1% and 0.01% of the model's size:
   compressed views at their compressed length) within the same measured displacement.
 
 One evaluator measures every output, independent of the certificate: the source model
-posed by the output's tracks (matched to the source's nodes by name), linear blend skinning
-of (a fixed sample of) every skinned vertex and shell points around every joint, on a
-dense grid (every key time of both and 8 points per interval). ACL-style figures come from
-the shell points: the max and 99th percentile displacement over every joint and sample,
-and the compression ratio against 10 float32 per joint per frame (the raw size ACL uses).
+posed by the output's tracks (matched to the source's nodes by name) on a dense grid (every
+key time of both and 8 points per interval). The measured displacement is over what
+``--distance-tolerance`` bounds: (a fixed sample of) every skinned vertex by linear blend
+skinning, the vertices of meshes on nodes, and shell points around the nodes without
+geometry. ACL-style figures come from shell points around every joint, as ACL places
+them: the max and 99th percentile displacement over every joint and sample, and the
+compression ratio against 10 float32 per joint per frame (the raw size ACL uses).
 """
 
 from __future__ import annotations
@@ -90,6 +92,10 @@ class Evaluator:
         bodies = read_bodies(doc, self.skeleton)
         self.size = bodies.size
         self.shell = 0.01 * self.size
+        # What --distance-tolerance bounds: skinned vertices, meshes on nodes, and shell
+        # points around the nodes without geometry (ACL's figures take every joint's).
+        self.shell_joints = np.flatnonzero(np.asarray(bodies.kind) == "shell")
+        self.rigid = bodies.rigid
         rng = np.random.default_rng(0)
         self.skins = []
         for skin in bodies.skinned:
@@ -120,8 +126,9 @@ class Evaluator:
         return out
 
     def displacement(self, path: Path) -> tuple[float, float, float]:
-        """(max displacement of skinned vertices and shell points, max and 99th percentile
-        at the shell points alone) of an output against the source."""
+        """(max displacement of what --distance-tolerance bounds: skinned vertices, mesh
+        vertices and the shell points of nodes without geometry; ACL's max and 99th
+        percentile at shell points around every joint) of an output against the source."""
         outputs = {c.name: c for c in self.bind(path)}
         worst = shell_max = 0.0
         shell_all = []
@@ -150,7 +157,16 @@ class Evaluator:
                 d = np.linalg.norm(sa - sb, axis=-1).max(axis=2)  # (J, m)
                 shell_all.append(d.ravel())
                 shell_max = max(shell_max, float(d.max()))
-        worst = max(worst, shell_max)
+                if self.shell_joints.size:
+                    worst = max(worst, float(d[self.shell_joints].max()))
+                for j, verts in self.rigid.items():
+                    pa = a.world_position[j][:, None] + np.einsum(
+                        "mik,nk->mni", a.world_matrix[j], verts
+                    )
+                    pb = b.world_position[j][:, None] + np.einsum(
+                        "mik,nk->mni", b.world_matrix[j], verts
+                    )
+                    worst = max(worst, float(np.linalg.norm(pa - pb, axis=-1).max()))
         p99 = float(np.percentile(np.concatenate(shell_all), 99)) if shell_all else 0.0
         return worst, shell_max, p99
 
