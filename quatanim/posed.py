@@ -146,7 +146,7 @@ def skin_positions_over_time(
     n, m = skin.positions.shape[0], position.shape[1]
     if n == 0 or m == 0:
         return np.zeros((m, n, 3))
-    used, weights = _skin_weights(skin)
+    used, column, weights = _skin_weights(skin)
     world = np.concatenate([linear[used], position[used][..., None]], axis=-1)  # (U, m, 3, 4)
     # Per joint, W · IBM with its 4 columns first, over every time: (U, 4 m 3).
     per_joint = (world @ skin.inverse_bind[used][:, None]).transpose(0, 3, 1, 2)
@@ -154,7 +154,12 @@ def skin_positions_over_time(
     out = np.empty((m, n, 3))
     step = max(1, SKIN_BLOCK // max(m, 1))
     for i in range(0, n, step):
-        blended = (weights[i : i + step] @ per_joint).reshape(-1, 4, m, 3)
+        # The block's weights on every joint used (dense only per block: bounded memory).
+        count = min(step, n - i)
+        dense = np.zeros((count, used.size))
+        rows = np.repeat(np.arange(count), column.shape[1])
+        np.add.at(dense, (rows, column[i : i + count].reshape(-1)), weights[i : i + count].ravel())
+        blended = (dense @ per_joint).reshape(-1, 4, m, 3)
         v = skin.positions[i : i + step]
         block = blended[:, 3].copy()  # the homogeneous coordinate is 1
         for c in range(3):
@@ -177,17 +182,14 @@ def skin_displacements(
     return np.sqrt(np.einsum("mni,mni->mn", moved, moved))
 
 
-def _skin_weights(skin: SkinnedVertices) -> tuple[np.ndarray, np.ndarray]:
-    """The joints `skin` refers to (U,) and every vertex's weight on each of them (n, U),
-    normalized where they sum to more than zero."""
+def _skin_weights(skin: SkinnedVertices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The joints `skin` refers to (U,), each influence's column among them (n, k) and its
+    weight (n, k), normalized where a vertex's weights sum to more than zero."""
     used, column = np.unique(skin.joints, return_inverse=True)
-    n = skin.positions.shape[0]
-    dense = np.zeros((n, used.size))
-    rows = np.repeat(np.arange(n), skin.joints.shape[1])
-    np.add.at(dense, (rows, column.reshape(-1)), skin.weights.reshape(-1))
-    total = dense.sum(axis=1, keepdims=True)
+    total = skin.weights.sum(axis=1, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return used, np.where(total > 0, dense / total, dense)
+        weights = np.where(total > 0, skin.weights / total, skin.weights)
+    return used, column.reshape(skin.joints.shape), weights
 
 
 def shell_bodies(skeleton: Skeleton, clip: Clip | None = None) -> Bodies:
