@@ -337,7 +337,7 @@ def _chains(skeleton: Skeleton, radius: np.ndarray, source: Clip, output: Clip) 
     smallest = sv[..., -1].min(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         cond = np.where(sv[..., -1] > 0, sv[..., 0] / sv[..., -1], np.inf).max(axis=1)
-    delta = np.linalg.norm(b - a, ord=2, axis=(-2, -1)).max(axis=1)
+    delta = posed.sigma_max(b - a).max(axis=1)
     count = len(skeleton.joints)
     parent_norm, parent_min = np.ones(count), np.ones(count)
     parent_cond, parent_delta = np.ones(count), np.zeros(count)
@@ -632,7 +632,7 @@ def displacement_curve(
         a = kinematics.world_transforms(skeleton, reference, t)
         b = kinematics.world_transforms(skeleton, other, t)
         dp = np.linalg.norm(b.world_position - a.world_position, axis=-1)  # (J, k)
-        da = np.linalg.norm(b.world_matrix - a.world_matrix, ord=2, axis=(-2, -1))
+        da = posed.sigma_max(b.world_matrix - a.world_matrix)
         d = np.where(moves[:, None], dp + da * bodies.radius[:, None], 0.0)
         ball[start : start + t.size] = d.max(axis=0) if d.size else 0.0
         worst = np.zeros(t.size)

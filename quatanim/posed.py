@@ -295,9 +295,11 @@ def key_times(clips: list[Clip]) -> np.ndarray:
     return np.unique(np.concatenate(parts))
 
 
-def _sigma_max(m: np.ndarray) -> np.ndarray:
-    """Largest singular value of each 3×3 matrix of `m` (..., 3, 3), from the largest
-    eigenvalue of mᵀm by the closed form for symmetric 3×3 matrices."""
+def sigma_max(m: np.ndarray) -> np.ndarray:
+    """Largest singular value (operator norm) of each 3×3 matrix of `m` (..., 3, 3), from
+    the largest eigenvalue of mᵀm by the closed form for symmetric 3×3 matrices, rounded
+    up (a bound: never below the true value by more than float64 rounding). The
+    certificate's ‖ΔA‖, the proxies' ‖ΔA_parent‖ and the plots' ball bound (no SVD)."""
     c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]  # columns
     a = np.sum(c0 * c0, axis=-1)
     b = np.sum(c1 * c1, axis=-1)
@@ -401,7 +403,7 @@ class _Evaluator:
     def displacement(self, s: _Sampled, o: _Sampled) -> np.ndarray:
         """d_j at each sample, shape (J, m)."""
         dp = np.linalg.norm(o.position - s.position, axis=-1)
-        da = _sigma_max(o.linear - s.linear)
+        da = sigma_max(o.linear - s.linear)
         return (dp + da * self.radius[:, None]) * (1.0 + RELATIVE_MARGIN)
 
     def piece_bounds(
@@ -469,8 +471,8 @@ class _Evaluator:
         dadot = np.zeros((count, k))  # ‖ΔȦ_j‖
         dpdot = np.zeros((count, k))  # |ΔṖ_j|
         da_sup = np.zeros((count, k))  # sup ‖ΔA_j‖ over the piece
-        da_a = _sigma_max(oa.linear - sa.linear)
-        da_b = _sigma_max(ob.linear - sb.linear)
+        da_a = sigma_max(oa.linear - sa.linear)
+        da_b = sigma_max(ob.linear - sb.linear)
         for j, parent in enumerate(self.parents):
             if parent is None:
                 pa, padot, pdadot, pdpdot, pda = 1.0, 0.0, 0.0, 0.0, 0.0

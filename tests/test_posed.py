@@ -413,3 +413,31 @@ def test_linear_blend_skinning_against_the_formula_vertex_by_vertex():
         atol=1e-12,
     )
     assert posed.skin_positions_over_time(skin, a[0][:, :0], a[1][:, :0]).shape == (0, n, 3)
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(deadline=None)
+def test_sigma_max_bounds_the_operator_norm_tightly(seed: int):
+    """`posed.sigma_max`, the operator norm of the certificate, the proxies' parts and the
+    plots' ball bound, against numpy's SVD: never below it, at most 2e-7 above, for
+    rotations times scales, small differences of them, rank-deficient and zero matrices."""
+    rng = np.random.default_rng(seed)
+    rot = Rotation.random(64, random_state=rng).as_matrix()
+    scaled = rot * rng.uniform(0.01, 10.0, (64, 1, 3))
+    nearby = Rotation.random(64, random_state=rng).as_matrix()
+    cases = [
+        scaled,
+        scaled - scaled[::-1] * (1 + 1e-6),
+        rot
+        - (
+            Rotation.from_matrix(rot) * Rotation.from_rotvec(rng.normal(0, 1e-4, (64, 3)))
+        ).as_matrix(),
+        np.einsum("ni,nj->nij", rng.normal(size=(64, 3)), rng.normal(size=(64, 3))),  # rank 1
+        np.zeros((4, 3, 3)),
+        nearby,
+    ]
+    for m in cases:
+        exact = np.linalg.svd(m, compute_uv=False)[..., 0]
+        got = posed.sigma_max(m)
+        assert np.all(got >= exact * (1 - 1e-12))
+        assert np.all(got <= exact * (1 + 2e-7) + 1e-300)
