@@ -708,6 +708,7 @@ def compress_clip(
     threads: int | None = None,
     budget: limits.KeyBudget | None = None,
     per_track: dict[int, ResampleOptions] | None = None,
+    collapse: bool = False,
 ) -> CompressedClip:
     """Place and store every track of `clip` (see the module docstring).
 
@@ -718,8 +719,10 @@ def compress_clip(
     gltfpack does (players then show the node's own value: three.js's mixer restores it when
     a clip stops, and blends towards it), except the last channel of an animation.
     `per_track`: options for track i instead of `options` (its tolerances, as
-    --distance-tolerance chooses them). Raises `InputError` (via `limits`) as
-    `resample_clip` does.
+    --distance-tolerance chooses them). `collapse` (with `keep_keys`): a channel that one
+    key holds within its tolerance is stored as that key (and left out when it is the
+    node's rest value), as the other layouts do; every other channel keeps every key.
+    Raises `InputError` (via `limits`) as `resample_clip` does.
     """
     assert comp.enabled
     if options is None:
@@ -750,6 +753,7 @@ def compress_clip(
             version,
             nlerp,
             max_step,
+            collapse,
         )
 
     channels = limits.run_in_shares(
@@ -761,7 +765,7 @@ def compress_clip(
     )
     made = sum(max(c.plain.keys - c.track.key_count, 0) for c in channels)
     budget.settle(reserved, made)
-    if rest is not None and not keep_keys:
+    if rest is not None and (collapse or not keep_keys):
         _drop_rest(channels, rest)
 
     def size(plans: list[Plan]) -> int:
@@ -817,7 +821,8 @@ def channel_bytes(
     """Bytes (stored on its own, per-channel layout) of track i of `clip` placed and stored
     within the tolerances of each (i, options) job: what --distance-tolerance weighs a
     channel's tolerances by under --compress. `keep_keys`: every source key kept, only
-    quantized (the all-keys layout's price of the channel)."""
+    quantized, or one key where that holds (the price of the channel in what
+    `compress_clip(keep_keys=True, collapse=True)` stores)."""
     assert comp.enabled
     meshopt = comp.compress == "meshopt"
     version = 1 if comp.meshopt_extension == "khr" else 0
@@ -839,6 +844,7 @@ def channel_bytes(
             version,
             options.nlerp,
             max_step,
+            keep_keys,
         )
         assert ch.best is not None
         return int(ch.best.cost)
@@ -909,9 +915,11 @@ def _plan_channel(
     version: int,
     nlerp: bool,
     max_step: float,
+    collapse: bool = False,
 ) -> Channel:
     """The float32 baseline of one track (`resample_track`, or the track itself when keys
-    are kept), then the cheapest stored plan per-channel."""
+    are kept), then the cheapest stored plan per-channel (with `keep_keys` and `collapse`,
+    also a single key where one holds the channel)."""
     if keep_keys:
         report = ChannelReport(
             animation,
@@ -983,6 +991,17 @@ def _plan_channel(
             plan.cost = _alone_cost(meshopt, version, encoding, times, codes)
             if ch.best is None or plan.cost < ch.best.cost:
                 ch.best = plan
+            if keep_keys and collapse and times.size > 1:
+                # The first key held over the whole channel, where that certifies.
+                one = _certify.encode_keys(ch.kind, values[:1], encoding.codec)
+                err, where = _certify_codes(ch, times[:1], one, encoding.codec)
+                err += _margin(ch)
+                if err <= tol:
+                    plan = Plan(times[:1], one, encoding, err, where, 0.0, "LINEAR")
+                    plan.rounding = _rounding_at(ch, times[:1], one, encoding)
+                    plan.cost = _alone_cost(meshopt, version, encoding, times[:1], one)
+                    if plan.cost < ch.best.cost:
+                        ch.best = plan
         return ch
     if ch.budget <= 0:
         return ch  # below the source's own uncertainty: float32 (resample_track warned)

@@ -630,6 +630,7 @@ class DistanceContext:
                     rest=rest,
                     budget=budget,
                     per_track=per_track,
+                    collapse=True,
                 )
                 return done.clip, list(done.reports), done
 

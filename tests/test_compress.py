@@ -607,6 +607,39 @@ def test_distance_tolerance_with_compression_tries_every_key_quantized(
     assert check.exit_code == 0, check.output
 
 
+def test_every_key_kept_collapses_what_one_key_holds():
+    """The all-keys layout of --distance-tolerance (`keep_keys` with `collapse`) keeps every
+    key of a channel that moves, but stores a channel that one key holds within its
+    tolerance (BrainStem's translations and scales move by float noise) as that key, and
+    leaves it out when that is the node's rest value, as the other layouts do; its price
+    (`channel_bytes`) is what it stores. Without `collapse` (convert) every key stays."""
+    from quatanim.compress import channel_bytes
+
+    rng = np.random.default_rng(4)
+    t = np.arange(300) / 30.0
+    moving = _rot_track("m", 0, t, np.cumsum(rng.normal(size=(300, 3)) * 0.05, axis=0))
+    held = np.array([0.1, 0.2, 0.3]) + rng.uniform(-2e-7, 2e-7, (300, 3))  # noise: constant
+    at_rest = Track("r", "translation", moving.times, held, node=1)
+    elsewhere = Track("e", "translation", moving.times, held + [1.0, 0.0, 0.0], node=2)
+    clip = Clip("a", [moving, at_rest, elsewhere])
+    options = ResampleOptions(tolerance_deg=0.1, translation_tolerance=1e-5)
+    rest = {(1, "translation"): np.array([0.1, 0.2, 0.3])}
+    comp = CompressOptions("meshopt")
+    done = compress_clip(clip, options, comp, keep_keys=True, collapse=True, rest=rest)
+    keys = {e.track.target: e.track.key_count for e in done.tracks}
+    assert keys == {"m": 300, "e": 1}  # "r" left out: its node rests there
+    for row in done.reports:
+        assert row.max_error <= (0.1 if row.path == "rotation" else 1e-5) * (1 + 1e-9)
+    kept = compress_clip(clip, options, comp, keep_keys=True, rest=rest)
+    assert {e.track.target: e.track.key_count for e in kept.tracks} == {
+        "m": 300,
+        "r": 300,
+        "e": 300,
+    }
+    prices = channel_bytes(clip, [(i, options) for i in range(3)], comp, keep_keys=True)
+    assert prices[1] == prices[2] < prices[0] / 20  # one key against 300
+
+
 def test_distance_allocation_prices_channels_by_their_bytes():
     """With compression the allocation minimizes bytes: a channel's price at a rung is what
     `channel_bytes` stores it in, and a looser tolerance never costs more bytes there than
@@ -629,9 +662,7 @@ def test_distance_allocation_prices_channels_by_their_bytes():
     ]
     # On its own the clip is that one channel plus the fixed cost of its two streams (times,
     # values), which a channel shares with the others in a file.
-    assert all(
-        0 <= a - s <= 2 * STREAM_OVERHEAD + 16 for s, a in zip(sizes, alone, strict=True)
-    )
+    assert all(0 <= a - s <= 2 * STREAM_OVERHEAD + 16 for s, a in zip(sizes, alone, strict=True))
 
 
 def test_convert_tolerances_need_compress(tmp_path: Path):
