@@ -226,14 +226,15 @@ def dense_proxy(
     max_points: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Points on a curved source, dense enough that each chord between consecutive points
-    misses the curve at its midpoint by at most `miss` (rad for rotations, else units).
+    misses the curve at its middle and quarters by at most `miss` (rad for rotations, else
+    units).
 
     The curve is either glTF CUBICSPLINE data `cubic` (n, 3, k) on key `times` (n,)
     (normalized when `rotation`), or Shoemake's squad through sign-fixed unit keys with
     control points ``squad = (keys (n, 4), a (n-1, 4), b (n-1, 4))``. Each key interval
     starts with 4 uniform pieces and grows (at least doubling) until its chords are within
     `miss`, up to `max_pieces`. Point times are float32; rotations come out unit and
-    sign-continuous. Returns (times (m,), values (m, k), largest midpoint miss kept).
+    sign-continuous. Returns (times (m,), values (m, k), largest miss kept).
     At most `max_points` points in all (default: no limit beyond `max_pieces` per interval);
     nothing beyond them is allocated.
 

@@ -1683,7 +1683,7 @@ static int greedy(const Source *S, const Config *C, double tol, Placement *out) 
 /* -- dense proxies of curved sources ------------------------------------------------------ */
 /* A curved source (CUBICSPLINE, squad) is replaced by a piecewise geodesic / piecewise line
  * through points on it ("proxy"), dense enough that each piece's chord is within a given
- * distance of the curve at the piece's midpoint. */
+ * distance of the curve at the middle and quarters of each piece. */
 enum { CURVE_HERMITE = 0, CURVE_SQUAD = 1 };
 
 typedef struct {
@@ -1781,6 +1781,19 @@ static inline double chord_miss(const double *a, const double *b, const double *
     return sqrt(acc);
 }
 
+/* chord_miss at the fraction f of the chord (the middle: chord_miss itself). */
+static inline double chord_miss_at(const double *a, const double *b, const double *m, double f,
+                                   Py_ssize_t wd, int rotation) {
+    if (f == 0.5) return chord_miss(a, b, m, wd, rotation);
+    if (rotation) return angle_between(slerp_stored(load_q(a), load_q(b), f), load_q(m));
+    double acc = 0.0;
+    for (Py_ssize_t c = 0; c < wd; c++) {
+        double d = (1.0 - f) * a[c] + f * b[c] - m[c];
+        acc += d * d;
+    }
+    return sqrt(acc);
+}
+
 static inline void hemisphere(double *q, const double *ref) {
     if (q[0] * ref[0] + q[1] * ref[1] + q[2] * ref[2] + q[3] * ref[3] < 0)
         for (int c = 0; c < 4; c++) q[c] = -q[c];
@@ -1866,15 +1879,23 @@ static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growa
             }
             dev = 0.0;
             for (Py_ssize_t j = 0; j + 1 < count; j++) {
-                double tm = 0.5 * (ts[j] + ts[j + 1]);
-                if (curve_eval(C, i, tm, mid) < 0) {
-                    *undefined_at = tm;
-                    rc = -2;
-                    goto done;
+                /* The miss at the middle and the quarters of each piece (a curve that
+                 * turns sharply near a key can bulge off the middle: squad after a very
+                 * short key interval). */
+                for (int q = 1; q <= 3; q++) {
+                    const double f = 0.25 * q;
+                    double tm = f == 0.5 ? 0.5 * (ts[j] + ts[j + 1])
+                                         : ts[j] + f * (ts[j + 1] - ts[j]);
+                    if (curve_eval(C, i, tm, mid) < 0) {
+                        *undefined_at = tm;
+                        rc = -2;
+                        goto done;
+                    }
+                    if (C->rotation) hemisphere(mid, pts + wd * j);
+                    double e = chord_miss_at(pts + wd * j, pts + wd * (j + 1), mid, f, wd,
+                                             C->rotation);
+                    if (e > dev) dev = e;
                 }
-                if (C->rotation) hemisphere(mid, pts + wd * j);
-                double e = chord_miss(pts + wd * j, pts + wd * (j + 1), mid, wd, C->rotation);
-                if (e > dev) dev = e;
             }
             if (dev <= miss || m >= max_pieces) break;
             /* Chord error grows like h^2: aim at 0.8 miss in one step when it is far. */
