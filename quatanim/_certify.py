@@ -160,8 +160,8 @@ def _f64(a: np.ndarray) -> np.ndarray:
 
 def sample_slerp(s: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndarray:
     """`quatanim.interp.sample_linear_quat(s, p, t)` compiled, for n >= 2 keys: glTF LINEAR
-    rotation samples (x, y, z, w), shape ``t.shape + (4,)``, by the same formula operation
-    by operation (libm's sin and atan2 may round differently from numpy's). Raises
+    rotation samples (x, y, z, w), shape ``t.shape + (4,)``, by the same formula (the
+    kernels' slerp: equal to rounding), the keys themselves at key times. Raises
     ValueError, as it does, for times not strictly increasing and finite."""
     tt = np.asarray(t, dtype=np.float64)
     out = np.empty(tt.shape + (4,))

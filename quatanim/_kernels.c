@@ -2030,16 +2030,12 @@ static PyObject *py_source_rates(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* sinc(x) = sin(x) / x, 1 at 0 (quat._sinc). */
-static inline double sinc0(double x) { return x != 0.0 ? sin(x) / x : 1.0; }
-
 /* sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation sampling, as
- * interp.sample_linear_quat computes it (interp.segment_index, then quat.slerp with
- * shortest=True, operation by operation): each t clamped to [s[0], s[n-1]], its interval the
- * last one starting at or before it, slerp between the raw keys p (n, 4) along the shorter
- * arc (a dot of exactly 0 does not flip), renormalized, the keys themselves at u = 0 and 1;
- * into out (m, 4). ok is False (nothing written) when the n >= 2 times are not strictly
- * increasing and finite. */
+ * interp.sample_linear_quat does it (interp.segment_index, then quat.slerp with
+ * shortest=True): each t clamped to [s[0], s[n-1]], its interval the last one starting at or
+ * before it, slerp_stored between the raw keys p (n, 4) along the shorter arc (a dot of
+ * exactly 0 does not flip), the keys themselves at u = 0 and 1; into out (m, 4). ok is
+ * False (nothing written) when the n >= 2 times are not strictly increasing and finite. */
 static PyObject *py_sample_slerp(PyObject *self, PyObject *args) {
     PyObject *objs[4];
     if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
@@ -2073,46 +2069,19 @@ static PyObject *py_sample_slerp(PyObject *self, PyObject *args) {
             double u = (tc - s[i]) / (s[i + 1] - s[i]);
             if (u < 0.0) u = 0.0;
             if (u > 1.0) u = 1.0;
-            const double *a = p + 4 * i, *b0 = p + 4 * i + 4;
-            double d = a[0] * b0[0];
-            d += a[1] * b0[1];
-            d += a[2] * b0[2];
-            d += a[3] * b0[3];
-            const double sign = d < 0 ? -1.0 : 1.0;
-            double b[4], dd[4], ss[4], q[4];
-            for (int c = 0; c < 4; c++) {
-                b[c] = b0[c] * sign;
-                dd[c] = a[c] - b[c];
-                ss[c] = a[c] + b[c];
-                dd[c] *= dd[c];
-                ss[c] *= ss[c];
+            Quat a = load_q(p + 4 * i), b = load_q(p + 4 * i + 4);
+            if (qdot(a, b) < 0) {
+                b.x = -b.x;
+                b.y = -b.y;
+                b.z = -b.z;
+                b.w = -b.w;
             }
-            double x = dd[0] + dd[1];
-            x += dd[2];
-            x += dd[3];
-            double y = ss[0] + ss[1];
-            y += ss[2];
-            y += ss[3];
-            double phi = atan2(sqrt(x), sqrt(y));
-            phi *= 2.0;
-            const double inv_s = 1.0 / sinc0(phi);
-            const double v = 1.0 - u;
-            double w0 = sinc0(v * phi);
-            w0 *= inv_s;
-            w0 *= v;
-            double w1 = sinc0(u * phi);
-            w1 *= inv_s;
-            w1 *= u;
-            for (int c = 0; c < 4; c++) {
-                q[c] = a[c] * w0;
-                q[c] += b[c] * w1;
-            }
-            double nn = q[0] * q[0] + q[1] * q[1];
-            nn += q[2] * q[2];
-            nn += q[3] * q[3];
-            const double scale = 1.0 / sqrt(nn);
+            Quat q = slerp_stored(a, b, u);
             double *o = out + 4 * j;
-            for (int c = 0; c < 4; c++) o[c] = u == 0.0 ? a[c] : (u == 1.0 ? b[c] : q[c] * scale);
+            o[0] = q.x;
+            o[1] = q.y;
+            o[2] = q.z;
+            o[3] = q.w;
         }
         Py_END_ALLOW_THREADS
     }
@@ -2425,30 +2394,26 @@ static int key_args(PyObject *args, const char *name, KeyArgs *K) {
 static PyObject *py_encode_keys(PyObject *self, PyObject *args) {
     KeyArgs K;
     if (key_args(args, "encode_keys", &K) < 0) return NULL;
-    const int kind = K.kind;
     const Py_ssize_t width = K.width, n = K.n;
-    Buffers B = K.B;
-    Config C = K.C;
-    CodecArg A = K.A;
     PyObject *out = PyByteArray_FromStringAndSize(NULL, n * width * (Py_ssize_t)sizeof(double));
     if (!out) {
-        release_codec(&A);
-        return fail(&B, NULL);
+        release_codec(&K.A);
+        return fail(&K.B, NULL);
     }
     double *dst = (double *)PyByteArray_AS_STRING(out);
-    const double *src = B.view[0].buf;
+    const double *src = K.B.view[0].buf;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; i++) {
-        if (kind == ROTATION) {
+        if (K.kind == ROTATION) {
             Quat q = load_q(src + 4 * i);
-            encode_rot(&C, q, q, i > 0 ? dst + 4 * (i - 1) : NULL, dst + 4 * i);
+            encode_rot(&K.C, q, q, i > 0 ? dst + 4 * (i - 1) : NULL, dst + 4 * i);
         } else {
-            encode_vec(&C, src + width * i, width, dst + width * i);
+            encode_vec(&K.C, src + width * i, width, dst + width * i);
         }
     }
     Py_END_ALLOW_THREADS
-    release_codec(&A);
-    release(&B);
+    release_codec(&K.A);
+    release(&K.B);
     return out;
 }
 
@@ -2459,11 +2424,7 @@ static PyObject *py_encode_keys(PyObject *self, PyObject *args) {
 static PyObject *py_decode_keys(PyObject *self, PyObject *args) {
     KeyArgs K;
     if (key_args(args, "decode_keys", &K) < 0) return NULL;
-    const int kind = K.kind;
     const Py_ssize_t width = K.width, n = K.n;
-    Buffers B = K.B;
-    Config C = K.C;
-    CodecArg A = K.A;
     PyObject *vals = PyByteArray_FromStringAndSize(NULL, n * width * (Py_ssize_t)sizeof(double));
     PyObject *lens = PyByteArray_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
     PyObject *sprd = PyByteArray_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
@@ -2471,29 +2432,29 @@ static PyObject *py_decode_keys(PyObject *self, PyObject *args) {
         Py_XDECREF(vals);
         Py_XDECREF(lens);
         Py_XDECREF(sprd);
-        release_codec(&A);
-        return fail(&B, NULL);
+        release_codec(&K.A);
+        return fail(&K.B, NULL);
     }
     double *dv = (double *)PyByteArray_AS_STRING(vals), *dl = (double *)PyByteArray_AS_STRING(lens);
     double *ds = (double *)PyByteArray_AS_STRING(sprd);
-    const double *src = B.view[0].buf;
+    const double *src = K.B.view[0].buf;
     for (Py_ssize_t i = 0; i < n; i++) {
         ds[i] = 0.0;
-        if (kind == ROTATION) {
+        if (K.kind == ROTATION) {
             double length;
-            Quat q = key_quat_spread(&C, src + 4 * i, &length, ds + i);
+            Quat q = key_quat_spread(&K.C, src + 4 * i, &length, ds + i);
             dv[4 * i] = q.x * length;
             dv[4 * i + 1] = q.y * length;
             dv[4 * i + 2] = q.z * length;
             dv[4 * i + 3] = q.w * length;
             dl[i] = length;
         } else {
-            key_vec(&C, src + width * i, width, dv + width * i);
+            key_vec(&K.C, src + width * i, width, dv + width * i);
             dl[i] = 1.0;
         }
     }
-    release_codec(&A);
-    release(&B);
+    release_codec(&K.A);
+    release(&K.B);
     return Py_BuildValue("NNN", vals, lens, sprd);
 }
 
@@ -2743,7 +2704,7 @@ static PyMethodDef methods[] = {
     {"strip", py_strip, METH_VARARGS,
      "strip(frames, channels) -> (kept, codes, worst, where): shared key frames."},
     {"sample_slerp", py_sample_slerp, METH_VARARGS,
-     "sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation samples (interp's formula)."},
+     "sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation samples (interp's sampler)."},
     {"source_rates", py_source_rates, METH_VARARGS,
      "source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out."},
     {"prepare_rotation", py_prepare_rotation, METH_VARARGS,
