@@ -41,6 +41,7 @@ full refinement gives (bit-identical placements).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -167,6 +168,54 @@ def sample_slerp(s: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndarray:
     out = np.empty(tt.shape + (4,))
     if not _kernels.sample_slerp(_f64(s), _f64(p), _f64(tt).reshape(-1), out):
         raise ValueError("`times` must be strictly increasing (and finite).")
+    return out
+
+
+def world_pose(
+    parents: np.ndarray, translation: np.ndarray, rotation: np.ndarray, scale: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Forward kinematics compiled (`quatanim.kinematics.world_transforms`'s): world
+    positions (J, m, 3) and linear maps R·S (J, m, 3, 3) from local translations (J, m, 3),
+    rotations (J, m, 4) x y z w and scales (J, m, 3); `parents` (J,) -1 for a root, every
+    parent before its children. Each local rotation is `convert.matrix_from_quat`'s. None
+    when a rotation is zero or not finite (let `convert.matrix_from_quat` report it)."""
+    count, m = translation.shape[:2]
+    position = np.empty((count, m, 3))
+    matrix = np.empty((count, m, 3, 3))
+    ok = _kernels.world_pose(
+        _f64(parents), _f64(translation), _f64(rotation), _f64(scale), position, matrix
+    )
+    return (position, matrix) if ok else None
+
+
+def piece_bounds(
+    parents: np.ndarray,
+    radius: np.ndarray,
+    h: np.ndarray,
+    margin: float,
+    ends: Sequence[Sequence[np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray]:
+    """`quatanim.posed`'s piece bounds compiled: (bound (J, k), displacement at the piece
+    starts (J, k)) for k pieces of lengths `h`. `ends`: the source at the pieces' starts,
+    the output there, the source at their ends and the output there, each as (local
+    rotation (J, k, 4), translation (J, k, 3), scale (J, k, 3), world position (J, k, 3),
+    world linear map (J, k, 3, 3)); `parents` (J,) -1 for a root; `radius` (J,) the bodies';
+    every bound times 1 + `margin`."""
+    count, k = len(parents), h.shape[0]
+    bound = np.empty((count, k))
+    start = np.empty((count, k))
+    arrays = [_f64(a) for end in ends for a in end]
+    _kernels.piece_bounds(
+        _f64(parents), _f64(radius), _f64(h), float(margin), *arrays, bound, start
+    )
+    return bound, start
+
+
+def sigma_max(m: np.ndarray) -> np.ndarray:
+    """`quatanim.posed.sigma_max` compiled: the largest singular value of each 3×3 matrix of
+    `m` (..., 3, 3), shape ``m.shape[:-2]``."""
+    out = np.empty(m.shape[:-2])
+    _kernels.sigma_max(_f64(m), out)
     return out
 
 

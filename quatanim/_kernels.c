@@ -1923,7 +1923,7 @@ done:
 }
 
 /* -- Python bindings ----------------------------------------------------------------------- */
-#define MAX_BUFFERS 6
+#define MAX_BUFFERS 25
 #define NDOUBLES(view) ((view).len / (Py_ssize_t)sizeof(double))
 
 /* The array arguments of one call, as C-contiguous float64 buffer views. */
@@ -2087,6 +2087,315 @@ static PyObject *py_sample_slerp(PyObject *self, PyObject *args) {
     }
     release(&B);
     return PyBool_FromLong(ok);
+}
+
+/* world_pose(parents, translation, rotation, scale, position, matrix) -> ok: forward
+ * kinematics of J joints at m times (kinematics.world_transforms). parents (J,) as float64
+ * (-1 for a root; every parent before its child), translation (J, m, 3), rotation (J, m, 4)
+ * x y z w, scale (J, m, 3); into position (J, m, 3) and matrix (J, m, 3, 3), the world
+ * linear map R S of the whole chain. Each local rotation matrix is
+ * convert.matrix_from_quat's (normalized by dividing its products by |q|^2, unless within
+ * 1e-15 of 1); ok is False for a zero or non-finite quaternion (nothing is then certain of
+ * the outputs). */
+static PyObject *py_world_pose(PyObject *self, PyObject *args) {
+    PyObject *objs[6];
+    if (!PyArg_ParseTuple(args, "OOOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
+                          &objs[5]))
+        return NULL;
+    Buffers B;
+    if (take(&B, 6, objs, "----ww") < 0) return NULL;
+    const Py_ssize_t count = NDOUBLES(B.view[0]);
+    const Py_ssize_t m = count > 0 ? NDOUBLES(B.view[1]) / (3 * count) : 0;
+    if (NDOUBLES(B.view[1]) != 3 * count * m || NDOUBLES(B.view[2]) != 4 * count * m ||
+        NDOUBLES(B.view[3]) != 3 * count * m || NDOUBLES(B.view[4]) != 3 * count * m ||
+        NDOUBLES(B.view[5]) != 9 * count * m)
+        return fail(&B, "world_pose: inconsistent sizes");
+    const double *parents = B.view[0].buf, *tr = B.view[1].buf, *rot = B.view[2].buf;
+    const double *sc = B.view[3].buf;
+    double *pos = B.view[4].buf, *mat = B.view[5].buf;
+    for (Py_ssize_t i = 0; i < count; i++) {
+        double pj = parents[i];
+        if (!(pj == -1.0 || (pj >= 0.0 && pj < (double)i && pj == floor(pj))))
+            return fail(&B, "world_pose: a parent must be -1 or an earlier joint");
+    }
+    int ok = 1;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < count; i++) {
+        const Py_ssize_t p = (Py_ssize_t)parents[i];
+        for (Py_ssize_t k = 0; k < m; k++) {
+            const Py_ssize_t at = i * m + k;
+            const double *q = rot + 4 * at, *t = tr + 3 * at, *z = sc + 3 * at;
+            const double x = q[0], y = q[1], zq = q[2], w = q[3];
+            const double n2 = x * x + y * y + zq * zq + w * w;
+            if (!(n2 > 0.0) || !isfinite(n2)) ok = 0;
+            const double f = fabs(n2 - 1.0) <= 1e-15 ? 2.0 : 2.0 / n2;
+            double R[9] = {
+                1.0 - f * (y * y + zq * zq), f * (x * y - w * zq), f * (x * zq + w * y),
+                f * (x * y + w * zq), 1.0 - f * (x * x + zq * zq), f * (y * zq - w * x),
+                f * (x * zq - w * y), f * (y * zq + w * x), 1.0 - f * (x * x + y * y),
+            };
+            for (int r = 0; r < 3; r++)
+                for (int c = 0; c < 3; c++) R[3 * r + c] *= z[c]; /* R diag(s) */
+            double *P = pos + 3 * at, *M = mat + 9 * at;
+            if (p < 0) {
+                P[0] = t[0];
+                P[1] = t[1];
+                P[2] = t[2];
+                memcpy(M, R, sizeof R);
+            } else {
+                const double *PP = pos + 3 * (p * m + k), *MP = mat + 9 * (p * m + k);
+                for (int r = 0; r < 3; r++) {
+                    P[r] = PP[r] + (MP[3 * r] * t[0] + MP[3 * r + 1] * t[1] + MP[3 * r + 2] * t[2]);
+                    for (int c = 0; c < 3; c++)
+                        M[3 * r + c] = MP[3 * r] * R[c] + MP[3 * r + 1] * R[3 + c] +
+                                       MP[3 * r + 2] * R[6 + c];
+                }
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    release(&B);
+    return PyBool_FromLong(ok);
+}
+
+/* The largest singular value of the row-major 3x3 matrix M (see py_sigma_max). */
+static inline double sigma_max3(const double *M) {
+    /* (row-major: column c is M[c], M[3 + c], M[6 + c]) */
+    const double c00 = M[0], c01 = M[3], c02 = M[6];
+    const double c10 = M[1], c11 = M[4], c12 = M[7];
+    const double c20 = M[2], c21 = M[5], c22 = M[8];
+    const double a = c00 * c00 + c01 * c01 + c02 * c02;
+    const double b = c10 * c10 + c11 * c11 + c12 * c12;
+    const double c = c20 * c20 + c21 * c21 + c22 * c22;
+    const double d = c00 * c10 + c01 * c11 + c02 * c12;
+    const double e = c00 * c20 + c01 * c21 + c02 * c22;
+    const double f = c10 * c20 + c11 * c21 + c12 * c22;
+    const double q = (a + b + c) / 3.0;
+    const double p1 = d * d + e * e + f * f;
+    const double p2 = (a - q) * (a - q) + (b - q) * (b - q) + (c - q) * (c - q) + 2.0 * p1;
+    const double p = sqrt(p2 / 6.0);
+    double largest = q;
+    if (p > 0) {
+        const double inv = 1.0 / p;
+        const double ba = (a - q) * inv, bb = (b - q) * inv, bc = (c - q) * inv;
+        const double bd = d * inv, be = e * inv, bf = f * inv;
+        const double det =
+            ba * (bb * bc - bf * bf) - bd * (bd * bc - bf * be) + be * (bd * bf - bb * be);
+        double half = det / 2.0;
+        half = half < -1.0 ? -1.0 : (half > 1.0 ? 1.0 : half);
+        largest = q + 2.0 * p * cos(acos(half) / 3.0);
+    }
+    if (!(largest >= 0.0)) largest = largest < 0.0 ? 0.0 : largest; /* (NaN stays NaN) */
+    const double trace = a + b + c;
+    if (largest > trace) largest = trace;
+    return sqrt(largest) * (1.0 + 1e-7);
+}
+
+/* sigma_max(m, out): the largest singular value of each 3x3 matrix of m (N, 3, 3) into out
+ * (N,), posed.sigma_max's closed form (see there): the largest eigenvalue of m^T m by the
+ * trigonometric formula for symmetric 3x3 matrices, capped by the trace, its square root
+ * times (1 + 1e-7). */
+static PyObject *py_sigma_max(PyObject *self, PyObject *args) {
+    PyObject *objs[2];
+    if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;
+    Buffers B;
+    if (take(&B, 2, objs, "-w") < 0) return NULL;
+    const Py_ssize_t n = NDOUBLES(B.view[1]);
+    if (NDOUBLES(B.view[0]) != 9 * n) return fail(&B, "sigma_max: inconsistent sizes");
+    const double *mm = B.view[0].buf;
+    double *out = B.view[1].buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) out[i] = sigma_max3(mm + 9 * i);
+    Py_END_ALLOW_THREADS
+    release(&B);
+    Py_RETURN_NONE;
+}
+
+/* -- the posed model's piece bounds (quatanim.posed) ---------------------------------- */
+/* NaN-propagating max and min (as numpy's maximum and minimum). */
+static inline double maxn(double a, double b) { return (a > b || isnan(a)) ? a : b; }
+static inline double minn(double a, double b) { return (a < b || isnan(a)) ? a : b; }
+
+/* quat.angle_between: the rotation angle between p and q (any length), 4 atan2(|p - s q|,
+ * |p + s q|) after normalizing both, s the sign of their dot (+1 for 0). */
+static inline double angle_any(const double *p, const double *q) {
+    const double np2 = ((p[0] * p[0] + p[1] * p[1]) + p[2] * p[2]) + p[3] * p[3];
+    const double nq2 = ((q[0] * q[0] + q[1] * q[1]) + q[2] * q[2]) + q[3] * q[3];
+    const double dot = ((p[0] * q[0] + p[1] * q[1]) + p[2] * q[2]) + p[3] * q[3];
+    const double rp = 1.0 / sqrt(np2);
+    const double rq = (dot < 0 ? -1.0 : 1.0) / sqrt(nq2);
+    double diff = 0.0, sum = 0.0;
+    for (int i = 0; i < 4; i++) {
+        const double a = p[i] * rp, b = q[i] * rq;
+        diff += (a - b) * (a - b);
+        sum += (a + b) * (a + b);
+    }
+    return 4.0 * atan2(sqrt(diff), sqrt(sum));
+}
+
+/* The rotation vector of qb qa^-1 along the shorter arc (posed's h times a piece's spatial
+ * angular velocity). */
+static inline void rotvec_between(const double *qb, const double *qa, double *out) {
+    Quat r = qmul(load_q(qb), qconj(load_q(qa)));
+    if (r.w < 0) {
+        r.x = -r.x;
+        r.y = -r.y;
+        r.z = -r.z;
+        r.w = -r.w;
+    }
+    const double sin_half = sqrt(r.x * r.x + r.y * r.y + r.z * r.z);
+    const double angle = 2.0 * atan2(sin_half, r.w);
+    const double factor = sin_half > 1e-12 ? angle / sin_half : 2.0;
+    out[0] = r.x * factor;
+    out[1] = r.y * factor;
+    out[2] = r.z * factor;
+}
+
+static inline double norm3(const double *a) { return sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]); }
+
+static inline double dist3(const double *a, const double *b) {
+    const double x = a[0] - b[0], y = a[1] - b[1], z = a[2] - b[2];
+    return sqrt(x * x + y * y + z * z);
+}
+
+/* max |component| of a - b (b NULL: of a). */
+static inline double maxabs3(const double *a, const double *b) {
+    double m = 0.0;
+    for (int i = 0; i < 3; i++) m = maxn(m, fabs(b ? a[i] - b[i] : a[i]));
+    return m;
+}
+
+/* piece_bounds(parents, radius, h, margin, 20 arrays, bound, start): the posed
+ * certificate's bound on every joint's displacement over each piece (posed's docstring,
+ * steps 3 and 4) and the displacement at each piece's start. parents (J,) as float64 (-1:
+ * a root; parents first), radius (J,), h (k,) the pieces' lengths, margin the relative
+ * margin (1 + margin on every bound); then for the source at the pieces' starts (a), the
+ * output at a, the source at their ends (b) and the output at b, in that order: local
+ * rotation (J, k, 4), translation (J, k, 3), scale (J, k, 3), world position (J, k, 3) and
+ * world linear map (J, k, 3, 3). Out: bound (J, k), start (J, k). */
+static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
+    enum { N_ALL = 25 };
+    PyObject *objs[N_ALL];
+    double margin;
+    PyObject *head[3];
+    PyObject *rest[22];
+    if (!PyArg_ParseTuple(args, "OOOdOOOOOOOOOOOOOOOOOOOOOO", &head[0], &head[1], &head[2],
+                          &margin, &rest[0], &rest[1], &rest[2], &rest[3], &rest[4], &rest[5],
+                          &rest[6], &rest[7], &rest[8], &rest[9], &rest[10], &rest[11],
+                          &rest[12], &rest[13], &rest[14], &rest[15], &rest[16], &rest[17],
+                          &rest[18], &rest[19], &rest[20], &rest[21]))
+        return NULL;
+    for (int i = 0; i < 3; i++) objs[i] = head[i];
+    for (int i = 0; i < 22; i++) objs[3 + i] = rest[i];
+    Buffers B;
+    char writable[N_ALL + 1];
+    memset(writable, '-', N_ALL);
+    writable[N_ALL - 2] = writable[N_ALL - 1] = 'w';
+    writable[N_ALL] = 0;
+    if (take(&B, N_ALL, objs, writable) < 0) return NULL;
+    const Py_ssize_t count = NDOUBLES(B.view[0]), k = NDOUBLES(B.view[2]);
+    static const int width[5] = {4, 3, 3, 3, 9};
+    int bad = NDOUBLES(B.view[1]) != count || NDOUBLES(B.view[N_ALL - 2]) != count * k ||
+              NDOUBLES(B.view[N_ALL - 1]) != count * k;
+    for (int i = 0; i < 20; i++) bad |= NDOUBLES(B.view[3 + i]) != width[i % 5] * count * k;
+    if (bad) return fail(&B, "piece_bounds: inconsistent sizes");
+    const double *parents = B.view[0].buf, *radius = B.view[1].buf, *h = B.view[2].buf;
+    for (Py_ssize_t i = 0; i < count; i++) {
+        double pj = parents[i];
+        if (!(pj == -1.0 || (pj >= 0.0 && pj < (double)i && pj == floor(pj))))
+            return fail(&B, "piece_bounds: a parent must be -1 or an earlier joint");
+    }
+    /* [clip-end][field]: 0 source at a, 1 output at a, 2 source at b, 3 output at b. */
+    const double *in[4][5];
+    for (int c = 0; c < 4; c++)
+        for (int f = 0; f < 5; f++) in[c][f] = B.view[3 + 5 * c + f].buf;
+    double *bound = B.view[N_ALL - 2].buf, *start = B.view[N_ALL - 1].buf;
+    double *scratch = malloc((size_t)(count > 0 ? count : 1) * 5 * sizeof(double));
+    if (!scratch) {
+        release(&B);
+        return PyErr_NoMemory();
+    }
+    const double up = 1.0 + margin;
+    Py_BEGIN_ALLOW_THREADS
+    /* Per joint, parents first: ‖A_j‖ and ‖Ȧ_j‖ of the source, ‖ΔȦ_j‖, |ΔṖ_j| and the sup
+     * of ‖ΔA_j‖ over the piece. */
+    double *norm_a = scratch, *adot = scratch + count, *dadot = scratch + 2 * count;
+    double *dpdot = scratch + 3 * count, *da_sup = scratch + 4 * count;
+    for (Py_ssize_t i = 0; i < k; i++) {
+        const double hi = h[i], inv_h = hi > 0 ? 1.0 / hi : 0.0;
+        for (Py_ssize_t j = 0; j < count; j++) {
+            const Py_ssize_t at = j * k + i;
+            const double *sa_r = in[0][0] + 4 * at, *oa_r = in[1][0] + 4 * at;
+            const double *sb_r = in[2][0] + 4 * at, *ob_r = in[3][0] + 4 * at;
+            const double *sa_t = in[0][1] + 3 * at, *oa_t = in[1][1] + 3 * at;
+            const double *sb_t = in[2][1] + 3 * at, *ob_t = in[3][1] + 3 * at;
+            const double *sa_s = in[0][2] + 3 * at, *oa_s = in[1][2] + 3 * at;
+            const double *sb_s = in[2][2] + 3 * at, *ob_s = in[3][2] + 3 * at;
+            /* Displacements at both ends: |ΔP| + σ_max(ΔA) radius. */
+            double dm[9];
+            for (int e = 0; e < 9; e++) dm[e] = in[1][4][9 * at + e] - in[0][4][9 * at + e];
+            const double da_a = sigma_max3(dm);
+            for (int e = 0; e < 9; e++) dm[e] = in[3][4][9 * at + e] - in[2][4][9 * at + e];
+            const double da_b = sigma_max3(dm);
+            const double d_a = (dist3(in[1][3] + 3 * at, in[0][3] + 3 * at) + da_a * radius[j]) * up;
+            const double d_b = (dist3(in[3][3] + 3 * at, in[2][3] + 3 * at) + da_b * radius[j]) * up;
+            /* Local angular speeds and the local rotation error's sup (Lipschitz |Δw|). */
+            const double w_src = angle_any(sa_r, sb_r) * inv_h;
+            const double w_out = angle_any(oa_r, ob_r) * inv_h;
+            double vo[3], vs[3];
+            rotvec_between(ob_r, oa_r, vo);
+            rotvec_between(sb_r, sa_r, vs);
+            const double dv[3] = {vo[0] - vs[0], vo[1] - vs[1], vo[2] - vs[2]};
+            const double dw = norm3(dv) * inv_h;
+            const double ea = angle_any(sa_r, oa_r), eb = angle_any(sb_r, ob_r);
+            const double e_sup = minn(0.5 * (ea + eb + dw * hi), M_PI);
+            const double chord = 2.0 * sin(0.5 * e_sup);
+            /* Scales (diagonal: operator norm = largest |component|) and their rates. */
+            const double s_src = maxn(maxabs3(sa_s, NULL), maxabs3(sb_s, NULL));
+            const double s_out = maxn(maxabs3(oa_s, NULL), maxabs3(ob_s, NULL));
+            const double ds = maxn(maxabs3(oa_s, sa_s), maxabs3(ob_s, sb_s));
+            const double sdot_src = maxabs3(sb_s, sa_s) * inv_h;
+            const double sdot_out = maxabs3(ob_s, oa_s) * inv_h;
+            double dd[3];
+            for (int c = 0; c < 3; c++) dd[c] = (ob_s[c] - oa_s[c]) - (sb_s[c] - sa_s[c]);
+            const double dsdot = maxabs3(dd, NULL) * inv_h;
+            /* Translations: linear on the piece, so sups are at the ends. */
+            const double tau_out = maxn(norm3(oa_t), norm3(ob_t));
+            const double dtau = maxn(dist3(oa_t, sa_t), dist3(ob_t, sb_t));
+            const double taudot_out = dist3(ob_t, oa_t) * inv_h;
+            for (int c = 0; c < 3; c++) dd[c] = (ob_t[c] - oa_t[c]) - (sb_t[c] - sa_t[c]);
+            const double dtaudot = norm3(dd) * inv_h;
+            /* Local linear maps L = R S. */
+            const double l_src = s_src, l_out = s_out;
+            const double dl = chord * s_out + ds;
+            const double ldot_src = w_src * s_src + sdot_src;
+            const double ldot_out = w_out * s_out + sdot_out;
+            const double dldot =
+                (dw + chord * w_src) * s_out + w_src * ds + chord * sdot_out + dsdot;
+            /* World quantities from the parent's. */
+            double pa = 1.0, padot = 0.0, pdadot = 0.0, pdpdot = 0.0, pda = 0.0;
+            const Py_ssize_t p = (Py_ssize_t)parents[j];
+            if (p >= 0) {
+                pa = norm_a[p];
+                padot = adot[p];
+                pdadot = dadot[p];
+                pdpdot = dpdot[p];
+                pda = da_sup[p];
+            }
+            norm_a[j] = pa * l_src;
+            adot[j] = padot * l_src + pa * ldot_src;
+            dadot[j] = pdadot * l_out + padot * dl + pda * ldot_out + pa * dldot;
+            dpdot[j] = pdpdot + pdadot * tau_out + padot * dtau + pda * taudot_out + pa * dtaudot;
+            da_sup[j] = 0.5 * (da_a + da_b + dadot[j] * hi);
+            const double rate = (dpdot[j] + dadot[j] * radius[j]) * up;
+            bound[at] = 0.5 * (d_a + d_b + rate * hi);
+            start[at] = d_a;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    free(scratch);
+    release(&B);
+    Py_RETURN_NONE;
 }
 
 /* prepare_rotation(values, out) -> (flips, max |norm - 1|, ok): normalized, sign-continuous
@@ -2705,6 +3014,14 @@ static PyMethodDef methods[] = {
      "strip(frames, channels) -> (kept, codes, worst, where): shared key frames."},
     {"sample_slerp", py_sample_slerp, METH_VARARGS,
      "sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation samples (interp's sampler)."},
+    {"world_pose", py_world_pose, METH_VARARGS,
+     "world_pose(parents, translation, rotation, scale, position, matrix) -> ok: forward"
+     " kinematics (kinematics.world_transforms)."},
+    {"piece_bounds", py_piece_bounds, METH_VARARGS,
+     "piece_bounds(parents, radius, h, margin, 20 arrays, bound, start): the posed"
+     " certificate's piece bounds (quatanim.posed)."},
+    {"sigma_max", py_sigma_max, METH_VARARGS,
+     "sigma_max(m, out): largest singular value of each 3x3 matrix (posed.sigma_max)."},
     {"source_rates", py_source_rates, METH_VARARGS,
      "source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out."},
     {"prepare_rotation", py_prepare_rotation, METH_VARARGS,

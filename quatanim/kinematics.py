@@ -91,20 +91,16 @@ def local_transforms(
 
 def world_transforms(skeleton: Skeleton, clip: Clip | None, times: np.ndarray) -> Pose:
     """The `Pose` of `skeleton` driven by `clip` (None: the rest pose) at `times`."""
+    from quatanim import _certify
+
     trans, rot, scale = local_transforms(skeleton, clip, times)
-    count, m = trans.shape[:2]
-    position = np.empty((count, m, 3))
-    matrix = np.empty((count, m, 3, 3))
-    local = convert.matrix_from_quat(rot.reshape(-1, 4)).reshape(count, m, 3, 3)
-    local = local * scale[:, :, None, :]  # R · diag(s): columns scaled
-    for i, joint in enumerate(skeleton.joints):
-        if joint.parent is None:
-            position[i] = trans[i]
-            matrix[i] = local[i]
-        else:
-            p = joint.parent
-            position[i] = position[p] + np.einsum("mij,mj->mi", matrix[p], trans[i])
-            matrix[i] = matrix[p] @ local[i]
+    # A_i = A_parent · R_i · diag(s_i), P_i = P_parent + A_parent · t_i (compiled).
+    parents = np.array([-1 if j.parent is None else j.parent for j in skeleton.joints], float)
+    world = _certify.world_pose(parents, trans, rot, scale)
+    if world is None:
+        convert.matrix_from_quat(rot.reshape(-1, 4))  # raises, naming the bad rotation
+        raise ValueError("a rotation is zero or not finite")
+    position, matrix = world
     return Pose(np.asarray(times, float), trans, rot, scale, position, matrix)
 
 

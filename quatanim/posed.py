@@ -297,30 +297,15 @@ def key_times(clips: list[Clip]) -> np.ndarray:
 
 def sigma_max(m: np.ndarray) -> np.ndarray:
     """Largest singular value (operator norm) of each 3×3 matrix of `m` (..., 3, 3), from
-    the largest eigenvalue of mᵀm by the closed form for symmetric 3×3 matrices, rounded
-    up (a bound: never below the true value by more than float64 rounding). The
-    certificate's ‖ΔA‖, the proxies' ‖ΔA_parent‖ and the plots' ball bound (no SVD)."""
-    c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]  # columns
-    a = np.sum(c0 * c0, axis=-1)
-    b = np.sum(c1 * c1, axis=-1)
-    c = np.sum(c2 * c2, axis=-1)
-    d = np.sum(c0 * c1, axis=-1)
-    e = np.sum(c0 * c2, axis=-1)
-    f = np.sum(c1 * c2, axis=-1)
-    q = (a + b + c) / 3.0
-    p1 = d * d + e * e + f * f
-    p2 = (a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2.0 * p1
-    p = np.sqrt(p2 / 6.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(p > 0, 1.0 / p, 0.0)
-        ba, bb, bc = (a - q) * inv, (b - q) * inv, (c - q) * inv
-        bd, be, bf = d * inv, e * inv, f * inv
-        det = ba * (bb * bc - bf * bf) - bd * (bd * bc - bf * be) + be * (bd * bf - bb * be)
-        phi = np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0
-    largest = np.where(p > 0, q + 2.0 * p * np.cos(phi), q)
-    # The trace bounds the largest eigenvalue of a PSD matrix: a safe cap on rounding.
-    largest = np.minimum(np.maximum(largest, 0.0), a + b + c)
-    return np.sqrt(largest) * (1.0 + 1e-7)
+    the largest eigenvalue λ of mᵀm by the closed form for symmetric 3×3 matrices: with
+    q = tr/3, p = √(‖mᵀm − qI‖²_F / 6) and φ = acos(det((mᵀm − qI)/p) / 2) / 3,
+    λ = q + 2p cos φ, capped by the trace (it bounds λ for a PSD matrix: a safe cap on
+    rounding) and rounded up (σ = √λ · (1 + 1e-7): never below the true value by more than
+    float64 rounding). Compiled (`quatanim._certify.sigma_max`): the certificate's ‖ΔA‖,
+    the proxies' ‖ΔA_parent‖ and the plots' ball bound (no SVD)."""
+    from quatanim import _certify
+
+    return _certify.sigma_max(m)
 
 
 @dataclass
@@ -370,7 +355,9 @@ class _Evaluator:
         self.output = output
         self.radius = np.asarray(radius, dtype=np.float64)
         self.steps = _has_steps([source, output])
-        self.parents = [j.parent for j in skeleton.joints]
+        self.parent_index = np.array(
+            [-1 if j.parent is None else j.parent for j in skeleton.joints], float
+        )
 
     def ends(self, a: np.ndarray, b: np.ndarray) -> tuple[_Sampled, ...]:
         """(source at a, output at a, source at b⁻, output at b⁻) for pieces [a, b]."""
@@ -410,113 +397,18 @@ class _Evaluator:
         self, a: np.ndarray, b: np.ndarray, ends: tuple[_Sampled, ...] | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """(bound per joint and piece (J, k), d at the piece starts (J, k)) for pieces
-        [a, b] (k pieces, each inside one piece of the key time union)."""
+        [a, b] (k pieces, each inside one piece of the key time union): step 4's
+        (d(a) + d(b) + r h) / 2 with step 3's rate r, compiled
+        (`quatanim._certify.piece_bounds`)."""
+        from quatanim import _certify
+
         sa, oa, sb, ob = ends if ends is not None else self.ends(a, b)
-        h = b - a
-        da, db = self.displacement(sa, oa), self.displacement(sb, ob)
-        rate = self._rates(sa, oa, sb, ob, h)
-        return 0.5 * (da + db + rate * h[None, :]), da
-
-    def _rates(
-        self, sa: _Sampled, oa: _Sampled, sb: _Sampled, ob: _Sampled, h: np.ndarray
-    ) -> np.ndarray:
-        """r_j per piece (J, k): a bound on |d/dt (ΔP_j + ΔA_j u)| over the piece."""
-        count = len(self.parents)
-        k = h.shape[0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv_h = np.where(h > 0, 1.0 / h, 0.0)
-        # Local angular velocities (spatial, rad/s) of both clips on each piece.
-        w_src = _angular_speed(sa.rotation, sb.rotation) * inv_h  # (J, k) |w|
-        w_out = _angular_speed(oa.rotation, ob.rotation) * inv_h
-        dw = _velocity_difference(sa.rotation, sb.rotation, oa.rotation, ob.rotation) * inv_h
-        # Local rotation error: sup over the piece from its ends and Lipschitz |Δw|.
-        ea = quat.angle_between(sa.rotation, oa.rotation)
-        eb = quat.angle_between(sb.rotation, ob.rotation)
-        e_sup = np.minimum(0.5 * (ea + eb + dw * h), math.pi)
-        chord = 2.0 * np.sin(0.5 * e_sup)
-        # Scales (diagonal: operator norm = largest |component|) and their rates.
-        s_src = np.maximum(np.abs(sa.scale).max(-1), np.abs(sb.scale).max(-1))
-        s_out = np.maximum(np.abs(oa.scale).max(-1), np.abs(ob.scale).max(-1))
-        ds = np.maximum(
-            np.abs(oa.scale - sa.scale).max(-1), np.abs(ob.scale - sb.scale).max(-1)
+        fields = [
+            (x.rotation, x.translation, x.scale, x.position, x.linear) for x in (sa, oa, sb, ob)
+        ]
+        return _certify.piece_bounds(
+            self.parent_index, self.radius, b - a, RELATIVE_MARGIN, fields
         )
-        sdot_src = np.abs(sb.scale - sa.scale).max(-1) * inv_h
-        sdot_out = np.abs(ob.scale - oa.scale).max(-1) * inv_h
-        dsdot = np.abs((ob.scale - oa.scale) - (sb.scale - sa.scale)).max(-1) * inv_h
-        # Translations: linear on the piece, so sups are at the ends.
-        tau_out = np.maximum(
-            np.linalg.norm(oa.translation, axis=-1), np.linalg.norm(ob.translation, axis=-1)
-        )
-        dtau = np.maximum(
-            np.linalg.norm(oa.translation - sa.translation, axis=-1),
-            np.linalg.norm(ob.translation - sb.translation, axis=-1),
-        )
-        taudot_out = np.linalg.norm(ob.translation - oa.translation, axis=-1) * inv_h
-        dtaudot = (
-            np.linalg.norm(
-                (ob.translation - oa.translation) - (sb.translation - sa.translation), axis=-1
-            )
-            * inv_h
-        )
-        # Local linear maps L = R S.
-        l_src = s_src
-        l_out = s_out
-        dl = chord * s_out + ds
-        ldot_src = w_src * s_src + sdot_src
-        ldot_out = w_out * s_out + sdot_out
-        dldot = (dw + chord * w_src) * s_out + w_src * ds + chord * sdot_out + dsdot
-        # World quantities, parents first.
-        norm_a = np.ones((count, k))  # ‖A_j‖ (source)
-        adot = np.zeros((count, k))  # ‖Ȧ_j‖ (source)
-        dadot = np.zeros((count, k))  # ‖ΔȦ_j‖
-        dpdot = np.zeros((count, k))  # |ΔṖ_j|
-        da_sup = np.zeros((count, k))  # sup ‖ΔA_j‖ over the piece
-        da_a = sigma_max(oa.linear - sa.linear)
-        da_b = sigma_max(ob.linear - sb.linear)
-        for j, parent in enumerate(self.parents):
-            if parent is None:
-                pa, padot, pdadot, pdpdot, pda = 1.0, 0.0, 0.0, 0.0, 0.0
-            else:
-                pa, padot = norm_a[parent], adot[parent]
-                pdadot, pdpdot, pda = dadot[parent], dpdot[parent], da_sup[parent]
-            norm_a[j] = pa * l_src[j]
-            adot[j] = padot * l_src[j] + pa * ldot_src[j]
-            dadot[j] = pdadot * l_out[j] + padot * dl[j] + pda * ldot_out[j] + pa * dldot[j]
-            dpdot[j] = (
-                pdpdot
-                + pdadot * tau_out[j]
-                + padot * dtau[j]
-                + pda * taudot_out[j]
-                + pa * dtaudot[j]
-            )
-            da_sup[j] = 0.5 * (da_a[j] + da_b[j] + dadot[j] * h)
-        rate = dpdot + dadot * self.radius[:, None]
-        return rate * (1.0 + RELATIVE_MARGIN)
-
-
-def _angular_speed(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
-    """Angle (rad) turned from qa to qb along the shorter arc, per (J, k)."""
-    return quat.angle_between(qa, qb)
-
-
-def _velocity_difference(
-    sa: np.ndarray, sb: np.ndarray, oa: np.ndarray, ob: np.ndarray
-) -> np.ndarray:
-    """|rotvec(ob oa⁻¹) − rotvec(sb sa⁻¹)| per (J, k): h times the difference of the two
-    constant spatial angular velocities on the piece."""
-    return np.linalg.norm(_rotvec(ob, oa) - _rotvec(sb, sa), axis=-1)
-
-
-def _rotvec(qb: np.ndarray, qa: np.ndarray) -> np.ndarray:
-    """The rotation vector of qb qa⁻¹ along the shorter arc, shape (..., 3)."""
-    rel = quat.multiply(qb, quat.conjugate(qa))
-    rel = np.where(rel[..., 3:4] < 0, -rel, rel)
-    vec = rel[..., :3]
-    sin_half = np.linalg.norm(vec, axis=-1)
-    angle = 2.0 * np.arctan2(sin_half, rel[..., 3])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        factor = np.where(sin_half > 1e-12, angle / sin_half, 2.0)
-    return vec * factor[..., None]
 
 
 def certify(

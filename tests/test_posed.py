@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation, Slerp
 
-from quatanim import posed
+from quatanim import kinematics, posed
 from quatanim.cli import main
 from quatanim.io.gltf_doc import load_gltf
 from quatanim.io.gltf_read import read_clips, read_skeleton
@@ -164,6 +164,26 @@ def test_certificate_bounds_the_independent_displacement(rig):
     assert truth <= tight.bound * (1 + 1e-6) + 1e-12
     if tight.bound > truth * 1.02 + 1e-9:
         assert tight.measured > truth * 1.02 + 1e-9 or tight.samples > 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(rigs())
+def test_forward_kinematics_matches_the_independent_evaluator(rig):
+    """`kinematics.world_transforms` (compiled) against scipy's matrices composed as 4×4
+    transforms, on random hierarchies with scales, LINEAR and STEP tracks."""
+    skeleton, source, _, _ = rig
+    t = _dense([source], per=7) if source.tracks else np.array([0.0, 0.5])
+    pose = kinematics.world_transforms(skeleton, source, t)
+    expected = _world(skeleton, source, t)
+    np.testing.assert_allclose(pose.world_matrix, expected[..., :3, :3], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(pose.world_position, expected[..., :3, 3], rtol=0, atol=1e-11)
+
+
+def test_forward_kinematics_refuses_a_zero_rotation():
+    skeleton = Skeleton([Joint("a", None, np.zeros(3), node=0)])
+    zero = Track("a", "rotation", np.array([0.0, 1.0]), np.zeros((2, 4)), "STEP", node=0)
+    with pytest.raises(ValueError, match="zero|finite"):
+        kinematics.world_transforms(skeleton, Clip("z", [zero]), np.array([0.5]))
 
 
 def test_identical_clips_have_no_displacement():
