@@ -709,6 +709,7 @@ def compress_clip(
     budget: limits.KeyBudget | None = None,
     per_track: dict[int, ResampleOptions] | None = None,
     collapse: bool = False,
+    cache: PlanCache | None = None,
 ) -> CompressedClip:
     """Place and store every track of `clip` (see the module docstring).
 
@@ -722,6 +723,7 @@ def compress_clip(
     --distance-tolerance chooses them). `collapse` (with `keep_keys`): a channel that one
     key holds within its tolerance is stored as that key (and left out when it is the
     node's rest value), as the other layouts do; every other channel keeps every key.
+    `cache`: channels planned before are not planned again (see `_prepare`).
     Raises `InputError` (via `limits`) as `resample_clip` does.
     """
     assert comp.enabled
@@ -754,6 +756,7 @@ def compress_clip(
             nlerp,
             max_step,
             collapse,
+            cache=cache,
         )
 
     channels = limits.run_in_shares(
@@ -817,12 +820,13 @@ def channel_bytes(
     budget: limits.KeyBudget | None = None,
     threads: int | None = None,
     keep_keys: bool = False,
+    cache: PlanCache | None = None,
 ) -> list[int]:
     """Bytes (stored on its own, per-channel layout) of track i of `clip` placed and stored
     within the tolerances of each (i, options) job: what --distance-tolerance weighs a
     channel's tolerances by under --compress. `keep_keys`: every source key kept, only
     quantized, or one key where that holds (the price of the channel in what
-    `compress_clip(keep_keys=True, collapse=True)` stores)."""
+    `compress_clip(keep_keys=True, collapse=True)` stores). `cache`: see `_prepare`."""
     assert comp.enabled
     meshopt = comp.compress == "meshopt"
     version = 1 if comp.meshopt_extension == "khr" else 0
@@ -845,6 +849,7 @@ def channel_bytes(
             options.nlerp,
             max_step,
             keep_keys,
+            cache=cache,
         )
         assert ch.best is not None
         return int(ch.best.cost)
@@ -893,14 +898,40 @@ def _drop_rest(channels: list[Channel], rest: dict[tuple[int, str], np.ndarray])
             c.dropped = True
 
 
-def _prepare(*args: Any) -> Channel:
+#: Work already done (`_prepare`'s `cache`): an argument tuple -> a pristine Channel, and
+#: a channel's every-key plans per encoding -> (that plan, its one-key plan or None).
+PlanCache = dict[tuple[Any, ...], Any]
+
+
+def _prepare(*args: Any, cache: PlanCache | None = None) -> Channel:
     """`_plan_channel`, with `best` the cheapest plan that certifies (float32 when no stored
-    plan does, or when it stores no more)."""
-    ch = _plan_channel(*args)
+    plan does, or when it stores no more). With `cache`, a channel planned before with the
+    same arguments (the same track object) is not planned again: --distance-tolerance plans
+    each channel at each of its rungs to price it, then again in every stored attempt. The
+    key share (args[4]) is left out of the key: only channels whose work generated no keys
+    are kept, and their plan does not depend on it."""
+    key = None
+    if cache is not None:
+        track, *before = args[:4]
+        key = (id(track), *before, *args[5:])
+        hit = cache.get(key)
+        if hit is not None:
+            return _fresh(hit)
+    ch = _plan_channel(*args, cache=cache)
     plain = ch.plain
     if ch.best is None or (plain.error <= ch.tol and plain.cost < ch.best.cost):
         ch.best = plain
+    if key is not None and cache is not None and ch.report.generated == 0:
+        cache[key] = _fresh(ch)  # (it holds the track: its id is not reused meanwhile)
     return ch
+
+
+def _fresh(ch: Channel) -> Channel:
+    """A copy of a planned channel that its users may change (their layouts mark channels
+    dropped, add all-keys plans and fill the report); plans are not changed once made."""
+    import dataclasses
+
+    return dataclasses.replace(ch, report=dataclasses.replace(ch.report))
 
 
 def _plan_channel(
@@ -916,10 +947,14 @@ def _plan_channel(
     nlerp: bool,
     max_step: float,
     collapse: bool = False,
+    *,
+    cache: PlanCache | None = None,
 ) -> Channel:
     """The float32 baseline of one track (`resample_track`, or the track itself when keys
     are kept), then the cheapest stored plan per-channel (with `keep_keys` and `collapse`,
-    also a single key where one holds the channel)."""
+    also a single key where one holds the channel). With `cache`, every-key plans already
+    made for the same keys, encoding and certificate are reused (a channel's rungs share
+    most of their encodings)."""
     if keep_keys:
         report = ChannelReport(
             animation,
@@ -980,28 +1015,29 @@ def _plan_channel(
             from quatanim import quat
 
             values, _ = quat.fix_signs(quat.normalize(values))
+        # Every key kept: the plans depend on the track's keys, the proxy certified against,
+        # the player and the step limit besides the encoding (the entry holds the track, so
+        # its id is not reused meanwhile).
+        memo = cache if keep_keys else None
+        same: tuple[Any, ...] = (id(track), hash(proxy.values.tobytes()), proxy.times.size)
+        same += (proxy.error,)
+        same += (ch.nlerp, ch.max_step, meshopt, version, collapse)
         for encoding in opts:
-            codes = _certify.encode_keys(ch.kind, values, encoding.codec)
-            err, where = _certify_codes(ch, times, codes, encoding.codec)
-            err += _margin(ch)
-            if keep_keys and not err <= tol:
+            made = memo.get(("keys", *same, encoding)) if memo is not None else None
+            if made is None:
+                plans = _every_key_plans(
+                    ch, times, values, encoding, meshopt, version, collapse and keep_keys
+                )
+                made = (*plans, track)
+                if memo is not None:
+                    memo[("keys", *same, encoding)] = made
+            plan, one, _ = made
+            if keep_keys and not plan.error <= tol:
                 continue
-            plan = Plan(times, codes, encoding, err, where, 0.0, "LINEAR", layout="all-keys")
-            plan.rounding = _rounding_at(ch, times, codes, encoding)
-            plan.cost = _alone_cost(meshopt, version, encoding, times, codes)
             if ch.best is None or plan.cost < ch.best.cost:
                 ch.best = plan
-            if keep_keys and collapse and times.size > 1:
-                # The first key held over the whole channel, where that certifies.
-                one = _certify.encode_keys(ch.kind, values[:1], encoding.codec)
-                err, where = _certify_codes(ch, times[:1], one, encoding.codec)
-                err += _margin(ch)
-                if err <= tol:
-                    plan = Plan(times[:1], one, encoding, err, where, 0.0, "LINEAR")
-                    plan.rounding = _rounding_at(ch, times[:1], one, encoding)
-                    plan.cost = _alone_cost(meshopt, version, encoding, times[:1], one)
-                    if plan.cost < ch.best.cost:
-                        ch.best = plan
+            if keep_keys and one is not None and one.error <= tol and one.cost < ch.best.cost:
+                ch.best = one
         return ch
     if ch.budget <= 0:
         return ch  # below the source's own uncertainty: float32 (resample_track warned)
@@ -1011,6 +1047,33 @@ def _plan_channel(
         if plan is not None and (ch.best is None or plan.cost < ch.best.cost):
             ch.best = plan
     return ch
+
+
+def _every_key_plans(
+    ch: Channel,
+    times: np.ndarray,
+    values: np.ndarray,
+    encoding: Encoding,
+    meshopt: bool,
+    version: int,
+    collapse: bool,
+) -> tuple[Plan, Plan | None]:
+    """Every key of a channel stored with `encoding`, certified (its error includes the
+    channel's margin), and with `collapse` also its first key held over the whole channel
+    (None for a single key)."""
+    codes = _certify.encode_keys(ch.kind, values, encoding.codec)
+    err, where = _certify_codes(ch, times, codes, encoding.codec)
+    plan = Plan(times, codes, encoding, err + _margin(ch), where, 0.0, "LINEAR", layout="all-keys")
+    plan.rounding = _rounding_at(ch, times, codes, encoding)
+    plan.cost = _alone_cost(meshopt, version, encoding, times, codes)
+    if not collapse or times.size <= 1:
+        return plan, None
+    one = _certify.encode_keys(ch.kind, values[:1], encoding.codec)
+    err, where = _certify_codes(ch, times[:1], one, encoding.codec)
+    single = Plan(times[:1], one, encoding, err + _margin(ch), where, 0.0, "LINEAR")
+    single.rounding = _rounding_at(ch, times[:1], one, encoding)
+    single.cost = _alone_cost(meshopt, version, encoding, times[:1], one)
+    return plan, single
 
 
 def _rounding_at(ch: Channel, times: np.ndarray, codes: np.ndarray, encoding: Encoding) -> float:

@@ -603,15 +603,24 @@ class DistanceContext:
         store_all = None
         stored_bytes = None
         if compression is not None and compression.enabled:
-            from quatanim.compress import channel_bytes, compress_clip
+            from quatanim.compress import PlanCache, channel_bytes, compress_clip
             from quatanim.ops import fix_clip_signs
 
             plain = dataclasses.replace(self.options, distance_tolerance=None, shell_distance=None)
             fixed = fix_clip_signs(clip)
+            # Channels are planned at their rungs to price them, then again in each stored
+            # attempt: each (track, tolerances, layout) once.
+            plans: PlanCache = {}
 
             def store(per_track: dict[int, ResampleOptions]) -> tuple[Clip, list[Any], Any]:
                 done = compress_clip(
-                    fixed, plain, compression, rest=rest, budget=budget, per_track=per_track
+                    fixed,
+                    plain,
+                    compression,
+                    rest=rest,
+                    budget=budget,
+                    per_track=per_track,
+                    cache=plans,
                 )
                 return done.clip, list(done.reports), done
 
@@ -619,7 +628,9 @@ class DistanceContext:
                 jobs: list[tuple[int, ResampleOptions]], keep_keys: bool = False
             ) -> list[int]:
                 assert compression is not None
-                return channel_bytes(fixed, jobs, compression, budget=budget, keep_keys=keep_keys)
+                return channel_bytes(
+                    fixed, jobs, compression, budget=budget, keep_keys=keep_keys, cache=plans
+                )
 
             def store_all(per_track: dict[int, ResampleOptions]) -> tuple[Clip, list[Any], Any]:
                 done = compress_clip(
@@ -631,6 +642,7 @@ class DistanceContext:
                     budget=budget,
                     per_track=per_track,
                     collapse=True,
+                    cache=plans,
                 )
                 return done.clip, list(done.reports), done
 

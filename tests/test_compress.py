@@ -756,3 +756,40 @@ def test_proxy_sources_compress(tmp_path: Path):
                 assert row.max_error <= limit + 1e-12, row
                 if row.interpolation_in == "CUBICSPLINE" and row.interpolation_out == "LINEAR":
                     assert row.bound == "proxy"
+
+
+def test_a_plan_cache_stores_exactly_what_planning_afresh_stores():
+    """--distance-tolerance plans each channel at every rung to price it, then again in each
+    stored attempt, through one cache (`compress._prepare`): what is stored, reported and
+    priced is the same as without it, a reused channel is a copy (what the layouts change
+    on it, dropped channels and report rows, does not leak into the next attempt), and the
+    second attempt plans nothing new."""
+    from quatanim.compress import channel_bytes
+
+    (clip,) = read_clips(load_gltf(CESIUM_MAN))
+    clip = fix_clip_signs(clip)
+    comp = CompressOptions("meshopt")
+    options = ResampleOptions(tolerance_deg=0.05, translation_tolerance=1e-4)
+    rest = {(t.node, t.path): t.values[0] for t in clip.tracks if t.path != "rotation"}
+    cache: dict = {}
+    for keep in (False, True):
+        afresh = compress_clip(clip, options, comp, keep_keys=keep, collapse=keep, rest=rest)
+        first = compress_clip(
+            clip, options, comp, keep_keys=keep, collapse=keep, rest=rest, cache=cache
+        )
+        size = len(cache)
+        again = compress_clip(
+            clip, options, comp, keep_keys=keep, collapse=keep, rest=rest, cache=cache
+        )
+        assert len(cache) == size > 0
+        for done in (first, again):
+            assert done.animation.bytes == afresh.animation.bytes
+            assert [r.as_dict() for r in done.reports] == [r.as_dict() for r in afresh.reports]
+            for a, b in zip(done.tracks, afresh.tracks, strict=True):
+                assert a.track.key_count == b.track.key_count
+                np.testing.assert_array_equal(a.track.times, b.track.times)
+                np.testing.assert_array_equal(a.track.values, b.track.values)
+        jobs = [(i, options) for i in range(len(clip.tracks))]
+        assert channel_bytes(clip, jobs, comp, keep_keys=keep, cache=cache) == channel_bytes(
+            clip, jobs, comp, keep_keys=keep
+        )

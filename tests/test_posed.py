@@ -182,7 +182,7 @@ def test_forward_kinematics_matches_the_independent_evaluator(rig):
 def test_forward_kinematics_refuses_a_zero_rotation():
     skeleton = Skeleton([Joint("a", None, np.zeros(3), node=0)])
     zero = Track("a", "rotation", np.array([0.0, 1.0]), np.zeros((2, 4)), "STEP", node=0)
-    with pytest.raises(ValueError, match="zero|finite"):
+    with np.errstate(invalid="ignore"), pytest.raises(ValueError, match="zero|finite"):
         kinematics.world_transforms(skeleton, Clip("z", [zero]), np.array([0.5]))
 
 
