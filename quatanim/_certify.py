@@ -205,9 +205,7 @@ def piece_bounds(
     bound = np.empty((count, k))
     start = np.empty((count, k))
     arrays = [_f64(a) for end in ends for a in end]
-    _kernels.piece_bounds(
-        _f64(parents), _f64(radius), _f64(h), float(margin), *arrays, bound, start
-    )
+    _kernels.piece_bounds(_f64(parents), _f64(radius), _f64(h), float(margin), arrays, bound, start)
     return bound, start
 
 

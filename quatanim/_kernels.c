@@ -2265,34 +2265,37 @@ static inline double maxabs3(const double *a, const double *b) {
     return m;
 }
 
-/* piece_bounds(parents, radius, h, margin, 20 arrays, bound, start): the posed
+/* piece_bounds(parents, radius, h, margin, ends, bound, start): the posed
  * certificate's bound on every joint's displacement over each piece (posed's docstring,
  * steps 3 and 4) and the displacement at each piece's start. parents (J,) as float64 (-1:
  * a root; parents first), radius (J,), h (k,) the pieces' lengths, margin the relative
- * margin (1 + margin on every bound); then for the source at the pieces' starts (a), the
- * output at a, the source at their ends (b) and the output at b, in that order: local
- * rotation (J, k, 4), translation (J, k, 3), scale (J, k, 3), world position (J, k, 3) and
- * world linear map (J, k, 3, 3). Out: bound (J, k), start (J, k). */
+ * margin (1 + margin on every bound); ends, a sequence of 20 arrays: for the source at the
+ * pieces' starts (a), the output at a, the source at their ends (b) and the output at b, in
+ * that order, local rotation (J, k, 4), translation (J, k, 3), scale (J, k, 3), world
+ * position (J, k, 3) and world linear map (J, k, 3, 3). Out: bound (J, k), start (J, k). */
 static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
     enum { N_ALL = 25 };
-    PyObject *objs[N_ALL];
+    PyObject *objs[N_ALL], *ends;
     double margin;
-    PyObject *head[3];
-    PyObject *rest[22];
-    if (!PyArg_ParseTuple(args, "OOOdOOOOOOOOOOOOOOOOOOOOOO", &head[0], &head[1], &head[2],
-                          &margin, &rest[0], &rest[1], &rest[2], &rest[3], &rest[4], &rest[5],
-                          &rest[6], &rest[7], &rest[8], &rest[9], &rest[10], &rest[11],
-                          &rest[12], &rest[13], &rest[14], &rest[15], &rest[16], &rest[17],
-                          &rest[18], &rest[19], &rest[20], &rest[21]))
+    if (!PyArg_ParseTuple(args, "OOOdOOO", &objs[0], &objs[1], &objs[2], &margin, &ends,
+                          &objs[N_ALL - 2], &objs[N_ALL - 1]))
         return NULL;
-    for (int i = 0; i < 3; i++) objs[i] = head[i];
-    for (int i = 0; i < 22; i++) objs[3 + i] = rest[i];
+    PyObject *seq = PySequence_Fast(ends, "piece_bounds: the ends must be a sequence");
+    if (!seq) return NULL;
+    if (PySequence_Fast_GET_SIZE(seq) != 20) {
+        Py_DECREF(seq);
+        PyErr_SetString(PyExc_ValueError, "piece_bounds: expected 20 arrays (4 ends x 5)");
+        return NULL;
+    }
+    for (int i = 0; i < 20; i++) objs[3 + i] = PySequence_Fast_GET_ITEM(seq, i);
     Buffers B;
     char writable[N_ALL + 1];
     memset(writable, '-', N_ALL);
     writable[N_ALL - 2] = writable[N_ALL - 1] = 'w';
     writable[N_ALL] = 0;
-    if (take(&B, N_ALL, objs, writable) < 0) return NULL;
+    int taken = take(&B, N_ALL, objs, writable);
+    Py_DECREF(seq); /* (the views keep their arrays alive) */
+    if (taken < 0) return NULL;
     const Py_ssize_t count = NDOUBLES(B.view[0]), k = NDOUBLES(B.view[2]);
     static const int width[5] = {4, 3, 3, 3, 9};
     int bad = NDOUBLES(B.view[1]) != count || NDOUBLES(B.view[N_ALL - 2]) != count * k ||
@@ -3018,7 +3021,7 @@ static PyMethodDef methods[] = {
      "world_pose(parents, translation, rotation, scale, position, matrix) -> ok: forward"
      " kinematics (kinematics.world_transforms)."},
     {"piece_bounds", py_piece_bounds, METH_VARARGS,
-     "piece_bounds(parents, radius, h, margin, 20 arrays, bound, start): the posed"
+     "piece_bounds(parents, radius, h, margin, ends, bound, start): the posed"
      " certificate's piece bounds (quatanim.posed)."},
     {"sigma_max", py_sigma_max, METH_VARARGS,
      "sigma_max(m, out): largest singular value of each 3x3 matrix (posed.sigma_max)."},

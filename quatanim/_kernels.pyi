@@ -2,6 +2,7 @@
 
 Arrays are C-contiguous float64 numpy arrays (or any buffer of that layout)."""
 
+from collections.abc import Sequence
 from typing import Any
 
 Buffer = Any
@@ -19,7 +20,13 @@ def world_pose(
 ) -> bool: ...
 def sigma_max(m: Buffer, out: Buffer) -> None: ...
 def piece_bounds(
-    parents: Buffer, radius: Buffer, h: Buffer, margin: float, *arrays: Buffer
+    parents: Buffer,
+    radius: Buffer,
+    h: Buffer,
+    margin: float,
+    ends: Sequence[Buffer],
+    bound: Buffer,
+    start: Buffer,
 ) -> None: ...
 def source_rates(s: Buffer, p: Buffer, w_out: Buffer) -> None: ...
 def prepare_rotation(values: Buffer, out: Buffer) -> tuple[int, float, bool]: ...
