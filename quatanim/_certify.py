@@ -171,6 +171,19 @@ def sample_slerp(s: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndarray:
     return out
 
 
+def sample_lerp(s: np.ndarray, v: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """`quatanim.interp.sample_linear(s, v, t)` compiled, for n >= 2 keys: glTF LINEAR
+    samples ``(1 - u) v_i + u v_{i+1}`` of vectors v (n, k), shape ``t.shape + (k,)``, the
+    same values (same formula and segment search). Raises ValueError, as it does, for times
+    not strictly increasing and finite."""
+    tt = np.asarray(t, dtype=np.float64)
+    values = _f64(v).reshape(len(s), -1)
+    out = np.empty(tt.shape + (values.shape[1],))
+    if not _kernels.sample_lerp(_f64(s), values, _f64(tt).reshape(-1), out):
+        raise ValueError("`times` must be strictly increasing (and finite).")
+    return out
+
+
 def world_pose(
     parents: np.ndarray, translation: np.ndarray, rotation: np.ndarray, scale: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray] | None:

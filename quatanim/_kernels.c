@@ -2030,6 +2030,71 @@ static PyObject *py_source_rates(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* interp.segment_index for one time t of n >= 2 strictly increasing times s: t clamped to
+ * [s[0], s[n-1]], the last interval starting at or before it (the last one at s[n-1]; NaN
+ * gives the last, as searchsorted puts it), and its parameter *u in [0, 1]. */
+static inline Py_ssize_t segment_at(const double *s, Py_ssize_t n, double t, double *u) {
+    double tc = t;
+    if (tc < s[0]) tc = s[0];
+    if (tc > s[n - 1]) tc = s[n - 1];
+    Py_ssize_t i = n - 2;
+    if (!isnan(tc)) {
+        Py_ssize_t lo = 0, hi = n; /* the count of s <= tc, by bisection */
+        while (lo < hi) {
+            Py_ssize_t mid = lo + (hi - lo) / 2;
+            if (s[mid] <= tc) lo = mid + 1;
+            else hi = mid;
+        }
+        i = lo - 1;
+        if (i < 0) i = 0;
+        if (i > n - 2) i = n - 2;
+    }
+    double v = (tc - s[i]) / (s[i + 1] - s[i]);
+    if (v < 0.0) v = 0.0;
+    if (v > 1.0) v = 1.0;
+    *u = v;
+    return i;
+}
+
+/* Whether n >= 2 times are strictly increasing and finite. */
+static int increasing(const double *s, Py_ssize_t n) {
+    int ok = isfinite(s[0]);
+    for (Py_ssize_t k = 0; ok && k + 1 < n; k++) ok = s[k + 1] > s[k] && isfinite(s[k + 1]);
+    return ok;
+}
+
+/* sample_lerp(s, v, t, out) -> ok: glTF LINEAR sampling of vectors, as interp.sample_linear
+ * does it: (1 - u) v_i + u v_{i+1} with interp.segment_index's i and u (exact at both keys);
+ * v (n, k), into out (m, k). ok is False (nothing written) when the n >= 2 times are not
+ * strictly increasing and finite. */
+static PyObject *py_sample_lerp(PyObject *self, PyObject *args) {
+    PyObject *objs[4];
+    if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+    Buffers B;
+    if (take(&B, 4, objs, "---w") < 0) return NULL;
+    const Py_ssize_t n = NDOUBLES(B.view[0]), m = NDOUBLES(B.view[2]);
+    const Py_ssize_t width = n > 0 ? NDOUBLES(B.view[1]) / n : 0;
+    if (n < 2 || width < 1 || NDOUBLES(B.view[1]) != width * n ||
+        NDOUBLES(B.view[3]) != width * m)
+        return fail(&B, "sample_lerp: inconsistent sizes");
+    const double *s = B.view[0].buf, *v = B.view[1].buf, *t = B.view[2].buf;
+    double *out = B.view[3].buf;
+    const int ok = increasing(s, n);
+    if (ok) {
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t j = 0; j < m; j++) {
+            double u;
+            const Py_ssize_t i = segment_at(s, n, t[j], &u);
+            const double *a = v + width * i, *b = a + width;
+            double *o = out + width * j;
+            for (Py_ssize_t c = 0; c < width; c++) o[c] = (1.0 - u) * a[c] + u * b[c];
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release(&B);
+    return PyBool_FromLong(ok);
+}
+
 /* sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation sampling, as
  * interp.sample_linear_quat does it (interp.segment_index, then quat.slerp with
  * shortest=True): each t clamped to [s[0], s[n-1]], its interval the last one starting at or
@@ -2046,29 +2111,12 @@ static PyObject *py_sample_slerp(PyObject *self, PyObject *args) {
         return fail(&B, "sample_slerp: inconsistent sizes");
     const double *s = B.view[0].buf, *p = B.view[1].buf, *t = B.view[2].buf;
     double *out = B.view[3].buf;
-    int ok = isfinite(s[0]);
-    for (Py_ssize_t k = 0; ok && k + 1 < n; k++) ok = s[k + 1] > s[k] && isfinite(s[k + 1]);
+    const int ok = increasing(s, n);
     if (ok) {
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t j = 0; j < m; j++) {
-            double tc = t[j];
-            if (tc < s[0]) tc = s[0];
-            if (tc > s[n - 1]) tc = s[n - 1];
-            Py_ssize_t i = n - 2; /* (NaN: the last interval, as searchsorted puts it) */
-            if (!isnan(tc)) {
-                Py_ssize_t lo = 0, hi = n; /* the count of s <= tc, by bisection */
-                while (lo < hi) {
-                    Py_ssize_t mid = lo + (hi - lo) / 2;
-                    if (s[mid] <= tc) lo = mid + 1;
-                    else hi = mid;
-                }
-                i = lo - 1;
-                if (i < 0) i = 0;
-                if (i > n - 2) i = n - 2;
-            }
-            double u = (tc - s[i]) / (s[i + 1] - s[i]);
-            if (u < 0.0) u = 0.0;
-            if (u > 1.0) u = 1.0;
+            double u;
+            const Py_ssize_t i = segment_at(s, n, t[j], &u);
             Quat a = load_q(p + 4 * i), b = load_q(p + 4 * i + 4);
             if (qdot(a, b) < 0) {
                 b.x = -b.x;
@@ -3017,6 +3065,8 @@ static PyMethodDef methods[] = {
      "strip(frames, channels) -> (kept, codes, worst, where): shared key frames."},
     {"sample_slerp", py_sample_slerp, METH_VARARGS,
      "sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation samples (interp's sampler)."},
+    {"sample_lerp", py_sample_lerp, METH_VARARGS,
+     "sample_lerp(s, v, t, out) -> ok: glTF LINEAR vector samples (interp's sampler)."},
     {"world_pose", py_world_pose, METH_VARARGS,
      "world_pose(parents, translation, rotation, scale, position, matrix) -> ok: forward"
      " kinematics (kinematics.world_transforms)."},

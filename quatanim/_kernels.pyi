@@ -10,6 +10,7 @@ Buffer = Any
 Codec = Any
 
 def sample_slerp(s: Buffer, p: Buffer, t: Buffer, out: Buffer) -> bool: ...
+def sample_lerp(s: Buffer, v: Buffer, t: Buffer, out: Buffer) -> bool: ...
 def world_pose(
     parents: Buffer,
     translation: Buffer,

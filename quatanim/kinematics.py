@@ -52,11 +52,14 @@ class Pose:
 
 def sample(track: Track, times: np.ndarray) -> np.ndarray:
     """A track's value at `times` (glTF sampler semantics; rotations unit length). LINEAR
-    rotations, what the posed certificate samples most, by the compiled
-    `quatanim._certify.sample_slerp` (interp's formula, without its per-call overhead)."""
-    if track.path == "rotation" and track.interpolation == "LINEAR" and track.key_count > 1:
+    tracks, what the posed certificate samples most, by the compiled
+    `quatanim._certify.sample_slerp` and `sample_lerp` (interp's formulas, without their
+    per-call overhead)."""
+    if track.interpolation == "LINEAR" and track.key_count > 1:
         from quatanim import _certify
 
+        if track.path != "rotation":
+            return _certify.sample_lerp(track.times, track.values, times)
         values = _certify.sample_slerp(track.times, track.values, times)
         return values / np.linalg.norm(values, axis=-1, keepdims=True)
     values = interp.sample_track(

@@ -239,6 +239,28 @@ def test_compiled_slerp_samples_as_interp_does(seed: int, n: int):
     np.testing.assert_array_equal(got[64:-1], want[64:-1])  # at the keys: the keys
 
 
+@PROPERTY
+@given(st.integers(0, 2**32 - 1), st.integers(2, 30), st.sampled_from([1, 3, 4]))
+def test_compiled_lerp_samples_as_interp_does(seed: int, n: int, width: int):
+    """`_certify.sample_lerp` (translations and scales in the posed certificate) against
+    `interp.sample_linear`, the glTF sampler: times before, between, at and after the keys,
+    NaN; the same values, the keys themselves at key times."""
+    from quatanim import interp
+
+    rng = np.random.default_rng(seed)
+    times = np.cumsum(rng.uniform(0.01, 1.0, n))
+    values = rng.normal(scale=10.0, size=(n, width))
+    at = np.concatenate([rng.uniform(times[0] - 1, times[-1] + 1, 64), times, [np.nan]])
+    want = interp.sample_linear(times, values, at)
+    got = _certify.sample_lerp(times, values, at)
+    assert got.shape == want.shape
+    assert np.array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_array_equal(got[:-1], want[:-1])
+    for bad in ([0.0, 1.0, 1.0], [0.0, np.nan, 2.0], [0.0, 2.0, 1.0]):
+        with pytest.raises(ValueError, match="strictly increasing"):
+            _certify.sample_lerp(np.array(bad), np.ones((3, width)), np.array([0.5]))
+
+
 def test_compiled_slerp_rejects_what_interp_rejects():
     keys = quat.normalize(np.ones((3, 4)))
     for times in ([0.0, 1.0, 1.0], [0.0, np.nan, 2.0], [0.0, 2.0, 1.0]):
