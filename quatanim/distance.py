@@ -323,12 +323,19 @@ def resample_within_distance(
     lo: float | None = None
     hi: float | None = None
 
+    # Budgets a bisection step apart often give the same rungs (they are discrete): each
+    # allocation is certified once (the certificate depends on the rungs alone).
+    certified: dict[tuple[int, ...], posed.Displacement] = {}
+
     def attempt(budget: float) -> bool:
         nonlocal best
         built = build(budget)
         if built is None:
             return False
-        cert = certify(built[0])
+        rungs_key = tuple(built[2])
+        if rungs_key not in certified:
+            certified[rungs_key] = certify(built[0])
+        cert = certified[rungs_key]
         if cert.bound <= distance:
             best = (built, cert, budget)
             return True
@@ -370,14 +377,23 @@ def resample_within_distance(
         # budget is searched again on the stored output (bracketed from the float32 one).
         moves = np.asarray(body_kind) != "none"
 
+        stored_seen: dict[tuple[Any, ...], tuple[list[int], Clip, list[Any], Any, float, Any]] = {}
+
         def stored_at(
             budget: float, store_fn: Callable[[dict[int, ResampleOptions]], Any]
         ) -> tuple[list[int], Clip, list[Any], Any, float, Any] | None:
-            nonlocal certifications
             built = build(budget)
             if built is None:
                 return None
-            rungs = built[2]
+            key = (id(store_fn), *built[2])  # (stored and certified once per allocation)
+            if key not in stored_seen:
+                stored_seen[key] = store_certified(built[2], store_fn)
+            return stored_seen[key]
+
+        def store_certified(
+            rungs: list[int], store_fn: Callable[[dict[int, ResampleOptions]], Any]
+        ) -> tuple[list[int], Clip, list[Any], Any, float, Any]:
+            nonlocal certifications
             per_track = {
                 item.track: _at(plain_options, item.path, item.tolerances[rung])
                 for item, rung in zip(items, rungs, strict=True)
