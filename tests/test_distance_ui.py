@@ -511,3 +511,39 @@ def test_plot_displacement_usage(tmp_path: Path):
         "hierarchies differ: 22 nodes here and 26 in the reference\n"
     )
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.gltf_baseline(ASSETS / "CesiumMan" / "CesiumMan.glb")
+def test_each_allocation_is_certified_once(tmp_path: Path, monkeypatch):
+    """The budget searches meet the same rungs at neighbouring budgets (they are discrete):
+    each allocation is certified on the posed model once, and the report counts the
+    certifications made."""
+    from quatanim import distance, posed
+
+    allocations: list[tuple[int, ...]] = []
+    allocate = distance._allocate
+
+    def recording(*args, **kwargs):
+        rungs = allocate(*args, **kwargs)
+        if rungs is not None:
+            allocations.append(tuple(rungs))
+        return rungs
+
+    calls = []
+    certify = posed.certify
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return certify(*args, **kwargs)
+
+    monkeypatch.setattr(distance, "_allocate", recording)
+    monkeypatch.setattr(posed, "certify", counting)
+    out, report = tmp_path / "out.glb", tmp_path / "report.json"
+    source = ASSETS / "CesiumMan" / "CesiumMan.glb"
+    args = ["resample", source, "-o", out, "--distance-tolerance", "0.1%", "--report", report]
+    done = run(*args)
+    assert done.exit_code == 0, done.output
+    assert len(allocations) > len(set(allocations))  # the search met some rungs twice
+    assert len(calls) == len(set(allocations))
+    (animation,) = json.loads(report.read_text())["distance"]
+    assert animation["certifications"] == len(calls)
