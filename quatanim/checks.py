@@ -144,6 +144,15 @@ REGISTRY: dict[str, IssueType] = {
             "players that do not pick the short arc turn the long way.",
         ),
         IssueType(
+            "SIGN_FLIP_FILTERED",
+            INFO,
+            "Consecutive rotation keys stored with meshopt's QUATERNION filter decode on "
+            "opposite hemispheres (dot < 0): the filter keeps no sign (each key's largest "
+            "component decodes positive), so a compressed track flips where its largest "
+            "component changes; players that slerp the shorter arc, as the spec's LINEAR "
+            "interpolation does, play it as intended.",
+        ),
+        IssueType(
             "STEP_180",
             WARNING,
             "Consecutive rotation keys are 180° apart: which way a player turns is "
@@ -403,9 +412,12 @@ def rotation_problems(
     unit_tolerance: float = KHRONOS_UNIT_THRESHOLD,
     max_angular_speed_deg: float | None = None,
     times_ok: bool = True,
+    signless: bool = False,
 ) -> list[Problem]:
     """QUAT_ZERO (then nothing else), QUAT_NON_UNIT, SIGN_FLIP, STEP_180 and, with
-    `max_angular_speed_deg` (deg/s) and increasing times (`times_ok`), ANGULAR_SPEED."""
+    `max_angular_speed_deg` (deg/s) and increasing times (`times_ok`), ANGULAR_SPEED.
+    `signless`: the keys are stored in a form that keeps no sign (meshopt's QUATERNION
+    filter), so their flips are SIGN_FLIP_FILTERED instead."""
     zero = zero_quat_problem(track.key_values)
     if zero is not None:
         return [zero]
@@ -426,9 +438,10 @@ def rotation_problems(
         i = int(m.flips[0])
         out.append(
             Problem(
-                "SIGN_FLIP",
+                "SIGN_FLIP_FILTERED" if signless else "SIGN_FLIP",
                 f"{m.flips.size} consecutive key pairs with dot < 0, "
-                f"first between keys {i} and {i + 1}",
+                f"first between keys {i} and {i + 1}"
+                + (" (stored with the QUATERNION filter, which keeps no sign)" if signless else ""),
                 i + 1,
                 "output",
             )
@@ -534,12 +547,17 @@ class KeyRules:
 
 
 def value_problems(
-    track: Track, rules: KeyRules = KeyRules(), *, rest: Any = None, times_ok: bool = True
+    track: Track,
+    rules: KeyRules = KeyRules(),
+    *,
+    rest: Any = None,
+    times_ok: bool = True,
+    signless: bool = False,
 ) -> list[Problem]:
-    """The rules on one channel's key values: finite, rotation keys (`rotation_problems`),
-    loop seam (with `rules.loop`) and constancy (`constancy_problem` against `rest`). A
-    non-finite value or a zero quaternion stops the checks. `times_ok` says the key times
-    broke no rule (angular speed is not measured otherwise)."""
+    """The rules on one channel's key values: finite, rotation keys (`rotation_problems`,
+    `signless` as there), loop seam (with `rules.loop`) and constancy (`constancy_problem`
+    against `rest`). A non-finite value or a zero quaternion stops the checks. `times_ok`
+    says the key times broke no rule (angular speed is not measured otherwise)."""
     values = value_finiteness_problem(track.key_values)
     if values is not None:
         return [values]
@@ -550,6 +568,7 @@ def value_problems(
             unit_tolerance=rules.unit_tolerance,
             max_angular_speed_deg=rules.max_angular_speed_deg,
             times_ok=times_ok,
+            signless=signless,
         )
         if any(p.code == "QUAT_ZERO" for p in out):
             return out

@@ -373,7 +373,11 @@ def _validate_gltf(path: str, options: ValidateOptions, report: FileReport) -> N
             times_ok = (f"{sptr}/input", track.target, track.path) not in bad_times
             node = nodes[track.node]
             for problem in checks.value_problems(
-                track, options.rules, rest=node.get(track.path), times_ok=times_ok
+                track,
+                options.rules,
+                rest=node.get(track.path),
+                times_ok=times_ok,
+                signless=_quaternion_filtered(doc, src.output_accessor),
             ):
                 report.findings.append(
                     Finding(
@@ -386,6 +390,20 @@ def _validate_gltf(path: str, options: ValidateOptions, report: FileReport) -> N
                         time=_key_time(track, problem.key),
                     )
                 )
+
+
+def _quaternion_filtered(doc: Any, accessor: int) -> bool:
+    """Whether accessor `accessor` is stored in a buffer view with meshopt's QUATERNION
+    filter (whose decoded keys carry no sign of their own)."""
+    from quatanim.io.gltf_bytes import view_compression
+
+    acc = doc.items("accessors")[accessor]
+    views = doc.items("bufferViews")
+    index = acc.get("bufferView") if isinstance(acc, dict) else None
+    if not isinstance(index, int) or not 0 <= index < len(views):
+        return False
+    found = view_compression(views[index])
+    return found is not None and found[1].get("filter") == "QUATERNION"
 
 
 # -- CSV ----------------------------------------------------------------------------------

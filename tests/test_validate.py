@@ -237,3 +237,53 @@ def test_registry_is_documented():
     text = (ROOT / "docs" / "VALIDATION.md").read_text()
     rows = dict(re.findall(r"^\| `([A-Z0-9_]+)` \| (error|warning|info) \|", text, re.M))
     assert rows == {code: t.severity for code, t in REGISTRY.items()}
+
+
+@pytest.mark.gltf_baseline(ASSETS / "Fox" / "Fox.glb")
+def test_flips_of_quaternion_filtered_keys_are_the_filters(tmp_path: Path):
+    """meshopt's QUATERNION filter keeps no sign: Fox compressed (by quatanim, as gltfpack
+    would) decodes to keys that flip where their largest component changes. Those flips are
+    SIGN_FLIP_FILTERED (info), so `--strict` passes on such output; the same keys stored as
+    float32 are still SIGN_FLIP (warning)."""
+    from quatanim import quat
+    from quatanim.io.gltf_doc import load_gltf
+    from quatanim.io.gltf_read import read_clips
+
+    packed = tmp_path / "packed.glb"
+    done = CliRunner().invoke(
+        main,
+        [
+            "resample",
+            str(ASSETS / "Fox" / "Fox.glb"),
+            "-o",
+            str(packed),
+            "--tolerance",
+            "0.1",
+            "--compress",
+            "meshopt",
+        ],
+        catch_exceptions=False,
+    )
+    assert done.exit_code == 0, done.output
+    flipped = [
+        t
+        for clip in read_clips(load_gltf(packed))
+        for t in clip.tracks
+        if t.path == "rotation" and np.any(quat.dot(t.values[1:], t.values[:-1]) < 0)
+    ]
+    assert flipped  # the decoded keys do flip
+    result = run(packed, "--format", "json", "--strict")
+    assert result.exit_code == 0, result.output
+    codes = [f["code"] for file in json.loads(result.output)["files"] for f in file["findings"]]
+    assert "SIGN_FLIP" not in codes
+    assert codes.count("SIGN_FLIP_FILTERED") == len(flipped)
+    # The same decoded keys as float32 (in a CSV) are a warning again.
+    track = flipped[0]
+    csv = tmp_path / "keys.csv"
+    keys = zip(track.times, track.values, strict=True)
+    rows = [",".join(repr(float(v)) for v in (t, *q)) for t, q in keys]
+    csv.write_text("time,qx,qy,qz,qw\n" + "\n".join(rows) + "\n")
+    plain = run(csv, "--format", "json")
+    assert "SIGN_FLIP" in [
+        f["code"] for file in json.loads(plain.output)["files"] for f in file["findings"]
+    ]
