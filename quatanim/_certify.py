@@ -166,7 +166,7 @@ def sample_slerp(s: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndarray:
     ValueError, as it does, for times not strictly increasing and finite."""
     tt = np.asarray(t, dtype=np.float64)
     out = np.empty(tt.shape + (4,))
-    if not _kernels.sample_slerp(_f64(s), _f64(p), _f64(tt).reshape(-1), out):
+    if not _kernels.sample_linear(True, _f64(s), _f64(p), _f64(tt).reshape(-1), out):
         raise ValueError("`times` must be strictly increasing (and finite).")
     return out
 
@@ -179,7 +179,7 @@ def sample_lerp(s: np.ndarray, v: np.ndarray, t: np.ndarray) -> np.ndarray:
     tt = np.asarray(t, dtype=np.float64)
     values = _f64(v).reshape(len(s), -1)
     out = np.empty(tt.shape + (values.shape[1],))
-    if not _kernels.sample_lerp(_f64(s), values, _f64(tt).reshape(-1), out):
+    if not _kernels.sample_linear(False, _f64(s), values, _f64(tt).reshape(-1), out):
         raise ValueError("`times` must be strictly increasing (and finite).")
     return out
 

@@ -2063,52 +2063,28 @@ static int increasing(const double *s, Py_ssize_t n) {
     return ok;
 }
 
-/* sample_lerp(s, v, t, out) -> ok: glTF LINEAR sampling of vectors, as interp.sample_linear
- * does it: (1 - u) v_i + u v_{i+1} with interp.segment_index's i and u (exact at both keys);
- * v (n, k), into out (m, k). ok is False (nothing written) when the n >= 2 times are not
- * strictly increasing and finite. */
-static PyObject *py_sample_lerp(PyObject *self, PyObject *args) {
+/* sample_linear(rotation, s, v, t, out) -> ok: glTF LINEAR sampling as interp does it
+ * (interp.segment_index: each t clamped to [s[0], s[n-1]], its interval the last one
+ * starting at or before it), into out (m, k) for keys v (n, k):
+ * - vectors (rotation 0): (1 - u) v_i + u v_{i+1}, interp.sample_linear's two-term form
+ *   (exact at both keys);
+ * - rotations (rotation 1, k = 4): interp.sample_linear_quat's (quat.slerp with
+ *   shortest=True): slerp_stored between the raw keys along the shorter arc (a dot of
+ *   exactly 0 does not flip), the keys themselves at u = 0 and 1.
+ * ok is False (nothing written) when the n >= 2 times are not strictly increasing and
+ * finite. */
+static PyObject *py_sample_linear(PyObject *self, PyObject *args) {
     PyObject *objs[4];
-    if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+    int rotation;
+    if (!PyArg_ParseTuple(args, "pOOOO", &rotation, &objs[0], &objs[1], &objs[2], &objs[3]))
+        return NULL;
     Buffers B;
     if (take(&B, 4, objs, "---w") < 0) return NULL;
     const Py_ssize_t n = NDOUBLES(B.view[0]), m = NDOUBLES(B.view[2]);
     const Py_ssize_t width = n > 0 ? NDOUBLES(B.view[1]) / n : 0;
-    if (n < 2 || width < 1 || NDOUBLES(B.view[1]) != width * n ||
+    if (n < 2 || width < 1 || (rotation && width != 4) || NDOUBLES(B.view[1]) != width * n ||
         NDOUBLES(B.view[3]) != width * m)
-        return fail(&B, "sample_lerp: inconsistent sizes");
-    const double *s = B.view[0].buf, *v = B.view[1].buf, *t = B.view[2].buf;
-    double *out = B.view[3].buf;
-    const int ok = increasing(s, n);
-    if (ok) {
-        Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t j = 0; j < m; j++) {
-            double u;
-            const Py_ssize_t i = segment_at(s, n, t[j], &u);
-            const double *a = v + width * i, *b = a + width;
-            double *o = out + width * j;
-            for (Py_ssize_t c = 0; c < width; c++) o[c] = (1.0 - u) * a[c] + u * b[c];
-        }
-        Py_END_ALLOW_THREADS
-    }
-    release(&B);
-    return PyBool_FromLong(ok);
-}
-
-/* sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation sampling, as
- * interp.sample_linear_quat does it (interp.segment_index, then quat.slerp with
- * shortest=True): each t clamped to [s[0], s[n-1]], its interval the last one starting at or
- * before it, slerp_stored between the raw keys p (n, 4) along the shorter arc (a dot of
- * exactly 0 does not flip), the keys themselves at u = 0 and 1; into out (m, 4). ok is
- * False (nothing written) when the n >= 2 times are not strictly increasing and finite. */
-static PyObject *py_sample_slerp(PyObject *self, PyObject *args) {
-    PyObject *objs[4];
-    if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
-    Buffers B;
-    if (take(&B, 4, objs, "---w") < 0) return NULL;
-    const Py_ssize_t n = NDOUBLES(B.view[0]), m = NDOUBLES(B.view[2]);
-    if (n < 2 || NDOUBLES(B.view[1]) != 4 * n || NDOUBLES(B.view[3]) != 4 * m)
-        return fail(&B, "sample_slerp: inconsistent sizes");
+        return fail(&B, "sample_linear: inconsistent sizes");
     const double *s = B.view[0].buf, *p = B.view[1].buf, *t = B.view[2].buf;
     double *out = B.view[3].buf;
     const int ok = increasing(s, n);
@@ -2117,6 +2093,12 @@ static PyObject *py_sample_slerp(PyObject *self, PyObject *args) {
         for (Py_ssize_t j = 0; j < m; j++) {
             double u;
             const Py_ssize_t i = segment_at(s, n, t[j], &u);
+            if (!rotation) {
+                const double *a = p + width * i, *b = a + width;
+                double *o = out + width * j;
+                for (Py_ssize_t c = 0; c < width; c++) o[c] = (1.0 - u) * a[c] + u * b[c];
+                continue;
+            }
             Quat a = load_q(p + 4 * i), b = load_q(p + 4 * i + 4);
             if (qdot(a, b) < 0) {
                 b.x = -b.x;
@@ -3063,10 +3045,8 @@ static PyMethodDef methods[] = {
      "decode_keys(kind, width, codes, codec) -> (values, lengths): what a player decodes."},
     {"strip", py_strip, METH_VARARGS,
      "strip(frames, channels) -> (kept, codes, worst, where): shared key frames."},
-    {"sample_slerp", py_sample_slerp, METH_VARARGS,
-     "sample_slerp(s, p, t, out) -> ok: glTF LINEAR rotation samples (interp's sampler)."},
-    {"sample_lerp", py_sample_lerp, METH_VARARGS,
-     "sample_lerp(s, v, t, out) -> ok: glTF LINEAR vector samples (interp's sampler)."},
+    {"sample_linear", py_sample_linear, METH_VARARGS,
+     "sample_linear(rotation, s, v, t, out) -> ok: glTF LINEAR samples (interp's samplers)."},
     {"world_pose", py_world_pose, METH_VARARGS,
      "world_pose(parents, translation, rotation, scale, position, matrix) -> ok: forward"
      " kinematics (kinematics.world_transforms)."},

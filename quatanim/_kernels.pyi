@@ -9,8 +9,7 @@ Buffer = Any
 #: None, or (value codec, bits, steps buffer or None, time lattice, time snap share).
 Codec = Any
 
-def sample_slerp(s: Buffer, p: Buffer, t: Buffer, out: Buffer) -> bool: ...
-def sample_lerp(s: Buffer, v: Buffer, t: Buffer, out: Buffer) -> bool: ...
+def sample_linear(rotation: bool, s: Buffer, v: Buffer, t: Buffer, out: Buffer) -> bool: ...
 def world_pose(
     parents: Buffer,
     translation: Buffer,
