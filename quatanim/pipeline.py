@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -81,6 +82,20 @@ def check_output(inputs: list[str], output: str, *, in_place: bool = False) -> N
             raise OutputError(
                 f"{output}: is an input file; refusing to overwrite it (use --in-place)"
             )
+
+
+def input_files(input_path: str, doc: object, *extra: str | None, in_place: bool) -> list[str]:
+    """The files a job's outputs must not replace unless asked (`in_place`): the input, the
+    files a glTF input is made of (its .bin, its images) and `extra` inputs (--onto,
+    --mesh)."""
+    from quatanim.io.gltf_doc import GltfDocument
+
+    if in_place:
+        return []
+    files = [input_path, *(e for e in extra if e)]
+    if isinstance(doc, GltfDocument):
+        files += doc.local_files()
+    return files
 
 
 def read_clips(
@@ -230,10 +245,12 @@ def convert(
         made.append(factory)
         return out, factory
 
+    keep = input_files(input_path, doc, onto, mesh_path, in_place=in_place)
     if onto is not None:
         out_doc, warnings = add_onto(clips, onto, encode_and_keep)
         result.warnings.extend(warnings)
-        result.outputs = out_doc.save(output_path, embed=embed)
+        base = out_doc.local_files() if not in_place else []  # the model it was added to
+        result.outputs = out_doc.save(output_path, embed=embed, keep=keep + base)
         result.bytes_out = _output_bytes(out_doc)
     else:
         clips, factory = encode_and_keep(clips)
@@ -247,6 +264,7 @@ def convert(
             embed=embed,
             warnings=result.warnings,
             factory=factory,
+            keep=keep,
         )
     for made_factory in made:
         if made_factory is not None:
@@ -370,10 +388,11 @@ def _write(
     frame_time: tuple[float, bool] | None = None,
     warnings: list[str] | None = None,
     factory: Any = None,
+    keep: Sequence[str] = (),
 ) -> tuple[list[str], int | None]:
     """`write_clips`, new glTF animation data written through `factory` (a writer for the
     document; None: float32), and the animation bytes of the glTF written (None for CSV
-    and BVH)."""
+    and BVH); a glTF's files never replace one of `keep` (`input_files`)."""
     from quatanim.io.bvh_read import BvhDocument
     from quatanim.io.gltf_doc import GltfDocument
 
@@ -414,18 +433,18 @@ def _write(
 
         stem = os.path.splitext(os.path.basename(doc.path))[0]
         scene = build_skeleton_scene(clips, doc.skeleton, stem, **extra)
-        return scene.save(output_path, embed=embed), _output_bytes(scene)
+        return scene.save(output_path, embed=embed, keep=keep), _output_bytes(scene)
     if doc is not None:
         from quatanim.io.gltf_rewrite import replace_animations
 
         out = replace_animations(doc, clips, **extra)  # type: ignore[arg-type]
-        return out.save(output_path, embed=embed), _output_bytes(out)
+        return out.save(output_path, embed=embed, keep=keep), _output_bytes(out)
     from quatanim.io.mesh import axis_triad, load_mesh
     from quatanim.io.scene import build_scene
 
     mesh = load_mesh(mesh_path) if mesh_path else axis_triad()
     scene = build_scene(clips, mesh, **extra)
-    return scene.save(output_path, embed=embed), _output_bytes(scene)
+    return scene.save(output_path, embed=embed, keep=keep), _output_bytes(scene)
 
 
 def resample(
@@ -554,6 +573,7 @@ def resample(
         frame_time=frame_time,
         warnings=result.warnings,
         factory=factory,
+        keep=input_files(input_path, doc, mesh_path, in_place=in_place),
     )
     if factory is not None:
         factory.settle()

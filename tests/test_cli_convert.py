@@ -14,7 +14,7 @@ from quatanim import __version__
 from quatanim.cli import main
 from quatanim.io.gltf_doc import load_gltf
 
-from .conftest import SAMPLES
+from .conftest import ASSETS, SAMPLES
 
 
 def run(*args: str):
@@ -207,6 +207,47 @@ def test_refuses_to_overwrite_input(tmp_path: Path):
         "(use --in-place)\n"
     )
     assert (tmp_path / "keys.csv").read_text() == "time,qx,qy,qz,qw\n0,0,0,0,1\n"
+
+
+@pytest.mark.gltf_baseline(ASSETS / "SimpleMorph" / "glTF" / "SimpleMorph.gltf")
+def test_refuses_to_overwrite_the_files_an_input_is_made_of(tmp_path: Path):
+    """A .gltf output writes its .bin beside it: named so that the .bin is the input's own
+    buffer (or an --onto model's), nothing is written and every input file stays as it was
+    (--in-place allows it)."""
+    import shutil
+
+    for name in ("SimpleMorph.gltf", "simpleMorphAnimation.bin", "simpleMorphGeometry.bin"):
+        shutil.copy(ASSETS / "SimpleMorph" / "glTF" / name, tmp_path / name)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    src, out = tmp_path / "SimpleMorph.gltf", tmp_path / "simpleMorphAnimation.gltf"
+    result = run("resample", str(src), "-o", str(out))
+    assert result.exit_code == 1
+    assert result.output == (
+        f"Error: {out.with_suffix('.bin')}: writing {out.name} would overwrite "
+        f"{tmp_path / 'simpleMorphAnimation.bin'}, a file an input is made of; refusing (use "
+        "--in-place to allow it, or another output name)\n"
+    )
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+    # The same for the model --onto adds an animation to.
+    truck = tmp_path / "truck"
+    truck.mkdir()
+    for name in ("CesiumMilkTruck.gltf", "CesiumMilkTruck_data.bin", "CesiumMilkTruck.jpg"):
+        shutil.copy(ASSETS / "CesiumMilkTruck" / name, truck / name)
+    keys = write(
+        tmp_path, "keys.csv", "time,target,qx,qy,qz,qw\n0,Wheels,0,0,0,1\n1,Wheels,0,0,1,0\n"
+    )
+    data = (truck / "CesiumMilkTruck_data.bin").read_bytes()
+    onto = run(
+        "convert",
+        keys,
+        "--onto",
+        str(truck / "CesiumMilkTruck.gltf"),
+        "-o",
+        str(truck / "CesiumMilkTruck_data.gltf"),
+    )
+    assert onto.exit_code == 1 and "a file an input is made of" in onto.output
+    assert (truck / "CesiumMilkTruck_data.bin").read_bytes() == data
+    assert not (truck / "CesiumMilkTruck_data.gltf").exists()
 
 
 # -- happy paths ----------------------------------------------------------------------------

@@ -20,6 +20,7 @@ import json
 import os
 import stat
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import unquote
@@ -27,7 +28,7 @@ from urllib.parse import unquote
 import numpy as np
 
 from quatanim.errors import InputError, OutputError
-from quatanim.io.atomic import write_files_atomically
+from quatanim.io.atomic import same_file, write_files_atomically
 from quatanim.io.gltf_meshopt import (
     COMPRESSION_EXTENSIONS,
     MAX_RATIO,
@@ -372,9 +373,33 @@ class GltfDocument:
         files.append((path, _encode_json(doc, indent=True)))
         return files
 
-    def save(self, path: str, *, embed: bool = False) -> list[str]:
-        """Write atomically; returns the paths written."""
+    def local_files(self) -> list[str]:
+        """The files this document is made of: its own file and every buffer and image it
+        reads from a relative URI (those it can resolve)."""
+        out = [self.path] if os.path.exists(self.path) else []
+        for key in ("buffers", "images"):
+            items = self.json.get(key)
+            for i, item in enumerate(items if isinstance(items, list) else []):
+                uri = item.get("uri") if isinstance(item, dict) else None
+                if isinstance(uri, str) and not uri.startswith("data:"):
+                    try:
+                        out.append(resolve_local_uri(uri, self.path, self.base_dir, f"/{key}/{i}"))
+                    except InputError:
+                        continue  # unreadable in the input already: nothing to overwrite
+        return out
+
+    def save(self, path: str, *, embed: bool = False, keep: Sequence[str] = ()) -> list[str]:
+        """Write atomically; returns the paths written. Nothing is written when one of the
+        files would replace one of `keep` (an input's files: its .bin, its images)."""
         files = self.to_bytes(path, embed=embed)
+        for written, _ in files:
+            for kept in keep:
+                if same_file(kept, written):
+                    raise OutputError(
+                        f"{written}: writing {os.path.basename(path)} would overwrite "
+                        f"{kept}, a file an input is made of; refusing (use --in-place to "
+                        "allow it, or another output name)"
+                    )
         write_files_atomically(files)
         return [p for p, _ in files]
 
