@@ -213,6 +213,7 @@ def convert(
     if compressing and out_kind != "gltf":
         raise OutputError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
     clips, doc = read_clips(input_path, csv_options, bvh_options)
+    _refuse_bad_rotations(input_path, clips)
     clips = _bvh_clip(clips, output_path, bvh_write, input_path)
     result = JobResult(
         notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
@@ -484,6 +485,7 @@ def resample(
     # One budget for everything that makes keys from this file's values (quatanim.limits).
     budget = KeyBudget(input_path)
     clips, doc = read_clips(input_path, csv_options, bvh_options, budget=budget)
+    _refuse_bad_rotations(input_path, clips)
     clips = _bvh_clip(clips, output_path, bvh_write, input_path)
     result = JobResult(
         notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
@@ -774,6 +776,21 @@ def _rest_values(doc: object) -> dict[tuple[int, str], Any] | None:
         if isinstance(weights, list) and all(isinstance(x, (int, float)) for x in weights):
             out[(i, "weights")] = np.asarray(weights, dtype=np.float64)
     return out
+
+
+def _refuse_bad_rotations(input_path: str, clips: list[Clip]) -> None:
+    """Every command refuses rotation keys that are no rotation (zero, not finite), as
+    resampling does: nothing would be written but NaN."""
+    from quatanim.resample import SourceCurveError, check_rotation_keys
+
+    for clip in clips:
+        for track in clip.tracks:
+            if track.path != "rotation":
+                continue
+            try:
+                check_rotation_keys(track)
+            except SourceCurveError as exc:
+                raise UnsupportedError(input_path, _track_pointer(exc.track), str(exc)) from None
 
 
 def _track_pointer(track: Track) -> str | None:

@@ -87,8 +87,9 @@ class SourceCurveError(ValueError):
         )
 
 
-def _check_rotation_keys(track: Track) -> None:
-    """Refuse rotation keys that are no rotation (`checks`: not finite, or zero)."""
+def check_rotation_keys(track: Track) -> None:
+    """Refuse rotation keys that are no rotation (`checks`: not finite, or zero):
+    `SourceCurveError`."""
     keys = track.key_values
     problem = checks.value_finiteness_problem(keys) or checks.zero_quat_problem(keys)
     if problem is not None:
@@ -206,7 +207,7 @@ def build_proxy(
     from quatanim import _certify
 
     if track.path == "rotation":
-        _check_rotation_keys(track)
+        check_rotation_keys(track)
     times = _f32(track.times)
     exact = (
         track.interpolation == "LINEAR"
@@ -220,7 +221,7 @@ def build_proxy(
         error = 0.0
         if track.path == "rotation":
             prepared = _certify.prepare_rotation(values)
-            assert prepared is not None, "keys checked by _check_rotation_keys"
+            assert prepared is not None, "keys checked by check_rotation_keys"
             values, flips, norm_deviation = prepared
             if norm_deviation > 1e-6:
                 error = non_unit_deviation(track.times, track.key_values)

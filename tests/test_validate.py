@@ -287,3 +287,28 @@ def test_flips_of_quaternion_filtered_keys_are_the_filters(tmp_path: Path):
     assert "SIGN_FLIP" in [
         f["code"] for file in json.loads(plain.output)["files"] for f in file["findings"]
     ]
+
+
+@pytest.mark.gltf_invalid_ok
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["convert"],
+        ["retime", "--speed", "2", "--start", "0.25"],
+        ["resample", "--tolerance", "0.1"],
+    ],
+    ids=lambda c: c[0],
+)
+@pytest.mark.parametrize("ext", [".glb", ".bvh", ".csv"])
+def test_every_command_refuses_a_zero_rotation_key(tmp_path: Path, command: list, ext: str):
+    """A zero quaternion is no rotation: every command that writes keys refuses it with the
+    channel's place and the key, and writes nothing (convert and retime used to write NaN)."""
+    src = write_gltf(tmp_path, quats=[[0, 0, 0, 1], [0, 0, 0, 0], [0, 1, 0, 0]])
+    out = tmp_path / f"out{ext}"
+    result = CliRunner().invoke(
+        main, [command[0], str(src), "-o", str(out), *command[1:]], catch_exceptions=False
+    )
+    assert result.exit_code == 1, result.output
+    assert "/animations/0/channels/0" in result.output
+    assert "key 1 at 0.5 s has zero length or is not finite" in result.output
+    assert not out.exists()
