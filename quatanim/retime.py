@@ -47,6 +47,9 @@ def trim_track(track: Track, start: float, end: float) -> Track:
     inside = (times > start) & (times < end)
     cut = np.array([start, end]) if end > start else np.array([start])
     boundary = interp.sample_track(times, track.values, track.interpolation, cut, path=track.path)
+    if track.interpolation == "CUBICSPLINE" and cut.size == 1:
+        # One instant: CUBICSPLINE needs two keys (glTF), so the value there, held.
+        return track.with_keys(cut, boundary, interpolation="LINEAR")
     if track.interpolation == "CUBICSPLINE":
         # Raw (unnormalized) Hermite value at the cut, so the pieces join exactly.
         raw = interp.sample_track(times, track.values, "CUBICSPLINE", cut, path="translation")

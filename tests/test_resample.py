@@ -495,6 +495,27 @@ def test_retime_speed_and_trim(tmp_path: Path):
             assert np.abs(va - vb).max() < 1e-5
 
 
+def test_retime_to_one_instant_holds_every_value(tmp_path: Path):
+    """--start T --end T keeps one key per channel, the value the source has at T. A
+    CUBICSPLINE channel becomes a LINEAR one (glTF's CUBICSPLINE needs two keys: the
+    validator rejected a one-key spline)."""
+    src = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
+    out = tmp_path / "instant.glb"
+    assert run("retime", src, "-o", out, "--start", "1", "--end", "1").exit_code == 0
+    before, after = read_clips(load_gltf(src)), read_clips(load_gltf(out))
+    assert any(t.interpolation == "CUBICSPLINE" for c in before for t in c.tracks)
+    for ca, cb in zip(before, after, strict=True):
+        for ta, tb in zip(ca.tracks, cb.tracks, strict=True):
+            assert tb.key_count == 1 and tb.interpolation != "CUBICSPLINE"
+            va = interp.sample_track(
+                ta.times, ta.values, ta.interpolation, np.array([1.0]), path=ta.path
+            )
+            if ta.path == "rotation":
+                assert np.degrees(quat.angle_between(va, tb.values)).max() < 1e-4
+            else:
+                np.testing.assert_allclose(tb.values, va, atol=1e-6)
+
+
 def test_retime_duration_scales_cubic_tangents(tmp_path: Path):
     src = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
     out = tmp_path / "slow.gltf"
