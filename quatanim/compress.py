@@ -379,7 +379,13 @@ def decoded_stream(stream: str, arrays: list[np.ndarray]) -> list[np.ndarray]:
         for a in arrays:
             codes = np.asarray(a, dtype=np.float64)
             values, _, _ = _certify.decode_keys(_certify.ROTATION, codes, Codec(_certify.QUAT, 16))
-            out.append(np.rint(values * 32767).astype(np.int16))
+            shorts = np.rint(values * 32767).astype(np.int16)
+            # A plain view can keep a sign, which the filter cannot (its keys decode with
+            # their largest component positive): each key on its predecessor's hemisphere,
+            # the same rotations, and no flip for players that interpolate components.
+            dots = np.einsum("ij,ij->i", shorts[1:].astype(np.int64), shorts[:-1].astype(np.int64))
+            signs = np.cumprod(np.concatenate([[1], np.where(dots < 0, -1, 1)]))
+            out.append((shorts * signs[:, None].astype(np.int16)).astype(np.int16))
         return out
     if stream == "exponential":
         out = []

@@ -312,3 +312,27 @@ def test_every_command_refuses_a_zero_rotation_key(tmp_path: Path, command: list
     assert "/animations/0/channels/0" in result.output
     assert "key 1 at 0.5 s has zero length or is not finite" in result.output
     assert not out.exists()
+
+
+def test_a_tiny_compressed_stream_stored_plain_keeps_its_keys_on_one_hemisphere(tmp_path: Path):
+    """A meshopt stream smaller as it decodes is stored as a plain view of normalized shorts,
+    which can keep a sign: the keys stay sign-continuous there (the filter's own signs made
+    spin.csv flip at 1.97 s), so `validate --strict` passes; the rotations are the same."""
+    from quatanim import quat
+    from quatanim.io.gltf_doc import load_gltf
+    from quatanim.io.gltf_read import read_clips
+
+    out = tmp_path / "spin.glb"
+    args = ["resample", str(ROOT / "samples" / "spin.csv"), "--input-fps", "24", "-o", str(out)]
+    done = CliRunner().invoke(main, [*args, "--compress", "meshopt"], catch_exceptions=False)
+    assert done.exit_code == 0, done.output
+    doc = load_gltf(out)
+    assert any(
+        "EXT_meshopt_compression" not in view.get("extensions", {})
+        for view in doc.json["bufferViews"]
+    )
+    for clip in read_clips(doc):
+        for track in clip.tracks:
+            if track.path == "rotation":
+                assert np.all(quat.dot(track.values[1:], track.values[:-1]) >= 0)
+    assert run(out, "--strict").exit_code == 0
