@@ -127,6 +127,10 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
         with np.errstate(over="ignore", invalid="ignore"):  # checked below
             times = options.offset + (track.times - origin) * factor
         _check_times(clip, track, times)
+        # As glTF stores them (float32): what the output is written with is what the rest of
+        # the pipeline (resampling, the distance certificate) compares against, so a STEP
+        # key does not jump 40 ns apart in the source and the output.
+        times = times.astype(np.float32).astype(np.float64)
         values = track.values
         if track.interpolation == "CUBICSPLINE" and factor != 1.0:
             values = values.copy()

@@ -547,3 +547,21 @@ def test_each_allocation_is_certified_once(tmp_path: Path, monkeypatch):
     assert len(calls) == len(set(allocations))
     (animation,) = json.loads(report.read_text())["distance"]
     assert animation["certifications"] == len(calls)
+
+
+@pytest.mark.parametrize(
+    "timing", [["--speed", "1.25"], ["--offset", "0.25"], ["--duration", "3"]], ids=str
+)
+def test_retime_within_a_distance_certifies_step_channels(tmp_path: Path, timing: list):
+    """Retimed key times are what glTF stores (float32) before the distance certificate
+    compares the output with the retimed source: a STEP channel's jump no longer sits 40 ns
+    apart in the two (the bound was the whole step, 4 units, at exit 0)."""
+    out, report = tmp_path / "out.glb", tmp_path / "report.json"
+    args = ["retime", CUBIC, "-o", out, *timing, "--distance-tolerance", "0.05%"]
+    done = run(*args, "--report", report)
+    assert done.exit_code == 0, done.output
+    rows = json.loads(report.read_text())["distance"]
+    assert any(r["animation"].startswith("Step") for r in rows)
+    assert all(r["bound"] <= r["tolerance"] for r in rows), [
+        (r["animation"], r["bound"]) for r in rows
+    ]

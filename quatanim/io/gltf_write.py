@@ -134,11 +134,13 @@ def track_output_array(track: Track) -> tuple[np.ndarray, str]:
     """The sampler output data for `track` as float32 and its accessor type."""
     values = np.asarray(track.values, dtype=np.float64)
     if track.path == "rotation":
-        # Store unit quaternions: normalize in float64, then round (error ~6e-8 in norm).
-        values = values / np.linalg.norm(values, axis=-1, keepdims=True)
+        # Store unit quaternions: normalize in float64, then round (error ~6e-8 in norm);
+        # CUBICSPLINE: the values only (tangents are derivatives, zero ones included).
         if track.interpolation == "CUBICSPLINE":
-            values = np.asarray(track.values, dtype=np.float64).copy()
+            values = values.copy()
             values[:, 1, :] /= np.linalg.norm(values[:, 1, :], axis=-1, keepdims=True)
+        else:
+            values = values / np.linalg.norm(values, axis=-1, keepdims=True)
     if track.path == "weights":
         return values.astype(np.float32).reshape(-1), "SCALAR"
     width = values.shape[-1]
