@@ -383,6 +383,19 @@ def resample_track(
     report.keys_after = int(times.shape[0])
     report.collapsed = times.shape[0] == 1 and track.key_count > 1
     report.max_error = float(math.degrees(err)) if rotation else float(err)
+    if report.warning is None and err > tol * (1 + 1e-9) + 1e-15:
+        # Never silent: the placement could not reach the tolerance (said, not hidden).
+        shown = report.max_error
+        wanted = math.degrees(tol) if rotation else tol
+        why = (
+            "Blender plays keys at its own frame times and blends components"
+            if options.player == "blender"
+            else "no placement within it was found"
+        )
+        report.warning = (
+            f"{track.target} {track.path}: max error {shown:.4g} {UNITS[track.path]} is above "
+            f"the tolerance {wanted:.4g} ({why})"
+        )
     report.max_error_time = float(where)
     out = track.with_keys(times, values, interpolation="LINEAR")
     return out, report

@@ -226,3 +226,27 @@ def test_blender_fps_changes_what_is_certified(tmp_path: Path):
         shown, merged = blender_play(track, t, fps=120.0)
         assert merged == 0
         assert float(np.degrees(angle(shown, spec_slerp(ref, t))).max()) <= 0.1 + 1e-6
+
+
+def test_a_tolerance_the_placement_cannot_reach_is_said(tmp_path: Path):
+    """Where no placement meets the tolerance as the player plays it (Blender at 0.0003° on
+    Fox: its frame times and component blends cost more), each such channel gets a warning
+    with its certified error, which the report also gives; nothing above the tolerance goes
+    unsaid. The spec's slerp at the same tolerance needs none."""
+    import json
+
+    fox, report = ASSETS / "Fox" / "Fox.glb", tmp_path / "report.json"
+    out = tmp_path / "out.glb"
+    args = ["resample", str(fox), "-o", str(out), "--tolerance", "0.0003"]
+    done = CliRunner().invoke(
+        main, [*args, "--player", "blender", "--report", str(report)], catch_exceptions=False
+    )
+    assert done.exit_code == 0, done.output
+    over = [c for c in json.loads(report.read_text())["channels"] if c["max_error"] > 0.0003]
+    assert over
+    warned = [line for line in done.output.splitlines() if "above the tolerance 0.0003" in line]
+    assert len(warned) == len(over)
+    for row in over:
+        assert any(f"{row['target']} {row['path']}: max error" in line for line in warned)
+    plain = CliRunner().invoke(main, args, catch_exceptions=False)
+    assert plain.exit_code == 0 and "above the tolerance" not in plain.output
