@@ -671,3 +671,25 @@ def test_rigify_modes_differ_as_documented():
     # replace: the pelvis at the floor; add: every non-root offset doubled (a taller figure)
     assert replace[0, 0, 1] < 0.0 < add[0, 0, 1]
     assert re.fullmatch(r"pelvis", doc.skeleton.joints[0].name)
+
+
+def test_a_bvh_through_gltf_keeps_its_frame_rate(tmp_path: Path):
+    """BVH → glTF → BVH writes the source's Frame Time: the glTF's tracks of fast joints
+    carry extra keys between frames (the spins densified), which are not a faster frame
+    rate (cmu_01_01 came back at 192 fps, one frame lost); every frame's joint positions
+    are the source's."""
+    src = ASSETS / "bvh" / "cmu_01_01.bvh"
+    glb, back = tmp_path / "c.glb", tmp_path / "c.bvh"
+    assert run("convert", src, "-o", glb).exit_code == 0
+    clip = read_clips(load_gltf(glb))[0]
+    assert len({t.key_count for t in clip.tracks}) > 1  # some tracks were densified
+    assert run("convert", glb, "-o", back).exit_code == 0
+    (clip_a,), doc_a = read_bvh(src)
+    (clip_b,), doc_b = read_bvh(back)
+    assert doc_b.frame_time == pytest.approx(doc_a.frame_time, rel=1e-6)
+    frames = np.unique(np.concatenate([t.times for t in clip_a.tracks]))
+    frames = frames[np.isclose(frames / doc_a.frame_time, np.rint(frames / doc_a.frame_time))]
+    assert frames.size == 6
+    a = kinematics.world_positions(doc_a.skeleton, clip_a, frames)
+    b = kinematics.world_positions(doc_b.skeleton, clip_b, frames)
+    np.testing.assert_allclose(b, a, atol=1e-3)

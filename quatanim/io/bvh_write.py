@@ -93,8 +93,11 @@ def choose_clip(clips: list[Clip], animation: str | None, path: str) -> Clip:
 def key_frame_time(clip: Clip) -> float:
     """The spacing of the clip's densest keys, in seconds: for a track whose keys are
     uniform (float32 noise allowed) its span / (keys - 1), else its median key interval;
-    the smallest over the tracks (1/30 s for a clip of single keys)."""
-    best = math.inf
+    the smallest over the uniform tracks, or over all when none is uniform (1/30 s for a
+    clip of single keys). Uniform tracks come first: a track densified where it spins (a
+    BVH's fast joints read into glTF) has extra keys between the frames, not a faster
+    frame rate."""
+    best, uniform_best = math.inf, math.inf
     for track in clip.tracks:
         n = track.key_count
         if n < 2:
@@ -104,10 +107,15 @@ def key_frame_time(clip: Clip) -> float:
         step = span / (n - 1)
         grid = times[0] + step * np.arange(n)
         noise = 4 * np.spacing(np.float32(max(abs(times[0]), abs(times[-1]), 1.0)))
-        if not np.all(np.abs(times - grid) <= 1e-3 * step + float(noise)):
+        uniform = bool(np.all(np.abs(times - grid) <= 1e-3 * step + float(noise)))
+        if not uniform:
             step = float(np.median(np.diff(times)))
         if step > 0:
             best = min(best, step)
+            if uniform:
+                uniform_best = min(uniform_best, step)
+    if math.isfinite(uniform_best):
+        return uniform_best
     return best if math.isfinite(best) else 1.0 / 30.0
 
 
