@@ -352,3 +352,26 @@ def test_onto_existing_model(tmp_path: Path):
     base_doc = load_gltf(base)
     assert doc.json["nodes"] == base_doc.json["nodes"]
     assert doc.json["meshes"] == base_doc.json["meshes"]
+
+
+def test_morph_weights_from_csv_get_a_mesh_with_morph_targets(tmp_path: Path):
+    """A new scene's node animated by morph weights carries a mesh with as many morph
+    targets (glTF requires them: the validator rejected weights on the plain triad), each
+    moving the triad along one axis; other targets keep the plain mesh."""
+    src = write(
+        tmp_path,
+        "w.csv",
+        "time,target,w0,w1,w2,qx,qy,qz,qw\n"
+        "0,face,0,1,0,,,,\n1,face,1,0,0.5,,,,\n0,arm,,,,0,0,0,1\n1,arm,,,,0,0,1,0\n",
+    )
+    out = tmp_path / "w.glb"
+    result = run("convert", src, "-o", str(out))
+    assert result.exit_code == 0, result.output
+    doc = load_gltf(out)
+    nodes = {n["name"]: n for n in doc.json["nodes"]}
+    face, arm = doc.json["meshes"][nodes["face"]["mesh"]], doc.json["meshes"][nodes["arm"]["mesh"]]
+    assert len(face["primitives"][0]["targets"]) == 3
+    assert "targets" not in arm["primitives"][0]
+    shifts = [doc.read_accessor(t["POSITION"]) for t in face["primitives"][0]["targets"]]
+    for k, shift in enumerate(shifts):
+        assert np.all(shift[:, k % 3] > 0) and np.all(np.delete(shift, k % 3, axis=1) == 0)

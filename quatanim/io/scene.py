@@ -50,7 +50,24 @@ def build_scene(
         buffers=[],
     )
     writer = writer_factory(doc)
-    doc.json["meshes"] = [_mesh_json(writer, mesh)]
+    base = _mesh_json(writer, mesh)
+    # A target animated by morph weights needs a mesh with that many morph targets (glTF):
+    # target k moves the mesh along axis k % 3 by half its radius, so the weights show.
+    morphs: dict[str, int] = {}
+    for clip in clips:
+        for track in clip.tracks:
+            if track.path == "weights":
+                count = track.values.shape[-1] if track.values.ndim > 1 else 1
+                morphs[track.target] = max(morphs.get(track.target, 0), count)
+    meshes: list[dict[str, Any]] = []
+    mesh_of_count: dict[int, int] = {}
+    for i, name in enumerate(targets):
+        count = morphs.get(name, 0)
+        if count not in mesh_of_count:
+            meshes.append(base if not count else _morph_mesh_json(writer, mesh, base, count))
+            mesh_of_count[count] = len(meshes) - 1
+        doc.json["nodes"][i]["mesh"] = mesh_of_count[count]
+    doc.json["meshes"] = meshes
     doc.json["materials"] = [
         {
             "name": "vertex color",
@@ -85,6 +102,20 @@ def _mesh_json(writer: BinaryWriter, mesh: MeshData) -> dict[str, Any]:
             }
         ],
     }
+
+
+def _morph_mesh_json(writer: BinaryWriter, mesh: MeshData, base: dict, count: int) -> dict:
+    """`base` (the mesh's JSON) with `count` morph targets: target k displaces every vertex
+    by half the mesh's radius along axis k % 3."""
+    n = mesh.positions.shape[0]
+    targets = []
+    for k in range(count):
+        shift = np.zeros((n, 3), dtype=np.float32)
+        shift[:, k % 3] = 0.5 * mesh.radius
+        accessor = writer.add_accessor(shift, "VEC3", with_bounds=True, target=ARRAY_BUFFER)
+        targets.append({"POSITION": accessor})
+    primitive = dict(base["primitives"][0]) | {"targets": targets}
+    return {"name": f"{mesh.name} ({count} morph targets)", "primitives": [primitive]}
 
 
 # -- skeletons (BVH) ------------------------------------------------------------------------
