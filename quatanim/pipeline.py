@@ -527,6 +527,7 @@ def resample(
                 if context is not None:
                     _, _, moved = context.resample(clip, compression, rest, budget)
                     result.distance.append(moved)
+                    _warn_over_distance(input_path, moved, result.warnings)
                     done = moved.stored
                 else:
                     done = compress_clip(
@@ -556,6 +557,7 @@ def resample(
                 if context is not None:
                     new, rows, moved = context.resample(clip)
                     result.distance.append(moved)
+                    _warn_over_distance(input_path, moved, result.warnings)
                 else:
                     new, rows = resample_clip(clip, options, budget=budget)
             except SourceCurveError as exc:
@@ -776,6 +778,19 @@ def _rest_values(doc: object) -> dict[tuple[int, str], Any] | None:
         if isinstance(weights, list) and all(isinstance(x, (int, float)) for x in weights):
             out[(i, "weights")] = np.asarray(weights, dtype=np.float64)
     return out
+
+
+def _warn_over_distance(input_path: str, moved: Any, warnings: list[str]) -> None:
+    """Never silent: a distance resample whose certified bound stays above the tolerance
+    (even the tightest placement does not certify it: non-unit keys, a curved source's
+    proxy) says so."""
+    if moved.bound > moved.tolerance:
+        name = moved.animation if moved.animation is not None else "animation"
+        warnings.append(
+            f"{input_path}: {name}: the certified displacement bound {moved.bound:.4g} is "
+            f"above --distance-tolerance {moved.tolerance:.4g} (measured {moved.measured:.4g}): "
+            "even the tightest placement does not certify it"
+        )
 
 
 def _refuse_bad_rotations(input_path: str, clips: list[Clip]) -> None:

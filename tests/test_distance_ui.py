@@ -565,3 +565,22 @@ def test_retime_within_a_distance_certifies_step_channels(tmp_path: Path, timing
     assert all(r["bound"] <= r["tolerance"] for r in rows), [
         (r["animation"], r["bound"]) for r in rows
     ]
+
+
+def test_a_distance_the_tightest_placement_cannot_certify_is_said(tmp_path: Path):
+    """Below what a curved source's proxy can certify (1e-7 on InterpolationTest's splines),
+    each animation whose bound stays above D gets a warning with its bound, the same as the
+    report's; the others none."""
+    out, report = tmp_path / "out.glb", tmp_path / "r.json"
+    done = run("resample", CUBIC, "-o", out, "--distance-tolerance", "1e-7", "--report", report)
+    assert done.exit_code == 0, done.output
+    rows = json.loads(report.read_text())["distance"]
+    over = [r for r in rows if r["bound"] > r["tolerance"]]
+    assert over and len(over) < len(rows)
+    said = [line for line in done.output.splitlines() if "certified displacement bound" in line]
+    assert len(said) == len(over)
+    for r in over:
+        assert any(
+            f"{r['animation']}: the certified displacement bound {r['bound']:.4g}" in line
+            for line in said
+        )
