@@ -165,13 +165,15 @@ def reaches(model: Model, max_samples: int = REACH_SAMPLES) -> np.ndarray:
 def match_hierarchy(reference: Skeleton, other: Skeleton) -> tuple[list[int], list[str]]:
     """The index in `other` of every joint of `reference` and the differences found
     (empty when the hierarchies match): the same number of nodes, each with the same name
-    and the same parent. glTF nodes are matched by node index, others by name."""
+    and the same parent. glTF nodes are matched by node index, others by name; matched by
+    name (a BVH reference), `other` may have more nodes than the reference's joints (the
+    glTF written from a BVH adds the stick figure's node), none of them a parent of a joint."""
     problems: list[str] = []
     ref, oth = reference.joints, other.joints
-    if len(ref) != len(oth):
+    by_node = all(j.node is not None for j in ref) and all(j.node is not None for j in oth)
+    if len(ref) != len(oth) and (by_node or len(oth) < len(ref)):
         problems.append(f"{len(oth)} nodes here and {len(ref)} in the reference")
         return [], problems
-    by_node = all(j.node is not None for j in ref) and all(j.node is not None for j in oth)
     index: dict[Any, int]
     key: list[Any]
     if by_node:

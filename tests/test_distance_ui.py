@@ -584,3 +584,28 @@ def test_a_distance_the_tightest_placement_cannot_certify_is_said(tmp_path: Path
             f"{r['animation']}: the certified displacement bound {r['bound']:.4g}" in line
             for line in said
         )
+
+
+def test_validate_against_the_bvh_a_gltf_was_made_from(tmp_path: Path):
+    """`resample walk.bvh -o out.glb --distance-tolerance D` then `validate out.glb
+    --reference walk.bvh --distance-tolerance D`: the glTF has one node more than the BVH has
+    joints (the stick figure's), which is no mismatch; a joint missing still is."""
+    src = ASSETS / "bvh" / "mocapbank.bvh"
+    out = tmp_path / "out.glb"
+    assert run("resample", src, "-o", out, "--distance-tolerance", "0.002").exit_code == 0
+    args = ["validate", out, "--reference", src, "--distance-tolerance", "0.002"]
+    checked = run(*args, "--format", "json")
+    assert checked.exit_code == 0, checked.output
+    assert "DISTANCE_CERTIFIED" in {f["code"] for f in findings(checked)}
+    doc = load_gltf(out)
+    joint = next(
+        n for n in doc.json["nodes"] if n.get("name") not in (None, "") and "mesh" not in n
+    )
+    joint["name"] = "renamed"
+    broken = tmp_path / "broken.gltf"
+    doc.save(str(broken))
+    bad = run(
+        "validate", broken, "--reference", src, "--distance-tolerance", "0.002", "--format", "json"
+    )
+    assert bad.exit_code == 1
+    assert "REFERENCE_MISMATCH" in {f["code"] for f in findings(bad)}
