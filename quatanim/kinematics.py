@@ -98,8 +98,7 @@ def world_transforms(skeleton: Skeleton, clip: Clip | None, times: np.ndarray) -
 
     trans, rot, scale = local_transforms(skeleton, clip, times)
     # A_i = A_parent · R_i · diag(s_i), P_i = P_parent + A_parent · t_i (compiled).
-    parents = np.array([-1 if j.parent is None else j.parent for j in skeleton.joints], float)
-    world = _certify.world_pose(parents, trans, rot, scale)
+    world = _certify.world_pose(skeleton.parent_indices(), trans, rot, scale)
     if world is None:
         convert.matrix_from_quat(rot.reshape(-1, 4))  # raises, naming the bad rotation
         raise ValueError("a rotation is zero or not finite")

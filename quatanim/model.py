@@ -194,5 +194,10 @@ class Skeleton:
                 out[joint.parent].append(i)
         return out
 
+    def parent_indices(self) -> np.ndarray:
+        """Each joint's parent index, -1 for a root, as float64 (J,): what the compiled
+        kernels take (`quatanim._certify.world_pose`, `piece_bounds`)."""
+        return np.array([-1 if j.parent is None else j.parent for j in self.joints], float)
+
     def roots(self) -> list[int]:
         return [i for i, j in enumerate(self.joints) if j.parent is None]

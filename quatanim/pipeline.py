@@ -250,7 +250,7 @@ def convert(
     if onto is not None:
         out_doc, warnings = add_onto(clips, onto, encode_and_keep)
         result.warnings.extend(warnings)
-        base = out_doc.local_files() if not in_place else []  # the model it was added to
+        base = input_files(onto, out_doc, in_place=in_place)  # the model it was added to
         result.outputs = out_doc.save(output_path, embed=embed, keep=keep + base)
         result.bytes_out = _output_bytes(out_doc)
     else:

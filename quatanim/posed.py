@@ -355,9 +355,7 @@ class _Evaluator:
         self.output = output
         self.radius = np.asarray(radius, dtype=np.float64)
         self.steps = _has_steps([source, output])
-        self.parent_index = np.array(
-            [-1 if j.parent is None else j.parent for j in skeleton.joints], float
-        )
+        self.parent_index = skeleton.parent_indices()
 
     def ends(self, a: np.ndarray, b: np.ndarray) -> tuple[_Sampled, ...]:
         """(source at a, output at a, source at b⁻, output at b⁻) for pieces [a, b]."""

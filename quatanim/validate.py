@@ -395,14 +395,9 @@ def _validate_gltf(path: str, options: ValidateOptions, report: FileReport) -> N
 def _quaternion_filtered(doc: Any, accessor: int) -> bool:
     """Whether accessor `accessor` is stored in a buffer view with meshopt's QUATERNION
     filter (whose decoded keys carry no sign of their own)."""
-    from quatanim.io.gltf_bytes import view_compression
+    from quatanim.io.gltf_bytes import accessor_compression
 
-    acc = doc.items("accessors")[accessor]
-    views = doc.items("bufferViews")
-    index = acc.get("bufferView") if isinstance(acc, dict) else None
-    if not isinstance(index, int) or not 0 <= index < len(views):
-        return False
-    found = view_compression(views[index])
+    found = accessor_compression(doc, accessor)
     return found is not None and found[1].get("filter") == "QUATERNION"
 
 

@@ -165,6 +165,16 @@ def animation_bytes(doc: GltfDocument | dict[str, Any]) -> AnimationBytes:
     return result
 
 
+def accessor_compression(doc: GltfDocument, index: int) -> tuple[str, dict[str, Any]] | None:
+    """(extension name, extension object) of the compressed buffer view accessor `index`
+    is stored in, else None (also for an accessor without a view)."""
+    acc = doc.get("accessors", index, f"/accessors/{index}")
+    vi = acc.get("bufferView")
+    if not isinstance(vi, int):
+        return None
+    return view_compression(doc.get("bufferViews", vi, f"/accessors/{index}/bufferView"))
+
+
 def accessor_encoding(doc: GltfDocument, index: int) -> dict[str, Any]:
     """How accessor `index` is stored: component type, normalized, the buffer view's meshopt
     extension and filter, and the precision (bits): normalized integers their size;
@@ -182,11 +192,7 @@ def accessor_encoding(doc: GltfDocument, index: int) -> dict[str, Any]:
     dtype = COMPONENT_DTYPES.get(component)  # type: ignore[arg-type]
     if dtype is not None and dtype.kind in "iu":
         out["bits"] = dtype.itemsize * 8
-    vi = acc.get("bufferView")
-    if not isinstance(vi, int):
-        return out
-    view = doc.get("bufferViews", vi, f"/accessors/{index}/bufferView")
-    found = view_compression(view)
+    found = accessor_compression(doc, index)
     if found is None:
         return out
     name, spec = found
@@ -197,6 +203,8 @@ def accessor_encoding(doc: GltfDocument, index: int) -> dict[str, Any]:
         return out
     from quatanim.io.gltf_meshopt import decode_view
 
+    vi = acc["bufferView"]  # (a compressed view: accessor_compression found it)
+    view = doc.get("bufferViews", vi, f"/accessors/{index}/bufferView")
     total = sum(len(b) for b in doc.buffers if b is not None)
     raw = decode_view(doc, vi, view, name, spec, 1024 * max(total, 1), apply_filter=False)
     width = TYPE_WIDTH.get(acc.get("type"), 1)  # type: ignore[arg-type]

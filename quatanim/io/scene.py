@@ -57,8 +57,7 @@ def build_scene(
     for clip in clips:
         for track in clip.tracks:
             if track.path == "weights":
-                count = track.values.shape[-1] if track.values.ndim > 1 else 1
-                morphs[track.target] = max(morphs.get(track.target, 0), count)
+                morphs[track.target] = max(morphs.get(track.target, 0), track.width)
     meshes: list[dict[str, Any]] = []
     mesh_of_count: dict[int, int] = {}
     for i, name in enumerate(targets):
