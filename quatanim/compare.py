@@ -34,6 +34,7 @@ No file is written here. Lengths in scene units, times in seconds.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,6 +43,7 @@ import numpy as np
 
 from quatanim import distance, kinematics, posed, quat
 from quatanim.errors import InputError, QuatanimError
+from quatanim.io.bvh_write import bvh_joint_name
 from quatanim.model import Clip, Joint, Skeleton, Track
 from quatanim.options import DEFAULT_SHELL_PERCENT, parse_length
 
@@ -166,8 +168,11 @@ def match_hierarchy(reference: Skeleton, other: Skeleton) -> tuple[list[int], li
     """The index in `other` of every joint of `reference` and the differences found
     (empty when the hierarchies match): the same number of nodes, each with the same name
     and the same parent. glTF nodes are matched by node index, others by name; matched by
-    name (a BVH reference), `other` may have more nodes than the reference's joints (the
-    glTF written from a BVH adds the stick figure's node), none of them a parent of a joint."""
+    name (a BVH reference), `other` may have more nodes than the reference's joints: the
+    glTF written from a BVH adds the stick figure's node and, for several roots, a common
+    parent with an identity transform. A joint's parent is then its nearest matched
+    ancestor, past such identity nodes only; and a name matches its BVH form
+    (`bvh_joint_name`: a BVH written from a file whose names have spaces)."""
     problems: list[str] = []
     ref, oth = reference.joints, other.joints
     by_node = all(j.node is not None for j in ref) and all(j.node is not None for j in oth)
@@ -185,29 +190,42 @@ def match_hierarchy(reference: Skeleton, other: Skeleton) -> tuple[list[int], li
     mapping: list[int] = []
     for k, joint in enumerate(ref):
         i = index.get(key[k])
+        if i is None and not by_node:
+            i = index.get(bvh_joint_name(joint.name))  # as a BVH written by quatanim names it
         if i is None:
             problems.append(f"node {joint.name!r} of the reference is not here")
             mapping.append(-1)
             continue
         mapping.append(i)
-        if oth[i].name != joint.name:
+        if by_node and oth[i].name != joint.name:
             problems.append(
                 f"node {joint.node} is named {oth[i].name!r} here and {joint.name!r} in the "
                 "reference"
             )
     if problems:
         return mapping, problems
+    matched = set(mapping)
     for k, joint in enumerate(ref):
         i = mapping[k]
         p_mine, p_theirs = oth[i].parent, joint.parent
-        mine = None if p_mine is None else oth[p_mine].name
-        theirs = None if p_theirs is None else ref[p_theirs].name
-        if mine != theirs:
+        while p_mine is not None and p_mine not in matched and _identity(oth[p_mine]):
+            p_mine = oth[p_mine].parent
+        if p_mine != (None if p_theirs is None else mapping[p_theirs]):
+            mine = None if p_mine is None else oth[p_mine].name
+            theirs = None if p_theirs is None else ref[p_theirs].name
             problems.append(
                 f"node {joint.name!r} is a child of {_label(mine)} here and of "
                 f"{_label(theirs)} in the reference"
             )
     return mapping, problems
+
+
+def _identity(joint: Joint) -> bool:
+    return (
+        not np.any(joint.translation)
+        and bool(np.all(joint.scale == 1.0))
+        and abs(float(joint.rotation[3])) == 1.0
+    )
 
 
 def _label(name: str | None) -> str:
@@ -259,10 +277,17 @@ def match_animations(
 
 
 def with_rest_of(clip: Clip, reference: Skeleton, other: Skeleton, mapping: list[int]) -> Clip:
-    """`clip` (animating `other`) for posing `reference`: its tracks, plus a one-key track
-    for every node property it does not animate whose rest value in `other` differs from
-    the reference's (so the posed model rests where its own file puts it)."""
+    """`clip` (animating `other`) for posing `reference`: its tracks, each bound to the
+    reference joint `mapping` pairs with its node (tracks of other nodes left out), plus a
+    one-key track for every node property it does not animate whose rest value in `other`
+    differs from the reference's (so the posed model rests where its own file puts it)."""
     bound = kinematics.bind_tracks(other, clip)
+    joint_of = {i: k for k, i in enumerate(mapping)}
+    tracks = [
+        dataclasses.replace(track, target=reference.joints[k].name, node=reference.joints[k].node)
+        for (i, _), track in bound.items()
+        if (k := joint_of.get(i)) is not None
+    ]
     extra: list[Track] = []
     start = float(min((t.times[0] for t in clip.tracks), default=0.0))
     for k, joint in enumerate(reference.joints):
@@ -278,9 +303,7 @@ def with_rest_of(clip: Clip, reference: Skeleton, other: Skeleton, mapping: list
                 extra.append(
                     Track(joint.name, path, np.array([start]), a[None, :].copy(), node=joint.node)
                 )
-    if not extra:
-        return clip
-    return Clip(clip.name, list(clip.tracks) + extra, clip.source_index, list(clip.notes))
+    return Clip(clip.name, tracks + extra, clip.source_index, list(clip.notes))
 
 
 # -- proxies of tracks the certificate cannot take as they are -----------------------------

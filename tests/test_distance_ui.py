@@ -609,3 +609,37 @@ def test_validate_against_the_bvh_a_gltf_was_made_from(tmp_path: Path):
     )
     assert bad.exit_code == 1
     assert "REFERENCE_MISMATCH" in {f["code"] for f in findings(bad)}
+
+
+@pytest.mark.parametrize("ext", [".glb", ".bvh"])
+def test_validate_against_a_multi_root_bvh_with_spaced_names(tmp_path: Path, ext: str):
+    """A BVH with two ROOTs and joint names with spaces ('Bip01 L Thigh'): its glTF puts
+    both roots under one identity node, its BVH writes 'Bip01_L_Thigh'; neither is a
+    mismatch, and the measured displacement is the real one (a joint left at rest would
+    move the feet by tens of units)."""
+    src = ASSETS / "bvh" / "synthetic_multiroot.bvh"
+    out = tmp_path / f"out{ext}"
+    assert run("resample", src, "-o", out, "--distance-tolerance", "0.1%").exit_code == 0
+    checked = validate_json(out, "--reference", src, "--distance-tolerance", "0.1%")
+    assert checked.exit_code == 0, checked.output
+    (certified,) = [f for f in findings(checked) if f["code"].startswith("DIST")]
+    assert certified["code"] == "DISTANCE_CERTIFIED"
+    copy = tmp_path / f"copy{ext}"
+    assert run("convert", src, "-o", copy).exit_code == 0
+    # (float32 storage in glTF moves points by about 1e-6 of the model size)
+    exact = validate_json(copy, "--reference", src, "--distance-tolerance", "0.0002%")
+    assert exact.exit_code == 0, exact.output
+
+
+def test_a_multi_root_wrapper_that_moves_the_model_is_a_mismatch(tmp_path: Path):
+    src = ASSETS / "bvh" / "synthetic_multiroot.bvh"
+    out = tmp_path / "out.glb"
+    assert run("convert", src, "-o", out).exit_code == 0
+    doc = load_gltf(out)
+    wrapper = next(n for n in doc.json["nodes"] if n.get("name") == "synthetic_multiroot")
+    wrapper["translation"] = [0.0, 5.0, 0.0]
+    moved = tmp_path / "moved.gltf"
+    doc.save(str(moved))
+    bad = validate_json(moved, "--reference", src, "--distance-tolerance", "1e-6")
+    assert bad.exit_code == 1
+    assert "REFERENCE_MISMATCH" in {f["code"] for f in findings(bad)}

@@ -344,8 +344,14 @@ def _channels(joint: Joint, translated: bool, seq_given: str | None) -> tuple[tu
     return (*positions, *(f"{a}rotation" for a in seq)), seq
 
 
+def bvh_joint_name(name: str) -> str:
+    """`name` as a BVH joint name: whitespace runs become one underscore (readers such as
+    three.js's take the name's first word only)."""
+    return "_".join(name.split())
+
+
 def _bvh_name(joint: Joint, index: int, used: set[str]) -> str:
-    name = "_".join(joint.name.split())
+    name = bvh_joint_name(joint.name)
     if not name or name.startswith("#"):
         name = f"node{joint.node if joint.node is not None else index}"
     base, k = name, 1
