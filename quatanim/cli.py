@@ -1106,6 +1106,13 @@ def _plot_displacement(
     help="With --reference: how far around a node without geometry its shell points are "
     "(scene units or a percentage of the model's size) [default: 1%].",
 )
+@click.option(
+    "--animation",
+    metavar="NAME",
+    help="With --reference: compare with the reference's animation NAME only, matched with "
+    "the input's animation of that name, else with its only one (a BVH holds one: "
+    "'convert Fox.glb -o walk.bvh --animation Walk').",
+)
 @_csv_input_options
 @_bvh_input_options
 @common_options
@@ -1122,6 +1129,7 @@ def validate(
     reference: str | None,
     distance_tolerance: str | None,
     shell_distance: str | None,
+    animation: str | None,
     order: str | None,
     radians: bool,
     input_fps: float | None,
@@ -1165,6 +1173,7 @@ def validate(
             reference=reference,
             distance_tolerance=distance_tolerance,
             shell_distance=shell_distance,
+            animation=animation,
         )
     except OptionError as exc:
         raise click.UsageError(str(exc)) from None

@@ -164,52 +164,91 @@ def reaches(model: Model, max_samples: int = REACH_SAMPLES) -> np.ndarray:
 
 
 # -- matching ---------------------------------------------------------------------------
-def match_hierarchy(reference: Skeleton, other: Skeleton) -> tuple[list[int], list[str]]:
-    """The index in `other` of every joint of `reference` and the differences found
-    (empty when the hierarchies match): the same number of nodes, each with the same name
-    and the same parent. glTF nodes are matched by node index, others by name; matched by
-    name (a BVH reference), `other` may have more nodes than the reference's joints: the
-    glTF written from a BVH adds the stick figure's node and, for several roots, a common
-    parent with an identity transform. A joint's parent is then its nearest matched
-    ancestor, past such identity nodes only; and a name matches its BVH form
-    (`bvh_joint_name`: a BVH written from a file whose names have spaces)."""
-    problems: list[str] = []
+def match_hierarchy(
+    reference: Skeleton,
+    other: Skeleton,
+    animated: tuple[set[int], set[int]] = (set(), set()),
+) -> tuple[list[int], list[str]]:
+    """The index in `other` of every joint of `reference` (-1: none) and the differences
+    found (empty when the hierarchies match).
+
+    glTF against glTF: nodes are matched by index; the same number of nodes, each with the
+    same name and the same parent. Otherwise (a BVH or CSV on either side) by name, as a
+    file converted from the other one names them:
+    - a name matches its BVH form too (`bvh_joint_name`: 'Bip01 L Thigh', 'Bip01_L_Thigh');
+    - a BVH End Site (named after its joint, '<joint>_end') matches the one leaf child of
+      the matched parent at the same offset (a glTF leaf node written as an End Site);
+    - nodes of either file left unmatched are allowed when they are leaves, or not animated
+      (`animated`: the joints the reference's and the other file's clips animate) with an
+      identity transform (a glTF's mesh nodes and wrapper roots, the stick figure of a glTF
+      written from a BVH, several roots' common parent); every other one is a difference;
+    - a joint's parent is its nearest matched ancestor, past such identity nodes.
+    Unmatched nodes keep their rest transforms when the reference is posed with the other
+    file's motion, so whatever they would change shows in the displacement measured."""
     ref, oth = reference.joints, other.joints
     by_node = all(j.node is not None for j in ref) and all(j.node is not None for j in oth)
-    if len(ref) != len(oth) and (by_node or len(oth) < len(ref)):
-        problems.append(f"{len(oth)} nodes here and {len(ref)} in the reference")
-        return [], problems
-    index: dict[Any, int]
-    key: list[Any]
     if by_node:
-        index = {j.node: i for i, j in enumerate(oth)}
-        key = [j.node for j in ref]
-    else:
-        index = {j.name: i for i, j in enumerate(oth)}
-        key = [j.name for j in ref]
+        return _match_by_node(ref, oth)
+    problems: list[str] = []
+    index: dict[str, int] = {}
+    for i, j in enumerate(oth):
+        index.setdefault(j.name, i)
+    for i, j in enumerate(oth):
+        index.setdefault(bvh_joint_name(j.name), i)
     mapping: list[int] = []
-    for k, joint in enumerate(ref):
-        i = index.get(key[k])
-        if i is None and not by_node:
-            i = index.get(bvh_joint_name(joint.name))  # as a BVH written by quatanim names it
-        if i is None:
-            problems.append(f"node {joint.name!r} of the reference is not here")
-            mapping.append(-1)
-            continue
+    taken: set[int] = set()
+    for joint in ref:
+        i = index.get(joint.name, index.get(bvh_joint_name(joint.name), -1))
+        if i in taken:
+            i = -1
         mapping.append(i)
-        if by_node and oth[i].name != joint.name:
-            problems.append(
-                f"node {joint.node} is named {oth[i].name!r} here and {joint.name!r} in the "
-                "reference"
-            )
+        taken.add(i)
+    _pair_end_sites(ref, oth, mapping, taken)
+    ref_kids, oth_kids = reference.children(), other.children()
+    passive = (
+        {k for k, j in enumerate(ref) if _identity(j)} - animated[0],
+        {i for i, j in enumerate(oth) if _identity(j)} - animated[1],
+    )
+    for k, joint in enumerate(ref):
+        if mapping[k] < 0 and (ref_kids[k] or k in animated[0]) and k not in passive[0]:
+            problems.append(f"node {joint.name!r} of the reference is not here")
+    for i, joint in enumerate(oth):
+        if i not in taken and (oth_kids[i] or i in animated[1]) and i not in passive[1]:
+            problems.append(f"node {joint.name!r} is not in the reference")
     if problems:
         return mapping, problems
-    matched = set(mapping)
+    skip_ref = passive[0] - {k for k, i in enumerate(mapping) if i >= 0}
+    skip_oth = passive[1] - taken
     for k, joint in enumerate(ref):
         i = mapping[k]
+        if i < 0:
+            continue
+        p_mine = _matched_ancestor(oth, oth[i].parent, skip_oth)
+        p_ref = _matched_ancestor(ref, joint.parent, skip_ref)
+        if p_mine != (None if p_ref is None else mapping[p_ref]):
+            mine = None if p_mine is None else oth[p_mine].name
+            theirs = None if p_ref is None else ref[p_ref].name
+            problems.append(
+                f"node {joint.name!r} is a child of {_label(mine)} here and of "
+                f"{_label(theirs)} in the reference"
+            )
+    return mapping, problems
+
+
+def _match_by_node(ref: list[Joint], oth: list[Joint]) -> tuple[list[int], list[str]]:
+    if len(ref) != len(oth):
+        return [], [f"{len(oth)} nodes here and {len(ref)} in the reference"]
+    index = {j.node: i for i, j in enumerate(oth)}
+    mapping = [index.get(j.node, -1) for j in ref]
+    problems = [
+        f"node {joint.node} is named {oth[i].name!r} here and {joint.name!r} in the reference"
+        for joint, i in zip(ref, mapping, strict=True)
+        if oth[i].name != joint.name
+    ]
+    for joint, i in zip(ref, mapping, strict=True):
+        if problems:
+            break
         p_mine, p_theirs = oth[i].parent, joint.parent
-        while p_mine is not None and p_mine not in matched and _identity(oth[p_mine]):
-            p_mine = oth[p_mine].parent
         if p_mine != (None if p_theirs is None else mapping[p_theirs]):
             mine = None if p_mine is None else oth[p_mine].name
             theirs = None if p_theirs is None else ref[p_theirs].name
@@ -218,6 +257,37 @@ def match_hierarchy(reference: Skeleton, other: Skeleton) -> tuple[list[int], li
                 f"{_label(theirs)} in the reference"
             )
     return mapping, problems
+
+
+def _pair_end_sites(
+    ref: list[Joint], oth: list[Joint], mapping: list[int], taken: set[int]
+) -> None:
+    """Pair unmatched leaves where one side is a BVH End Site: the only unmatched leaf
+    child of the matched parent at the same offset (within what 9 digits keep)."""
+    for k, joint in enumerate(ref):
+        if mapping[k] >= 0 or joint.parent is None or mapping[joint.parent] < 0:
+            continue
+        parent = mapping[joint.parent]
+        found = [
+            i
+            for i, j in enumerate(oth)
+            if j.parent == parent
+            and i not in taken
+            and (j.end_site or joint.end_site)
+            and not any(c.parent == i for c in oth)
+            and np.allclose(j.translation, joint.translation, rtol=1e-7, atol=1e-9)
+        ]
+        if len(found) == 1:
+            mapping[k] = found[0]
+            taken.add(found[0])
+
+
+def _matched_ancestor(joints: list[Joint], parent: int | None, skip: set[int]) -> int | None:
+    """`parent`, or past the nodes `skip` (unmatched, identity, not animated) the nearest
+    ancestor that is not one of them."""
+    while parent is not None and parent in skip:
+        parent = joints[parent].parent
+    return parent
 
 
 def _identity(joint: Joint) -> bool:
@@ -291,8 +361,11 @@ def with_rest_of(clip: Clip, reference: Skeleton, other: Skeleton, mapping: list
     extra: list[Track] = []
     start = float(min((t.times[0] for t in clip.tracks), default=0.0))
     for k, joint in enumerate(reference.joints):
+        if mapping[k] < 0:
+            continue
         mine = other.joints[mapping[k]]
-        for path in ("translation", "rotation", "scale"):
+        # A BVH End Site gives a position only: the reference's rotation and scale stay.
+        for path in ("translation",) if mine.end_site else ("translation", "rotation", "scale"):
             if (mapping[k], path) in bound:
                 continue
             a = np.asarray(getattr(mine, path), dtype=np.float64)
@@ -605,17 +678,46 @@ class Pairing:
     animations: list[str] = field(default_factory=list)
 
 
-def pair(reference: Model, skeleton: Skeleton, clips: list[Clip]) -> Pairing:
+def pair(
+    reference: Model, skeleton: Skeleton, clips: list[Clip], animation: str | None = None
+) -> Pairing:
     """Match another file (its `skeleton` and `clips`) with `reference`: hierarchy
-    differences (then nothing is paired) and animations without a counterpart."""
-    mapping, problems = match_hierarchy(reference.skeleton, skeleton)
+    differences (then nothing is paired) and animations without a counterpart. With
+    `animation`, only the reference's animation of that name is compared: with the other
+    file's of the same name, else with its only one (a BVH holds one animation)."""
+    animated = (
+        _animated(reference.skeleton, reference.clips),
+        _animated(skeleton, clips),
+    )
+    mapping, problems = match_hierarchy(reference.skeleton, skeleton, animated)
     if problems:
         return Pairing(hierarchy=problems)
-    pairs, missing = match_animations(reference.clips, clips)
+    if animation is None:
+        pairs, missing = match_animations(reference.clips, clips)
+    else:
+        pairs, missing = _match_one_animation(reference.clips, clips, animation)
     posed_clips = [
         (r, with_rest_of(clips[o], reference.skeleton, skeleton, mapping)) for r, o in pairs
     ]
     return Pairing(posed_clips, [], missing)
+
+
+def _animated(skeleton: Skeleton, clips: list[Clip]) -> set[int]:
+    return {i for clip in clips for i, _ in kinematics.bind_tracks(skeleton, clip)}
+
+
+def _match_one_animation(
+    reference: list[Clip], other: list[Clip], name: str
+) -> tuple[list[tuple[int, int]], list[str]]:
+    r = next((i for i, c in enumerate(reference) if c.name == name), None)
+    if r is None:
+        return [], [f"the reference has no animation {name!r}"]
+    o = next((i for i, c in enumerate(other) if c.name == name), None)
+    if o is None and len(other) == 1:
+        o = 0
+    if o is None:
+        return [], [f"animation {name!r} of the reference is not here"]
+    return [(r, o)], []
 
 
 def model_skeleton(doc: Any, clips: list[Clip]) -> Skeleton:

@@ -112,6 +112,8 @@ class ValidateOptions:
     distance_tolerance: str | None = None
     #: Shell points around nodes without geometry (default: 1% of the model's size).
     shell_distance: str | None = None
+    #: Compare with the reference's animation of this name only (see `compare.pair`).
+    animation: str | None = None
 
     def __post_init__(self) -> None:
         from quatanim.options import parse_length
@@ -133,6 +135,8 @@ class ValidateOptions:
             if self.distance_tolerance is None:
                 raise OptionError("--shell-distance needs --reference and --distance-tolerance")
             parse_length(self.shell_distance, "--shell-distance")
+        if self.animation is not None and self.reference is None:
+            raise OptionError("--animation needs --reference (whose animation to compare with)")
 
 
 @dataclass
@@ -238,7 +242,7 @@ def _reference_findings(path: str, options: ValidateOptions, ref: Reference) -> 
                 path,
             )
         ]
-    pairing = compare.pair(model, skeleton, clips)
+    pairing = compare.pair(model, skeleton, clips, options.animation)
     if pairing.hierarchy:
         more = len(pairing.hierarchy) - 1
         return [

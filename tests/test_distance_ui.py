@@ -643,3 +643,67 @@ def test_a_multi_root_wrapper_that_moves_the_model_is_a_mismatch(tmp_path: Path)
     bad = validate_json(moved, "--reference", src, "--distance-tolerance", "1e-6")
     assert bad.exit_code == 1
     assert "REFERENCE_MISMATCH" in {f["code"] for f in findings(bad)}
+
+
+def test_validate_a_bvh_written_from_a_gltf_against_it(tmp_path: Path):
+    """`convert Fox.glb -o walk.bvh --animation Walk`, then `validate walk.bvh --reference
+    Fox.glb --animation Walk`: the BVH lacks the glTF's wrapper roots and mesh node, and
+    writes its two toe leaves as End Sites; all match, and the End Sites keep the
+    reference's rest rotation (a BVH End Site has none)."""
+    out = tmp_path / "walk.bvh"
+    assert run("convert", FOX, "-o", out, "--animation", "Walk").exit_code == 0
+    args = [out, "--reference", FOX, "--distance-tolerance", "0.001%"]
+    checked = validate_json(*args, "--animation", "Walk")
+    assert checked.exit_code == 0, checked.output
+    assert "DISTANCE_CERTIFIED" in {f["code"] for f in findings(checked)}
+    # Without --animation the BVH's one animation is paired by index (with 'Survey').
+    unpaired = validate_json(*args)
+    assert unpaired.exit_code == 1
+    codes = [f["code"] for f in findings(unpaired)]
+    assert codes.count("REFERENCE_MISMATCH") == 2 and "DISTANCE_EXCEEDED" in codes
+    unknown = validate_json(*args, "--animation", "Nope")
+    assert unknown.exit_code == 1
+    (said,) = [f for f in findings(unknown) if f["code"] == "REFERENCE_MISMATCH"]
+    assert "the reference has no animation 'Nope'" in said["message"]
+    usage = run("validate", out, "--animation", "Walk")
+    assert usage.exit_code == 2
+    assert "--animation needs --reference" in usage.output
+
+
+def _joint(name: str, parent: int | None, offset=(0.0, 0.0, 0.0), **kw):
+    from quatanim.model import Joint
+
+    return Joint(name, parent, np.array(offset, dtype=float), **kw)
+
+
+def test_match_by_name_pairs_end_sites_and_refuses_a_missing_inner_joint():
+    from quatanim.model import Skeleton
+
+    gltf = Skeleton(
+        [
+            _joint("root", None),  # identity wrapper: may be missing
+            _joint("hips", 0, (0, 1, 0)),
+            _joint("toe", 1, (0, -1, 0.5)),  # a leaf: pairs with the End Site
+        ]
+    )
+    bvh = Skeleton(
+        [_joint("hips", None, (0, 1, 0)), _joint("hips_end", 0, (0, -1, 0.5), end_site=True)]
+    )
+    mapping, problems = compare.match_hierarchy(gltf, bvh)
+    assert problems == [] and mapping == [-1, 0, 1]
+    moved = Skeleton(
+        [_joint("hips", None, (0, 1, 0)), _joint("hips_end", 0, (0, -2, 0.5), end_site=True)]
+    )
+    assert compare.match_hierarchy(gltf, moved)[1] == []  # the toe is then a lone leaf
+    inner = Skeleton(
+        [
+            _joint("hips", None, (0, 1, 0)),
+            _joint("spine", 0, (0, 1, 0)),
+            _joint("head", 1, (0, 1, 0)),
+        ]
+    )
+    no_spine = Skeleton([_joint("hips", None, (0, 1, 0)), _joint("head", 0, (0, 1, 0))])
+    assert compare.match_hierarchy(inner, no_spine)[1] == [
+        "node 'spine' of the reference is not here"
+    ]
+    assert compare.match_hierarchy(no_spine, inner)[1] == ["node 'spine' is not in the reference"]
