@@ -54,6 +54,7 @@ from quatanim.resample import (
     build_proxy,
     job_mapper,
     resample_track,
+    steps_over,
 )
 
 FLOAT, SHORT, BYTE, USHORT, UBYTE = 5126, 5122, 5120, 5123, 5121
@@ -647,7 +648,7 @@ def _all_keys_plan(ch: Channel, meshopt: bool, version: int, collapse: bool) -> 
     for encoding in ch.options:
         codes = _certify.encode_keys(ch.kind, proxy.values, encoding.codec)
         err, where = _certify_codes(ch, times, codes, encoding.codec)
-        if not err <= ch.budget:
+        if not err <= ch.budget or not _steps_within(ch, codes, encoding):
             continue
         plan = Plan(
             times,
@@ -664,6 +665,13 @@ def _all_keys_plan(ch: Channel, meshopt: bool, version: int, collapse: bool) -> 
         if best is None or plan.cost < best.cost:
             best = plan
     return best
+
+
+def _steps_within(ch: Channel, codes: np.ndarray, encoding: Encoding) -> bool:
+    """Whether consecutive stored rotation keys turn at most the channel's --max-step, as
+    a player decodes them (the greedy layouts hold it by construction; keys stored as the
+    source has them may not: an exact 180° segment)."""
+    return not ch.rotation or steps_over(decode(encoding, codes), ch.max_step).size == 0
 
 
 def _certify_codes(

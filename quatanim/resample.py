@@ -401,6 +401,16 @@ def resample_track(
     return out, report
 
 
+def steps_over(values: np.ndarray, max_step: float) -> np.ndarray:
+    """Indices i where rotation keys `values` (m, 4) x y z w, as a player normalizes them,
+    turn from key i to key i+1 by more than `max_step` (rad; float64 rounding of an angle
+    certified at exactly the limit allowed)."""
+    if values.shape[0] < 2 or not math.isfinite(max_step):
+        return np.zeros(0, dtype=np.intp)
+    unit = quat.normalize(values)
+    return np.nonzero(quat.angle_between(unit[1:], unit[:-1]) > max_step + 1e-12)[0]
+
+
 def _uniform_keys(
     track: Track,
     options: ResampleOptions,
@@ -423,7 +433,7 @@ def _uniform_keys(
     for _ in range(60):
         if not rotation or len(times) < 2:
             break
-        long = np.nonzero(quat.angle_between(values[1:], values[:-1]) > max_step)[0]
+        long = steps_over(values, max_step)
         mids = _f32(0.5 * (times[long] + times[long + 1]))
         mids = mids[(mids > times[long]) & (mids < times[long + 1])]
         if mids.size == 0:
@@ -458,7 +468,9 @@ def _placed(
     target = tol
     for _ in range(6):
         times, values, err, where = _greedy(proxy, path, target, nlerp, max_step, options.optimal)
-        times, values, err, where = _spaced(proxy, path, tol, nlerp, times, values, err, where)
+        times, values, err, where = _spaced(
+            proxy, path, tol, nlerp, max_step, times, values, err, where
+        )
         if options.player != "blender":
             return times, values, err, where
         played, at = _blender_error(proxy, path, times, values, options.scene_fps)
@@ -480,21 +492,24 @@ def _spaced(
     path: str,
     tol: float,
     nlerp: bool,
+    max_step: float,
     times: np.ndarray,
     values: np.ndarray,
     err: float,
     where: float,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Keys `times` with the last two at least `MIN_KEY_GAP_S` apart where the certificate
-    allows: the second to last dropped; else moved back by 1, 2, 4 or 8 gaps (keeping its
-    value, or taking the source curve's there); else the keys after the third to last
-    placed again up to a gap before the end (possibly one key more). Only the changed end
-    of the track is certified again."""
+    and `max_step` (rotations) allow: the second to last dropped; else moved back by 1, 2,
+    4 or 8 gaps (keeping its value, or taking the source curve's there); else the keys after
+    the third to last placed again up to a gap before the end (possibly one key more).
+    Only the changed end of the track is certified again."""
     if times.size < 3 or times[-1] - times[-2] >= MIN_KEY_GAP_S:
         return times, values, err, where
     head = max(times.size - 4, 0)  # keys before it are unchanged, and so are their segments
 
     def fits(t2: np.ndarray, v2: np.ndarray, start: int) -> tuple[float, float] | None:
+        if path == "rotation" and steps_over(v2[start:], max_step).size:
+            return None
         e, w = _certify_output(proxy, t2[start:], v2[start:], path, nlerp)
         return (max(e, err), w if e > err else where) if e <= tol else None
 
@@ -524,7 +539,7 @@ def _spaced(
     cut = _f32_at_most(times[-1] - MIN_KEY_GAP_S)
     if cut > times[-3]:
         sub = _sub_proxy(proxy, path, float(times[-3]), cut)
-        st, sv, _, _ = _greedy(sub, path, tol, nlerp, math.radians(MAX_STEP_LIMIT_DEG))
+        st, sv, _, _ = _greedy(sub, path, tol, nlerp, max_step)
         for first in (values[-3], sv[0]):
             sv = sv.copy()
             sv[0] = first

@@ -793,3 +793,34 @@ def test_a_plan_cache_stores_exactly_what_planning_afresh_stores():
         assert channel_bytes(clip, jobs, comp, keep_keys=keep, cache=cache) == channel_bytes(
             clip, jobs, comp, keep_keys=keep
         )
+
+
+@pytest.mark.parametrize("mode", MODES, ids=MODE_IDS)
+@pytest.mark.parametrize("max_step", [None, 90.0])
+@pytest.mark.parametrize(
+    "src", [CUBE, ASSETS / "BoxAnimated" / "BoxAnimated.glb"], ids=["cube", "box"]
+)
+def test_compressed_keys_keep_the_max_step(tmp_path: Path, src: Path, mode, max_step):
+    """Both files turn exactly 180° between two keys. Storing every source key (the
+    all-keys layout, the cheapest here) would keep that step, which players may turn
+    either way: every layout keeps consecutive decoded keys within --max-step (default
+    179.98°), measured here on the decoded file with a plain 2·acos|dot|."""
+    from click.testing import CliRunner
+
+    from quatanim.cli import main
+
+    out = tmp_path / "out.glb"
+    args = ["resample", str(src), "-o", str(out), "--tolerance", "0.1", *mode]
+    if max_step is not None:
+        args += ["--max-step", str(max_step)]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    limit = 179.98 if max_step is None else max_step
+    for clip in read_clips(load_gltf(out)):
+        for track in clip.tracks:
+            if track.path != "rotation" or track.key_count < 2:
+                continue
+            q = track.values / np.linalg.norm(track.values, axis=1, keepdims=True)
+            dots = np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), 0.0, 1.0)
+            steps = np.degrees(2 * np.arccos(dots))
+            assert steps.max() <= limit + 1e-6, (track.target, steps.max())
