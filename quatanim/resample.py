@@ -461,23 +461,33 @@ def _placed(
     proxy: Proxy, path: str, tol: float, options: ResampleOptions, max_step: float
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The greedy placement within `tol`, with keys kept `MIN_KEY_GAP_S` apart at the end
-    (`_spaced`) and, for ``--player blender``, certified at the key times Blender plays
-    (`blender_times`): where those cost more than `tol`, the greedy is run again a little
-    tighter."""
+    (`_spaced`) and, for ``--player blender``, without the keys Blender would merge into the
+    next one (`_blender_kept`) and certified at the key times Blender plays
+    (`blender_times`): where those cost more than `tol`, the greedy is run again tighter by
+    what they cost (a quarter more), so that its error plus theirs fits."""
     nlerp = options.nlerp
     target = tol
+    best: tuple[np.ndarray, np.ndarray, float, float] | None = None
     for _ in range(6):
         times, values, err, where = _greedy(proxy, path, target, nlerp, max_step, options.optimal)
         times, values, err, where = _spaced(
-            proxy, path, tol, nlerp, max_step, times, values, err, where
+            proxy, path, target, nlerp, max_step, times, values, err, where
         )
         if options.player != "blender":
             return times, values, err, where
+        kept = _blender_kept(blender_times(times, options.scene_fps), options.scene_fps)
+        times, values = times[kept], values[kept]  # the keys Blender drops go
         played, at = _blender_error(proxy, path, times, values, options.scene_fps)
+        if best is None or played < best[2]:
+            best = (times, values, played, at)
         if played <= tol or target <= 0:
-            return times, values, played, at
-        target = max(0.0, target * min(0.999 * tol / played, 0.999))
-    return times, values, played, at
+            break
+        # Blender's frame times cost `played - err` here; a tighter placement costs about
+        # as much again (keys on the same fast segments). (Where Blender merges keys, a
+        # tighter one may cost more: the least played error is kept.)
+        target = max(0.0, min(0.999 * target, tol - 1.25 * max(played - err, 0.0)))
+    assert best is not None
+    return best
 
 
 #: Keys are kept at least this far apart (s) where the greedy would end on a very short
@@ -591,27 +601,43 @@ def blender_times(times: np.ndarray, fps: float) -> np.ndarray:
     return frames.astype(np.float64) / fps
 
 
+#: Blender's importer keeps one of two keys closer than this many frames: the later one.
+BLENDER_MERGE_FRAMES = 0.01
+
+
 def _blender_error(
     proxy: Proxy, path: str, times: np.ndarray, values: np.ndarray, fps: float
 ) -> tuple[float, float]:
-    """The certified error of keys played by nlerp at `blender_times` (plus, where those
-    move the first or last key inward, the source's motion over the gap, which Blender
-    holds at the end values)."""
+    """The certified error of keys as Blender plays them: by nlerp at `blender_times`,
+    where of two keys closer than `BLENDER_MERGE_FRAMES` the later one replaces the other
+    (plus, where those times move the first or last key inward, the source's motion over
+    the gap, which Blender holds at the end values)."""
     played = blender_times(times, fps)
-    if played.size > 1 and not np.all(np.diff(played) > 0):
-        return math.inf, float(times[int(np.argmin(np.diff(played)))])  # keys merged
+    kept = _blender_kept(played, fps)
+    played, values = played[kept], values[kept]
     shift = max(abs(played[0] - times[0]), abs(played[-1] - times[-1]))
     # The source holds its end values: keys moved past its ends are certified there.
     played = np.clip(played, proxy.times[0], proxy.times[-1])
     err, where = _certify_output(proxy, played, values, path, True)
     if shift > 0 and proxy.times.size > 1:
+        # How fast the source moves where the gaps are (its first and last segments a gap
+        # reaches into).
+        ends = np.searchsorted(proxy.times, [times[0] + shift, times[-1] - shift])
+        first = slice(0, max(int(ends[0]), 1))
+        last = slice(min(int(ends[1]), proxy.times.size - 1) - 1, proxy.times.size - 1)
         dt = np.diff(proxy.times)
         if path == "rotation" and proxy.rates is not None:
-            speed = float(np.max(np.linalg.norm(proxy.rates, axis=1)))
+            rates = np.linalg.norm(proxy.rates, axis=1)
         else:
-            speed = float(np.max(np.abs(np.diff(proxy.values, axis=0)).max(axis=1) / dt))
-        err += speed * shift
+            rates = np.abs(np.diff(proxy.values, axis=0)).max(axis=1) / dt
+        err += float(max(rates[first].max(), rates[last].max())) * shift
     return err, where
+
+
+def _blender_kept(played: np.ndarray, fps: float) -> np.ndarray:
+    """Which keys Blender keeps: a key within `BLENDER_MERGE_FRAMES` of the one before it
+    replaces that one (which is then dropped; the key before is always the last kept)."""
+    return np.append(np.diff(played * fps) >= BLENDER_MERGE_FRAMES, True)
 
 
 def _greedy(

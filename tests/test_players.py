@@ -153,6 +153,65 @@ def test_blender_plays_the_blender_output_within_the_tolerance(tmp_path: Path, n
     assert worst <= 0.1 + 1e-6
 
 
+def test_blender_merging_keys_is_certified_as_it_plays(tmp_path: Path):
+    """A 170° turn in one millisecond of a 1 kHz source: within 0.1° slerp would need keys
+    a quarter of a millisecond apart, which Blender merges (0.01 frame is 0.42 ms at 24
+    fps). The error reported (and warned about) is at least what Blender shows."""
+    import json
+
+    src = tmp_path / "turn.csv"
+    times = 0.0123457 + np.arange(200) / 1000.0
+    degrees = np.arange(200) * 0.5 + np.where(np.arange(200) < 100, 0.0, 170.0)
+    half = np.radians(degrees) / 2
+    rows = [
+        f"{t:.7f},j,0,{math.sin(h)!r},0,{math.cos(h)!r}" for t, h in zip(times, half, strict=True)
+    ]
+    src.write_text("time,target,qx,qy,qz,qw\n" + "\n".join(rows) + "\n")
+    out, report = tmp_path / "turn.glb", tmp_path / "turn.json"
+    result = CliRunner().invoke(
+        main,
+        ["resample", str(src), "-o", str(out), "--tolerance", "0.1", "--player", "blender"]
+        + ["--report", str(report)],
+        catch_exceptions=False,
+    )
+    assert result.exit_code == 0, result.output
+    (row,) = json.loads(report.read_text())["channels"]
+    (track,) = read_clips(load_gltf(out))[0].tracks
+    q = np.stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)], axis=1)
+    ref = Track("j", "rotation", times, q)
+    t = dense(ref, track)
+    shown, _ = blender_play(track, t)
+    seen = float(np.degrees(angle(shown, spec_slerp(ref, t))).max())
+    assert seen > 0.1  # not reachable in Blender
+    assert row["max_error"] >= seen - 1e-6
+    assert f"max error {row['max_error']:.4g} deg is above the tolerance 0.1" in result.output
+
+
+def test_blender_output_tightened_by_what_its_frames_cost(tmp_path: Path):
+    """At 0.0003° on Fox, Blender's float32 frame times cost about as much as the
+    tolerance on some channels: the placement is tightened by that cost, so every channel
+    plays within it (it was tightened by 0.4% a round and six rounds fell short)."""
+    out = tmp_path / "out.glb"
+    args = ["resample", ASSETS / "Fox" / "Fox.glb", "-o", out, "--tolerance", "0.0003"]
+    result = run(*args, "--player", "blender")
+    assert result.exit_code == 0 and "above the tolerance" not in result.output
+    source = {
+        (t.node, c.name): t
+        for c in read_clips(load_gltf(ASSETS / "Fox" / "Fox.glb"))
+        for t in c.tracks
+    }
+    worst = 0.0
+    for clip in read_clips(load_gltf(out)):
+        for track in clip.tracks:
+            if track.path == "rotation":
+                ref = source[(track.node, clip.name)]
+                t = dense(ref, track)
+                shown, merged = blender_play(track, t)
+                assert merged == 0
+                worst = max(worst, float(np.degrees(angle(shown, spec_slerp(ref, t))).max()))
+    assert worst <= 0.0003 + 1e-7
+
+
 def test_blender_does_not_play_a_slerp_output_within_the_tolerance(tmp_path: Path):
     """Why the player exists: a slerp-certified output, played the Blender way, is off by
     much more than the tolerance (the issue measured 0.84° on Fox)."""
@@ -229,7 +288,7 @@ def test_blender_fps_changes_what_is_certified(tmp_path: Path):
 
 
 def test_a_tolerance_the_placement_cannot_reach_is_said(tmp_path: Path):
-    """Where no placement meets the tolerance as the player plays it (Blender at 0.0003° on
+    """Where no placement meets the tolerance as the player plays it (Blender at 0.0001° on
     Fox: its frame times and component blends cost more), each such channel gets a warning
     with its certified error, which the report also gives; nothing above the tolerance goes
     unsaid. The spec's slerp at the same tolerance needs none."""
@@ -237,14 +296,14 @@ def test_a_tolerance_the_placement_cannot_reach_is_said(tmp_path: Path):
 
     fox, report = ASSETS / "Fox" / "Fox.glb", tmp_path / "report.json"
     out = tmp_path / "out.glb"
-    args = ["resample", str(fox), "-o", str(out), "--tolerance", "0.0003"]
+    args = ["resample", str(fox), "-o", str(out), "--tolerance", "0.0001"]
     done = CliRunner().invoke(
         main, [*args, "--player", "blender", "--report", str(report)], catch_exceptions=False
     )
     assert done.exit_code == 0, done.output
-    over = [c for c in json.loads(report.read_text())["channels"] if c["max_error"] > 0.0003]
+    over = [c for c in json.loads(report.read_text())["channels"] if c["max_error"] > 0.0001]
     assert over
-    warned = [line for line in done.output.splitlines() if "above the tolerance 0.0003" in line]
+    warned = [line for line in done.output.splitlines() if "above the tolerance 0.0001" in line]
     assert len(warned) == len(over)
     for row in over:
         assert any(f"{row['target']} {row['path']}: max error" in line for line in warned)
