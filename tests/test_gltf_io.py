@@ -418,3 +418,20 @@ def test_unknown_channels_and_extensions_are_kept(tmp_path: Path):
         assert bytes(back.buffer_view_bytes(draco["bufferView"])) == bytes(
             original.buffer_view_bytes(0)
         )
+
+
+@pytest.mark.parametrize("name", ["a%20b", "shot#12", "take 50%", "tête"])
+def test_gltf_output_names_the_bin_by_uri(tmp_path: Path, name: str):
+    """The .bin next to a .gltf is named after it; its URI escapes what a URI cannot hold
+    as it is ('%', '#', spaces, non-ASCII), so every loader finds the file (the raw name
+    'a%20b.bin' was read as 'a b.bin')."""
+    out = tmp_path / f"{name}.gltf"
+    result = run("convert", str(ASSETS / "BoxAnimated" / "BoxAnimated.glb"), "-o", str(out))
+    assert result.exit_code == 0, result.output
+    (buffer,) = json.loads(out.read_text())["buffers"]
+    from urllib.parse import unquote
+
+    assert unquote(buffer["uri"]) == f"{name}.bin"
+    assert all(c.isascii() and c not in " #" for c in buffer["uri"])
+    assert (tmp_path / f"{name}.bin").stat().st_size == buffer["byteLength"]
+    assert read_clips(load_gltf(out))[0].tracks  # quatanim reads its own output back

@@ -23,7 +23,7 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
-from urllib.parse import unquote
+from urllib.parse import quote, unquote
 
 import numpy as np
 
@@ -367,7 +367,8 @@ class GltfDocument:
                 uri = "data:application/octet-stream;base64," + base64.b64encode(merged).decode()
             else:
                 bin_path = os.path.splitext(path)[0] + ".bin"
-                uri = os.path.basename(bin_path)
+                # A URI: '%', '#', spaces and the like in the file name are escaped.
+                uri = quote(os.path.basename(bin_path))
                 files.append((bin_path, merged))
             buffers[0] = {"uri": uri, **_without(buffers[0], "uri")} | {"byteLength": len(merged)}
         files.append((path, _encode_json(doc, indent=True)))
