@@ -228,8 +228,12 @@ class GltfDocument:
         n = sparse.get("count")
         if not isinstance(n, int) or not 1 <= n <= count:
             raise InputError(self.path, f"{sptr}/count", f"expected 1..{count}, got {n!r}")
-        idx_def = sparse.get("indices", {})
-        val_def = sparse.get("values", {})
+        idx_def = sparse.get("indices")
+        val_def = sparse.get("values")
+        for key, part in (("indices", idx_def), ("values", val_def)):
+            if not isinstance(part, dict):
+                raise InputError(self.path, f"{sptr}/{key}", f"expected an object, got {part!r}")
+        assert isinstance(idx_def, dict) and isinstance(val_def, dict)
         ictype = idx_def.get("componentType")
         if ictype not in (5121, 5123, 5125):
             raise InputError(

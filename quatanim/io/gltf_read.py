@@ -199,7 +199,9 @@ class _Walk:
         path = target.get("path")
         node = target.get("node")
         if path not in PATHS or node is None:
-            return None  # e.g. KHR_animation_pointer: kept untouched by the writer
+            # e.g. KHR_animation_pointer: kept untouched by the writer, which needs its sampler
+            self._sampler(channel, cptr, samplers, None)
+            return None
         try:
             doc.get("nodes", node, f"{cptr}/target/node")
         except InputError as exc:
@@ -213,6 +215,17 @@ class _Walk:
                 where,
             )
         seen[(node, path)] = ci
+        si, sampler = self._sampler(channel, cptr, samplers, where)
+        return self._track(ai, ci, si, sampler, path, node, where)
+
+    def _sampler(
+        self,
+        channel: dict[str, Any],
+        cptr: str,
+        samplers: list[Any],
+        where: tuple[str, str] | None,
+    ) -> tuple[int, dict[str, Any]]:
+        """The channel's sampler index and object (fails with its pointer otherwise)."""
         si: Any = channel.get("sampler")
         sptr = f"{cptr}/sampler"
         if not isinstance(si, int) or isinstance(si, bool) or not 0 <= si < len(samplers):
@@ -231,7 +244,7 @@ class _Walk:
                 sptr,
                 where,
             )
-        return self._track(ai, ci, si, sampler, path, node, where)
+        return si, sampler
 
     def _track(
         self,

@@ -217,6 +217,30 @@ def cases() -> list[tuple[str, bytes, str, str]]:
         "channel names a missing sampler",
     )
     mutated(
+        "pointer_dangling_sampler",
+        lambda d: d["animations"][0]["channels"].append(
+            {
+                "sampler": 7,
+                "target": {
+                    "path": "pointer",
+                    "extensions": {
+                        "KHR_animation_pointer": {"pointer": "/nodes/0/rotation"}
+                    },
+                },
+            }
+        ),
+        "{f}: /animations/0/channels/1/sampler: sampler 7 does not exist (the animation has 1)",
+        "a KHR_animation_pointer channel names a missing sampler",
+    )
+    mutated(
+        "sparse_indices_not_object",
+        lambda d: d["accessors"][1].update(
+            sparse={"count": 1, "indices": 5, "values": {"bufferView": 1}}
+        ),
+        "{f}: /accessors/1/sparse/indices: expected an object, got 5",
+        "sparse indices given as a number",
+    )
+    mutated(
         "wrong_output_type",
         lambda d: d["accessors"][1].update(type="VEC3", count=4),
         "{f}: /animations/0/samplers/0/output: accessor 1 is VEC3/5126; expected VEC4 float "
