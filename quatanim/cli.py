@@ -170,7 +170,11 @@ def _outputs(func: F) -> F:
             help="Files processed in parallel (each file is independent).",
         ),
         click.option(
-            "--embed", is_flag=True, help="With .gltf output: embed the buffer as a data URI."
+            "--embed",
+            is_flag=True,
+            help="With .gltf output: one self-contained file, the buffer (and images) embedded "
+            "as a data URI. A .glb always holds its buffer, so there it changes nothing; a "
+            ".csv or .bvh output refuses it.",
         ),
         click.option("--in-place", is_flag=True, help="Allow an output to overwrite its input."),
     ]

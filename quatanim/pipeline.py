@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from quatanim.errors import InputError, OutputError, QuatanimError, UnsupportedError
+from quatanim.errors import InputError, OptionError, OutputError, QuatanimError, UnsupportedError
 from quatanim.io.atomic import same_file
 from quatanim.model import Clip, Track
 
@@ -200,7 +200,7 @@ def convert(
     With `compression` (glTF out), every key is kept and stored as it says, each value
     within `tolerances` (default: 0.1° and resample's other defaults).
     """
-    _check_kinds(input_path, output_path)
+    _check_kinds(input_path, output_path, embed=embed)
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
     check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
     if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
@@ -478,7 +478,7 @@ def resample(
     from quatanim.retime import retime_clip
 
     started = time.perf_counter()
-    _check_kinds(input_path, output_path)
+    _check_kinds(input_path, output_path, embed=embed)
     check_output([input_path], output_path, in_place=in_place)
     if report_path is not None:
         check_output([input_path], report_path, in_place=False)
@@ -828,7 +828,7 @@ def retime(
     return resample(input_path, output_path, resample_options, retime=options, **kwargs)
 
 
-def _check_kinds(input_path: str, output_path: str) -> None:
+def _check_kinds(input_path: str, output_path: str, *, embed: bool = False) -> None:
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
     if in_kind not in ("csv", "gltf", "bvh"):
         raise InputError(
@@ -837,6 +837,13 @@ def _check_kinds(input_path: str, output_path: str) -> None:
     if out_kind not in ("csv", "gltf", "bvh"):
         raise OutputError(
             f"{output_path}: unsupported output type {out_kind}; expected {OUTPUT_TYPES}"
+        )
+    if embed and out_kind != "gltf":
+        # A .glb holds its buffer anyway (--embed changes nothing there); CSV and BVH have
+        # no buffer to embed.
+        raise OptionError(
+            f"{output_path}: --embed needs a glTF output (.gltf; a .glb always holds its "
+            "buffer)"
         )
 
 

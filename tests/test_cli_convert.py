@@ -250,6 +250,30 @@ def test_refuses_to_overwrite_the_files_an_input_is_made_of(tmp_path: Path):
     assert not (truck / "CesiumMilkTruck_data.gltf").exists()
 
 
+def test_embed_is_a_documented_no_op_for_glb_and_refused_for_csv_and_bvh(tmp_path: Path):
+    """A .glb always holds its buffer: --embed writes the same bytes (and --help says so);
+    CSV and BVH outputs have no buffer, so there it is a usage error (exit 2), nothing
+    written."""
+    src = str(SAMPLES / "walk.csv")
+    plain, embedded = tmp_path / "plain.glb", tmp_path / "embedded.glb"
+    assert run("convert", src, "-o", str(plain)).exit_code == 0
+    result = run("convert", src, "-o", str(embedded), "--embed")
+    assert result.exit_code == 0, result.output
+    assert embedded.read_bytes() == plain.read_bytes()
+    for command in ("convert", "resample", "retime"):
+        shown = " ".join(run(command, "--help").output.split())
+        assert "A .glb always holds its buffer, so there it changes nothing" in shown, command
+    for name in ("keys.csv", "keys.bvh"):
+        out = tmp_path / name
+        result = run("convert", str(plain), "-o", str(out), "--embed")
+        assert result.exit_code == 2
+        assert result.output == (
+            f"Error: {out}: --embed needs a glTF output (.gltf; a .glb always holds its "
+            "buffer)\n"
+        )
+        assert not out.exists()
+
+
 # -- happy paths ----------------------------------------------------------------------------
 def decode_track(doc, animation: int, channel: int) -> tuple[np.ndarray, np.ndarray, str]:
     anim = doc.json["animations"][animation]
