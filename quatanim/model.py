@@ -114,6 +114,14 @@ class Clip:
     notes: list[str] = field(default_factory=list)
 
     @property
+    def label(self) -> str:
+        """How messages (and CSV files) name the animation: its name, or ``#<index>`` for an
+        unnamed one, its index in the file (as `info` shows it)."""
+        if self.name:
+            return self.name
+        return f"#{self.source_index if self.source_index is not None else 0}"
+
+    @property
     def duration(self) -> float:
         if not self.tracks:
             return 0.0

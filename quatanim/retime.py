@@ -71,7 +71,7 @@ def _check_times(clip: Clip, track: Track, times: np.ndarray) -> None:
     if problem is None:
         return
     k = problem.key if problem.key is not None else 0
-    where = f"animation {clip.name!r}: {track.target} {track.path}"
+    where = f"animation {clip.label!r}: {track.target} {track.path}"
     if problem.code == "VALUE_NOT_FINITE":
         message = (
             f"{where}: the key at {float(track.times[k])!r} s would land at "
@@ -93,28 +93,62 @@ def _check_times(clip: Clip, track: Track, times: np.ndarray) -> None:
     raise QuatanimError(message)
 
 
+def _check_trim(clip: Clip, options: RetimeOptions, first: float, last: float) -> None:
+    """A trim must keep part of the animation's keys [first, last]; the message names the
+    options the user gave (an option not given stands for the animation's own start or
+    end). A single instant (--start equal to --end, or keys all at one time) may be kept."""
+    start, end = options.start, options.end
+    name = clip.label
+    lasts = last > first
+    keys = f"its keys run from {first:g} to {last:g} s" if lasts else f"its keys are at {last:g} s"
+    if start is not None and end is None:
+        if start > last or (start == last and lasts):
+            raise QuatanimError(
+                f"animation {name!r}: --start {start:g} s is "
+                f"{'at or after' if lasts else 'after'} the animation's end ({keys}); expected "
+                f"a --start {'before' if lasts else 'at or before'} {last:g} s"
+            )
+    elif end is not None and start is None:
+        if end < first or (end == first and lasts):
+            raise QuatanimError(
+                f"animation {name!r}: --end {end:g} s is "
+                f"{'at or before' if lasts else 'before'} the animation's start ({keys}); "
+                f"expected an --end {'after' if lasts else 'at or after'} {first:g} s"
+            )
+    elif start is not None and end is not None:
+        if end < start:  # RetimeOptions refuses it; the library may be given anything
+            raise QuatanimError(f"--end {end:g} s is before --start {start:g} s")
+        if (start >= last or end <= first) and last > first:
+            raise QuatanimError(
+                f"animation {name!r}: trim range {start:g}-{end:g} s is outside its keys "
+                f"({first:g}-{last:g} s)"
+            )
+
+
 def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
     """Retime every track of `clip` together (see the module docstring)."""
     if not clip.tracks:
         return clip
     first = min(float(t.times[0]) for t in clip.tracks)
     last = max(float(t.times[-1]) for t in clip.tracks)
+    _check_trim(clip, options, first, last)
     start = first if options.start is None else options.start
     end = last if options.end is None else options.end
-    if end < start:
-        raise QuatanimError(f"animation {clip.name!r}: --end {end:g} is before --start {start:g}")
     trimming = options.start is not None or options.end is not None
-    if trimming and (start >= last or end <= first) and last > first:
-        raise QuatanimError(
-            f"animation {clip.name!r}: trim range {start:g}-{end:g} s is outside its keys "
-            f"({first:g}-{last:g} s)"
-        )
     tracks = [trim_track(t, start, end) for t in clip.tracks] if trimming else list(clip.tracks)
     span = end - start if trimming else last - first
     if options.duration is not None:
         if span <= 0:
+            given = " ".join(
+                f"{flag} {value:g} s"
+                for flag, value in (("--start", options.start), ("--end", options.end))
+                if value is not None
+            )
+            kept = f"{given} keeps" if trimming else "its keys are all at"
             raise QuatanimError(
-                f"animation {clip.name!r} has no duration to scale to {options.duration:g} s"
+                f"animation {clip.label!r}: {kept} a single instant ({start:g} s), which "
+                f"--duration {options.duration:g} s cannot scale; expected a part of the "
+                "animation that lasts"
             )
         factor = options.duration / span
     elif options.speed is not None:
@@ -140,7 +174,7 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
             k = limits.first_beyond_float32(values)
             if k is not None:
                 raise QuatanimError(
-                    f"animation {clip.name!r}: {track.target} {track.path}: the CUBICSPLINE "
+                    f"animation {clip.label!r}: {track.target} {track.path}: the CUBICSPLINE "
                     f"tangents of the key at {float(track.times[k])!r} s would be "
                     f"{float(np.max(np.abs(values[k, ::2]))):.6g} per second, outside the values "
                     f"glTF can store (up to {limits.FLOAT32_MAX:.8g}, float32); expected a "

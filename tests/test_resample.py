@@ -604,6 +604,56 @@ def test_retime_trim_outside_the_animation_is_an_error(tmp_path: Path):
     assert not (tmp_path / "x.glb").exists()
 
 
+@pytest.mark.parametrize(
+    ("given", "expected"),
+    [
+        (
+            ["--start", "10"],
+            "--start 10 s is at or after the animation's end (its keys run from 0 to 5.5 s); "
+            "expected a --start before 5.5 s",
+        ),
+        (
+            ["--start", "5.5", "--fps", "10"],
+            "--start 5.5 s is at or after the animation's end (its keys run from 0 to 5.5 s); "
+            "expected a --start before 5.5 s",
+        ),
+        (
+            ["--end", "0"],
+            "--end 0 s is at or before the animation's start (its keys run from 0 to 5.5 s); "
+            "expected an --end after 0 s",
+        ),
+        (
+            ["--start", "1", "--end", "1", "--duration", "2"],
+            "--start 1 s --end 1 s keeps a single instant (1 s), which --duration 2 s cannot "
+            "scale; expected a part of the animation that lasts",
+        ),
+    ],
+    ids=["start-after-end", "start-at-end", "end-at-start", "duration-of-an-instant"],
+)
+def test_retime_trim_errors_name_the_options_given(tmp_path: Path, given, expected):
+    """A trim that keeps nothing is said in terms of what was given: --start alone is
+    compared with the animation's end (it said "--end 5.5 is before --start 10", an --end
+    nobody gave), and an unnamed animation is '#0', as `info` shows it (not None)."""
+    src = ASSETS / "SimpleSkin" / "SimpleSkin.gltf"
+    out = tmp_path / "x.glb"
+    result = run("retime", src, "-o", out, *given)
+    assert result.exit_code == 1
+    assert result.output == f"Error: {src}: animation '#0': {expected}\n"
+    assert not out.exists()
+
+
+def test_retime_start_after_a_single_key(tmp_path: Path):
+    src = tmp_path / "one.csv"
+    src.write_text("time,qx,qy,qz,qw\n0.25,0,0,0,1\n")
+    result = run("retime", src, "-o", tmp_path / "x.glb", "--start", "0.5")
+    assert result.exit_code == 1
+    assert result.output == (
+        f"Error: {src}: animation 'one': --start 0.5 s is after the animation's end (its keys "
+        "are at 0.25 s); expected a --start at or before 0.25 s\n"
+    )
+    assert run("retime", src, "-o", tmp_path / "x.glb", "--start", "0.25").exit_code == 0
+
+
 def test_retime_refuses_keys_that_float32_would_merge(tmp_path: Path):
     src = ASSETS / "BoxAnimated" / "BoxAnimated.glb"
     out = tmp_path / "x.glb"

@@ -38,9 +38,7 @@ class CsvWriteOptions:
 
 def clip_label(clip: Clip) -> str:
     """The animation column: the clip's name, or ``#<index>`` for an unnamed animation."""
-    if clip.name:
-        return clip.name
-    return f"#{clip.source_index if clip.source_index is not None else 0}"
+    return clip.label
 
 
 def _fmt32(v: float) -> str:
