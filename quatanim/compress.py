@@ -747,7 +747,7 @@ def compress_clip(
     version = 1 if comp.meshopt_extension == "khr" else 0
     if budget is None:
         keys = sum(t.key_count for t in clip.tracks)
-        budget = limits.KeyBudget(f"animation {clip.name!r}", keys)
+        budget = limits.KeyBudget(f"animation {clip.label!r}", keys)
     from quatanim.resample import _reserve_grids
 
     reserved = 0 if keep_keys else _reserve_grids(clip, options, budget)
@@ -845,7 +845,8 @@ def channel_bytes(
     meshopt = comp.compress == "meshopt"
     version = 1 if comp.meshopt_extension == "khr" else 0
     if budget is None:
-        budget = limits.KeyBudget(f"animation {clip.name!r}", sum(t.key_count for t in clip.tracks))
+        keys = sum(t.key_count for t in clip.tracks)
+        budget = limits.KeyBudget(f"animation {clip.label!r}", keys)
 
     def one(n: int, share: int) -> int:
         i, options = jobs[n]

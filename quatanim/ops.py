@@ -37,7 +37,7 @@ def fix_clip_signs(clip: Clip) -> Clip:
         fixed, flipped = fix_track_signs(track)
         if flipped:
             notes.append(
-                f"{clip.name or 'animation'}: {track.target} rotation: fixed {flipped} sign flips"
+                f"{clip.label}: {track.target} rotation: fixed {flipped} sign flips"
             )
         tracks.append(fixed)
     return Clip(clip.name, tracks, clip.source_index, notes)

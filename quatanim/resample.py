@@ -743,7 +743,7 @@ def resample_clip(
     """
     if budget is None:
         keys = sum(t.key_count for t in clip.tracks)
-        budget = limits.KeyBudget(f"animation {clip.name!r}", keys)
+        budget = limits.KeyBudget(f"animation {clip.label!r}", keys)
     reserved = _reserve_grids(clip, options, budget)
     done = limits.run_in_shares(
         budget,

@@ -693,3 +693,17 @@ def test_a_bvh_through_gltf_keeps_its_frame_rate(tmp_path: Path):
     a = kinematics.world_positions(doc_a.skeleton, clip_a, frames)
     b = kinematics.world_positions(doc_b.skeleton, clip_b, frames)
     np.testing.assert_allclose(b, a, atol=1e-3)
+
+
+def test_bvh_errors_name_an_unnamed_animation_by_its_index(tmp_path: Path):
+    """An unnamed glTF animation is '#0' in messages, as `info` shows it (it said 'animation
+    None')."""
+    src = ASSETS / "SimpleSkin" / "SimpleSkin.gltf"
+    out = tmp_path / "x.bvh"
+    result = run("convert", src, "-o", out, "--fps", "1e7")
+    assert result.exit_code == 1
+    assert result.output == (
+        f"Error: {out}: animation '#0': 55000001 frames (5.5 s at 1e+07 fps) x 6 channels is "
+        "more than 50000000 numbers; expected a shorter animation or a lower --fps\n"
+    )
+    assert not out.exists()

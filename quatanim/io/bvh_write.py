@@ -164,7 +164,7 @@ def bvh_text(
     bound = {k: t for k, t in bind_tracks(skeleton, clip).items() if k[1] != "weights"}
     if not bound:
         raise QuatanimError(
-            f"animation {clip.name!r}: no track animates a node; nothing to write as BVH"
+            f"animation {clip.label!r}: no track animates a node; nothing to write as BVH"
         )
     if options.fps is not None:
         frame_time = 1.0 / options.fps
@@ -180,7 +180,7 @@ def bvh_text(
     width = sum(len(o.channels) for o in outs)
     if frames * max(width, 1) > MAX_VALUES:
         raise QuatanimError(
-            f"animation {clip.name!r}: {frames} frames ({end - start:g} s at "
+            f"animation {clip.label!r}: {frames} frames ({end - start:g} s at "
             f"{1 / frame_time:g} fps) x {width} channels is more than {MAX_VALUES} numbers; "
             "expected a shorter animation or a lower --fps"
         )
@@ -369,7 +369,7 @@ def _check_scale(joint: Joint, track: Track | None, clip: Clip) -> None:
     worst = max(float(np.max(np.abs(v - 1.0))) for v in values)
     if worst > SCALE_TOLERANCE:
         raise QuatanimError(
-            f"animation {clip.name!r}: node {joint.name!r} is scaled (| s - 1 | up to "
+            f"animation {clip.label!r}: node {joint.name!r} is scaled (| s - 1 | up to "
             f"{worst:.3g}); BVH has no scale channels, expected scale 1"
         )
 

@@ -189,7 +189,7 @@ def encode_clips(
         samplers: list[dict[str, Any]] = []
         channels: list[dict[str, Any]] = []
         for track in clip.tracks:
-            where = f"animation {clip.name!r}: {track.target} {track.path}"
+            where = f"animation {clip.label!r}: {track.target} {track.path}"
             node = track.node if track.node is not None else node_of_target[track.target]
             samplers.append(encode_sampler(writer, track, where))
             channels.append(
