@@ -448,6 +448,36 @@ def _write(
     return scene.save(output_path, embed=embed, keep=keep), _output_bytes(scene)
 
 
+def _retime(input_path: str, doc: object, clips: list[Clip], options: RetimeOptions) -> list[Clip]:
+    """Every animation retimed, a glTF's KHR_animation_pointer channels with its node
+    channels (written back into `doc`: `quatanim.io.gltf_pointer`)."""
+    from quatanim.io.gltf_doc import GltfDocument
+    from quatanim.retime import retime_with
+
+    out = []
+    changed = []
+    for clip in clips:
+        pointers = []
+        if isinstance(doc, GltfDocument) and clip.source_index is not None:
+            from quatanim.io.gltf_pointer import pointer_tracks
+
+            pointers = pointer_tracks(doc, clip.source_index)
+        try:
+            new, retimed = retime_with(clip, options, [p.track for p in pointers])
+        except QuatanimError as exc:
+            raise InputError(input_path, None, str(exc)) from None
+        out.append(new)
+        for item, track in zip(pointers, retimed, strict=True):
+            item.track = track
+            changed.append(item)
+    if changed:
+        from quatanim.io.gltf_pointer import store_pointer_tracks
+
+        assert isinstance(doc, GltfDocument)
+        store_pointer_tracks(doc, changed)
+    return out
+
+
 def resample(
     input_path: str,
     output_path: str,
@@ -475,7 +505,6 @@ def resample(
 
     from quatanim.limits import KeyBudget
     from quatanim.resample import SourceCurveError, resample_clip
-    from quatanim.retime import retime_clip
 
     started = time.perf_counter()
     _check_kinds(input_path, output_path, embed=embed)
@@ -506,10 +535,7 @@ def resample(
     if compressing and file_kind(output_path) != "gltf":
         raise OutputError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
     if retime is not None:
-        try:
-            clips = [retime_clip(c, retime) for c in clips]
-        except QuatanimError as exc:
-            raise InputError(input_path, None, str(exc)) from None
+        clips = _retime(input_path, doc, clips, retime)
     compressed: list[CompressedClip] = []
     if compressing:
         assert compression is not None

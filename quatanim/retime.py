@@ -127,15 +127,25 @@ def _check_trim(clip: Clip, options: RetimeOptions, first: float, last: float) -
 
 def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
     """Retime every track of `clip` together (see the module docstring)."""
-    if not clip.tracks:
-        return clip
-    first = min(float(t.times[0]) for t in clip.tracks)
-    last = max(float(t.times[-1]) for t in clip.tracks)
+    return retime_with(clip, options, [])[0]
+
+
+def retime_with(
+    clip: Clip, options: RetimeOptions, others: list[Track]
+) -> tuple[Clip, list[Track]]:
+    """`retime_clip`, with `others` (tracks of the same animation that the clip does not
+    model: KHR_animation_pointer channels) in the animation's time span and retimed the
+    same way; returns the clip and the retimed `others`."""
+    every = [*clip.tracks, *others]
+    if not every:
+        return clip, []
+    first = min(float(t.times[0]) for t in every)
+    last = max(float(t.times[-1]) for t in every)
     _check_trim(clip, options, first, last)
     start = first if options.start is None else options.start
     end = last if options.end is None else options.end
     trimming = options.start is not None or options.end is not None
-    tracks = [trim_track(t, start, end) for t in clip.tracks] if trimming else list(clip.tracks)
+    tracks = [trim_track(t, start, end) for t in every] if trimming else every
     span = end - start if trimming else last - first
     if options.duration is not None:
         if span <= 0:
@@ -181,4 +191,5 @@ def retime_clip(clip: Clip, options: RetimeOptions) -> Clip:
                     "lower --speed or a longer --duration"
                 )
         out.append(track.with_keys(times, values))
-    return Clip(clip.name, out, clip.source_index, list(clip.notes))
+    count = len(clip.tracks)
+    return Clip(clip.name, out[:count], clip.source_index, list(clip.notes)), out[count:]
