@@ -4,8 +4,11 @@ Source time t maps to ``offset + (t - origin) * factor`` where ``factor = 1 / sp
 ``duration / clip duration``) and ``origin`` is the trim start when trimming, else 0 (so
 plain scaling keeps time 0 at 0). Trimming to [start, end] inserts exact boundary keys
 evaluated on the source curve: LINEAR and STEP values, and for CUBICSPLINE the value and
-derivative of the Hermite at the cut, so the kept part plays exactly as before. Tangents
-(units per second) are divided by ``factor``.
+derivative of the Hermite at the cut, so the kept part plays exactly as before. A
+CUBICSPLINE rotation plays the normalized Hermite and stores unit values, which no single
+cut key can match exactly: its cut keys hold the played rotation and derivative, and the
+pieces next to a cut are halved until they play within `CUT_TOLERANCE_RAD` (1e-6 rad).
+Tangents (units per second) are divided by ``factor``.
 
 Retimed times (and CUBICSPLINE tangents) must stay within float32, as glTF stores them
 (`quatanim.limits.FLOAT32_MAX`), and distinct once rounded to it: anything else is an error
@@ -16,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quatanim import checks, interp, limits
+from quatanim import checks, interp, limits, quat
 from quatanim.errors import QuatanimError
 from quatanim.model import Clip, Track
 from quatanim.options import RetimeOptions  # noqa: F401  (declared with the others)
@@ -50,8 +53,10 @@ def trim_track(track: Track, start: float, end: float) -> Track:
     if track.interpolation == "CUBICSPLINE" and cut.size == 1:
         # One instant: CUBICSPLINE needs two keys (glTF), so the value there, held.
         return track.with_keys(cut, boundary, interpolation="LINEAR")
+    if track.interpolation == "CUBICSPLINE" and track.path == "rotation":
+        return _trim_cubic_rotation(track, cut, inside)
     if track.interpolation == "CUBICSPLINE":
-        # Raw (unnormalized) Hermite value at the cut, so the pieces join exactly.
+        # Raw Hermite value and derivative at the cut: the kept piece is the same cubic.
         raw = interp.sample_track(times, track.values, "CUBICSPLINE", cut, path="translation")
         slope = _cubic_derivative(times, track.values, cut)
         edge = np.stack([slope, raw, slope], axis=1)
@@ -62,6 +67,74 @@ def trim_track(track: Track, start: float, end: float) -> Track:
         values = np.concatenate([boundary[:1], track.values[inside], boundary[1:]])
     new_times = np.concatenate([cut[:1], times[inside], cut[1:]])
     return track.with_keys(new_times, values)
+
+
+#: How far (rad) a trimmed CUBICSPLINE rotation may play from its source: about what
+#: float32 storage of its keys moves it.
+CUT_TOLERANCE_RAD = 1e-6
+#: Keys the cuts may add to get there (each halves a piece: its error falls about 16 times;
+#: a tight spin such as InterpolationTest's takes about 16 a cut, smooth motion a few).
+CUT_KEYS_MAX = 48
+
+
+def _trim_cubic_rotation(track: Track, cut: np.ndarray, inside: np.ndarray) -> Track:
+    """A CUBICSPLINE rotation plays the normalized Hermite, and glTF stores its key values
+    unit, so no key at a cut reproduces the piece exactly (the raw value there is off unit
+    length). The cut keys hold the played rotation and its derivative; the pieces next to
+    a cut are halved, with keys of the same kind, until they play within
+    `CUT_TOLERANCE_RAD` of the source (measured at 32 points a piece)."""
+    times, values = track.times, track.values
+    new_times = np.concatenate([cut[:1], times[inside], cut[1:]])
+    keys = np.concatenate(
+        [_played_keys(track, cut[:1]), values[inside], _played_keys(track, cut[1:])]
+    )
+    keys[0, 0] = 0.0  # the first in-tangent and the last out-tangent are unused: zero
+    keys[-1, 2] = 0.0
+    if new_times.size > 2:
+        # The kept keys next to the cuts face them with the played rotation's derivative
+        # too (a tangent's part along the key changes only the raw length), so that the
+        # halving converges as a Hermite of the played curve does.
+        keys[1, 0] = _along_sphere(keys[1, 1], keys[1, 0])
+        keys[-2, 2] = _along_sphere(keys[-2, 1], keys[-2, 2])
+    near = {0, new_times.size - 2}  # the pieces that start at a key next to a cut
+    for _ in range(CUT_KEYS_MAX):
+        u = (np.arange(32) + 0.5) / 32
+        worst, split = 0.0, -1
+        for i in sorted(near):
+            t = new_times[i] + u * (new_times[i + 1] - new_times[i])
+            played = interp.sample_track(new_times, keys, "CUBICSPLINE", t, path="rotation")
+            source = interp.sample_track(times, values, "CUBICSPLINE", t, path="rotation")
+            e = float(np.max(quat.angle_between(played, source)))
+            if e > worst:
+                worst, split = e, i
+        if worst <= CUT_TOLERANCE_RAD:
+            break
+        mid = np.array([0.5 * (new_times[split] + new_times[split + 1])])
+        new_times = np.insert(new_times, split + 1, mid)
+        keys = np.insert(keys, split + 1, _played_keys(track, mid), axis=0)
+        # Both halves are checked again; the pieces after them move up by one.
+        near = {i + 1 if i > split else i for i in near} | {split + 1}
+    return track.with_keys(new_times, keys)
+
+
+def _along_sphere(value: np.ndarray, tangent: np.ndarray) -> np.ndarray:
+    """The derivative of the normalized curve where the raw one is at `value` moving at
+    `tangent`: (H' - (u . H') u) / |H| with u = H / |H|."""
+    length = float(np.linalg.norm(value))
+    unit = value / length
+    return (tangent - float(np.dot(unit, tangent)) * unit) / length
+
+
+def _played_keys(track: Track, t: np.ndarray) -> np.ndarray:
+    """CUBICSPLINE rotation keys (m, 3, 4) holding the played (normalized) rotation at t and
+    its derivative (rad/s of the unit quaternion) as both tangents."""
+    if t.size == 0:
+        return np.zeros((0, 3, 4))
+    raw = interp.sample_track(track.times, track.values, "CUBICSPLINE", t, path="translation")
+    slope = _cubic_derivative(track.times, track.values, t)
+    unit = raw / np.linalg.norm(raw, axis=1, keepdims=True)
+    tangent = np.array([_along_sphere(h, d) for h, d in zip(raw, slope, strict=True)])
+    return np.stack([tangent, unit, tangent], axis=1)
 
 
 def _check_times(clip: Clip, track: Track, times: np.ndarray) -> None:
@@ -80,9 +153,7 @@ def _check_times(clip: Clip, track: Track, times: np.ndarray) -> None:
             "--duration or a smaller --offset"
         )
     elif problem.code == "TIME_NEGATIVE":
-        message = (
-            f"{where} would start at {times[0]:g} s; expected times >= 0 (use --offset)"
-        )
+        message = f"{where} would start at {times[0]:g} s; expected times >= 0 (use --offset)"
     else:  # TIME_DUPLICATE_FLOAT32 (scaling by a positive factor keeps the order)
         message = (
             f"{where}: keys at {float(track.times[k - 1])!r} s and {float(track.times[k])!r} s "

@@ -495,6 +495,52 @@ def test_retime_speed_and_trim(tmp_path: Path):
             assert np.abs(va - vb).max() < 1e-5
 
 
+def _played_cubic_rotation(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The spec's CUBICSPLINE rotation written out: Hermite of (in, value, out) keys (n, 3,
+    4), tangents per second, then normalized."""
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+    td = (times[i + 1] - times[i])[:, None]
+    u = ((t - times[i]) / td[:, 0])[:, None]
+    h = (
+        (2 * u**3 - 3 * u**2 + 1) * values[i, 1]
+        + td * (u**3 - 2 * u**2 + u) * values[i, 2]
+        + (-2 * u**3 + 3 * u**2) * values[i + 1, 1]
+        + td * (u**3 - u**2) * values[i + 1, 0]
+    )
+    return h / np.linalg.norm(h, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("cut", [(0.5, 1.3), (0.5, None), (None, 1.3), (0.61, 0.77)])
+def test_retime_trims_cubic_rotations_as_they_play(tmp_path: Path, cut):
+    """InterpolationTest's CUBICSPLINE rotation plays the normalized Hermite: a cut key
+    holding the raw Hermite value is written unit, which bent the kept piece by 0.49°. The
+    cut keys hold the played rotation and its derivative, and the pieces next to a cut are
+    split until they play within 1e-6 rad (checked here with the spec's formula)."""
+    src = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
+    out = tmp_path / "trim.glb"
+    start, end = cut
+    args = [*(["--start", str(start)] if start is not None else [])]
+    args += [*(["--end", str(end)] if end is not None else [])]
+    assert run("retime", src, "-o", out, *args).exit_code == 0
+    by_name = {c.name: c for c in read_clips(load_gltf(out))}
+    checked = 0
+    for clip in read_clips(load_gltf(src)):
+        for ta in clip.tracks:
+            if ta.path != "rotation" or ta.interpolation != "CUBICSPLINE":
+                continue
+            (tb,) = [t for t in by_name[clip.name].tracks if t.node == ta.node]
+            lo = ta.times[0] if start is None else start
+            hi = ta.times[-1] if end is None else end
+            t = lo + (np.arange(2000) + 0.5) / 2000 * (hi - lo)
+            origin = 0.0 if start is None else start
+            played = _played_cubic_rotation(tb.times, tb.values, t - origin)
+            source = _played_cubic_rotation(ta.times, ta.values, t)
+            dots = np.abs(np.sum(played * source, axis=1))
+            assert 2 * np.arccos(np.minimum(dots, 1.0)).max() < 2e-6
+            checked += 1
+    assert checked
+
+
 def test_retime_to_one_instant_holds_every_value(tmp_path: Path):
     """--start T --end T keeps one key per channel, the value the source has at T. A
     CUBICSPLINE channel becomes a LINEAR one (glTF's CUBICSPLINE needs two keys: the
