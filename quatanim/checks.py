@@ -96,6 +96,30 @@ REGISTRY: dict[str, IssueType] = {
         IssueType("TARGET_NODE_MISSING", ERROR, "A channel targets a node that does not exist."),
         IssueType("SAMPLER_MISSING", ERROR, "A channel names a sampler that does not exist."),
         IssueType(
+            "TARGET_NODE_MATRIX",
+            ERROR,
+            "An animated node has a matrix: glTF animates translation, rotation and scale, "
+            "so the node must use those instead.",
+        ),
+        IssueType(
+            "WEIGHTS_WITHOUT_MORPHS",
+            ERROR,
+            "A weights channel targets a node without a mesh, or whose mesh has no morph "
+            "targets.",
+        ),
+        IssueType(
+            "WEIGHTS_COUNT_MISMATCH",
+            ERROR,
+            "A weights channel has another number of weights per key than the node's mesh "
+            "has morph targets.",
+        ),
+        IssueType(
+            "ACCESSOR_STRIDED",
+            ERROR,
+            "A sampler accessor's buffer view has a byteStride (glTF requires tightly packed "
+            "animation data).",
+        ),
+        IssueType(
             "DUPLICATE_TARGET",
             ERROR,
             "Two channels of one animation target the same node and path.",
@@ -646,6 +670,62 @@ def output_type_problem(path: str, accessor: dict[str, Any], index: Any) -> Prob
         f"accessor {index} is {accessor.get('type')}/{ctype}; expected "
         f"{OUTPUT_TYPE[path]} float or normalized integer for {path}",
         part="output",
+    )
+
+
+def target_node_problem(node: dict[str, Any], index: Any) -> Problem | None:
+    """TARGET_NODE_MATRIX when an animated node defines a matrix."""
+    if "matrix" not in node:
+        return None
+    return Problem(
+        "TARGET_NODE_MATRIX",
+        f"node {index} has a matrix; an animated node must use translation, rotation and "
+        "scale",
+    )
+
+
+def morph_count(doc_nodes: list[Any], meshes: list[Any], node: Any) -> int | None:
+    """How many morph targets the mesh of node `node` has (its first primitive's; the spec
+    requires every primitive to have as many), or None when it has no mesh or targets."""
+    item = doc_nodes[node] if isinstance(node, int) and 0 <= node < len(doc_nodes) else None
+    mesh = item.get("mesh") if isinstance(item, dict) else None
+    if not isinstance(mesh, int) or isinstance(mesh, bool) or not 0 <= mesh < len(meshes):
+        return None
+    primitives = meshes[mesh].get("primitives") if isinstance(meshes[mesh], dict) else None
+    if not isinstance(primitives, list) or not primitives or not isinstance(primitives[0], dict):
+        return None
+    targets = primitives[0].get("targets")
+    return len(targets) if isinstance(targets, list) and targets else None
+
+
+def morph_weights_problem(width: int, morphs: int | None, node: Any) -> Problem | None:
+    """WEIGHTS_WITHOUT_MORPHS or WEIGHTS_COUNT_MISMATCH for a weights channel of `width`
+    weights per key on node `node`, whose mesh has `morphs` morph targets."""
+    if morphs is None:
+        return Problem(
+            "WEIGHTS_WITHOUT_MORPHS",
+            f"node {node} has no mesh with morph targets for its weights to drive",
+        )
+    if width != morphs:
+        return Problem(
+            "WEIGHTS_COUNT_MISMATCH",
+            f"{width} weights per key; node {node}'s mesh has {morphs} morph targets",
+            part="output",
+        )
+    return None
+
+
+def stride_problem(views: list[Any], accessor: dict[str, Any], index: Any) -> Problem | None:
+    """ACCESSOR_STRIDED when a sampler accessor's buffer view defines byteStride."""
+    view = accessor.get("bufferView")
+    if not isinstance(view, int) or isinstance(view, bool) or not 0 <= view < len(views):
+        return None
+    if not isinstance(views[view], dict) or "byteStride" not in views[view]:
+        return None
+    return Problem(
+        "ACCESSOR_STRIDED",
+        f"accessor {index} is in buffer view {view}, which has a byteStride; animation "
+        "accessors must be tightly packed",
     )
 
 

@@ -97,7 +97,25 @@ GLTF_CASES = {
         )
     ),
     "ACCESSOR_INVALID": dict(change=lambda d: d["animations"][0]["samplers"][0].update(output=7)),
+    "TARGET_NODE_MATRIX": dict(
+        change=lambda d: d["nodes"][0].update(
+            matrix=[1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
+        )
+    ),
+    "ACCESSOR_STRIDED": dict(change=lambda d: d["bufferViews"][1].update(byteStride=16)),
+    # 4 weights per key (the 3 keys' 12 floats) on a node without a mesh, or with a mesh of 3
+    # morph targets.
+    "WEIGHTS_WITHOUT_MORPHS": dict(change=lambda d: _as_weights(d, targets=0)),
+    "WEIGHTS_COUNT_MISMATCH": dict(change=lambda d: _as_weights(d, targets=3)),
 }
+
+
+def _as_weights(doc: dict, targets: int) -> None:
+    doc["animations"][0]["channels"][0]["target"]["path"] = "weights"
+    doc["accessors"][1].update(type="SCALAR", count=12)
+    if targets:
+        doc["meshes"] = [{"primitives": [{"attributes": {}, "targets": [{}] * targets}]}]
+        doc["nodes"][0]["mesh"] = 0
 
 
 @pytest.mark.gltf_invalid_ok

@@ -203,11 +203,14 @@ class _Walk:
             self._sampler(channel, cptr, samplers, None)
             return None
         try:
-            doc.get("nodes", node, f"{cptr}/target/node")
+            node_item = doc.get("nodes", node, f"{cptr}/target/node")
         except InputError as exc:
             self.failed(exc, "TARGET_NODE_MISSING", f"{cptr}/target/node", (f"#{node}", path))
         label = self.labels(node)
         where = (label, path)
+        matrix = checks.target_node_problem(node_item, node)
+        if matrix is not None:
+            self.note(matrix, f"{cptr}/target/node", where)
         if (node, path) in seen:
             self.note(
                 Problem("DUPLICATE_TARGET", f"also targeted by channel {seen[(node, path)]}"),
@@ -284,6 +287,11 @@ class _Walk:
         ):
             if problem is not None:
                 self.fail(problem, f"{sptr}/{problem.part}", where)
+        views = doc.items("bufferViews")
+        for part, acc, index in (("input", in_acc, in_index), ("output", out_acc, out_index)):
+            strided = checks.stride_problem(views, acc, index)
+            if strided is not None:
+                self.note(strided, f"{sptr}/{part}", where)
         try:
             times = doc.read_accessor(in_index, f"{sptr}/input")[:, 0]
         except InputError as exc:
@@ -297,6 +305,13 @@ class _Walk:
         width, mismatch = checks.output_width(path, interpolation, n, flat.shape[0])
         if mismatch is not None:
             self.fail(mismatch, f"{sptr}/output", where)
+        if path == "weights":
+            morphs = checks.morph_count(doc.items("nodes"), doc.items("meshes"), node)
+            weights = checks.morph_weights_problem(width, morphs, node)
+            if weights is not None:
+                cptr = f"/animations/{ai}/channels/{ci}"
+                place = f"{sptr}/output" if weights.part else f"{cptr}/target/node"
+                self.note(weights, place, where)
         shape = (n, 3, width) if interpolation == "CUBICSPLINE" else (n, width)
         values = flat.reshape(shape)
         source = TrackSource(
@@ -326,7 +341,6 @@ class _Walk:
             if self.found is None:
                 raise InputError(self.doc.path, pointer, problem.message, code=problem.code)
             self.note(problem, pointer, where, times)
-
 
 
 def read_skeleton(doc: GltfDocument) -> Skeleton:
@@ -402,9 +416,7 @@ def _rest_trs(doc: GltfDocument, node: dict[str, Any], index: int) -> tuple[Any,
             and len(value) == len(default)
             and all(_finite_number(v) for v in value)
         ):
-            raise InputError(
-                doc.path, f"{where}/{key}", f"expected {len(default)} finite numbers"
-            )
+            raise InputError(doc.path, f"{where}/{key}", f"expected {len(default)} finite numbers")
         out.append(np.asarray(value, dtype=np.float64))
     t, r, s = out
     norm = float(np.linalg.norm(r))
