@@ -96,6 +96,12 @@ REGISTRY: dict[str, IssueType] = {
         IssueType("TARGET_NODE_MISSING", ERROR, "A channel targets a node that does not exist."),
         IssueType("SAMPLER_MISSING", ERROR, "A channel names a sampler that does not exist."),
         IssueType(
+            "EXTENSION_UNKNOWN",
+            WARNING,
+            "A required extension quatanim does not know: data it changes are read as "
+            "plain glTF.",
+        ),
+        IssueType(
             "TARGET_NODE_MATRIX",
             ERROR,
             "An animated node has a matrix: glTF animates translation, rotation and scale, "

@@ -138,10 +138,22 @@ def read_clips(
 
 
 def reader_warnings(doc: object) -> list[str]:
-    """What the reader warned about without stopping (a BVH file's Frames count)."""
+    """What the reader warned about without stopping (a BVH file's Frames count, a glTF's
+    required extensions quatanim does not know)."""
     from quatanim.io.bvh_read import BvhDocument
+    from quatanim.io.gltf_doc import GltfDocument
 
-    return doc.warnings if isinstance(doc, BvhDocument) else []
+    if isinstance(doc, BvhDocument):
+        return doc.warnings
+    if isinstance(doc, GltfDocument):
+        from quatanim.io.gltf_rewrite import UNKNOWN_EXTENSION, unknown_required_extensions
+
+        return [
+            f"{doc.path}: /extensionsRequired/{i}: {UNKNOWN_EXTENSION.format(name=name)}"
+            for i, name in unknown_required_extensions(doc)
+        ]
+    return []
+
 
 
 def source_frame_time(clip: Clip, doc: object) -> tuple[float, bool]:

@@ -298,8 +298,7 @@ def _verdict(c: Comparison, ref: Reference) -> tuple[str, str]:
         f"vertex {c.vertex} of {c.joint}" if c.vertex is not None else f"a shell point of {c.joint}"
     )
     share = (
-        f" ({100 * c.tolerance / ref.share_of:.3g}% of the reference's size "
-        f"{ref.share_of:.4g})"
+        f" ({100 * c.tolerance / ref.share_of:.3g}% of the reference's size {ref.share_of:.4g})"
         if ref.share_of
         else ""
     )
@@ -357,9 +356,15 @@ def _validate_gltf(path: str, options: ValidateOptions, report: FileReport) -> N
     hierarchy, then the key value rules on every channel it could read."""
     from quatanim.io.gltf_doc import load_gltf
     from quatanim.io.gltf_read import read_clips_collecting
+    from quatanim.io.gltf_rewrite import UNKNOWN_EXTENSION, unknown_required_extensions
 
     doc = load_gltf(path)
     nodes = doc.items("nodes")
+    for i, name in unknown_required_extensions(doc):
+        message = UNKNOWN_EXTENSION.format(name=name)
+        report.findings.append(
+            Finding("EXTENSION_UNKNOWN", message, path, f"/extensionsRequired/{i}")
+        )
     for problem in checks.node_problems(nodes):
         report.findings.append(_finding(path, Located(problem, problem.pointer)))
     clips, found = read_clips_collecting(doc)

@@ -354,3 +354,24 @@ def test_a_tiny_compressed_stream_stored_plain_keeps_its_keys_on_one_hemisphere(
             if track.path == "rotation":
                 assert np.all(quat.dot(track.values[1:], track.values[:-1]) >= 0)
     assert run(out, "--strict").exit_code == 0
+
+
+@pytest.mark.gltf_invalid_ok  # (the Khronos validator cannot load an unknown required one)
+def test_an_unknown_required_extension_is_a_warning(tmp_path: Path):
+    """A loader must not pretend to understand a required extension: quatanim goes on
+    (the data may be plain), says so in validate and in every command that reads it."""
+    path = write_gltf(tmp_path, change=lambda d: d.update(extensionsRequired=["ACME_sauce"]))
+    result = run(path, "--format", "json")
+    (finding,) = json.loads(result.output)["files"][0]["findings"]
+    assert finding["code"] == "EXTENSION_UNKNOWN" and finding["severity"] == "warning"
+    assert finding["pointer"] == "/extensionsRequired/0" and "ACME_sauce" in finding["message"]
+    assert result.exit_code == 0
+    converted = CliRunner().invoke(main, ["convert", str(path), "-o", str(tmp_path / "o.glb")])
+    assert converted.exit_code == 0
+    assert f"warning: {path}: /extensionsRequired/0: ACME_sauce is required" in converted.output
+    known = write_gltf(
+        tmp_path,
+        change=lambda d: d.update(extensionsRequired=["KHR_mesh_quantization"]),
+        name="k.gltf",
+    )
+    assert "EXTENSION_UNKNOWN" not in codes(run(known, "--format", "json"))

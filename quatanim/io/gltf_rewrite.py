@@ -62,6 +62,27 @@ COMPACTION_SAFE_EXTENSIONS = frozenset(
 )
 
 
+#: What is said of a required extension quatanim does not know (reader warning, validate).
+UNKNOWN_EXTENSION = (
+    "{name} is required, and quatanim does not know it: data it changes are read and "
+    "written as plain glTF (kept listed as required)"
+)
+
+
+def unknown_required_extensions(doc: GltfDocument) -> list[tuple[int, str]]:
+    """(index, name) of each extension in extensionsRequired that quatanim does not know
+    (not in `COMPACTION_SAFE_EXTENSIONS`): it may change what data mean, and quatanim
+    reads and writes them as plain glTF."""
+    required = doc.json.get("extensionsRequired")
+    if not isinstance(required, list):
+        return []
+    return [
+        (i, name)
+        for i, name in enumerate(required)
+        if isinstance(name, str) and name not in COMPACTION_SAFE_EXTENSIONS
+    ]
+
+
 def copy_json(value: Any) -> Any:
     """A deep copy of parsed JSON (dicts, lists, str, numbers, bools, None): a JSON round
     trip, several times faster than copy.deepcopy on big documents. Floats survive exactly
