@@ -968,7 +968,14 @@ def add_onto(
         key = clip.name if clip.name else f"#{clip.source_index}"
         if key in incoming:
             warnings.append(f"{base_path}: replaced the existing animation {key!r}")
-            ordered.append(incoming.pop(key))
+            # In its place, and named as it was ("#0" is only the CSV's name for an unnamed
+            # one): what the CSV does not carry (KHR_animation_pointer channels, the
+            # animation's extras) stays.
+            ordered.append(
+                dataclasses.replace(
+                    incoming.pop(key), name=clip.name, source_index=clip.source_index
+                )
+            )
         else:
             ordered.append(clip)
     ordered.extend(incoming.values())

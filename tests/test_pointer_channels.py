@@ -181,3 +181,20 @@ def test_a_pointer_sampler_that_cannot_be_read_is_an_error_when_retimed(
     assert result.exit_code == 1
     assert result.output.startswith(f"Error: {bad}: /accessors/")
     assert not (tmp_path / "x.glb").exists()
+
+
+def test_onto_keeps_the_pointer_channels_a_csv_cannot_carry(tmp_path: Path, pointed: Path):
+    """`convert model.glb -o anim.csv`, edit, `convert anim.csv --onto model.glb`: the
+    animation replaced keeps its KHR_animation_pointer channels (they were dropped)."""
+    csv = tmp_path / "anim.csv"
+    assert run("convert", pointed, "-o", csv).exit_code == 0
+    out = tmp_path / "onto.glb"
+    result = run("convert", csv, "--onto", pointed, "-o", out)
+    assert result.exit_code == 0, result.output
+    assert "replaced the existing animation" in result.output
+    for pointer in (COLOR, ROUGH, METAL):
+        t0, v0, _ = _played(pointed, pointer)
+        t1, v1, _ = _played(out, pointer)
+        assert np.array_equal(t0, t1) and np.array_equal(v0, v1)
+    (anim,) = load_gltf(out).json["animations"]
+    assert sum("node" in c["target"] for c in anim["channels"]) == 2  # the CSV's two tracks
