@@ -698,13 +698,17 @@ def _info_model(path: str, clips: list[Any], doc: Any) -> Any:
     hierarchy cannot be read: the animations are shown all the same."""
     from quatanim import compare
     from quatanim import info as info_module
-    from quatanim.errors import QuatanimError
+    from quatanim.errors import InputError, QuatanimError
 
     try:
         return info_module.model_figures(compare.make_model(path, clips, doc))
     except (QuatanimError, ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
         if _State.debug:
             raise
+        if isinstance(exc, InputError) and exc.path == path:
+            place = f"{path}: {exc.where}" if exc.where not in (None, "") else path
+            _log(f"warning: {place}: no model figures (size, reaches): {exc.message}")
+            return None
         what = str(exc) if isinstance(exc, QuatanimError) else f"{type(exc).__name__}: {exc}"
         _log(f"warning: {path}: no model figures (size, reaches): {what}")
         return None

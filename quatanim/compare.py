@@ -115,7 +115,12 @@ def shell_distance(text: str | None, size: float) -> float:
 
 
 def make_model(path: str, clips: list[Clip], doc: Any, *, shell: str | None = None) -> Model:
-    """The `Model` of clips and document read from `path` (see `model_bodies`)."""
+    """The `Model` of clips and document read from `path` (see `model_bodies`); rotation
+    keys that are no rotation (zero, not finite) are refused, naming the channel, as every
+    command refuses them (`pipeline.refuse_bad_rotations`): nothing could be posed."""
+    from quatanim import pipeline
+
+    pipeline.refuse_bad_rotations(path, clips)
     skeleton, bodies = model_bodies(doc, clips)
     size_from = "meshes" if bodies.rigid or bodies.skinned else "joints"
     bodies = bodies.with_shell(shell_distance(shell, bodies.size))

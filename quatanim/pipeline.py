@@ -225,7 +225,7 @@ def convert(
     if compressing and out_kind != "gltf":
         raise OutputError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
     clips, doc = read_clips(input_path, csv_options, bvh_options)
-    _refuse_bad_rotations(input_path, clips)
+    refuse_bad_rotations(input_path, clips)
     clips = _bvh_clip(clips, output_path, bvh_write, input_path)
     result = JobResult(
         notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
@@ -526,7 +526,7 @@ def resample(
     # One budget for everything that makes keys from this file's values (quatanim.limits).
     budget = KeyBudget(input_path)
     clips, doc = read_clips(input_path, csv_options, bvh_options, budget=budget)
-    _refuse_bad_rotations(input_path, clips)
+    refuse_bad_rotations(input_path, clips)
     clips = _bvh_clip(clips, output_path, bvh_write, input_path)
     result = JobResult(
         notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
@@ -831,7 +831,7 @@ def _warn_over_distance(input_path: str, moved: Any, warnings: list[str]) -> Non
         )
 
 
-def _refuse_bad_rotations(input_path: str, clips: list[Clip]) -> None:
+def refuse_bad_rotations(input_path: str, clips: list[Clip]) -> None:
     """Every command refuses rotation keys that are no rotation (zero, not finite), as
     resampling does: nothing would be written but NaN."""
     from quatanim.resample import SourceCurveError, check_rotation_keys

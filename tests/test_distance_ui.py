@@ -427,10 +427,34 @@ def test_info_model_unreadable_is_a_warning(tmp_path: Path):
     result = run("info", broken, "--json")
     assert result.exit_code == 0
     assert (
-        f"warning: {broken}: no model figures (size, reaches): {broken}: "
-        "/meshes/0/primitives/0/attributes/POSITION:" in result.output
+        f"warning: {broken}: /meshes/0/primitives/0/attributes/POSITION: no model figures "
+        "(size, reaches): " in result.output
     )
     assert json.loads(result.output[result.output.index("{") :])["model"] is None
+
+
+@pytest.mark.gltf_invalid_ok
+def test_info_model_of_a_zero_rotation_key_says_which(tmp_path: Path):
+    """A rotation key of zero length poses nothing: the warning names its channel and key
+    (it said 'ValueError: Found non-finite quaternions', after a numpy RuntimeWarning)."""
+    doc = load_gltf(FOX)
+    sampler = doc.json["animations"][0]["samplers"][0]
+    values = np.array(doc.read_accessor(sampler["output"]))
+    assert values.shape[1] == 4
+    from quatanim.io.gltf_write import BinaryWriter
+
+    values[2] = 0.0
+    writer = BinaryWriter(doc)
+    sampler["output"] = writer.add_accessor(values.astype(np.float32), "VEC4")
+    writer.finish()
+    broken = tmp_path / "zero.glb"
+    doc.save(str(broken))
+    result = run("info", broken)
+    assert result.exit_code == 0
+    (line,) = [x for x in result.output.splitlines() if "no model figures" in x]
+    assert line.startswith(f"warning: {broken}: /animations/0/channels/")
+    assert "key 2 at" in line and "zero length" in line
+    assert "RuntimeWarning" not in result.output and "ValueError" not in result.output
 
 
 # -- plot --compare --displacement ---------------------------------------------------------
