@@ -188,11 +188,13 @@ class GltfDocument:
         # Matrices of 1- and 2-byte components pad each column to 4 bytes (spec 3.6.2.4);
         # animation data never uses them, so refuse rather than decode wrongly.
         stride = view.get("byteStride", elem_size)
-        if not isinstance(stride, int) or stride < elem_size:
+        if not isinstance(stride, int) or isinstance(stride, bool) or stride < elem_size:
             raise InputError(
                 self.path,
                 f"{vptr}/byteStride",
-                f"byteStride {stride!r} is smaller than the element size {elem_size}",
+                f"byteStride {stride!r} is smaller than the element size {elem_size}"
+                if isinstance(stride, int) and not isinstance(stride, bool)
+                else f"expected an integer byteStride, got {stride!r}",
             )
         needed = byte_offset + stride * (count - 1) + elem_size
         if needed > len(data):

@@ -233,6 +233,12 @@ def cases() -> list[tuple[str, bytes, str, str]]:
         "a KHR_animation_pointer channel names a missing sampler",
     )
     mutated(
+        "stride_not_integer",
+        lambda d: d["bufferViews"][1].update(byteStride=16.0),
+        "{f}: /bufferViews/1/byteStride: expected an integer byteStride, got 16.0",
+        "byteStride written as a float",
+    )
+    mutated(
         "sparse_indices_not_object",
         lambda d: d["accessors"][1].update(
             sparse={"count": 1, "indices": 5, "values": {"bufferView": 1}}
