@@ -33,6 +33,11 @@ JSON schema (stable key order; numbers in seconds, degrees, degrees per second, 
               "time_compression": str | null,   # the key times' view's extension
               "time_shared": bool}              # key times shared with another channel
            } | null}
+         ],
+         "pointer_channels": [             # KHR_animation_pointer channels (glTF; in the
+           {"channel": int, "pointer": str,  # duration above): kept as they are, moved by
+            "interpolation": str, "keys": int,  # retime
+            "start": float, "end": float}
          ]}
       ],
       "model": {                           # the posed model (null if it cannot be read)
@@ -139,6 +144,34 @@ def model_figures(model: Any, max_samples: int = REACH_SAMPLES) -> dict[str, Any
     }
 
 
+def _pointer_channels(doc: Any, clip: Clip) -> list[dict[str, Any]]:
+    """The KHR_animation_pointer channels of a glTF animation (`quatanim.io.gltf_pointer`):
+    channel index, pointer, interpolation, keys, time range; none when unreadable (the
+    commands that leave them alone keep them as they are; retime says what is wrong)."""
+    if doc is None or clip.source_index is None:
+        return []
+    from quatanim.errors import InputError
+    from quatanim.io.gltf_pointer import pointer_tracks
+
+    try:
+        found = pointer_tracks(doc, clip.source_index)
+    except InputError:
+        return []
+    rows = [
+        {
+            "channel": ci,
+            "pointer": item.track.target,
+            "interpolation": item.track.interpolation,
+            "keys": item.track.key_count,
+            "start": float(item.track.times[0]),
+            "end": float(item.track.times[-1]),
+        }
+        for item in found
+        for ci in item.channels
+    ]
+    return sorted(rows, key=lambda row: row["channel"])
+
+
 def describe(
     path: str,
     clips: list[Clip],
@@ -166,8 +199,9 @@ def describe(
                     inputs[i] = inputs.get(i, 0) + 1
     animations = []
     for index, clip in enumerate(clips):
-        starts = [float(t.times[0]) for t in clip.tracks]
-        ends = [float(t.times[-1]) for t in clip.tracks]
+        pointers = _pointer_channels(doc, clip)
+        starts = [float(t.times[0]) for t in clip.tracks] + [p["start"] for p in pointers]
+        ends = [float(t.times[-1]) for t in clip.tracks] + [p["end"] for p in pointers]
         channels = []
         for track in clip.tracks:
             entry: dict[str, Any] = {
@@ -182,11 +216,12 @@ def describe(
             {
                 "index": clip.source_index if clip.source_index is not None else index,
                 "name": clip.name,
-                "duration": (max(ends) - min(starts)) if channels else 0.0,
-                "start": min(starts) if channels else 0.0,
-                "end": max(ends) if channels else 0.0,
+                "duration": (max(ends) - min(starts)) if starts else 0.0,
+                "start": min(starts) if starts else 0.0,
+                "end": max(ends) if starts else 0.0,
                 "bytes": _share(sizes, clip, index),
                 "channels": channels,
+                "pointer_channels": pointers,
             }
         )
     out: dict[str, Any] = {
@@ -299,6 +334,11 @@ def to_text(info: dict[str, Any]) -> str:
         out.append(
             f"animation {anim['index']} {name!r}: {anim['duration']:.4g} s "
             f"({anim['start']:.4g}-{anim['end']:.4g}), {len(anim['channels'])} channels"
+            + (
+                f" and {len(anim['pointer_channels'])} KHR_animation_pointer"
+                if anim["pointer_channels"]
+                else ""
+            )
             + stored
         )
         rows = []
@@ -323,6 +363,14 @@ def to_text(info: dict[str, Any]) -> str:
                     encoding_text(ch.get("encoding")),
                     _time_text(ch.get("encoding")),
                 ]
+            )
+        for ptr in anim["pointer_channels"]:
+            span = ptr["end"] - ptr["start"]
+            rate = (ptr["keys"] - 1) / span if span > 0 else None
+            rows.append(
+                [ptr["pointer"], "pointer", ptr["interpolation"], str(ptr["keys"])]
+                + [f"{ptr['start']:.4g}-{ptr['end']:.4g}", _num(rate, ".4g")]
+                + ["-"] * (len(headers) - 6)
             )
         widths = [
             max(len(h), *(len(r[i]) for r in rows)) if rows else len(h)

@@ -198,3 +198,19 @@ def test_onto_keeps_the_pointer_channels_a_csv_cannot_carry(tmp_path: Path, poin
         assert np.array_equal(t0, t1) and np.array_equal(v0, v1)
     (anim,) = load_gltf(out).json["animations"]
     assert sum("node" in c["target"] for c in anim["channels"]) == 2  # the CSV's two tracks
+
+
+def test_info_lists_pointer_channels(pointed: Path):
+    import json
+
+    result = run("info", pointed, "--json")
+    assert result.exit_code == 0
+    (anim,) = json.loads(result.output)["animations"]
+    rows = anim["pointer_channels"]
+    assert [r["pointer"] for r in rows] == [COLOR, ROUGH, METAL]
+    assert [r["interpolation"] for r in rows] == ["LINEAR", "STEP", "CUBICSPLINE"]
+    assert [r["keys"] for r in rows][1:] == [4, 3]
+    assert anim["end"] == pytest.approx(4.0)  # the roughness channel is the longest
+    text = run("info", pointed).output
+    assert "2 channels and 3 KHR_animation_pointer" in text
+    assert any(line.split()[:3] == [ROUGH, "pointer", "STEP"] for line in text.splitlines())
