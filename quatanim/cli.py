@@ -139,6 +139,17 @@ def main() -> None:
     """
 
 
+class _FloatRange(click.FloatRange):
+    """click's FloatRange, refusing NaN: it compares false with every bound, so click let
+    ``--unit-tolerance nan`` through (validate then checked nothing)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        number = super().convert(value, param, ctx)
+        if number != number:
+            self.fail(f"{value!r} is not a number.", param, ctx)
+        return number
+
+
 # -- shared option groups -------------------------------------------------------------------
 def _outputs(func: F) -> F:
     """-o (one input), --out-dir (many), --jobs, --embed, --in-place."""
@@ -198,12 +209,12 @@ def _csv_input_options(func: F) -> F:
     )(func)
     func = click.option(
         "--input-fps",
-        type=click.FloatRange(min=0, min_open=True),
+        type=_FloatRange(min=0, min_open=True),
         help="Frames per second of a CSV 'frame' column.",
     )(func)
     func = click.option(
         "--matrix-tolerance",
-        type=click.FloatRange(min=0),
+        type=_FloatRange(min=0),
         default=1e-2,
         show_default=True,
         help="Largest ‖MᵀM − I‖ of a CSV matrix still projected to the nearest "
@@ -428,6 +439,22 @@ def _plan(
         raise click.UsageError(str(exc)) from None
 
 
+def _check_report(report_path: str | None, planned: list[Any], embed: bool) -> None:
+    """--report names a file of its own (not an input, not what an output writes): a usage
+    error before any job runs (a batch writes its report after them all)."""
+    if report_path is None:
+        return
+    from quatanim.errors import OptionError
+    from quatanim.pipeline import check_report_path
+
+    try:
+        check_report_path(
+            report_path, [j.input for j in planned], [j.output for j in planned], embed=embed
+        )
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
 def _run_batch(
     jobs: list[Any],
     func: Callable[..., Any],
@@ -499,7 +526,7 @@ def _resample_summary(input_path: str, result: Any) -> None:
 @_csv_input_options
 @click.option(
     "--fps",
-    type=click.FloatRange(min=0, min_open=True),
+    type=_FloatRange(min=0, min_open=True),
     help="Frame rate: of a CSV 'frame' column read (unless --input-fps gives it) and of a "
     "BVH written (default: the source's frame rate or key spacing).",
 )
@@ -774,6 +801,7 @@ def resample(
 
     _check_compress(compression, options)
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    _check_report(report_path, planned, embed)
     bvh = _bvh_options(bvh_scale, bvh_positions)
     func = functools.partial(
         pipeline.resample_job,
@@ -869,6 +897,7 @@ def retime(
         )
     _check_compress(compression, options)
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    _check_report(report_path, planned, embed)
     bvh = _bvh_options(bvh_scale, bvh_positions)
     func = functools.partial(
         pipeline.retime_job,
@@ -971,9 +1000,13 @@ def plot(
       quatanim plot Fox.glb --compare out.glb --displacement --distance-tolerance 0.1% -o f.png
     """
     from quatanim import pipeline
-    from quatanim.errors import QuatanimError
-    from quatanim.plot import plot_clips
+    from quatanim.errors import OptionError, QuatanimError
+    from quatanim.plot import check_image_path, plot_clips
 
+    try:
+        check_image_path(output_path)
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
     if displacement and compare is None:
         raise click.UsageError("--displacement needs --compare (the file to measure against)")
     lengths = (("--distance-tolerance", distance_tolerance), ("--shell-distance", shell_distance))
@@ -1063,7 +1096,7 @@ def _plot_displacement(
 @click.option("--ignore", default="", metavar="CODE,...", help="Codes to leave out.")
 @click.option(
     "--unit-tolerance",
-    type=click.FloatRange(min=0, min_open=True),
+    type=_FloatRange(min=0, min_open=True),
     default=0.00769,
     show_default=True,
     help="Largest | |q| - 1 | of a rotation key (default: the Khronos validator's "
@@ -1071,7 +1104,7 @@ def _plot_displacement(
 )
 @click.option(
     "--max-angular-speed",
-    type=click.FloatRange(min=0, min_open=True),
+    type=_FloatRange(min=0, min_open=True),
     help="Warn where rotation speed exceeds this, deg/s.",
 )
 @click.option(
@@ -1081,14 +1114,14 @@ def _plot_displacement(
 )
 @click.option(
     "--loop-tolerance",
-    type=click.FloatRange(min=0),
+    type=_FloatRange(min=0),
     default=0.1,
     show_default=True,
     help="With --loop: largest rotation seam, degrees.",
 )
 @click.option(
     "--gimbal-tolerance",
-    type=click.FloatRange(min=0),
+    type=_FloatRange(min=0),
     default=1.0,
     show_default=True,
     help="CSV Euler keys within this many degrees of gimbal lock get a warning.",

@@ -56,6 +56,8 @@ class OptionSpec:
             return None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return f"expected a number, got {type(value).__name__}"
+        if value != value:  # NaN: within no range, and an option without one needs a number
+            return f"expected {self.range_text() or 'a number'}"
         if self.kind is int and value != int(value):
             return "expected a whole number"
         low_ok = (
@@ -64,7 +66,7 @@ class OptionSpec:
             or (value == self.minimum and not self.minimum_open)
         )
         high_ok = self.maximum is None or value <= self.maximum
-        if not (low_ok and high_ok) or value != value:
+        if not (low_ok and high_ok):
             return f"expected {self.range_text()}"
         return None
 

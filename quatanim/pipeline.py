@@ -84,6 +84,37 @@ def check_output(inputs: list[str], output: str, *, in_place: bool = False) -> N
             )
 
 
+def written_files(output_path: str, *, embed: bool = False) -> list[str]:
+    """The files writing `output_path` makes: a .gltf's .bin beside it too (unless
+    embedded)."""
+    if output_path.lower().endswith(".gltf") and not embed:
+        return [os.path.splitext(output_path)[0] + ".bin", output_path]
+    return [output_path]
+
+
+def check_report_path(
+    report_path: str, inputs: Sequence[str], outputs: Sequence[str], *, embed: bool = False
+) -> None:
+    """--report must name a file of its own: not an input (--in-place does not apply to it)
+    nor a file an output writes (the report would replace it). A usage error."""
+
+    def same(a: str, b: str) -> bool:
+        return os.path.abspath(a) == os.path.abspath(b) or same_file(a, b)
+
+    for path in inputs:
+        if same(path, report_path):
+            raise OptionError(
+                f"{report_path}: --report names an input file; expected a file of its own"
+            )
+    for output in outputs:
+        for written in written_files(output, embed=embed):
+            if same(written, report_path):
+                what = "the output" if written == output else f"the buffer {output} writes"
+                raise OptionError(
+                    f"{report_path}: --report names {what}; expected a file of its own"
+                )
+
+
 def input_files(input_path: str, doc: object, *extra: str | None, in_place: bool) -> list[str]:
     """The files a job's outputs must not replace unless asked (`in_place`): the input, the
     files a glTF input is made of (its .bin, its images) and `extra` inputs (--onto,
@@ -176,7 +207,7 @@ def _bvh_clip(
     animation = write.animation if write is not None else None
     if file_kind(output_path) != "bvh":
         if animation is not None:
-            raise OutputError(f"{output_path}: --animation chooses the animation of a BVH output")
+            raise OptionError(f"{output_path}: --animation chooses the animation of a BVH output")
         return clips
     return [choose_clip(clips, animation, input_path)]
 
@@ -212,18 +243,16 @@ def convert(
     With `compression` (glTF out), every key is kept and stored as it says, each value
     within `tolerances` (default: 0.1° and resample's other defaults).
     """
-    _check_kinds(input_path, output_path, embed=embed)
+    compressing = compression is not None and compression.enabled
+    _check_kinds(input_path, output_path, embed=embed, compress=compressing, bvh_write=bvh_write)
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
-    check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
     if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
-        raise OutputError(f"{output_path}: --onto needs a CSV input and a glTF output")
+        raise OptionError(f"{output_path}: --onto needs a CSV input and a glTF output")
     if mesh_path is not None and in_kind == "bvh" and out_kind == "gltf":
-        raise OutputError(
+        raise OptionError(
             f"{output_path}: --mesh is for CSV input (a BVH becomes a skinned stick figure)"
         )
-    compressing = compression is not None and compression.enabled
-    if compressing and out_kind != "gltf":
-        raise OutputError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
+    check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
     clips, doc = read_clips(input_path, csv_options, bvh_options)
     refuse_bad_rotations(input_path, clips)
     clips = _bvh_clip(clips, output_path, bvh_write, input_path)
@@ -519,10 +548,11 @@ def resample(
     from quatanim.resample import SourceCurveError, resample_clip
 
     started = time.perf_counter()
-    _check_kinds(input_path, output_path, embed=embed)
-    check_output([input_path], output_path, in_place=in_place)
+    compressing = compression is not None and compression.enabled
+    _check_kinds(input_path, output_path, embed=embed, compress=compressing, bvh_write=bvh_write)
     if report_path is not None:
-        check_output([input_path], report_path, in_place=False)
+        check_report_path(report_path, [input_path], [output_path], embed=embed)
+    check_output([input_path], output_path, in_place=in_place)
     # One budget for everything that makes keys from this file's values (quatanim.limits).
     budget = KeyBudget(input_path)
     clips, doc = read_clips(input_path, csv_options, bvh_options, budget=budget)
@@ -543,9 +573,6 @@ def resample(
                 bvh_write = dataclasses.replace(write, fps=options.fps)
     result.keys_in = sum(t.key_count for c in clips for t in c.tracks)
     result.bytes_in = _input_bytes(clips, doc)
-    compressing = compression is not None and compression.enabled
-    if compressing and file_kind(output_path) != "gltf":
-        raise OutputError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
     if retime is not None:
         clips = _retime(input_path, doc, clips, retime)
     compressed: list[CompressedClip] = []
@@ -866,16 +893,29 @@ def retime(
     return resample(input_path, output_path, resample_options, retime=options, **kwargs)
 
 
-def _check_kinds(input_path: str, output_path: str, *, embed: bool = False) -> None:
+def _check_kinds(
+    input_path: str,
+    output_path: str,
+    *,
+    embed: bool = False,
+    compress: bool = False,
+    bvh_write: BvhWriteOptions | None = None,
+) -> None:
+    """The input's type (bad input) and the output's, with the options that only some
+    outputs take (usage errors, `OptionError`), before anything is read."""
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
     if in_kind not in ("csv", "gltf", "bvh"):
         raise InputError(
             input_path, None, f"unsupported input type {in_kind}; expected {INPUT_TYPES}"
         )
     if out_kind not in ("csv", "gltf", "bvh"):
-        raise OutputError(
+        raise OptionError(
             f"{output_path}: unsupported output type {out_kind}; expected {OUTPUT_TYPES}"
         )
+    if compress and out_kind != "gltf":
+        raise OptionError(f"{output_path}: --compress needs a glTF output (.glb or .gltf)")
+    if bvh_write is not None and bvh_write.animation is not None and out_kind != "bvh":
+        raise OptionError(f"{output_path}: --animation chooses the animation of a BVH output")
     if embed and out_kind != "gltf":
         # A .glb holds its buffer anyway (--embed changes nothing there); CSV and BVH have
         # no buffer to embed.

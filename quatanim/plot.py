@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from quatanim import interp, limits, quat
-from quatanim.errors import QuatanimError
+from quatanim.errors import OptionError, QuatanimError
 from quatanim.model import Clip, Track
 
 #: Curve samples per second of animation, and at most (see `quatanim.limits`).
@@ -73,6 +73,13 @@ def output_paths(output: str, clips: list[Clip]) -> list[str]:
     return names
 
 
+def check_image_path(output: str) -> None:
+    """The image types `plot_clips` writes: .png or .svg (else a usage error)."""
+    ext = os.path.splitext(output)[1].lower()
+    if ext not in (".png", ".svg"):
+        raise OptionError(f"{output}: unknown image type {ext or '(none)'}; expected .png or .svg")
+
+
 def plot_clips(
     clips: list[Clip],
     output: str,
@@ -89,11 +96,8 @@ def plot_clips(
 
     `displacement` (with `points`, the number of points it measures, and the distance
     `tolerance` to draw, if any) adds the posed model's displacement panel."""
+    check_image_path(output)
     ext = os.path.splitext(output)[1].lower()
-    if ext not in (".png", ".svg"):
-        raise QuatanimError(
-            f"{output}: unknown image type {ext or '(none)'}; expected .png or .svg"
-        )
     plt = _matplotlib()
     from quatanim.io.atomic import write_files_atomically
 

@@ -274,6 +274,110 @@ def test_embed_is_a_documented_no_op_for_glb_and_refused_for_csv_and_bvh(tmp_pat
         assert not out.exists()
 
 
+# -- usage errors: about the command line itself, exit 2 (README: exit codes) ---------------
+FOX = ASSETS / "Fox" / "Fox.glb"
+BVH = ASSETS / "bvh" / "cmu_01_01.bvh"
+
+USAGE_ERRORS = [
+    (
+        "animation-not-bvh",
+        ["convert", FOX, "-o", "{out}.csv", "--animation", "Walk"],
+        "{out}.csv: --animation chooses the animation of a BVH output",
+    ),
+    (
+        "compress-not-gltf",
+        ["resample", FOX, "-o", "{out}.bvh", "--compress", "quantize", "--animation", "Walk"],
+        "{out}.bvh: --compress needs a glTF output (.glb or .gltf)",
+    ),
+    (
+        "onto-not-csv",
+        ["convert", FOX, "-o", "{out}.glb", "--onto", FOX],
+        "{out}.glb: --onto needs a CSV input and a glTF output",
+    ),
+    (
+        "mesh-for-bvh",
+        ["convert", BVH, "-o", "{out}.glb", "--mesh", "{out}.obj"],
+        "{out}.glb: --mesh is for CSV input (a BVH becomes a skinned stick figure)",
+    ),
+    (
+        "output-type",
+        ["convert", FOX, "-o", "{out}.txt"],
+        "{out}.txt: unsupported output type .txt; expected .glb, .gltf, .csv or .bvh",
+    ),
+    (
+        "report-is-output",
+        ["resample", FOX, "-o", "{out}.glb", "--report", "{out}.glb"],
+        "{out}.glb: --report names the output; expected a file of its own",
+    ),
+    (
+        "report-is-bin",
+        ["resample", FOX, "-o", "{out}.gltf", "--report", "{out}.bin"],
+        "{out}.bin: --report names the buffer {out}.gltf writes; expected a file of its own",
+    ),
+    (
+        "report-is-input",
+        ["resample", FOX, "-o", "{out}.glb", "--report", FOX, "--in-place"],
+        f"{FOX}: --report names an input file; expected a file of its own",
+    ),
+    (
+        "report-is-a-batch-output",
+        ["retime", FOX, SAMPLES / "arm.csv", "--out-dir", "{out}", "--report", "{out}/arm.glb",
+         "--fps", "10"],
+        "{out}/arm.glb: --report names the output; expected a file of its own",
+    ),
+    (
+        "nan-unit-tolerance",
+        ["validate", FOX, "--unit-tolerance", "nan"],
+        "Invalid value for '--unit-tolerance': 'nan' is not a number.",
+    ),
+    (
+        "nan-loop-tolerance",
+        ["validate", FOX, "--loop", "--loop-tolerance", "nan"],
+        "Invalid value for '--loop-tolerance': 'nan' is not a number.",
+    ),
+    (
+        "nan-max-angular-speed",
+        ["validate", FOX, "--max-angular-speed", "nan"],
+        "Invalid value for '--max-angular-speed': 'nan' is not a number.",
+    ),
+    (
+        "nan-fps",
+        ["convert", FOX, "-o", "{out}.bvh", "--animation", "Walk", "--fps", "nan"],
+        "Invalid value for '--fps': 'nan' is not a number.",
+    ),
+    (
+        "nan-offset",
+        ["retime", FOX, "-o", "{out}.glb", "--offset", "nan"],
+        "--offset nan: expected a number",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("case", "args", "expected"), USAGE_ERRORS, ids=[c[0] for c in USAGE_ERRORS]
+)
+def test_usage_errors_exit_2_with_one_line(tmp_path: Path, case: str, args: list, expected: str):
+    """Every error about the command line itself (an option's value, options that do not
+    go together, an output type) exits 2, as the README documents: they exited 1 (as bad
+    input does) or, for NaN tolerances and a --report naming the output, not at all (the
+    report replaced the output; validate checked nothing). The message is one line, and
+    nothing is written."""
+    out = tmp_path / "out"
+    given = [str(a).format(out=out) for a in args]
+    result = run(*given)
+    assert result.exit_code == 2, result.output
+    assert result.output.splitlines()[-1] == "Error: " + expected.format(out=out)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_input_still_exits_1(tmp_path: Path):
+    """What depends on the file (here: a trim beyond this animation's end) stays exit 1."""
+    result = run("retime", str(FOX), "-o", str(tmp_path / "x.glb"), "--start", "100")
+    assert result.exit_code == 1
+    assert result.output.startswith(f"Error: {FOX}: animation 'Survey': --start 100 s is ")
+    assert result.output.count("\n") == 1
+
+
 # -- happy paths ----------------------------------------------------------------------------
 def decode_track(doc, animation: int, channel: int) -> tuple[np.ndarray, np.ndarray, str]:
     anim = doc.json["animations"][animation]

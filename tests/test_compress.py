@@ -669,7 +669,7 @@ def test_convert_tolerances_need_compress(tmp_path: Path):
     result = run("convert", FOX, "-o", tmp_path / "x.glb", "--tolerance", "0.2")
     assert result.exit_code == 2 and "need --compress" in result.output
     result = run("convert", FOX, "-o", tmp_path / "x.csv", "--compress", "quantize")
-    assert result.exit_code == 1 and "needs a glTF output" in result.output
+    assert result.exit_code == 2 and "needs a glTF output" in result.output
 
 
 @pytest.mark.parametrize("mode", MODES[:2], ids=MODE_IDS[:2])

@@ -53,8 +53,11 @@ def test_unknown_channel_and_type(tmp_path: Path):
     assert (
         result.output == "Error: Fox.glb: animation 'Walk' has no rotation channel named 'nope'\n"
     )
-    result = run("plot", FOX, "-o", tmp_path / "x.jpg")
-    assert result.exit_code == 1 and "expected .png or .svg" in result.output
+    result = run("plot", FOX, "-o", tmp_path / "x.jpg")  # an option's value: a usage error
+    assert result.exit_code == 2
+    assert result.output.endswith(
+        f"\nError: {tmp_path / 'x.jpg'}: unknown image type .jpg; expected .png or .svg\n"
+    )
     assert list(tmp_path.iterdir()) == []
 
 
