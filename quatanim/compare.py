@@ -535,23 +535,24 @@ def proxied(
                 replace[id(track)] = replace[id(o_track)] = new
                 # Only the difference of the chains above sees the shared deviation.
                 if path == "translation":
-                    margin[sub] += PROXY_MARGIN * chains.parent_delta[j] * error
+                    margin[sub] += _estimate(PROXY_MARGIN, chains.parent_delta[j], error)
                 else:
                     scale = 1.0 if path == "rotation" else 1.0 / smallest
                     amount = 2 * math.sin(min(error, math.pi) / 2) if path == "rotation" else error
-                    with np.errstate(invalid="ignore"):
-                        margin[sub] += (
-                            PROXY_MARGIN
-                            * chains.parent_delta[j]
-                            * amount
-                            * scale
-                            * reach
-                            / max(chains.parent_min[j], 1e-300)
-                        )
-                    relative[sub] += PROXY_MARGIN * (chains.own_cond[j] - 1.0) * amount * scale
+                    margin[sub] += _estimate(
+                        PROXY_MARGIN,
+                        chains.parent_delta[j],
+                        amount,
+                        scale,
+                        reach,
+                        1.0 / max(chains.parent_min[j], 1e-300),
+                    )
+                    relative[sub] += _estimate(
+                        PROXY_MARGIN, chains.own_cond[j] - 1.0, amount, scale
+                    )
                 break
             replace[id(track)] = new
-            margin[sub] += PROXY_MARGIN * error * per_unit
+            margin[sub] += _estimate(PROXY_MARGIN, error, per_unit)
     channels = len({id(t) for t in replace.values()})
 
     def swap(clip: Clip) -> Clip:
@@ -559,6 +560,26 @@ def proxied(
         return Clip(clip.name, tracks, clip.source_index, list(clip.notes))
 
     return Proxied(swap(source), swap(output), margin, relative, channels)
+
+
+def _estimate(*factors: Any) -> np.ndarray:
+    """The product of the non-negative factors of a proxy's estimated part, 0 wherever a
+    factor is 0: the part then vanishes (parent chains identical in both clips, a proxy
+    that is exact, a conformal chain, a body that does not move) even where another factor
+    is unbounded (a chain scaled to zero has an infinite condition number; a proxy may have
+    an infinite deviation). 0 · ∞ would be NaN, which compares false with every tolerance,
+    so a NaN bound passed for certified (a constant CUBICSPLINE scale of 0, say)."""
+    arrays = np.broadcast_arrays(*(np.asarray(f, dtype=np.float64) for f in factors))
+    vanishes = np.zeros(arrays[0].shape, dtype=bool)
+    for a in arrays:
+        vanishes |= a == 0
+    out = np.ones(arrays[0].shape)
+    # Finite factors whose product is beyond float64 give an unbounded estimate: inf.
+    with np.errstate(over="ignore"):
+        for a in arrays:
+            np.multiply(out, a, out=out, where=~vanishes)
+    out[vanishes] = 0.0
+    return out
 
 
 def _proxy(build: Any, track: Track, tol: float) -> Any:
@@ -624,7 +645,11 @@ def certify_target(target: float, prox: Proxied, moves: np.ndarray) -> float:
     fails however far the others are refined.)"""
     if not np.any(moves):
         return target
-    inner = (target - prox.margin[moves]) / (1.0 + prox.relative[moves])
+    margin, relative = prox.margin[moves], prox.relative[moves]
+    # An unbounded part leaves nothing of `target` for the certificate (the floor below).
+    bounded = np.isfinite(margin) & np.isfinite(relative)
+    inner = np.full(margin.shape, -np.inf)
+    np.divide(target - margin, 1.0 + relative, out=inner, where=bounded)
     return float(max(np.min(inner), 0.5 * target))
 
 
@@ -650,7 +675,7 @@ def compare_clips(
         target=certify_target(target, prox, moves),
         moves=moves,
     )
-    margin = np.where(moves, prox.margin + prox.relative * cert.per_joint, 0.0)
+    margin = np.where(moves, prox.margin + _estimate(prox.relative, cert.per_joint), 0.0)
     total = np.where(moves, cert.per_joint + margin, 0.0)
     bound = float(total.max()) if total.size else 0.0
     peaks = cert.peaks if cert.peaks.size else posed.key_times([reference, other])[:1]

@@ -849,7 +849,7 @@ def _warn_over_distance(input_path: str, moved: Any, warnings: list[str]) -> Non
     """Never silent: a distance resample whose certified bound stays above the tolerance
     (even the tightest placement does not certify it: non-unit keys, a curved source's
     proxy) says so."""
-    if moved.bound > moved.tolerance:
+    if not moved.bound <= moved.tolerance:  # NaN too
         name = moved.animation if moved.animation is not None else "animation"
         warnings.append(
             f"{input_path}: {name}: the certified displacement bound {moved.bound:.4g} is "

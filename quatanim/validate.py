@@ -316,7 +316,7 @@ def _verdict(c: Comparison, ref: Reference) -> tuple[str, str]:
             f"displacement measured {measured} exceeds {tolerance} "
             f"(certified bound {c.bound:.4g}){proxy}",
         )
-    if c.bound > c.tolerance:
+    if not c.bound <= c.tolerance:  # NaN too: a bound that is no number proves nothing
         return (
             "DISTANCE_UNCERTIFIED",
             f"certified bound {c.bound:.4g} is above {tolerance}, measured {measured}: "

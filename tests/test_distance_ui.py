@@ -276,6 +276,53 @@ def test_a_proxied_comparison_within_the_tolerance_passes_however_close():
         assert got.measured <= got.bound <= target, step
 
 
+CUBIC_SCALE_CSV = (
+    "time,target,interpolation,sx,sy,sz,in_sx,in_sy,in_sz,out_sx,out_sy,out_sz,tx,ty,tz\n"
+    + "".join(
+        f"{t},A,CUBICSPLINE,{{{k}}},1,1,0,0,0,0,0,0,,,\n" for k, t in enumerate((0, 0.5, 1.5, 2))
+    )
+    + "0,B,LINEAR,,,,,,,,,,0,1,0\n1,B,LINEAR,,,,,,,,,,1,1,0\n2.5,B,LINEAR,,,,,,,,,,2.5,1,0\n"
+)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize(
+    "sx", [(0, 0, 0, 0), (1, 0.5, 0, 0.5)], ids=["constant-zero", "through-zero"]
+)
+def test_cubicspline_scale_of_zero_is_certified_without_nan(tmp_path: Path, sx):
+    """A CUBICSPLINE scale at 0 (constant, zero tangents; or passing through 0) makes a
+    chain singular: its condition number is infinite, and the proxies' estimated part was
+    0 · ∞ = NaN (RuntimeWarning 'invalid value'), a bound that compared false with the
+    tolerance and so passed for certified ('displacement <= nan'). A part that vanishes
+    (an exact proxy, a body that does not move) is 0."""
+    src = tmp_path / "scale.csv"
+    src.write_text(CUBIC_SCALE_CSV.format(*sx))
+    itself = validate_json(src, "--reference", src, "--distance-tolerance", "1%")
+    assert itself.exit_code == 0, itself.output
+    (found,) = [f for f in findings(itself) if f["code"].startswith("DISTANCE")]
+    assert found["code"] == "DISTANCE_CERTIFIED" and found["distance"]["bound"] == 0.0
+    out = tmp_path / "out.glb"
+    result = run("resample", src, "-o", out, "--distance-tolerance", "1%")
+    assert result.exit_code == 0 and "nan" not in result.output, result.output
+    checked = validate_json(out, "--reference", src, "--distance-tolerance", "1%")
+    assert checked.exit_code == 0, checked.output
+    (found,) = [f for f in findings(checked) if f["code"].startswith("DISTANCE")]
+    assert found["code"] == "DISTANCE_CERTIFIED"
+    assert 0 <= found["distance"]["bound"] <= 0.01
+
+
+def test_a_nan_bound_is_not_certified():
+    """Belt and braces: a bound that is no number proves nothing."""
+    from quatanim.validate import Reference, _verdict
+
+    comparison = compare.Comparison(
+        animation="a", index=0, tolerance=1.0, bound=float("nan"), measured=0.0, joint="j",
+        vertex=None, time=0.0, ball=0.0,
+    )
+    reference = Reference(compare.read_model(str(FOX)), 1.0, None)
+    assert _verdict(comparison, reference)[0] == "DISTANCE_UNCERTIFIED"
+
+
 def test_bvh_and_csv_against_a_reference(tmp_path: Path):
     bvh = ASSETS / "bvh" / "rigify_6ch.bvh"
     out = tmp_path / "rigify.bvh"
