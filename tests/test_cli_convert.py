@@ -93,6 +93,26 @@ BAD_INPUTS = [
         "{f}:2: column 'rx': expected a finite number, got 'inf'",
     ),
     (
+        "tangent beyond float32",
+        b"time,interpolation,qx,qy,qz,qw,in_qx,in_qy,in_qz,in_qw,out_qx,out_qy,out_qz,out_qw\n"
+        b"0,CUBICSPLINE,0,0,0,1,0,0,0,0,1e300,0,0,0\n1,CUBICSPLINE,0,0,1,0,0,0,0,0,0,0,0,0\n",
+        "{f}:2: column 'out_qx': 1e+300 is outside the values glTF can store (up to "
+        "3.4028235e+38 in size, float32); expected a smaller number",
+    ),
+    (
+        "translation beyond float32",
+        b"time,tx,ty,tz\n0,0,0,0\n1,0,-4e38,0\n",
+        "{f}:3: column 'ty': -4e+38 is outside the values glTF can store (up to "
+        "3.4028235e+38 in size, float32); expected a smaller number",
+    ),
+    (
+        "matrix translation beyond float32",
+        b"time,m00,m01,m02,m03,m10,m11,m12,m13,m20,m21,m22,m23,m30,m31,m32,m33\n"
+        b"0,1,0,0,0,0,1,0,1e39,0,0,1,0,0,0,0,1\n",
+        "{f}:2: column 'm13': 1e+39 is outside the values glTF can store (up to "
+        "3.4028235e+38 in size, float32); expected a smaller number",
+    ),
+    (
         "time not increasing",
         b"time,qx,qy,qz,qw\n0,0,0,0,1\n0.5,0,0,0,1\n0.5,0,0,0,1\n",
         "{f}:4: time 0.5 s is not after the previous key's 0.5 s (target '{stem}'); "
@@ -164,6 +184,7 @@ BAD_INPUTS = [
 ]
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # numbers beyond float32 warned on writing
 @pytest.mark.parametrize(("case", "data", "expected"), BAD_INPUTS, ids=[c[0] for c in BAD_INPUTS])
 def test_bad_csv_input(tmp_path: Path, case: str, data: bytes, expected: str):
     src = write(tmp_path, "keys.csv", data)

@@ -340,17 +340,27 @@ class _Builder:
         path_name = path_of(group.kind)
         if interpolation == "CUBICSPLINE":
             assert group.in_columns is not None and group.out_columns is not None
-            a = self._numbers(rows, group.in_columns, [f"in_{m}" for m in group.members], prefix)
-            b = self._numbers(rows, group.out_columns, [f"out_{m}" for m in group.members], prefix)
+            a_names = [f"in_{m}" for m in group.members]
+            b_names = [f"out_{m}" for m in group.members]
+            a = self._numbers(rows, group.in_columns, a_names, prefix)
+            b = self._numbers(rows, group.out_columns, b_names, prefix)
+            for numbers, names in ((values, group.members), (a, a_names), (b, b_names)):
+                self._check_float32(rows, numbers, names, prefix)
             if group.kind == "quaternion":
                 quaternions(values, prefix)
             return [Track(name, path_name, times, np.stack([a, values, b], axis=1), interpolation)]
         if group.kind in PATH_OF_KIND:
+            self._check_float32(rows, values, group.members, prefix)
             return [Track(name, path_name, times, values, interpolation)]
         if group.kind == "quaternion":
             return [Track(name, "rotation", times, quaternions(values, prefix), interpolation)]
         if group.kind in ("matrix3", "matrix4"):
             four = group.kind == "matrix4"
+            if four:  # its translation is stored as it is
+                moved = [group.members.index(m) for m in ("m03", "m13", "m23")]
+                self._check_float32(
+                    rows, values[:, moved], [group.members[i] for i in moved], prefix
+                )
             decoded = matrices_to_quaternions(
                 values,
                 four=four,
@@ -388,6 +398,24 @@ class _Builder:
                 "more apart (densified in angle space so the keyed spin is kept)"
             )
         return [Track(name, "rotation", decoded.times, decoded.quats, interpolation)]
+
+    def _check_float32(
+        self, rows: list[int], numbers: np.ndarray, names: Sequence[str], prefix: str
+    ) -> None:
+        """Numbers glTF stores as they are (translation, scale, weights, CUBICSPLINE values
+        and tangents) must fit float32: beyond it they were written as infinity (numpy's
+        'overflow encountered in cast' warning, and a file the validator rejects)."""
+        k = limits.first_beyond_float32(numbers)
+        if k is None:
+            return
+        j = int(np.flatnonzero(~(np.abs(numbers[k]) <= limits.FLOAT32_MAX))[0])
+        raise self._fail(
+            self.t.lines[rows[k]],
+            f"column '{prefix}{names[j]}': {float(numbers[k, j])!r} is outside the values glTF "
+            f"can store (up to {limits.FLOAT32_MAX:.8g} in size, float32); expected a "
+            "smaller number",
+            "VALUE_NOT_FINITE",
+        )
 
     def _weights_width(self, target: Target, group: Group, row_ids: list[int]) -> Group:
         """Weights columns are shared by targets with different morph target counts: a
