@@ -403,7 +403,8 @@ def angular_speeds(track: Track) -> tuple[np.ndarray, np.ndarray]:
     constant rate: angle / Δt); for CUBICSPLINE `SPEED_SAMPLES_PER_INTERVAL` per interval,
     measured between samples of the spec's normalized Hermite, each with the interval it lies
     in; STEP (and one key) turns at no finite rate between its jumps: empty arrays.
-    Intervals of zero or negative length (broken input) count as infinitely fast.
+    Intervals of zero or negative length (broken input), and CUBICSPLINE samples next to
+    where the curve passes through zero length, count as infinitely fast.
     """
     n = track.key_count
     if track.interpolation == "STEP" or n < 2:
@@ -420,8 +421,16 @@ def angular_speeds(track: Track) -> tuple[np.ndarray, np.ndarray]:
     u = np.arange(m) / m
     t = np.append((track.times[:-1, None] + dt[:, None] * u).reshape(-1), track.times[-1])
     t = np.unique(t)  # float rounding may merge samples of a very short interval
-    q = interp.sample_track(track.times, track.values, track.interpolation, t, path="rotation")
+    # The Hermite before normalizing: where it passes through zero length (keys of opposite
+    # signs with zero tangents, as a CSV may hold them before sign fixing) no player can
+    # normalize it, and the rotation turns at no finite rate there.
+    raw = interp.sample_track(track.times, track.values, "CUBICSPLINE", t, path="translation")
+    length = quat.norm(raw)
+    defined = np.isfinite(length) & (length >= ZERO_QUAT_NORM)
+    unit = np.where(defined[:, None], raw, [0.0, 0.0, 0.0, 1.0])
+    q = unit / np.where(defined, length, 1.0)[:, None]
     speeds = interp.angular_speed(t, q)
+    speeds[~(defined[:-1] & defined[1:])] = np.inf
     segments = np.searchsorted(track.times, t[:-1], side="right") - 1
     return np.minimum(segments, n - 2), speeds
 

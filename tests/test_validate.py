@@ -192,6 +192,24 @@ def test_csv_sign_flip_reported_before_fixing(tmp_path: Path):
     assert finding["line"] == 3 and finding["time"] == 1.0
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_csv_cubicspline_through_zero_length_is_measured_not_a_crash(tmp_path: Path):
+    """Checked as written (before sign fixing), CUBICSPLINE keys q and -q with zero
+    tangents pass through zero length halfway: the angular speed there is infinite (it was
+    a ValueError traceback, 'Found zero norm quaternions'). What sign fixing writes is a
+    constant rotation, so only --max-angular-speed speaks of it."""
+    path = tmp_path / "keys.csv"
+    path.write_text(
+        "time,interpolation,qx,qy,qz,qw,in_qx,in_qy,in_qz,in_qw,out_qx,out_qy,out_qz,out_qw\n"
+        "0,CUBICSPLINE,0,0,0,1,0,0,0,0,0,0,0,0\n1,CUBICSPLINE,0,0,0,-1,0,0,0,0,0,0,0,0\n"
+    )
+    result = run(path, "--max-angular-speed", "720", "--format", "json")
+    assert result.exit_code == 0, result.output
+    found = {f["code"]: f for f in json.loads(result.output)["files"][0]["findings"]}
+    assert found["ANGULAR_SPEED"]["message"].startswith("inf deg/s between keys 0 and 1")
+    assert run(path).exit_code == 0
+
+
 @pytest.mark.gltf_invalid_ok
 def test_unreadable_file_exit_2(tmp_path: Path):
     bad = tmp_path / "bad.glb"
