@@ -435,3 +435,36 @@ def test_gltf_output_names_the_bin_by_uri(tmp_path: Path, name: str):
     assert all(c.isascii() and c not in " #" for c in buffer["uri"])
     assert (tmp_path / f"{name}.bin").stat().st_size == buffer["byteLength"]
     assert read_clips(load_gltf(out))[0].tracks  # quatanim reads its own output back
+
+
+@pytest.mark.gltf_baseline(ASSETS / "SimpleSkin" / "SimpleSkin.gltf")  # its own joint warnings
+@pytest.mark.parametrize("suffix", [".gltf", ".glb"])
+def test_resampled_simpleskin_keeps_no_dead_bytes(tmp_path: Path, suffix: str):
+    """SimpleSkin keeps its animation's times and rotations in one shared buffer view of
+    their own (in a fourth data-URI buffer): resampled, both accessors are replaced, so
+    that view and its bytes leave the output; every byte of the output buffer belongs to a
+    buffer view that something references (up to 15 bytes of alignment between views),
+    and every other accessor decodes to the same bytes."""
+    src = ASSETS / "SimpleSkin" / "SimpleSkin.gltf"
+    out = tmp_path / f"out{suffix}"
+    result = run("resample", src, "-o", out, "--tolerance", "0.1")
+    assert result.exit_code == 0, result.output
+    before, after = load_gltf(src), load_gltf(out)
+    views = after.json["bufferViews"]
+    referenced = {a["bufferView"] for a in after.json["accessors"]}
+    assert referenced == set(range(len(views)))
+    (data,) = after.buffers
+    covered = sorted(
+        (v.get("byteOffset", 0), v.get("byteOffset", 0) + v["byteLength"]) for v in views
+    )
+    end = 0
+    for start, stop in covered:
+        assert 0 <= start - end < 16, (start, end)
+        end = max(end, stop)
+    assert len(data) - end < 4
+    assert len(data) < sum(len(b) for b in before.buffers)  # the old animation data is gone
+    kept = non_animation_accessors(before)
+    assert kept == non_animation_accessors(after) == [0, 1, 2, 3, 4]
+    assert accessor_payloads(before, kept) == accessor_payloads(after, kept)
+    for key in ("nodes", "meshes", "skins", "scenes"):
+        assert after.json[key] == before.json[key], key
