@@ -431,6 +431,18 @@ BAD = [
         "{f}:8: OFFSET of JOINT 'Head': expected 3 finite numbers, got 'nan'",
     ),
     (
+        "offset beyond float32",
+        GOOD.replace("OFFSET 0 10 0", "OFFSET 0 -1e39 0"),
+        "{f}:8: OFFSET of JOINT 'Head': -1e+39 is outside the lengths glTF can store (up to "
+        "3.4028235e+38 in size, float32); expected a smaller length",
+    ),
+    (
+        "position beyond float32",
+        GOOD.replace("8\n0 1 2", "8\n0 4e38 2"),
+        "{f}:20: frame 2 (Hips position): 4e+38 is outside the lengths glTF can store (up to "
+        "3.4028235e+38 in size, float32); expected a smaller length",
+    ),
+    (
         "zero frame time",
         GOOD.replace("Frame Time: 0.0333333", "Frame Time: 0"),
         "{f}:18: Frame Time is 0; expected the seconds per frame, > 0",
@@ -474,6 +486,7 @@ BAD = [
 ]
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # lengths beyond float32 warned on writing
 @pytest.mark.parametrize(("case", "text", "expected"), BAD, ids=[c[0] for c in BAD])
 def test_bad_bvh_input(tmp_path: Path, case: str, text: str, expected: str):
     src = tmp_path / "bad.bvh"

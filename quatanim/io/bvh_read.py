@@ -295,6 +295,12 @@ class _Parser:
                     i, f"OFFSET of {node.label}: expected 3 finite numbers, got {tok!r}"
                 )
             out[k] = value
+        scale = self.options.scale
+        if not np.all(np.abs(out) <= limits.FLOAT32_MAX / scale):
+            worst = float(out[np.argmax(np.abs(out))])
+            raise self.fail(
+                i, f"OFFSET of {node.label}: {_beyond_float32(worst, scale)}", "VALUE_NOT_FINITE"
+            )
         node.offset = out
 
     def _channels(self, i: int, toks: list[str], stack: list[int]) -> None:
@@ -508,7 +514,17 @@ class _Parser:
                 for axis, col in positions:
                     k = "XYZ".index(axis)
                     t[:, k] = values[:, col] + (node.offset[k] if add else 0.0)
-                tracks.append(Track(joint.name, "translation", times, t * self.options.scale))
+                scale = self.options.scale
+                beyond = np.flatnonzero(~(np.abs(t) <= limits.FLOAT32_MAX / scale).all(axis=1))
+                if beyond.size:
+                    k = int(beyond[0])
+                    worst = float(t[k][np.argmax(np.abs(t[k]))])
+                    raise self.fail(
+                        int(lines[k]) - 1,
+                        f"frame {k + 1} ({joint.name} position): {_beyond_float32(worst, scale)}",
+                        "VALUE_NOT_FINITE",
+                    )
+                tracks.append(Track(joint.name, "translation", times, t * scale))
             rotations = [name[0] for name in node.channels if name.endswith("rotation")]
             if rotations:
                 seq = "".join(rotations) + "".join(a for a in "XYZ" if a not in rotations)
@@ -542,6 +558,16 @@ class _Parser:
                 tracks.append(Track(joint.name, "rotation", decoded.times, decoded.quats))
         stem = os.path.splitext(os.path.basename(self.path))[0]
         return Clip(name=stem, tracks=tracks, notes=notes)
+
+
+def _beyond_float32(value: float, scale: float) -> str:
+    """What is wrong with a length whose scene value (`value` × `scale`) glTF cannot store."""
+    times = f" x --bvh-scale {scale:g}" if scale != 1.0 else ""
+    return (
+        f"{value:g}{times} is outside the lengths glTF can store (up to "
+        f"{limits.FLOAT32_MAX:.8g} in size, float32); expected a smaller length"
+        + (" or --bvh-scale" if times else "")
+    )
 
 
 def _number(tok: str) -> float | None:
