@@ -378,3 +378,22 @@ def angular_speed(times: ArrayLike, quats: ArrayLike) -> FloatArray:
     if q.shape != (tk.size, 4):
         raise ValueError(f"Expected `quats` to have shape ({tk.size}, 4), got {q.shape}.")
     return quat.angle_between(q[:-1], q[1:]) / np.diff(tk)
+
+
+def cubic_derivative(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """d/dt of the glTF CUBICSPLINE Hermite (before any normalization), shape (m, k); a
+    single key is a constant (derivative 0)."""
+    if len(times) < 2:
+        return np.zeros((len(t), values.shape[-1]))
+    i, u = segment_index(times, t)
+    td = (times[i + 1] - times[i])[:, None]
+    u = u[:, None]
+    vk, bk = values[i, 1], values[i, 2]
+    vk1, ak1 = values[i + 1, 1], values[i + 1, 0]
+    d = (
+        (6 * u**2 - 6 * u) * vk
+        + td * (3 * u**2 - 4 * u + 1) * bk
+        + (-6 * u**2 + 6 * u) * vk1
+        + td * (3 * u**2 - 2 * u) * ak1
+    )
+    return d / td

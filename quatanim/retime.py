@@ -7,7 +7,8 @@ evaluated on the source curve: LINEAR and STEP values, and for CUBICSPLINE the v
 derivative of the Hermite at the cut, so the kept part plays exactly as before. A
 CUBICSPLINE rotation plays the normalized Hermite and stores unit values, which no single
 cut key can match exactly: its cut keys hold the played rotation and derivative, and the
-pieces next to a cut are halved until they play within `CUT_TOLERANCE_RAD` (1e-6 rad).
+pieces next to a cut are halved until they play within `ops.CUBIC_UNIT_TOLERANCE_RAD`
+(1e-6 rad).
 Tangents (units per second) are divided by ``factor``.
 
 Retimed times (and CUBICSPLINE tangents) must stay within float32, as glTF stores them
@@ -19,29 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from quatanim import checks, interp, limits, quat
+from quatanim import checks, interp, limits, ops
 from quatanim.errors import QuatanimError
 from quatanim.model import Clip, Track
 from quatanim.options import RetimeOptions  # noqa: F401  (declared with the others)
-
-
-def _cubic_derivative(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """d/dt of the glTF CUBICSPLINE Hermite (before any normalization), shape (m, k); a
-    single key is a constant (derivative 0)."""
-    if len(times) < 2:
-        return np.zeros((len(t), values.shape[-1]))
-    i, u = interp.segment_index(times, t)
-    td = (times[i + 1] - times[i])[:, None]
-    u = u[:, None]
-    vk, bk = values[i, 1], values[i, 2]
-    vk1, ak1 = values[i + 1, 1], values[i + 1, 0]
-    d = (
-        (6 * u**2 - 6 * u) * vk
-        + td * (3 * u**2 - 4 * u + 1) * bk
-        + (-6 * u**2 + 6 * u) * vk1
-        + td * (3 * u**2 - 2 * u) * ak1
-    )
-    return d / td
 
 
 def trim_track(track: Track, start: float, end: float) -> Track:
@@ -58,7 +40,7 @@ def trim_track(track: Track, start: float, end: float) -> Track:
     if track.interpolation == "CUBICSPLINE":
         # Raw Hermite value and derivative at the cut: the kept piece is the same cubic.
         raw = interp.sample_track(times, track.values, "CUBICSPLINE", cut, path="translation")
-        slope = _cubic_derivative(times, track.values, cut)
+        slope = interp.cubic_derivative(times, track.values, cut)
         edge = np.stack([slope, raw, slope], axis=1)
         edge[0, 0] = 0.0  # the first in-tangent and the last out-tangent are unused: zero
         edge[-1, 2] = 0.0
@@ -69,72 +51,28 @@ def trim_track(track: Track, start: float, end: float) -> Track:
     return track.with_keys(new_times, values)
 
 
-#: How far (rad) a trimmed CUBICSPLINE rotation may play from its source: about what
-#: float32 storage of its keys moves it.
-CUT_TOLERANCE_RAD = 1e-6
-#: Keys the cuts may add to get there (each halves a piece: its error falls about 16 times;
-#: a tight spin such as InterpolationTest's takes about 16 a cut, smooth motion a few).
-CUT_KEYS_MAX = 48
-
-
 def _trim_cubic_rotation(track: Track, cut: np.ndarray, inside: np.ndarray) -> Track:
     """A CUBICSPLINE rotation plays the normalized Hermite, and glTF stores its key values
     unit, so no key at a cut reproduces the piece exactly (the raw value there is off unit
-    length). The cut keys hold the played rotation and its derivative; the pieces next to
-    a cut are halved, with keys of the same kind, until they play within
-    `CUT_TOLERANCE_RAD` of the source (measured at 32 points a piece)."""
+    length). The cut keys hold the played rotation and its derivative, the kept keys next
+    to a cut face it with the played derivative, and the pieces next to a cut are halved
+    until they play as the source does (`ops.refine_unit_cubic`)."""
     times, values = track.times, track.values
     new_times = np.concatenate([cut[:1], times[inside], cut[1:]])
     keys = np.concatenate(
-        [_played_keys(track, cut[:1]), values[inside], _played_keys(track, cut[1:])]
+        [ops.played_rotation_keys(track, cut[:1]), values[inside]]
+        + [ops.played_rotation_keys(track, cut[1:])]
     )
     keys[0, 0] = 0.0  # the first in-tangent and the last out-tangent are unused: zero
     keys[-1, 2] = 0.0
     if new_times.size > 2:
-        # The kept keys next to the cuts face them with the played rotation's derivative
-        # too (a tangent's part along the key changes only the raw length), so that the
-        # halving converges as a Hermite of the played curve does.
-        keys[1, 0] = _along_sphere(keys[1, 1], keys[1, 0])
-        keys[-2, 2] = _along_sphere(keys[-2, 1], keys[-2, 2])
+        # (a tangent's part along its key changes only the raw length: so that the halving
+        # converges as a Hermite of the played curve does)
+        keys[1, 0] = ops.sphere_tangent(keys[1, 1], keys[1, 0])
+        keys[-2, 2] = ops.sphere_tangent(keys[-2, 1], keys[-2, 2])
     near = {0, new_times.size - 2}  # the pieces that start at a key next to a cut
-    for _ in range(CUT_KEYS_MAX):
-        u = (np.arange(32) + 0.5) / 32
-        worst, split = 0.0, -1
-        for i in sorted(near):
-            t = new_times[i] + u * (new_times[i + 1] - new_times[i])
-            played = interp.sample_track(new_times, keys, "CUBICSPLINE", t, path="rotation")
-            source = interp.sample_track(times, values, "CUBICSPLINE", t, path="rotation")
-            e = float(np.max(quat.angle_between(played, source)))
-            if e > worst:
-                worst, split = e, i
-        if worst <= CUT_TOLERANCE_RAD:
-            break
-        mid = np.array([0.5 * (new_times[split] + new_times[split + 1])])
-        new_times = np.insert(new_times, split + 1, mid)
-        keys = np.insert(keys, split + 1, _played_keys(track, mid), axis=0)
-        # Both halves are checked again; the pieces after them move up by one.
-        near = {i + 1 if i > split else i for i in near} | {split + 1}
+    new_times, keys, _ = ops.refine_unit_cubic(track, new_times, keys, near)
     return track.with_keys(new_times, keys)
-
-
-def _along_sphere(value: np.ndarray, tangent: np.ndarray) -> np.ndarray:
-    """The derivative of the normalized curve where the raw one is at `value` moving at
-    `tangent`: (H' - (u . H') u) / |H| with u = H / |H|."""
-    length = float(np.linalg.norm(value))
-    unit = value / length
-    return (tangent - float(np.dot(unit, tangent)) * unit) / length
-
-
-def _played_keys(track: Track, t: np.ndarray) -> np.ndarray:
-    """CUBICSPLINE rotation keys (m, 3, 4) holding the played (normalized) rotation at t and
-    its derivative (rad/s of the unit quaternion) as both tangents."""
-    if t.size == 0:
-        return np.zeros((0, 3, 4))
-    raw = interp.sample_track(track.times, track.values, "CUBICSPLINE", t, path="translation")
-    slope = _cubic_derivative(track.times, track.values, t)
-    unit = raw / np.linalg.norm(raw, axis=1, keepdims=True)
-    tangent = np.array([_along_sphere(h, d) for h, d in zip(raw, slope, strict=True)])
-    return np.stack([tangent, unit, tangent], axis=1)
 
 
 def _check_times(clip: Clip, track: Track, times: np.ndarray) -> None:

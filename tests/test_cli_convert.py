@@ -289,8 +289,7 @@ def test_embed_is_a_documented_no_op_for_glb_and_refused_for_csv_and_bvh(tmp_pat
         result = run("convert", str(plain), "-o", str(out), "--embed")
         assert result.exit_code == 2
         assert result.output == (
-            f"Error: {out}: --embed needs a glTF output (.gltf; a .glb always holds its "
-            "buffer)\n"
+            f"Error: {out}: --embed needs a glTF output (.gltf; a .glb always holds its buffer)\n"
         )
         assert not out.exists()
 
@@ -342,8 +341,17 @@ USAGE_ERRORS = [
     ),
     (
         "report-is-a-batch-output",
-        ["retime", FOX, SAMPLES / "arm.csv", "--out-dir", "{out}", "--report", "{out}/arm.glb",
-         "--fps", "10"],
+        [
+            "retime",
+            FOX,
+            SAMPLES / "arm.csv",
+            "--out-dir",
+            "{out}",
+            "--report",
+            "{out}/arm.glb",
+            "--fps",
+            "10",
+        ],
         "{out}/arm.glb: --report names the output; expected a file of its own",
     ),
     (
@@ -524,3 +532,51 @@ def test_morph_weights_from_csv_get_a_mesh_with_morph_targets(tmp_path: Path):
     shifts = [doc.read_accessor(t["POSITION"]) for t in face["primitives"][0]["targets"]]
     for k, shift in enumerate(shifts):
         assert np.all(shift[:, k % 3] > 0) and np.all(np.delete(shift, k % 3, axis=1) == 0)
+
+
+def test_cubic_rotation_keys_off_unit_length_play_as_written(tmp_path: Path):
+    """CUBICSPLINE quaternion keys of length 2 and 0.5 in a CSV: players normalize the
+    Hermite, so dividing the values alone (as glTF wants them unit) bent the curve by 24°.
+    The keys become unit with the played derivative, plus keys where a piece still plays
+    off; checked with the spec's formula written out, against the CSV's own keys."""
+    rows = [
+        # time, value (x y z w), in-tangent, out-tangent
+        (0.0, [0, 0, 0, 2.0], [0, 0, 0, 0], [0, 2.0, 0, 0]),
+        (1.0, [0, 0.35, 0, 0.35], [0, 0.5, 0, -0.5], [0, 0.5, 0, -0.5]),
+        (2.0, [0, 1.0, 0, 0.0], [0, 0, 0, -1.0], [0, 0, 0, 0]),
+    ]
+    header = "time,interpolation,qx,qy,qz,qw," + ",".join(
+        f"{side}_q{c}" for side in ("in", "out") for c in "xyzw"
+    )
+    lines = [header] + [
+        f"{t},CUBICSPLINE," + ",".join(str(x) for x in [*v, *a, *b]) for t, v, a, b in rows
+    ]
+    src = tmp_path / "cubic.csv"
+    src.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "cubic.glb"
+    result = run("convert", str(src), "-o", str(out))
+    assert result.exit_code == 0, result.output
+    assert "made unit length" in result.output
+
+    def played(times, keys, s):
+        i = np.clip(np.searchsorted(times, s, side="right") - 1, 0, len(times) - 2)
+        td = (times[i + 1] - times[i])[:, None]
+        u = ((s - times[i]) / td[:, 0])[:, None]
+        h = (
+            (2 * u**3 - 3 * u**2 + 1) * keys[i, 1]
+            + td * (u**3 - 2 * u**2 + u) * keys[i, 2]
+            + (-2 * u**3 + 3 * u**2) * keys[i + 1, 1]
+            + td * (u**3 - u**2) * keys[i + 1, 0]
+        )
+        return h / np.linalg.norm(h, axis=1, keepdims=True)
+
+    written = np.array([[a, v, b] for _, v, a, b in rows], dtype=float)
+    from quatanim.io.gltf_read import read_clips
+
+    (track,) = read_clips(load_gltf(out))[0].tracks
+    assert np.allclose(np.linalg.norm(track.values[:, 1], axis=1), 1.0, atol=1e-6)
+    s = (np.arange(4000) + 0.5) / 2000
+    want = played(np.array([0.0, 1.0, 2.0]), written, s)
+    got = played(track.times, track.values, s)
+    angle = 2 * np.arccos(np.minimum(np.abs(np.sum(want * got, axis=1)), 1.0))
+    assert angle.max() < 3e-6
