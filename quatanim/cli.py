@@ -371,7 +371,8 @@ def _resample_options(func: F) -> F:
 
 def _optional_resample_options(func: F) -> F:
     """`_resample_options` for commands that resample only when asked (a placement option
-    given): ``resample_options`` is then None."""
+    given): ``resample_options`` is (the options or None, the value tolerances given
+    without a placement: `ResampleOptions.if_requested`)."""
     from quatanim.options import ResampleOptions
 
     return _report_option(
@@ -890,7 +891,13 @@ def retime(
     """
     from quatanim import pipeline
 
-    options = resample_options
+    options, tolerances = resample_options
+    if options is None and not compression.enabled and not tolerances.is_default():
+        raise click.UsageError(
+            "--translation-tolerance, --scale-tolerance and --weights-tolerance apply when "
+            "keys are placed (--tolerance, --fps, --max-keys or --distance-tolerance) or "
+            "stored (--compress)"
+        )
     if report_path is not None and options is None and not compression.enabled:
         raise click.UsageError(
             "--report needs --fps, --tolerance or --max-keys (a resample), or --compress"
@@ -911,6 +918,7 @@ def retime(
         embed=embed,
         in_place=in_place,
         compression=compression if compression.enabled else None,
+        tolerances=None if tolerances.is_default() else tolerances,
     )
 
     def report(job: Any, result: Any) -> None:

@@ -306,14 +306,26 @@ class ResampleOptions:
             parse_length(self.shell_distance, "--shell-distance")
 
     @classmethod
-    def if_requested(cls, **values: Any) -> ResampleOptions | None:
-        """The options, or None when none of `PLACEMENT` is set (no resample asked for, as
-        in a plain retime); `optimal` without a placement is an `OptionError`."""
-        if all(values.get(name) is None for name in cls.PLACEMENT):
-            if values.get("optimal"):
-                raise OptionError("--optimal needs --tolerance or --max-keys (a resample)")
-            return None
-        return cls(**values)
+    def if_requested(cls, **values: Any) -> tuple[ResampleOptions | None, EncodeTolerances]:
+        """The options and no tolerances when one of `PLACEMENT` is set; else (no resample
+        asked for, as in a plain retime) None and the value tolerances given (what
+        ``--compress`` stores every key within). Any other option given without a
+        placement is an `OptionError`: it would change nothing."""
+        if any(values.get(name) is not None for name in cls.PLACEMENT):
+            return cls(**values), EncodeTolerances()
+        tolerance_names = {f.name for f in dataclasses.fields(EncodeTolerances)}
+        defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+        for item in dataclasses.fields(cls):
+            name = item.name
+            if name in tolerance_names or values.get(name, defaults[name]) == defaults[name]:
+                continue
+            flag = item.metadata["option"].flag
+            raise OptionError(
+                f"{flag} applies when keys are placed: give --tolerance, --fps, --max-keys "
+                "or --distance-tolerance (a resample)"
+            )
+        given = {name: values[name] for name in tolerance_names if name in values}
+        return None, EncodeTolerances(**given)
 
     def as_dict(self) -> dict[str, Any]:
         """The options by field name, for reports (stable order); per-channel tolerances

@@ -533,11 +533,12 @@ def resample(
     embed: bool = False,
     in_place: bool = False,
     compression: CompressOptions | None = None,
+    tolerances: EncodeTolerances | None = None,
 ) -> JobResult:
     """Retime (when `retime` is given) then resample (when `options` is given) every
     animation of a file; see `quatanim.resample` for the curves and the certified error.
     With `compression`, keys are placed and stored together (`quatanim.compress`; without
-    `options`, every key is kept and stored within the default tolerances).
+    `options`, every key is kept and stored within `tolerances`, default the defaults).
     Writes `report_path` (JSON, one row per channel) when given. A BVH output holds one
     animation (`bvh_write.animation`), at `bvh_write.fps`, else `options.fps`, else the
     input's frame rate (measured before retiming)."""
@@ -597,7 +598,9 @@ def resample(
                 else:
                     done = compress_clip(
                         fix_clip_signs(clip),
-                        options,
+                        options
+                        if options is not None or tolerances is None
+                        else tolerances.as_resample(),
                         compression,
                         keep_keys=options is None,
                         rest=rest,

@@ -188,6 +188,7 @@ def test_info_and_validate_measure_cubic_speed_the_same_way(tmp_path: Path):
         if ch["path"] == "rotation" and ch["interpolation"] == "CUBICSPLINE"
     )
     speed = cubic["max_angular_speed"]
+
     def flagged(limit: float) -> bool:
         out = run("validate", src, "--format", "json", "--max-angular-speed", str(limit))
         return any(
@@ -204,9 +205,7 @@ def test_validate_reads_csv_keys_as_written(tmp_path: Path):
     validate sees the file's own keys."""
     path = tmp_path / "q.csv"
     path.write_text("time,qx,qy,qz,qw\n0,0,0,0,1.2\n1,0,0,0.1,-0.99\n")
-    findings = json.loads(run("validate", path, "--format", "json").output)["files"][0][
-        "findings"
-    ]
+    findings = json.loads(run("validate", path, "--format", "json").output)["files"][0]["findings"]
     codes = {f["code"]: f for f in findings}
     assert codes["QUAT_NON_UNIT"]["line"] == 2
     assert codes["SIGN_FLIP"]["line"] == 3
@@ -237,7 +236,10 @@ def test_validate_uses_matrix_tolerance(tmp_path: Path):
         (lambda: ResampleOptions(max_step_deg=180.0), "--max-step 180.0: expected >= 1 and <="),
         (lambda: ResampleOptions(method="cubic"), "--method 'cubic': expected one of slerp, squad"),
         (lambda: ResampleOptions(max_keys=0), "--max-keys 0: expected >= 1"),
-        (lambda: ResampleOptions.if_requested(optimal=True), "--optimal needs --tolerance"),
+        (lambda: ResampleOptions.if_requested(optimal=True), "--optimal applies when keys are"),
+        (lambda: ResampleOptions.if_requested(max_step_deg=90.0), "--max-step applies when keys"),
+        (lambda: ResampleOptions.if_requested(player="nlerp"), "--player applies when keys"),
+        (lambda: ResampleOptions.if_requested(method="squad"), "--method applies when keys"),
         (lambda: RetimeOptions(speed=2.0, duration=1.0), "--speed and --duration are exclusive"),
         (lambda: RetimeOptions(start=2.0, end=1.0), "--end must not be before --start"),
         (lambda: RetimeOptions(speed=0.0), "--speed 0.0: expected > 0"),
@@ -252,8 +254,19 @@ def test_library_refuses_contradictions(make, message: str):
 
 
 def test_if_requested_means_no_resample_without_a_placement():
-    assert ResampleOptions.if_requested(method="squad") is None
-    assert ResampleOptions.if_requested(fps=24.0) == ResampleOptions(fps=24.0)
+    """Without a placement nothing is resampled; the value tolerances given are kept for
+    storing every key (--compress), and options left at their defaults change nothing."""
+    from quatanim.options import EncodeTolerances
+
+    assert ResampleOptions.if_requested(method="slerp", max_step_deg=179.98) == (
+        None,
+        EncodeTolerances(),
+    )
+    assert ResampleOptions.if_requested(translation_tolerance=0.01) == (
+        None,
+        EncodeTolerances(translation_tolerance=0.01),
+    )
+    assert ResampleOptions.if_requested(fps=24.0) == (ResampleOptions(fps=24.0), EncodeTolerances())
 
 
 def test_cli_flags_are_the_declared_fields():

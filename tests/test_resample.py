@@ -453,12 +453,44 @@ def test_usage_errors(tmp_path: Path):
     assert not (tmp_path / "x.glb").exists()
 
 
-def test_retime_refuses_optimal_without_a_resample(tmp_path: Path):
+@pytest.mark.parametrize(
+    "given",
+    [
+        ["--optimal"],
+        ["--max-step", "90"],
+        ["--player", "nlerp"],
+        ["--method", "squad"],
+        ["--player", "blender", "--blender-fps", "30"],
+    ],
+)
+def test_retime_refuses_resample_options_without_a_resample(tmp_path: Path, given):
+    """A plain retime keeps every key: an option about placing keys would change nothing,
+    so it is a usage error naming it (they were silently ignored)."""
     out = tmp_path / "x.glb"
-    result = run("retime", ASSETS / "Fox" / "Fox.glb", "-o", out, "--speed", "2", "--optimal")
+    result = run("retime", ASSETS / "Fox" / "Fox.glb", "-o", out, "--speed", "2", *given)
     assert result.exit_code == 2
-    assert "Error: --optimal needs --tolerance or --max-keys (a resample)" in result.output
+    assert (
+        f"Error: {given[0]} applies when keys are placed: give --tolerance, --fps, "
+        "--max-keys or --distance-tolerance (a resample)" in result.output
+    )
     assert not out.exists()
+
+
+def test_retime_value_tolerances_without_a_resample_need_compress(tmp_path: Path):
+    src, out, rep = ASSETS / "Fox" / "Fox.glb", tmp_path / "x.glb", tmp_path / "r.json"
+    plain = run("retime", src, "-o", out, "--speed", "2", "--translation-tolerance", "0.5")
+    assert plain.exit_code == 2 and "apply when keys are placed" in plain.output
+    assert not out.exists()
+    stored = ["retime", src, "-o", out, "--speed", "2", "--compress", "meshopt", "--report", rep]
+    loose = run(*stored, "--translation-tolerance", "0.5")
+    assert loose.exit_code == 0, loose.output
+    loose_bytes = out.stat().st_size
+    rows = json.loads(rep.read_text())["channels"]
+    moved = [r for r in rows if r["path"] == "translation"]
+    assert moved and all(r["max_error"] <= 0.5 for r in moved)
+    assert max(r["max_error"] for r in moved) > 1e-4  # the default would keep it below
+    assert run(*stored).exit_code == 0
+    assert out.stat().st_size > loose_bytes
 
 
 @pytest.mark.gltf_baseline(ASSETS / "CesiumMan" / "CesiumMan.glb")
