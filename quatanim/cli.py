@@ -440,6 +440,17 @@ def _plan(
         raise click.UsageError(str(exc)) from None
 
 
+def _check_applicable(planned: list[Any], **given: Any) -> None:
+    """`pipeline.check_applicable` for the planned jobs, as a usage error."""
+    from quatanim.errors import OptionError
+    from quatanim.pipeline import check_applicable
+
+    try:
+        check_applicable([(job.input, job.output) for job in planned], **given)
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
 def _check_report(report_path: str | None, planned: list[Any], embed: bool) -> None:
     """--report names a file of its own (not an input, not what an output writes): a usage
     error before any job runs (a batch writes its report after them all)."""
@@ -639,6 +650,23 @@ def convert(
     write = CsvWriteOptions(wide=wide, rotation=rotation_format, order=order or "xyz")
     bvh = _bvh_options(bvh_scale, bvh_positions, densify=not no_densify)
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    _check_applicable(
+        planned,
+        target=target,
+        mesh_path=mesh_path if onto is None else None,
+        no_densify=no_densify,
+        wide=wide,
+        rotation_format=rotation_format,
+        radians=radians,
+        input_fps=input_fps,
+        matrix_tolerance=matrix_tolerance,
+        order=order,
+        bvh_scale=bvh_scale,
+        bvh_positions=bvh_positions,
+        fps_convert=fps,
+    )
+    if mesh_path is not None and onto is not None:
+        raise click.UsageError("--mesh is for a new scene; with --onto the model's meshes stay")
     func = functools.partial(
         pipeline.convert_job,
         csv_options=read,
@@ -714,9 +742,7 @@ def info(
     )
     for warning in pipeline.reader_warnings(doc):
         _log(f"warning: {warning}")
-    document = info_module.describe(
-        input_path, clips, _info_model(input_path, clips, doc), doc=doc
-    )
+    document = info_module.describe(input_path, clips, _info_model(input_path, clips, doc), doc=doc)
     text = info_module.to_json(document) if as_json else info_module.to_text(document)
     click.echo(text, nl=False)
 
@@ -802,6 +828,16 @@ def resample(
 
     _check_compress(compression, options)
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    _check_applicable(
+        planned,
+        mesh_path=mesh_path,
+        radians=radians,
+        input_fps=input_fps,
+        matrix_tolerance=matrix_tolerance,
+        order=order,
+        bvh_scale=bvh_scale,
+        bvh_positions=bvh_positions,
+    )
     _check_report(report_path, planned, embed)
     bvh = _bvh_options(bvh_scale, bvh_positions)
     func = functools.partial(
@@ -904,6 +940,16 @@ def retime(
         )
     _check_compress(compression, options)
     planned = _plan(inputs, output_path, out_dir, out_ext)
+    _check_applicable(
+        planned,
+        mesh_path=mesh_path,
+        radians=radians,
+        input_fps=input_fps,
+        matrix_tolerance=matrix_tolerance,
+        order=order,
+        bvh_scale=bvh_scale,
+        bvh_positions=bvh_positions,
+    )
     _check_report(report_path, planned, embed)
     bvh = _bvh_options(bvh_scale, bvh_positions)
     func = functools.partial(

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -186,7 +186,6 @@ def reader_warnings(doc: object) -> list[str]:
     return []
 
 
-
 def source_frame_time(clip: Clip, doc: object) -> tuple[float, bool]:
     """The source's frame time for a BVH output (seconds, and whether it is exact): a BVH
     file's Frame Time, else the spacing of the clip's densest keys."""
@@ -248,10 +247,7 @@ def convert(
     in_kind, out_kind = file_kind(input_path), file_kind(output_path)
     if onto is not None and (in_kind != "csv" or out_kind != "gltf"):
         raise OptionError(f"{output_path}: --onto needs a CSV input and a glTF output")
-    if mesh_path is not None and in_kind == "bvh" and out_kind == "gltf":
-        raise OptionError(
-            f"{output_path}: --mesh is for CSV input (a BVH becomes a skinned stick figure)"
-        )
+    check_applicable([(input_path, output_path)], mesh_path=mesh_path if onto is None else None)
     check_output([input_path] + ([onto] if onto else []), output_path, in_place=in_place)
     clips, doc = read_clips(input_path, csv_options, bvh_options)
     refuse_bad_rotations(input_path, clips)
@@ -896,6 +892,51 @@ def retime(
     return resample(input_path, output_path, resample_options, retime=options, **kwargs)
 
 
+def check_applicable(jobs: Sequence[tuple[str, str]], **given: Any) -> None:
+    """An option given that applies to none of `jobs` ((input, output) paths, by type)
+    changes nothing: an `OptionError` naming it. `given` maps an option's parameter name
+    (`APPLIES`) to its value, which counts as given when it is not the option's default."""
+    kinds = [(file_kind(i), file_kind(o)) for i, o in jobs]
+    for name, value in given.items():
+        flag, default, applies, what = APPLIES[name]
+        if value == default or any(applies(i, o) for i, o in kinds):
+            continue
+        raise OptionError(f"{flag} applies to {what}, and no file here is one")
+
+
+#: Per option that only some inputs or outputs take: its flag, its default, whether it
+#: applies to a job (input type, output type) and to what (for the message).
+APPLIES: dict[str, tuple[str, Any, Callable[[str, str], bool], str]] = {
+    "target": ("--target", None, lambda i, o: i == "csv", "CSV inputs"),
+    "mesh_path": (
+        "--mesh",
+        None,
+        lambda i, o: i == "csv" and o == "gltf",
+        "CSV inputs written as glTF (the mesh of a new scene)",
+    ),
+    "no_densify": ("--no-densify", False, lambda i, o: i in ("csv", "bvh"), "CSV and BVH inputs"),
+    "wide": ("--wide", False, lambda i, o: o == "csv", "CSV outputs"),
+    "rotation_format": ("--rotation", "quaternion", lambda i, o: o == "csv", "CSV outputs"),
+    "radians": ("--radians", False, lambda i, o: i == "csv", "CSV inputs"),
+    "input_fps": ("--input-fps", None, lambda i, o: i == "csv", "CSV inputs"),
+    "matrix_tolerance": ("--matrix-tolerance", 1e-2, lambda i, o: i == "csv", "CSV inputs"),
+    "order": (
+        "--order",
+        None,
+        lambda i, o: i == "csv" or o in ("csv", "bvh"),
+        "CSV inputs and CSV or BVH outputs",
+    ),
+    "bvh_scale": ("--bvh-scale", "1", lambda i, o: "bvh" in (i, o), "BVH inputs and outputs"),
+    "bvh_positions": ("--bvh-positions", "replace", lambda i, o: i == "bvh", "BVH inputs"),
+    "fps_convert": (
+        "--fps",
+        None,
+        lambda i, o: i == "csv" or o == "bvh",
+        "CSV inputs (a 'frame' column) and BVH outputs",
+    ),
+}
+
+
 def _check_kinds(
     input_path: str,
     output_path: str,
@@ -923,8 +964,7 @@ def _check_kinds(
         # A .glb holds its buffer anyway (--embed changes nothing there); CSV and BVH have
         # no buffer to embed.
         raise OptionError(
-            f"{output_path}: --embed needs a glTF output (.gltf; a .glb always holds its "
-            "buffer)"
+            f"{output_path}: --embed needs a glTF output (.gltf; a .glb always holds its buffer)"
         )
 
 

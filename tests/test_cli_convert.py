@@ -317,7 +317,54 @@ USAGE_ERRORS = [
     (
         "mesh-for-bvh",
         ["convert", BVH, "-o", "{out}.glb", "--mesh", "{out}.obj"],
-        "{out}.glb: --mesh is for CSV input (a BVH becomes a skinned stick figure)",
+        "--mesh applies to CSV inputs written as glTF (the mesh of a new scene), and no file "
+        "here is one",
+    ),
+    (
+        "mesh-for-gltf-resample",
+        ["resample", FOX, "-o", "{out}.glb", "--mesh", "{out}.obj"],
+        "--mesh applies to CSV inputs written as glTF (the mesh of a new scene), and no file "
+        "here is one",
+    ),
+    (
+        "mesh-with-onto",
+        ["convert", SAMPLES / "arm.csv", "-o", "{out}.glb", "--onto", FOX, "--mesh", "{out}.obj"],
+        "--mesh is for a new scene; with --onto the model's meshes stay",
+    ),
+    (
+        "target-for-gltf",
+        ["convert", FOX, "-o", "{out}.glb", "--target", "Hips"],
+        "--target applies to CSV inputs, and no file here is one",
+    ),
+    (
+        "wide-for-gltf-output",
+        ["convert", FOX, "-o", "{out}.glb", "--wide"],
+        "--wide applies to CSV outputs, and no file here is one",
+    ),
+    (
+        "euler-rotation-for-gltf-output",
+        ["convert", BVH, "-o", "{out}.glb", "--rotation", "euler"],
+        "--rotation applies to CSV outputs, and no file here is one",
+    ),
+    (
+        "no-densify-for-gltf",
+        ["convert", FOX, "-o", "{out}.csv", "--no-densify"],
+        "--no-densify applies to CSV and BVH inputs, and no file here is one",
+    ),
+    (
+        "fps-for-gltf-to-gltf",
+        ["convert", FOX, "-o", "{out}.glb", "--fps", "30"],
+        "--fps applies to CSV inputs (a 'frame' column) and BVH outputs, and no file here is one",
+    ),
+    (
+        "order-for-gltf-to-gltf",
+        ["retime", FOX, "-o", "{out}.glb", "--speed", "2", "--order", "zxy"],
+        "--order applies to CSV inputs and CSV or BVH outputs, and no file here is one",
+    ),
+    (
+        "bvh-scale-for-gltf",
+        ["resample", FOX, "-o", "{out}.glb", "--bvh-scale", "cm"],
+        "--bvh-scale applies to BVH inputs and outputs, and no file here is one",
     ),
     (
         "output-type",
