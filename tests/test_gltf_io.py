@@ -468,3 +468,68 @@ def test_resampled_simpleskin_keeps_no_dead_bytes(tmp_path: Path, suffix: str):
     assert accessor_payloads(before, kept) == accessor_payloads(after, kept)
     for key in ("nodes", "meshes", "skins", "scenes"):
         assert after.json[key] == before.json[key], key
+
+
+def test_retime_keeps_stored_values_as_they_were(tmp_path: Path):
+    """Retiming moves times only: quantized rotation keys (normalized shorts) keep their
+    accessors as stored (they were rewritten as float32, doubling their bytes)."""
+    small = tmp_path / "small.glb"
+    assert (
+        run(
+            "convert", str(ASSETS / "Fox" / "Fox.glb"), "-o", str(small), "--compress", "quantize"
+        ).exit_code
+        == 0
+    )
+    fast = tmp_path / "fast.glb"
+    result = run("retime", str(small), "-o", str(fast), "--speed", "2")
+    assert result.exit_code == 0, result.output
+    a, b = load_gltf(small), load_gltf(fast)
+    for anim_a, anim_b in zip(a.json["animations"], b.json["animations"], strict=True):
+        for sa, sb in zip(anim_a["samplers"], anim_b["samplers"], strict=True):
+            acc_a, acc_b = a.json["accessors"][sa["output"]], b.json["accessors"][sb["output"]]
+            assert acc_a["componentType"] == acc_b["componentType"]
+            assert np.array_equal(a.read_accessor(sa["output"]), b.read_accessor(sb["output"]))
+            assert np.allclose(b.read_accessor(sb["input"]), a.read_accessor(sa["input"]) / 2)
+    from quatanim.io.gltf_bytes import animation_bytes
+
+    assert animation_bytes(b).total <= animation_bytes(a).total
+
+
+def test_samplers_sharing_an_output_keep_sharing_it(tmp_path: Path):
+    """Two samplers of one output accessor (with a sign flip to fix): the fixed values are
+    written once (they were written twice)."""
+    doc = load_gltf(ASSETS / "BoxAnimated" / "BoxAnimated.glb")
+    anim = doc.json["animations"][0]
+    (rotation,) = [c for c in anim["channels"] if c["target"]["path"] == "rotation"]
+    sampler = anim["samplers"][rotation["sampler"]]
+    half = np.radians([0.0, 30.0, 60.0, 90.0]) / 2
+    values = np.stack([0 * half, np.sin(half), 0 * half, np.cos(half)], axis=1)
+    values[1::2] *= -1  # sign flips (the same rotations)
+    from quatanim.io.gltf_write import BinaryWriter
+
+    writer = BinaryWriter(doc)
+    times = np.array([0.0, 0.5, 1.0, 1.5], dtype=np.float32)
+    sampler["input"] = writer.add_accessor(times, "SCALAR", with_bounds=True)
+    sampler["output"] = writer.add_accessor(values.astype(np.float32), "VEC4")
+    writer.finish()
+    doc.json["nodes"].append({"name": "twin"})
+    doc.json["scenes"][0]["nodes"].append(len(doc.json["nodes"]) - 1)
+    anim["samplers"].append(dict(sampler))
+    anim["channels"].append(
+        {
+            "sampler": len(anim["samplers"]) - 1,
+            "target": {"node": len(doc.json["nodes"]) - 1, "path": "rotation"},
+        }
+    )
+    src = tmp_path / "twins.glb"
+    doc.save(str(src))
+    out = tmp_path / "out.glb"
+    result = run("convert", str(src), "-o", str(out))
+    assert result.exit_code == 0 and "sign flips" in result.output
+    (written,) = load_gltf(out).json["animations"]
+    outputs = {
+        written["samplers"][c["sampler"]]["output"]
+        for c in written["channels"]
+        if c["target"]["path"] == "rotation"
+    }
+    assert len(outputs) == 1

@@ -192,6 +192,7 @@ def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryW
                     found,
                     f"{clip.name}: {found.target}",
                     input_accessor=_same_times(out, found),
+                    output_accessor=_same_values(out, found, old_samplers[channel["sampler"]]),
                 )
             )
             samplers.append(sampler)
@@ -228,6 +229,18 @@ def _same_times(doc: GltfDocument, track: Track) -> int | None:
     old = doc.read_accessor(track.source.input_accessor)[:, 0].astype(np.float32)
     new = float32_times(track, track.target)
     return track.source.input_accessor if np.array_equal(old, new) else None
+
+
+def _same_values(doc: GltfDocument, track: Track, sampler: dict[str, Any]) -> int | None:
+    """The track's original output accessor when its values and interpolation are still
+    exactly those (a retime moves times only: quantized keys stay as they were stored)."""
+    if track.source is None or sampler.get("interpolation", "LINEAR") != track.interpolation:
+        return None
+    old = doc.read_accessor(track.source.output_accessor)
+    new = np.asarray(track.values, dtype=np.float64).reshape(-1, track.width)
+    if track.path == "weights":
+        new = new.reshape(-1, 1)
+    return track.source.output_accessor if np.array_equal(old, new) else None
 
 
 def _modeled_channels(animation: dict[str, Any]) -> set[int]:

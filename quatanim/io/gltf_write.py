@@ -148,12 +148,17 @@ def track_output_array(track: Track) -> tuple[np.ndarray, str]:
 
 
 def encode_sampler(
-    writer: BinaryWriter, track: Track, where: str, *, input_accessor: int | None = None
+    writer: BinaryWriter,
+    track: Track,
+    where: str,
+    *,
+    input_accessor: int | None = None,
+    output_accessor: int | None = None,
 ) -> dict[str, Any]:
-    """The sampler for `track`, its data written through `writer`. `input_accessor` reuses an
-    existing accessor for the key times (the caller checked it holds exactly them). A writer
-    with its own encoding of the track (`quatanim.io.gltf_compress.EncodingWriter`) writes
-    it as encoded."""
+    """The sampler for `track`, its data written through `writer`. `input_accessor` and
+    `output_accessor` reuse existing accessors for the key times and values (the caller
+    checked they hold exactly them). A writer with its own encoding of the track
+    (`quatanim.io.gltf_compress.EncodingWriter`) writes it as encoded."""
     sampler_for = getattr(writer, "sampler_for", None)
     if sampler_for is not None:
         encoded = sampler_for(track)
@@ -162,11 +167,15 @@ def encode_sampler(
     if input_accessor is None:
         times = float32_times(track, where)
         input_accessor = writer.add_accessor(times, "SCALAR", with_bounds=True, dedup=True)
-    output, out_type = track_output_array(track)
+    if output_accessor is None:
+        # (identical values share one accessor, as identical times do: two samplers of one
+        # output stay one)
+        output, out_type = track_output_array(track)
+        output_accessor = writer.add_accessor(output, out_type, dedup=True)
     return {
         "input": input_accessor,
         "interpolation": track.interpolation,
-        "output": writer.add_accessor(output, out_type),
+        "output": output_accessor,
     }
 
 
