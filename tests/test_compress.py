@@ -575,7 +575,9 @@ def test_distance_tolerance_holds_on_what_players_decode(tmp_path: Path, mode):
     assert entry["measured"] >= 0.5 * worst  # the report measures the decoded keys
     stored = animation_bytes(load_gltf(out)).total
     assert stored == report["animation_bytes"]["out"]
-    assert stored < 0.5 * animation_bytes(load_gltf(plain)).total
+    assert (
+        stored < 0.6 * animation_bytes(load_gltf(plain)).total
+    )  # (float32 outputs share equal arrays)
     check = run("validate", out, "--reference", CESIUM_MAN, "--distance-tolerance", "0.1%", "-q")
     assert check.exit_code == 0, check.output
 

@@ -533,3 +533,68 @@ def test_samplers_sharing_an_output_keep_sharing_it(tmp_path: Path):
         if c["target"]["path"] == "rotation"
     }
     assert len(outputs) == 1
+
+
+def _one_animation_view(src: Path, out: Path) -> None:
+    """`src` with every animation accessor moved into one shared buffer view (as
+    gltf-transform writes them), 16-byte aligned."""
+    doc = load_gltf(src)
+    users = sorted(
+        {s[k] for a in doc.json["animations"] for s in a["samplers"] for k in ("input", "output")}
+    )
+    blob = bytearray()
+    for i in users:
+        acc = doc.json["accessors"][i]
+        payload = np.ascontiguousarray(doc.read_accessor(i), dtype=np.float32).tobytes()
+        blob.extend(b"\0" * (-len(blob) % 16))
+        acc["byteOffset"] = len(blob)
+        blob.extend(payload)
+        acc["componentType"] = 5126
+        acc.pop("normalized", None)
+    doc.buffers.append(bytes(blob))
+    doc.json["buffers"].append({"byteLength": len(blob)})
+    doc.json["bufferViews"].append({"buffer": len(doc.buffers) - 1, "byteLength": len(blob)})
+    for i in users:
+        doc.json["accessors"][i]["bufferView"] = len(doc.json["bufferViews"]) - 1
+    doc.save(str(out))
+
+
+@pytest.mark.gltf_baseline(ASSETS / "CesiumMilkTruck" / "CesiumMilkTruck.gltf")
+def test_a_shared_animation_view_keeps_only_live_bytes(tmp_path: Path):
+    """All animation accessors in one buffer view: convert rewrites the sign-fixed rotations
+    and keeps the times, so the view is still used; it keeps only the live accessors'
+    bytes (the old rotations stayed, nearly doubling the animation data)."""
+    src = tmp_path / "shared.glb"
+    _one_animation_view(ASSETS / "CesiumMilkTruck" / "CesiumMilkTruck.gltf", src)
+    out = tmp_path / "out.glb"
+    result = run("convert", str(src), "-o", str(out))
+    assert result.exit_code == 0 and "sign flips" in result.output
+    after = load_gltf(out)
+    for v, view in enumerate(after.json["bufferViews"]):
+        spans = sorted(
+            (
+                a.get("byteOffset", 0),
+                a.get("byteOffset", 0)
+                + 4 * a["count"] * {"SCALAR": 1, "VEC3": 3, "VEC4": 4}.get(a["type"], 0),
+            )
+            for a in after.json["accessors"]
+            if a.get("bufferView") == v
+            and a["componentType"] == 5126
+            and a["type"] in ("SCALAR", "VEC4")
+        )
+        if not spans or any(
+            a.get("bufferView") == v and a["type"] not in ("SCALAR", "VEC4")
+            for a in after.json["accessors"]
+        ):
+            continue
+        used = 0
+        end = 0
+        for start, stop in spans:
+            used += max(0, stop - max(start, end))
+            end = max(end, stop)
+        assert view["byteLength"] - used < 16 * len(spans), v
+    before = load_gltf(src)
+    for key in ("nodes", "meshes", "materials"):
+        assert after.json[key] == before.json[key]
+    a, b = read_clips(before), read_clips(after)
+    assert_same_animation(a, b, rotation_deg=2e-4)

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from quatanim.io.gltf_doc import COMPRESSION_EXTENSIONS, GltfDocument
+from quatanim.errors import InputError
+from quatanim.io.gltf_doc import COMPONENT_DTYPES, COMPRESSION_EXTENSIONS, TYPE_WIDTH, GltfDocument
 from quatanim.io.gltf_write import BinaryWriter, encode_clips, encode_sampler, float32_times
 from quatanim.model import PATHS, Clip, Track
 
@@ -439,6 +440,12 @@ def compact(
         for v in candidate_views
         if isinstance(v, int) and v not in still_used and v < first_new_view
     }
+    shrunk = False
+    for v in sorted(candidate_views & still_used):
+        if isinstance(v, int) and v < first_new_view:
+            shrunk |= _shrink_view(doc, v, [obj for obj, key in view_sites if obj[key] == v])
+    if shrunk and not dead_views:
+        _pack_buffers(doc)
     if dead_views:
         new_views, vremap = _reuse_slots(views, dead_views, first_new_view)
         for obj, key in view_sites:
@@ -449,6 +456,52 @@ def compact(
             doc.json.pop("bufferViews", None)
         _pack_buffers(doc)
     doc.clear_caches()
+
+
+def _shrink_view(doc: GltfDocument, index: int, users: list[Any]) -> bool:
+    """A view that dead animation accessors shared with live ones (all animation accessors
+    in one view, as gltf-transform writes them) keeps only the live accessors' bytes: they
+    move into a buffer of their own (each at its old offset modulo 16), the accessors' byte
+    offsets follow, and `_pack_buffers` then drops the old range. Only a plain view is
+    shrunk: no stride, no extension, used by plain accessors (no sparse, no matrix)."""
+    view = doc.json["bufferViews"][index]
+    if not isinstance(view, dict) or "byteStride" in view or view.get("extensions"):
+        return False
+    spans = []
+    for acc in users:
+        kind = acc.get("type") if isinstance(acc, dict) else None
+        ctype = acc.get("componentType") if isinstance(acc, dict) else None
+        if kind not in TYPE_WIDTH or str(kind).startswith("MAT") or ctype not in COMPONENT_DTYPES:
+            return False
+        if "sparse" in acc or not _is_count(acc.get("count")):
+            return False
+        start = acc.get("byteOffset", 0)
+        if not _is_count(start):
+            return False
+        size = acc["count"] * TYPE_WIDTH[kind] * COMPONENT_DTYPES[ctype].itemsize
+        spans.append((start, start + size, acc))
+    try:
+        data = doc.buffer_view_bytes(index)
+    except InputError:
+        return False
+    live = sum(end - start for start, end, _ in spans)
+    if len(data) - live < 16 or any(end > len(data) for _, end, _ in spans):
+        return False  # (overlapping accessors count twice: then nothing is gained either)
+    out = bytearray()
+    placed: dict[tuple[int, int], int] = {}
+    for start, end, acc in sorted(spans, key=lambda span: span[:2]):
+        if (start, end) not in placed:
+            out.extend(b"\0" * ((start - len(out)) % 16))
+            placed[(start, end)] = len(out)
+            out.extend(data[start:end])
+        if "byteOffset" in acc or placed[(start, end)]:
+            acc["byteOffset"] = placed[(start, end)]
+    doc.buffers.append(bytes(out))
+    doc.json.setdefault("buffers", []).append({"byteLength": len(out)})
+    view["buffer"] = len(doc.buffers) - 1
+    view["byteOffset"] = 0
+    view["byteLength"] = len(out)
+    return True
 
 
 def _reuse_slots(items: list[Any], dead: set[int], first_new: int) -> tuple[list[Any], dict]:
