@@ -402,6 +402,16 @@ USAGE_ERRORS = [
         "{out}/arm.glb: --report names the output; expected a file of its own",
     ),
     (
+        "infinite-speed",
+        ["retime", FOX, "-o", "{out}.glb", "--speed", "inf"],
+        "--speed inf: expected a finite number (> 0)",
+    ),
+    (
+        "infinite-offset",
+        ["retime", FOX, "-o", "{out}.glb", "--offset", "-inf"],
+        "--offset -inf: expected a finite number",
+    ),
+    (
         "nan-unit-tolerance",
         ["validate", FOX, "--unit-tolerance", "nan"],
         "Invalid value for '--unit-tolerance': 'nan' is not a number.",
