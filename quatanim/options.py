@@ -59,7 +59,8 @@ class OptionSpec:
         if value != value:  # NaN: within no range, and an option without one needs a number
             return f"expected {self.range_text() or 'a number'}"
         if math.isinf(value):  # no option means anything by an infinite value
-            return f"expected a finite number{f' ({self.range_text()})' if self.range_text() else ''}"
+            limits = self.range_text()
+            return "expected a finite number" + (f" ({limits})" if limits else "")
         if self.kind is int and value != int(value):
             return "expected a whole number"
         low_ok = (
