@@ -1089,6 +1089,8 @@ def plot(
         channel=channel,
         title=os.path.basename(input_path),
         compare_label=os.path.basename(compare) if compare else "compare",
+        source=input_path,
+        compare_source=compare,
         **moved,
     )
     _log(f"{input_path} -> {', '.join(written)}")

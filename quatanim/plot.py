@@ -91,11 +91,16 @@ def plot_clips(
     displacement: DisplacementFunction | None = None,
     points: int = 1,
     tolerance: float | None = None,
+    source: str | None = None,
+    compare_source: str | None = None,
 ) -> list[str]:
     """Draw one figure per clip (see the module docstring); returns the files written.
 
     `displacement` (with `points`, the number of points it measures, and the distance
-    `tolerance` to draw, if any) adds the posed model's displacement panel."""
+    `tolerance` to draw, if any) adds the posed model's displacement panel. Errors name
+    the files as `source` and `compare_source` (default: `title`, `compare_label`)."""
+    where = source if source is not None else title
+    other_where = compare_source if compare_source is not None else compare_label
     check_image_path(output)
     ext = os.path.splitext(output)[1].lower()
     plt = _matplotlib()
@@ -114,17 +119,28 @@ def plot_clips(
         named = f" named {channel!r}" if channel else ""
         if len(clips) == 1:
             raise QuatanimError(
-                f"{title}: animation {clips[0].name!r} has no rotation channel{named}"
+                f"{where}: animation {clips[0].label!r} has no rotation channel{named}"
             )
-        raise QuatanimError(f"{title}: no animation has a rotation channel{named}")
+        raise QuatanimError(f"{where}: no animation has a rotation channel{named}")
     clips = [c for c in clips if selected(c)]  # animations without rotations are skipped
-    written = []
-    for clip, path in zip(clips, output_paths(output, clips), strict=True):
-        tracks = selected(clip)
+
+    def counterpart(clip: Clip) -> dict[tuple[str, str], Track]:
         other = by_name.get((clip.name, clip.source_index)) or next(
             (c for c in compare or [] if c.name == clip.name), None
         )
-        other_tracks = {(t.target, t.path): t for t in other.tracks} if other else {}
+        return {(t.target, t.path): t for t in other.tracks} if other else {}
+
+    if compare is not None and not any(
+        (t.target, t.path) in counterpart(c) for c in clips for t in selected(c)
+    ):
+        raise QuatanimError(
+            f"{where}: {other_where} has no rotation channel of the same animation and node "
+            "name as this file's; expected the file it was made from or made into"
+        )
+    written = []
+    for clip, path in zip(clips, output_paths(output, clips), strict=True):
+        tracks = selected(clip)
+        other_tracks = counterpart(clip)
         cols = min(4, len(tracks))
         rows = math.ceil(len(tracks) / cols)
         moved = displacement(clip, _clip_grid(clip, points)) if displacement else None

@@ -50,9 +50,15 @@ def test_svg_single_channel_is_deterministic(tmp_path: Path):
 def test_unknown_channel_and_type(tmp_path: Path):
     result = run("plot", FOX, "--channel", "nope", "-o", tmp_path / "x.png", "--animation", "Walk")
     assert result.exit_code == 1
-    assert (
-        result.output == "Error: Fox.glb: animation 'Walk' has no rotation channel named 'nope'\n"
+    assert result.output == f"Error: {FOX}: animation 'Walk' has no rotation channel named 'nope'\n"
+    other = ASSETS / "CesiumMan" / "CesiumMan.glb"
+    result = run("plot", FOX, "--compare", other, "-o", tmp_path / "x.png")
+    assert result.exit_code == 1
+    assert result.output == (
+        f"Error: {FOX}: {other} has no rotation channel of the same animation and node name as "
+        "this file's; expected the file it was made from or made into\n"
     )
+    assert list(tmp_path.iterdir()) == []
     result = run("plot", FOX, "-o", tmp_path / "x.jpg")  # an option's value: a usage error
     assert result.exit_code == 2
     assert result.output.endswith(
