@@ -451,6 +451,29 @@ def _check_applicable(planned: list[Any], **given: Any) -> None:
         raise click.UsageError(str(exc)) from None
 
 
+def _check_input_options(
+    planned: list[Any],
+    mesh_path: str | None,
+    radians: bool,
+    input_fps: float | None,
+    matrix_tolerance: float,
+    order: str | None,
+    bvh_scale: str,
+    bvh_positions: str,
+) -> None:
+    """`_check_applicable` for the reading options resample and retime share."""
+    _check_applicable(
+        planned,
+        mesh_path=mesh_path,
+        radians=radians,
+        input_fps=input_fps,
+        matrix_tolerance=matrix_tolerance,
+        order=order,
+        bvh_scale=bvh_scale,
+        bvh_positions=bvh_positions,
+    )
+
+
 def _check_report(report_path: str | None, planned: list[Any], embed: bool) -> None:
     """--report names a file of its own (not an input, not what an output writes): a usage
     error before any job runs (a batch writes its report after them all)."""
@@ -828,15 +851,8 @@ def resample(
 
     _check_compress(compression, options)
     planned = _plan(inputs, output_path, out_dir, out_ext)
-    _check_applicable(
-        planned,
-        mesh_path=mesh_path,
-        radians=radians,
-        input_fps=input_fps,
-        matrix_tolerance=matrix_tolerance,
-        order=order,
-        bvh_scale=bvh_scale,
-        bvh_positions=bvh_positions,
+    _check_input_options(
+        planned, mesh_path, radians, input_fps, matrix_tolerance, order, bvh_scale, bvh_positions
     )
     _check_report(report_path, planned, embed)
     bvh = _bvh_options(bvh_scale, bvh_positions)
@@ -940,15 +956,8 @@ def retime(
         )
     _check_compress(compression, options)
     planned = _plan(inputs, output_path, out_dir, out_ext)
-    _check_applicable(
-        planned,
-        mesh_path=mesh_path,
-        radians=radians,
-        input_fps=input_fps,
-        matrix_tolerance=matrix_tolerance,
-        order=order,
-        bvh_scale=bvh_scale,
-        bvh_positions=bvh_positions,
+    _check_input_options(
+        planned, mesh_path, radians, input_fps, matrix_tolerance, order, bvh_scale, bvh_positions
     )
     _check_report(report_path, planned, embed)
     bvh = _bvh_options(bvh_scale, bvh_positions)

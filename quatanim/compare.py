@@ -230,14 +230,28 @@ def match_hierarchy(
             continue
         p_mine = _matched_ancestor(oth, oth[i].parent, skip_oth)
         p_ref = _matched_ancestor(ref, joint.parent, skip_ref)
-        if p_mine != (None if p_ref is None else mapping[p_ref]):
-            mine = None if p_mine is None else oth[p_mine].name
-            theirs = None if p_ref is None else ref[p_ref].name
-            problems.append(
-                f"node {joint.name!r} is a child of {_label(mine)} here and of "
-                f"{_label(theirs)} in the reference"
-            )
+        problems += _parent_problem(ref, oth, mapping, k, p_mine, p_ref)
     return mapping, problems
+
+
+def _parent_problem(
+    ref: list[Joint],
+    oth: list[Joint],
+    mapping: list[int],
+    k: int,
+    p_mine: int | None,
+    p_ref: int | None,
+) -> list[str]:
+    """[the difference] when reference joint k's parent `p_ref` (None: a root) is not the
+    match of its counterpart's parent `p_mine`, else []."""
+    if p_mine == (None if p_ref is None else mapping[p_ref]):
+        return []
+    mine = None if p_mine is None else oth[p_mine].name
+    theirs = None if p_ref is None else ref[p_ref].name
+    return [
+        f"node {ref[k].name!r} is a child of {_label(mine)} here and of {_label(theirs)} in "
+        "the reference"
+    ]
 
 
 def _match_by_node(ref: list[Joint], oth: list[Joint]) -> tuple[list[int], list[str]]:
@@ -250,17 +264,10 @@ def _match_by_node(ref: list[Joint], oth: list[Joint]) -> tuple[list[int], list[
         for joint, i in zip(ref, mapping, strict=True)
         if oth[i].name != joint.name
     ]
-    for joint, i in zip(ref, mapping, strict=True):
-        if problems:
-            break
-        p_mine, p_theirs = oth[i].parent, joint.parent
-        if p_mine != (None if p_theirs is None else mapping[p_theirs]):
-            mine = None if p_mine is None else oth[p_mine].name
-            theirs = None if p_theirs is None else ref[p_theirs].name
-            problems.append(
-                f"node {joint.name!r} is a child of {_label(mine)} here and of "
-                f"{_label(theirs)} in the reference"
-            )
+    if problems:
+        return mapping, problems
+    for k, joint in enumerate(ref):
+        problems += _parent_problem(ref, oth, mapping, k, oth[mapping[k]].parent, joint.parent)
     return mapping, problems
 
 

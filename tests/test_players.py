@@ -133,12 +133,10 @@ def _pairs(path: Path, players: dict[str, Path]) -> None:
                 assert np.all(gaps >= min(MIN_KEY_GAP_S, np.diff(track.times).min()) - 1e-9)
 
 
-@pytest.mark.parametrize("name", ["Fox/Fox.glb", "capture"])
-def test_blender_plays_the_blender_output_within_the_tolerance(tmp_path: Path, name: str):
-    src = _capture(tmp_path) if name == "capture" else ASSETS / name
-    out = tmp_path / "blender.glb"
-    result = run("resample", src, "-o", out, "--tolerance", "0.1", "--player", "blender")
-    assert result.exit_code == 0, result.output
+def blender_worst(src: Path, out: Path, *, merges: bool = False) -> float:
+    """The largest angle (degrees) between the spec's slerp of every rotation channel of
+    `src` and `out` as Blender plays it (`blender_play`, at `dense` times); asserts that
+    Blender merges no key unless `merges`."""
     source = {(t.node, c.name): t for c in read_clips(load_gltf(src)) for t in c.tracks}
     worst = 0.0
     for clip in read_clips(load_gltf(out)):
@@ -148,9 +146,18 @@ def test_blender_plays_the_blender_output_within_the_tolerance(tmp_path: Path, n
             ref = source[(track.node, clip.name)]
             t = dense(ref, track)
             shown, merged = blender_play(track, t)
-            assert merged == 0
+            assert merges or merged == 0
             worst = max(worst, float(np.degrees(angle(shown, spec_slerp(ref, t))).max()))
-    assert worst <= 0.1 + 1e-6
+    return worst
+
+
+@pytest.mark.parametrize("name", ["Fox/Fox.glb", "capture"])
+def test_blender_plays_the_blender_output_within_the_tolerance(tmp_path: Path, name: str):
+    src = _capture(tmp_path) if name == "capture" else ASSETS / name
+    out = tmp_path / "blender.glb"
+    result = run("resample", src, "-o", out, "--tolerance", "0.1", "--player", "blender")
+    assert result.exit_code == 0, result.output
+    assert blender_worst(src, out) <= 0.1 + 1e-6
 
 
 def test_blender_merging_keys_is_certified_as_it_plays(tmp_path: Path):
@@ -195,21 +202,7 @@ def test_blender_output_tightened_by_what_its_frames_cost(tmp_path: Path):
     args = ["resample", ASSETS / "Fox" / "Fox.glb", "-o", out, "--tolerance", "0.0003"]
     result = run(*args, "--player", "blender")
     assert result.exit_code == 0 and "above the tolerance" not in result.output
-    source = {
-        (t.node, c.name): t
-        for c in read_clips(load_gltf(ASSETS / "Fox" / "Fox.glb"))
-        for t in c.tracks
-    }
-    worst = 0.0
-    for clip in read_clips(load_gltf(out)):
-        for track in clip.tracks:
-            if track.path == "rotation":
-                ref = source[(track.node, clip.name)]
-                t = dense(ref, track)
-                shown, merged = blender_play(track, t)
-                assert merged == 0
-                worst = max(worst, float(np.degrees(angle(shown, spec_slerp(ref, t))).max()))
-    assert worst <= 0.0003 + 1e-7
+    assert blender_worst(ASSETS / "Fox" / "Fox.glb", out) <= 0.0003 + 1e-7
 
 
 def test_blender_does_not_play_a_slerp_output_within_the_tolerance(tmp_path: Path):
@@ -218,18 +211,7 @@ def test_blender_does_not_play_a_slerp_output_within_the_tolerance(tmp_path: Pat
     src = ASSETS / "Fox" / "Fox.glb"
     out = tmp_path / "slerp.glb"
     assert run("resample", src, "-o", out, "--tolerance", "0.1").exit_code == 0
-    source = {(t.node, c.name): t for c in read_clips(load_gltf(src)) for t in c.tracks}
-    worst = 0.0
-    for clip in read_clips(load_gltf(out)):
-        for track in clip.tracks:
-            if track.path == "rotation":
-                ref = source[(track.node, clip.name)]
-                t = dense(ref, track)
-                worst = max(
-                    worst,
-                    float(np.degrees(angle(blender_play(track, t)[0], spec_slerp(ref, t))).max()),
-                )
-    assert worst > 0.3
+    assert blender_worst(src, out, merges=True) > 0.3
 
 
 def test_blender_times_are_float32_frames():
