@@ -167,14 +167,13 @@ def test_retime_tiny_speed_then_fps_is_one_line_error(tmp_path: Path):
     assert_one_line_error(result, expected, tmp_path, "q.csv")
 
 
-def test_non_finite_fps_is_one_line_error(tmp_path: Path):
+def test_non_finite_fps_is_a_usage_error(tmp_path: Path):
+    """An infinite frame rate is refused with the options, as NaN is."""
     src = write(tmp_path, "q.csv", "time,qx,qy,qz,qw\n0,0,0,0,1\n1,0,0,0.7071,0.7071\n")
     result = run("resample", src, "-o", str(tmp_path / "out.glb"), "--fps", "inf")
-    expected = (
-        f"{src}: q rotation: --fps inf from 0 s to 1 s would add infinitely many keys; the "
-        f"limit is {PER_FILE}; {LOWER_FPS}"
-    )
-    assert_one_line_error(result, expected, tmp_path, "q.csv")
+    assert result.exit_code == 2
+    assert "Error: --fps inf: expected a finite number (> 0)" in result.output
+    assert not (tmp_path / "out.glb").exists()
 
 
 def test_nan_fps_is_a_usage_error(tmp_path: Path):
