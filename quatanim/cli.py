@@ -1293,7 +1293,7 @@ def validate(
         click.echo(f"Error: {exc}", err=True)
         sys.exit(2)
     reports = [v.validate_file(path, options, reference=ref) for path in files]
-    click.echo(render(reports, fmt), nl=False)
+    click.echo(render(reports, fmt, strict=strict), nl=False)
     sys.exit(exit_code(reports, strict=strict))
 
 

@@ -23,6 +23,7 @@ JSON schema (deterministic: no timestamps, files in input order, findings in che
 from __future__ import annotations
 
 import json
+import re
 from typing import Any
 from xml.sax.saxutils import escape, quoteattr
 
@@ -65,11 +66,12 @@ def as_document(reports: list[FileReport]) -> dict[str, Any]:
     }
 
 
-def render(reports: list[FileReport], fmt: str) -> str:
+def render(reports: list[FileReport], fmt: str, *, strict: bool = False) -> str:
+    """The report in `fmt` (text, json, junit); `strict`: warnings fail, as in `exit_code`."""
     if fmt == "json":
         return json.dumps(as_document(reports), indent=2, ensure_ascii=False) + "\n"
     if fmt == "junit":
-        return _junit(reports)
+        return _junit(reports, strict=strict)
     return _text(reports)
 
 
@@ -95,30 +97,58 @@ def _text(reports: list[FileReport]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _junit(reports: list[FileReport]) -> str:
-    """One test case per file; a failure element per error or warning finding."""
-    failures = sum(1 for r in reports if r.count(ERROR) or r.count(WARNING))
+def _junit(reports: list[FileReport], *, strict: bool = False) -> str:
+    """One test case per file: an <error> per unreadable file, a <failure> per error finding
+    (and per warning when `strict`, as `exit_code` counts them); the other findings go to
+    the case's <system-out>. A CI report is red exactly when the exit code is not 0."""
+    failing = {ERROR, WARNING} if strict else {ERROR}
+
+    def tag(f: Any) -> str | None:
+        if f.code == "FILE_UNREADABLE":
+            return "error"
+        return "failure" if f.severity in failing else None
+
+    failures = sum(1 for r in reports if any(tag(f) == "failure" for f in r.findings))
+    errors = sum(1 for r in reports if any(tag(f) == "error" for f in r.findings))
+    counts = f'tests="{len(reports)}" failures="{failures}" errors="{errors}"'
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
-        f'<testsuites name="quatanim validate" tests="{len(reports)}" failures="{failures}">',
-        f'  <testsuite name="quatanim validate" tests="{len(reports)}" failures="{failures}">',
+        f'<testsuites name="quatanim validate" {counts}>',
+        f'  <testsuite name="quatanim validate" {counts}>',
     ]
     for r in reports:
-        out.append(f'    <testcase classname="quatanim.validate" name={quoteattr(r.file)}>')
+        out.append(f'    <testcase classname="quatanim.validate" name={_attr(r.file)}>')
+        rest = []
         for f in r.findings:
-            if f.severity == INFO:
-                continue
             where = f.location()
             text = f"{f.code}: {f.message}" + (f" ({where})" if where else "")
-            tag = "error" if f.code == "FILE_UNREADABLE" else "failure"
+            kind = tag(f)
+            if kind is None:
+                rest.append(f"{f.severity} {text}")
+                continue
             out.append(
-                f"      <{tag} type={quoteattr(f.code)} message={quoteattr(text)}>"
-                f"{escape(f.severity)}</{tag}>"
+                f"      <{kind} type={_attr(f.code)} message={_attr(text)}>"
+                f"{_text_node(f.severity)}</{kind}>"
             )
-        infos = [f for f in r.findings if f.severity == INFO]
-        if infos:
-            body = "\n".join(f"{f.code}: {f.message} ({f.location()})" for f in infos)
-            out.append(f"      <system-out>{escape(body)}</system-out>")
+        if rest:
+            out.append(f"      <system-out>{_text_node(chr(10).join(rest))}</system-out>")
         out.append("    </testcase>")
     out += ["  </testsuite>", "</testsuites>"]
     return "\n".join(out) + "\n"
+
+
+#: Characters XML 1.0 cannot hold even escaped (controls other than tab, newline, return).
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
+
+
+def _xml_safe(text: str) -> str:
+    """`text` with the characters XML cannot hold written as \\xNN."""
+    return _NOT_XML.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
+def _attr(text: str) -> str:
+    return quoteattr(_xml_safe(text))
+
+
+def _text_node(text: str) -> str:
+    return escape(_xml_safe(text))

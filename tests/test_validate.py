@@ -242,15 +242,39 @@ def test_json_format_is_deterministic_and_complete(tmp_path: Path):
     assert first.exit_code == 0  # warnings only
 
 
+@pytest.mark.gltf_invalid_ok  # (one file has a zero rotation key, on purpose)
 def test_junit_format_is_well_formed(tmp_path: Path):
+    """Failures are what fails the exit code: errors, and warnings with --strict (CI
+    reports were red on warnings while the job passed); other findings go to system-out."""
     cube = ASSETS / "AnimatedCube" / "AnimatedCube.gltf"
     result = run(cube, write_gltf(tmp_path), "--format", "junit")
+    assert result.exit_code == 0
     root = ET.fromstring(result.output)
     cases = root.findall(".//testcase")
     assert len(cases) == 2
-    failures = cases[0].findall("failure")
-    assert {f.get("type") for f in failures} == {"SIGN_FLIP", "STEP_180"}
-    assert cases[1].findall("failure") == []
+    assert root.get("failures") == "0" and root.get("errors") == "0"
+    assert cases[0].findall("failure") == []
+    assert "SIGN_FLIP" in cases[0].find("system-out").text
+    strict = run(cube, write_gltf(tmp_path), "--format", "junit", "--strict")
+    assert strict.exit_code == 1
+    root = ET.fromstring(strict.output)
+    cases = root.findall(".//testcase")
+    assert {f.get("type") for f in cases[0].findall("failure")} == {"SIGN_FLIP", "STEP_180"}
+    assert cases[1].findall("failure") == [] and root.get("failures") == "1"
+    broken = write_gltf(tmp_path, quats=[[0, 0, 0, 1], [0, 0, 0, 0], [0, 1, 0, 0]], name="z.gltf")
+    root = ET.fromstring(run(broken, tmp_path / "missing.glb", "--format", "junit").output)
+    assert root.get("failures") == "1" and root.get("errors") == "1"
+
+
+def test_junit_holds_names_xml_cannot(tmp_path: Path):
+    """A control character in a node name (XML 1.0 cannot hold it, even escaped) is written
+    as \\xNN, so the report still parses."""
+    src = tmp_path / "ctl.csv"
+    src.write_text("time,target,qx,qy,qz,qw\n0,A\x01B,0,0,0,1\n1,A\x01B,0,0,0,-1\n")
+    result = run(src, "--format", "junit", "--strict")
+    root = ET.fromstring(result.output)
+    (failure,) = root.findall(".//failure")
+    assert "A\\x01B" in failure.get("message")
 
 
 def test_ignore_and_unknown_codes(tmp_path: Path):
