@@ -40,15 +40,39 @@ class Outcome:
 
 
 def expand_inputs(
-    args: Sequence[str], extensions: Sequence[str] = ANIMATION_EXTENSIONS
+    args: Sequence[str],
+    extensions: Sequence[str] = ANIMATION_EXTENSIONS,
+    *,
+    exclude: str | None = None,
 ) -> list[tuple[str, str]]:
     """Paths, directories (searched recursively) and glob patterns → (file, base) pairs.
 
     `base` is the folder the file's output name is taken relative to: the directory given,
     the fixed prefix of a glob, or the file's own folder. Order: as given, each expansion
-    sorted, duplicates dropped.
+    sorted, duplicates dropped (the same file however spelled). Files inside the folder
+    `exclude` (the batch's --out-dir: its outputs are no inputs) are left out of folders and
+    patterns. A folder with no such file, and a pattern that matches none, is an error.
     """
     out: dict[str, str] = {}
+    seen: set[str] = set()
+    skip = os.path.realpath(exclude) if exclude is not None else None
+
+    def inside_skip(path: str) -> bool:
+        return skip is not None and (
+            os.path.realpath(path) == skip or os.path.realpath(path).startswith(skip + os.sep)
+        )
+
+    def add(path: str, base: str) -> None:
+        real = os.path.realpath(path)
+        if real not in seen:
+            seen.add(real)
+            out[path] = base
+
+    kinds = (
+        ", ".join(extensions[:-1]) + f" or {extensions[-1]}"
+        if len(extensions) > 1
+        else extensions[0]
+    )
     for arg in args:
         if any(ch in arg for ch in "*?["):
             matches = sorted(glob.glob(arg, recursive=True))
@@ -56,23 +80,27 @@ def expand_inputs(
             files = [
                 m
                 for m in matches
-                if os.path.isfile(m) and os.path.splitext(m)[1].lower() in extensions
+                if os.path.isfile(m)
+                and os.path.splitext(m)[1].lower() in extensions
+                and not inside_skip(m)
             ]
             if not files:
                 raise InputError(arg, None, "no file matches this pattern")
             for m in files:
-                out.setdefault(m, base)
+                add(m, base)
         elif os.path.isdir(arg):
             found = []
             for root, dirs, names in os.walk(arg):
-                dirs.sort()
+                dirs[:] = sorted(d for d in dirs if not inside_skip(os.path.join(root, d)))
                 for name in sorted(names):
                     if os.path.splitext(name)[1].lower() in extensions:
                         found.append(os.path.join(root, name))
+            if not found:
+                raise InputError(arg, None, f"no {kinds} file in this folder")
             for f in found:
-                out.setdefault(f, arg)
+                add(f, arg)
         else:
-            out.setdefault(arg, os.path.dirname(arg))
+            add(arg, os.path.dirname(arg))
     return list(out.items())
 
 
@@ -96,6 +124,8 @@ def plan_outputs(
     the input names relative to their base (with `extension` replacing theirs if given)."""
     if output is not None and out_dir is not None:
         raise OutputError("-o/--output and --out-dir are exclusive")
+    if extension is not None and out_dir is None:
+        raise OutputError("--ext names the output type of --out-dir; with -o the name says it")
     if output is not None:
         if len(inputs) != 1:
             raise OutputError(
@@ -106,6 +136,7 @@ def plan_outputs(
         raise OutputError("no output: give -o FILE (one input) or --out-dir DIR")
     jobs = []
     seen: dict[str, str] = {}
+    inputs_at = {os.path.realpath(path): path for path, _ in inputs}
     for path, base in inputs:
         rel = os.path.relpath(path, base) if base else os.path.basename(path)
         if rel.startswith(".."):
@@ -116,6 +147,12 @@ def plan_outputs(
         target = os.path.join(out_dir, stem + new_ext)
         if target in seen:
             raise OutputError(f"{target}: both {seen[target]} and {path} would be written here")
+        other = inputs_at.get(os.path.realpath(target))
+        if other is not None and other != path:
+            raise OutputError(
+                f"{target}: the output of {path} would overwrite {other}, another input of "
+                "this run; expected an --out-dir apart from the inputs"
+            )
         seen[target] = path
         jobs.append(Job(path, target, make_dirs=True))
     return jobs

@@ -434,7 +434,10 @@ def _plan(
 
     try:
         return plan_outputs(
-            expand_inputs(inputs), output=output, out_dir=out_dir, extension=out_ext
+            expand_inputs(inputs, exclude=out_dir),
+            output=output,
+            out_dir=out_dir,
+            extension=out_ext,
         )
     except OutputError as exc:
         raise click.UsageError(str(exc)) from None

@@ -186,3 +186,45 @@ def test_resample_loads_only_what_it_needs(tmp_path: Path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == "LOADED: []"
     assert out.is_file()
+
+
+def test_an_out_dir_inside_the_input_folder_is_no_input(tmp_path: Path):
+    """`resample assets/ --out-dir assets/build`: the outputs of a first run are not read
+    back as inputs by the next (they were: resampled again, overwritten while being inputs,
+    and written one build/ deeper each run)."""
+    src = tmp_path / "assets"
+    src.mkdir()
+    shutil.copy(ASSETS / "Fox" / "Fox.glb", src / "Fox.glb")
+    build = src / "build"
+    assert run("convert", src, "--out-dir", build, "-q").exit_code == 0
+    first = (build / "Fox.glb").read_bytes()
+    result = run("resample", src, "--out-dir", build, "--tolerance", "5")
+    assert result.exit_code == 0, result.output
+    assert result.output.count(".glb -> ") == 1
+    assert sorted(p.relative_to(src).as_posix() for p in src.rglob("*.glb")) == [
+        "Fox.glb",
+        "build/Fox.glb",
+    ]
+    assert (build / "Fox.glb").read_bytes() != first  # the resampled one
+
+
+def test_empty_folders_and_stray_ext_are_errors(tmp_path: Path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("no animation here")
+    for command in (["convert", empty, "--out-dir", tmp_path / "o"], ["validate", empty]):
+        result = run(*command)
+        assert result.exit_code in (1, 2)
+        assert f"Error: {empty}: no .glb, .gltf, .csv or .bvh file in this folder" in result.output
+    stray = run("convert", SAMPLES / "walk.csv", "--ext", ".csv", "-o", tmp_path / "x.glb")
+    assert stray.exit_code == 2
+    assert "--ext names the output type of --out-dir" in stray.output
+    assert not (tmp_path / "x.glb").exists()
+
+
+def test_the_same_file_spelled_twice_is_one_input(tmp_path: Path):
+    walk = SAMPLES / "walk.csv"
+    again = Path(str(walk.parent / ".." / walk.parent.name / walk.name))
+    result = run("convert", walk, again, "--out-dir", tmp_path / "o")
+    assert result.exit_code == 0, result.output
+    assert [p.name for p in (tmp_path / "o").iterdir()] == ["walk.glb"]
