@@ -115,6 +115,33 @@ def test_plain_tokenizer_leaves_quotes_and_lone_cr_to_the_csv_module():
     assert csv_table.tokenize_plain(long_cell, "v.csv") is None
 
 
+@pytest.mark.parametrize(
+    "text",
+    [
+        'time,qx,qy,qz,qw\n# a,"b\n0,0,0,0,1\n1,0,0,0,1\n# "\n2,0,0,0,1\n',
+        '# exported by tool,"v2 (beta\ntime,qx,qy,qz,qw\n0,0,0,0,1\n1,0,"0",0,1\n'
+        '  # end of take "walk"\r\n2,0,0,0,1\n',
+        '# a "note"\n# interpolation: t.rotation=STEP\ntime,t.qx,t.qy,t.qz,t.qw\n0,0,0,0,1\n',
+    ],
+)
+def test_a_quote_in_a_comment_opens_no_cell(text: str):
+    """Comment lines are no records: a quote in one opened a cell that swallowed the rows
+    after it (keys lost in silence, or 'no keyframe rows'). Every row is read, with its
+    line number, as the same file without the comments reads."""
+    import re
+
+    bare = re.sub(r"(?m)^[ \t]*#.*$", "", text)
+    table = csv_table.tokenize(text.encode(), "c.csv")
+    assert table.lines == _table_of(bare).lines
+    assert table.cells == _table_of(bare).cells
+    if "interpolation:" in text:
+        assert table.directives == {"t.rotation": ("STEP", 2)}
+
+
+def _table_of(text: str):
+    return csv_table.tokenize(text.encode(), "c.csv")
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_bulk_numbers_match_cell_by_cell(monkeypatch: pytest.MonkeyPatch, seed: int):
     options = [csv_read.CsvOptions(), csv_read.CsvOptions(fps=24.0)]

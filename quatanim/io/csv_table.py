@@ -72,7 +72,6 @@ def take(seq: Sequence[_T], ids: Sequence[int], stride: int, offset: int) -> Seq
     return itemgetter(*flat)(seq)
 
 
-
 _DIRECTIVE_RE = re.compile(r"#\s*interpolation\s*:(.*)$", re.IGNORECASE)
 
 
@@ -87,8 +86,29 @@ def tokenize(raw: bytes, path: str) -> Table:
     if "\x00" in text:
         line = text[: text.index("\x00")].count("\n") + 1
         raise InputError(path, line, "contains a NUL byte; expected a UTF-8 text file")
+    directives: dict[str, tuple[str, int]] = {}
+    if '"' in text:
+        # Comment lines are no records: a quote in one must not open a cell that runs over
+        # the rows after it (and a file whose only quotes are in comments stays plain).
+        text = _blank_comments(text, path, directives)
     table = tokenize_plain(text, path)
-    return table if table is not None else tokenize_csv(text, path)
+    if table is None:
+        table = tokenize_csv(text, path)
+    table.directives.update(directives)
+    return table
+
+
+def _blank_comments(text: str, path: str, directives: dict[str, tuple[str, int]]) -> str:
+    """`text` with every line whose first non-blank character is '#' emptied (line numbers
+    kept), the directives among them parsed into `directives`."""
+    lines = text.split("\n")
+    for i, line in enumerate(lines):
+        if line.lstrip().startswith("#"):
+            match = _DIRECTIVE_RE.match(line.strip())
+            if match:
+                _parse_directive(match.group(1), path, i + 1, directives)
+            lines[i] = "\r" if line.endswith("\r") else ""
+    return "\n".join(lines)
 
 
 #: The characters `str.strip` removes (those whose ``str.isspace()``), as one string.
@@ -247,4 +267,3 @@ def parse_number(cell: str, path: str, line: int, column: str) -> float:
             path, line, f"column '{column}': expected a finite number, got {cell!r}", code=code
         )
     return value
-
