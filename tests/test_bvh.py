@@ -299,8 +299,7 @@ def test_gltf_to_bvh_matches_the_gltfs_world_positions(tmp_path: Path, asset: st
     doc = load_gltf(src)
     skeleton = read_skeleton(doc)
     clip = next(c for c in read_clips(doc) if animation is None or c.name == animation)
-    start = min(float(t.times[0]) for t in clip.tracks)
-    times = start + bvh.frame_time * np.arange(bvh.values.shape[0])
+    times = bvh.frame_time * np.arange(bvh.values.shape[0])  # BVH time starts at 0
     world = kinematics.world_positions(skeleton, clip, times)
     by_name = {j.name: world[i] for i, j in enumerate(skeleton.joints)}
     got = ref_fk(bvh)
@@ -720,3 +719,30 @@ def test_bvh_errors_name_an_unnamed_animation_by_its_index(tmp_path: Path):
         "more than 50000000 numbers; expected a shorter animation or a lower --fps\n"
     )
     assert not out.exists()
+
+
+def test_bvh_time_starts_at_zero(tmp_path: Path):
+    """CesiumMan's keys start at 1/24 s: its BVH holds the first pose for that frame (BVH
+    time starts at 0, and glTF players hold a first key before it), so the BVH plays as
+    the glTF does and `validate --reference` accepts it; it was shifted 1/24 s earlier
+    (rotations 11° off). `retime --offset` to a BVH keeps its offset the same way."""
+    src = ASSETS / "CesiumMan" / "CesiumMan.glb"
+    out = tmp_path / "cm.bvh"
+    assert run("convert", src, "-o", out).exit_code == 0
+    first = min(float(t.times[0]) for c in read_clips(load_gltf(src)) for t in c.tracks)
+    assert first == pytest.approx(1 / 24, abs=1e-6)
+    clips, doc = read_bvh(out)
+    assert doc.frame_time == pytest.approx(1 / 24, abs=1e-6)
+    assert doc.frames == 1 + round(
+        max(float(t.times[-1]) for c in read_clips(load_gltf(src)) for t in c.tracks) * 24
+    )
+    checked = run(
+        "validate", out, "--reference", src, "--distance-tolerance", "0.01%", "--format", "json"
+    )
+    assert checked.exit_code == 0, checked.output
+    later = tmp_path / "later.bvh"
+    bvh = ASSETS / "bvh" / "fairmotion_sinusoidal.bvh"
+    assert run("retime", bvh, "-o", later, "--offset", "1").exit_code == 0
+    (a,), _ = read_bvh(bvh)
+    (b,), _ = read_bvh(later)
+    assert b.duration == pytest.approx(a.duration + 1.0, abs=1e-6)

@@ -9,11 +9,12 @@
   that order (default ZXY, as most capture files: intrinsic, ``Zrotation Xrotation
   Yrotation``), plus ``Xposition Yposition Zposition`` where its translation is animated.
   An extrinsic order (lowercase, ``zxy``) is written as the equal intrinsic one (``YXZ``).
-- Frames: at the first key time and every frame time after it, up to the last key (the
-  last frame may fall after it: players hold the last pose). The frame time is 1 / fps when
-  given, else the source's frame rate (a BVH source's Frame Time; for glTF and CSV the
-  spacing of its densest keys). A frame within a thousandth of a frame of a key takes that
-  key's value exactly. Angles are continuous from frame to frame
+- Frames: at t = 0 and every frame time after it, up to the last key (BVH time starts at
+  0: an animation whose keys start later holds its first pose until then, as glTF players
+  do; the last frame may fall after the last key: players hold the last pose). The frame
+  time is 1 / fps when given, else the source's frame rate (a BVH source's Frame Time; for
+  glTF and CSV the spacing of its densest keys). A frame within a thousandth of a frame of
+  a key takes that key's value exactly. Angles are continuous from frame to frame
   (`quatanim.io.csv_write.continuous_euler`), degrees with 6 decimals; lengths have 9
   significant digits, divided by `BvhOptions.scale`.
 - BVH has no scale and no morph weights: a scale other than 1 (beyond 1e-5) is an error,
@@ -174,7 +175,7 @@ def bvh_text(
     frame_time = float(text)
     joints = skeleton.joints
     outs = _select(skeleton, {i for i, _ in bound}, bound, options)
-    start = min(float(t.times[0]) for t in bound.values())
+    start = min(0.0, min(float(t.times[0]) for t in bound.values()))
     end = max(float(t.times[-1]) for t in bound.values())
     frames = max(1, math.ceil((end - start) / frame_time - SNAP_FRAMES) + 1)
     width = sum(len(o.channels) for o in outs)
