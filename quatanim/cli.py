@@ -1128,7 +1128,9 @@ def _plot_displacement(
         target = compare.tolerance(distance_tolerance, model) if distance_tolerance else None
     except OptionError as exc:
         raise click.UsageError(str(exc)) from None
-    pairing = compare.pair(model, compare.model_skeleton(other_doc, other), other)
+    pairing = compare.pair(
+        model, compare.model_skeleton(other_doc, other), other, rests=other_doc is not None
+    )
     if pairing.hierarchy:
         raise QuatanimError(
             f"{compare_path}: --displacement poses both files on {input_path}'s model, and "

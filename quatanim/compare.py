@@ -358,11 +358,14 @@ def match_animations(
     return pairs, problems
 
 
-def with_rest_of(clip: Clip, reference: Skeleton, other: Skeleton, mapping: list[int]) -> Clip:
+def with_rest_of(
+    clip: Clip, reference: Skeleton, other: Skeleton, mapping: list[int], *, rests: bool = True
+) -> Clip:
     """`clip` (animating `other`) for posing `reference`: its tracks, each bound to the
     reference joint `mapping` pairs with its node (tracks of other nodes left out), plus a
     one-key track for every node property it does not animate whose rest value in `other`
-    differs from the reference's (so the posed model rests where its own file puts it)."""
+    differs from the reference's (so the posed model rests where its own file puts it;
+    not when `rests` is False: a CSV on either side says nothing of rests)."""
     bound = kinematics.bind_tracks(other, clip)
     joint_of = {i: k for k, i in enumerate(mapping)}
     tracks = [
@@ -372,7 +375,7 @@ def with_rest_of(clip: Clip, reference: Skeleton, other: Skeleton, mapping: list
     ]
     extra: list[Track] = []
     start = float(min((t.times[0] for t in clip.tracks), default=0.0))
-    for k, joint in enumerate(reference.joints):
+    for k, joint in enumerate(reference.joints if rests else []):
         if mapping[k] < 0:
             continue
         mine = other.joints[mapping[k]]
@@ -716,12 +719,19 @@ class Pairing:
 
 
 def pair(
-    reference: Model, skeleton: Skeleton, clips: list[Clip], animation: str | None = None
+    reference: Model,
+    skeleton: Skeleton,
+    clips: list[Clip],
+    animation: str | None = None,
+    *,
+    rests: bool = True,
 ) -> Pairing:
     """Match another file (its `skeleton` and `clips`) with `reference`: hierarchy
     differences (then nothing is paired) and animations without a counterpart. With
     `animation`, only the reference's animation of that name is compared: with the other
-    file's of the same name, else with its only one (a BVH holds one animation)."""
+    file's of the same name, else with its only one (a BVH holds one animation). `rests`:
+    whether the other file gives its nodes' rest transforms (a CSV gives none; nor does a
+    CSV reference): else each node rests where the reference puts it."""
     animated = (
         _animated(reference.skeleton, reference.clips),
         _animated(skeleton, clips),
@@ -733,8 +743,10 @@ def pair(
         pairs, missing = match_animations(reference.clips, clips)
     else:
         pairs, missing = _match_one_animation(reference.clips, clips, animation)
+    rests = rests and reference.doc is not None
     posed_clips = [
-        (r, with_rest_of(clips[o], reference.skeleton, skeleton, mapping)) for r, o in pairs
+        (r, with_rest_of(clips[o], reference.skeleton, skeleton, mapping, rests=rests))
+        for r, o in pairs
     ]
     return Pairing(posed_clips, [], missing)
 

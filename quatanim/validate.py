@@ -242,7 +242,7 @@ def _reference_findings(path: str, options: ValidateOptions, ref: Reference) -> 
                 path,
             )
         ]
-    pairing = compare.pair(model, skeleton, clips, options.animation)
+    pairing = compare.pair(model, skeleton, clips, options.animation, rests=doc is not None)
     if pairing.hierarchy:
         more = len(pairing.hierarchy) - 1
         return [

@@ -316,8 +316,15 @@ def test_a_nan_bound_is_not_certified():
     from quatanim.validate import Reference, _verdict
 
     comparison = compare.Comparison(
-        animation="a", index=0, tolerance=1.0, bound=float("nan"), measured=0.0, joint="j",
-        vertex=None, time=0.0, ball=0.0,
+        animation="a",
+        index=0,
+        tolerance=1.0,
+        bound=float("nan"),
+        measured=0.0,
+        joint="j",
+        vertex=None,
+        time=0.0,
+        ball=0.0,
     )
     reference = Reference(compare.read_model(str(FOX)), 1.0, None)
     assert _verdict(comparison, reference)[0] == "DISTANCE_UNCERTIFIED"
@@ -778,3 +785,20 @@ def test_match_by_name_pairs_end_sites_and_refuses_a_missing_inner_joint():
         "node 'spine' of the reference is not here"
     ]
     assert compare.match_hierarchy(no_spine, inner)[1] == ["node 'spine' is not in the reference"]
+
+
+def test_a_csv_against_the_gltf_made_from_it(tmp_path: Path):
+    """`convert walk.csv -o walk.glb` places its targets side by side (a CSV gives no rest
+    pose): `validate walk.csv --reference walk.glb` (and the reverse) compares the motion,
+    not those placements (it measured 12.5 at 0.1% of 13.6)."""
+    csv = SAMPLES / "walk.csv"
+    glb = tmp_path / "walk.glb"
+    assert run("convert", csv, "-o", glb, "--order", "zxy").exit_code == 0
+    forward = validate_json(
+        csv, "--reference", glb, "--order", "zxy", "--distance-tolerance", "0.1%"
+    )
+    assert forward.exit_code == 0, forward.output
+    assert "DISTANCE_CERTIFIED" in {f["code"] for f in findings(forward)}
+    back = validate_json(glb, "--reference", csv, "--order", "zxy", "--distance-tolerance", "0.001")
+    assert back.exit_code == 0, back.output
+    assert "DISTANCE_CERTIFIED" in {f["code"] for f in findings(back)}
