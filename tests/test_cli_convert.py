@@ -637,3 +637,52 @@ def test_cubic_rotation_keys_off_unit_length_play_as_written(tmp_path: Path):
     got = played(track.times, track.values, s)
     angle = 2 * np.arccos(np.minimum(np.abs(np.sum(want * got, axis=1)), 1.0))
     assert angle.max() < 3e-6
+
+
+def test_csv_as_spreadsheets_write_it(tmp_path: Path):
+    """Column names in any case ('Time', 'QX', 'Hips.QX') and a comma ending every line read
+    as the plain file does; a semicolon- or tab-separated file and a pandas index column
+    say what they are."""
+    from quatanim.io.csv_read import read_csv
+
+    plain = tmp_path / "plain.csv"
+    plain.write_text("time,target,qx,qy,qz,qw\n0,a,0,0,0,1\n1,a,0,0,0.6,0.8\n")
+    variants = {
+        "upper.csv": "Time,Target,QX,QY,QZ,QW\n0,a,0,0,0,1\n1,a,0,0,0.6,0.8\n",
+        "trailing.csv": "time,target,qx,qy,qz,qw,\n0,a,0,0,0,1,\n1,a,0,0,0.6,0.8,\n",
+    }
+    (want,) = read_csv(plain)
+    for name, text in variants.items():
+        path = tmp_path / name
+        path.write_text(text)
+        (got,) = read_csv(path)
+        assert [(t.target, t.path) for t in got.tracks] == [(t.target, t.path) for t in want.tracks]
+        for a, b in zip(got.tracks, want.tracks, strict=True):
+            assert np.array_equal(a.times, b.times) and np.array_equal(a.values, b.values), name
+    wide = tmp_path / "wide.csv"
+    wide.write_text("TIME,Hips.QX,Hips.QY,Hips.QZ,Hips.QW\n0,0,0,0,1\n1,0,0,0.6,0.8\n")
+    ((track,),) = [c.tracks for c in read_csv(wide)]
+    assert track.target == "Hips" and track.path == "rotation"
+    for name, text, expected in [
+        (
+            "semi.csv",
+            "time;qx;qy;qz;qw\n0;0;0;0;1\n",
+            "the header is separated by semicolons; expected commas",
+        ),
+        (
+            "tab.csv",
+            "time\tqx\tqy\tqz\tqw\n0\t0\t0\t0\t1\n",
+            "the header is separated by tabs; expected commas",
+        ),
+        (
+            "pandas.csv",
+            ",time,qx,qy,qz,qw\n0,0,0,0,0,1\n",
+            "column 1 has an empty name (an index column? write the file without it)",
+        ),
+    ]:
+        path = tmp_path / name
+        path.write_text(text)
+        result = run("convert", str(path), "-o", str(tmp_path / "x.glb"))
+        assert result.exit_code == 1
+        assert result.output == f"Error: {path}:1: {expected}\n"
+    assert not (tmp_path / "x.glb").exists()

@@ -89,6 +89,19 @@ class Layout:
     targets: list[Target]
 
 
+def _canonical(name: str) -> str:
+    """A column name as the layout knows it: the meta and channel names in any case
+    ('Time', 'QX', 'Hips.QX'; a target prefix keeps its case)."""
+    if name.lower() in META_COLUMNS:
+        return name.lower()
+    prefix, dot, base = name.rpartition(".")
+    lower = base.lower()
+    plain = lower.removeprefix("in_").removeprefix("out_")
+    if plain in _CHANNEL_COLUMNS or _WEIGHT_RE.fullmatch(plain):
+        return prefix + dot + lower
+    return name
+
+
 def read_layout(table: Table, *, has_fps: bool, default_target: str | None) -> Layout:
     """The `Layout` of `table`'s header; `has_fps` says a frame rate was given (a ``frame``
     column needs one), `default_target` names the node of a file without target column or
@@ -108,11 +121,18 @@ class _LayoutReader:
         return InputError(self.path, line if line is not None else self.t.header_line, message)
 
     def _layout(self) -> None:
-        header = self.t.header
+        header = self.t.header = [_canonical(name) for name in self.t.header]
+        if len(header) == 1:
+            for sep, what in ((";", "semicolons"), ("\t", "tabs")):
+                if sep in header[0]:
+                    raise self._fail(
+                        None, f"the header is separated by {what}; expected commas"
+                    )
         seen: dict[str, int] = {}
         for i, name in enumerate(header):
             if not name:
-                raise self._fail(None, f"column {i + 1} has an empty name")
+                hint = " (an index column? write the file without it)" if i == 0 else ""
+                raise self._fail(None, f"column {i + 1} has an empty name{hint}")
             if name in seen:
                 raise self._fail(None, f"column '{name}' appears twice")
             seen[name] = i

@@ -10,6 +10,7 @@ rest go through the csv module (`tokenize_csv`), with identical results.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 import re
@@ -95,7 +96,22 @@ def tokenize(raw: bytes, path: str) -> Table:
     if table is None:
         table = tokenize_csv(text, path)
     table.directives.update(directives)
-    return table
+    return _without_trailing_empty_columns(table)
+
+
+def _without_trailing_empty_columns(table: Table) -> Table:
+    """`table` without the unnamed columns at its end whose cells are all empty (every line
+    ending with a comma, as some spreadsheets write them)."""
+    width = table.width
+    keep = width
+    while keep > 1 and not table.header[keep - 1]:
+        keep -= 1
+    if keep == width:
+        return table
+    if any(table.cells[i * width + c] for i in range(table.nrows) for c in range(keep, width)):
+        return table  # (a column with values but no name: the layout says so)
+    cells = [cell for i, cell in enumerate(table.cells) if i % width < keep]
+    return dataclasses.replace(table, header=table.header[:keep], cells=cells)
 
 
 def _blank_comments(text: str, path: str, directives: dict[str, tuple[str, int]]) -> str:
