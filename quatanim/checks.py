@@ -102,6 +102,12 @@ REGISTRY: dict[str, IssueType] = {
             "plain glTF.",
         ),
         IssueType(
+            "TARGET_PATH_INVALID",
+            ERROR,
+            "A channel's target path is none of translation, rotation, scale, weights and "
+            "pointer (KHR_animation_pointer).",
+        ),
+        IssueType(
             "TARGET_NODE_MATRIX",
             ERROR,
             "An animated node has a matrix: glTF animates translation, rotation and scale, "
@@ -685,6 +691,17 @@ def output_type_problem(path: str, accessor: dict[str, Any], index: Any) -> Prob
         f"accessor {index} is {accessor.get('type')}/{ctype}; expected "
         f"{OUTPUT_TYPE[path]} float or normalized integer for {path}",
         part="output",
+    )
+
+
+def target_path_problem(path: Any) -> Problem | None:
+    """TARGET_PATH_INVALID unless `path` is a glTF channel path (or KHR_animation_pointer's
+    "pointer")."""
+    if path in ("translation", "rotation", "scale", "weights", "pointer"):
+        return None
+    return Problem(
+        "TARGET_PATH_INVALID",
+        f"target path {path!r}; expected translation, rotation, scale, weights or pointer",
     )
 
 

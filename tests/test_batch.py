@@ -104,7 +104,10 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path: Path, monkeypatch):
     out = tmp_path / "out.gltf"
     result = run("convert", SAMPLES / "arm.csv", "-o", out)
     assert result.exit_code == 1
-    assert "cannot write: No space left on device" in result.output
+    # Named as the file being written (the .bin goes first), not as its temporary.
+    assert (
+        result.output == f"Error: {tmp_path / 'out.bin'}: cannot write: No space left on device\n"
+    )
     assert list(tmp_path.iterdir()) == []  # neither the .gltf, the .bin, nor a temp file
 
 

@@ -103,6 +103,9 @@ GLTF_CASES = {
         )
     ),
     "ACCESSOR_STRIDED": dict(change=lambda d: d["bufferViews"][1].update(byteStride=16)),
+    "TARGET_PATH_INVALID": dict(
+        change=lambda d: d["animations"][0]["channels"][0]["target"].update(path="color")
+    ),
     # 4 weights per key (the 3 keys' 12 floats) on a node without a mesh, or with a mesh of 3
     # morph targets.
     "WEIGHTS_WITHOUT_MORPHS": dict(change=lambda d: _as_weights(d, targets=0)),

@@ -22,11 +22,13 @@ def write_files_atomically(files: Iterable[tuple[str, bytes]]) -> None:
     """
     files = list(files)
     staged: list[tuple[str, str]] = []
+    current = files[-1][0] if files else ""  # the output being written (for messages)
     try:
         main_dir = os.path.dirname(os.path.abspath(files[-1][0])) if files else ""
         if files and not os.path.isdir(main_dir):
             raise OutputError(f"{files[-1][0]}: output folder {main_dir} does not exist")
         for path, data in files:
+            current = path
             directory = os.path.dirname(os.path.abspath(path))
             os.makedirs(directory, exist_ok=True)  # e.g. textures/ beside a copied .gltf
             fd, tmp = tempfile.mkstemp(
@@ -36,11 +38,13 @@ def write_files_atomically(files: Iterable[tuple[str, bytes]]) -> None:
             with os.fdopen(fd, "wb") as f:
                 f.write(data)
         for tmp, path in staged:
+            current = path
             os.chmod(tmp, 0o644)
             os.replace(tmp, path)
         staged.clear()
     except OSError as exc:
-        raise OutputError(f"{exc.filename or ''}: cannot write: {exc.strerror}") from exc
+        # (named as the output, not as the temporary beside it the error may be about)
+        raise OutputError(f"{current}: cannot write: {exc.strerror}") from exc
     finally:
         for tmp, _ in staged:
             with contextlib.suppress(OSError):

@@ -201,6 +201,9 @@ class _Walk:
         if path not in PATHS or node is None:
             # e.g. KHR_animation_pointer: kept untouched by the writer, which needs its sampler
             self._sampler(channel, cptr, samplers, None)
+            bad = checks.target_path_problem(path)
+            if bad is not None:
+                self.note(bad, f"{cptr}/target/path")
             return None
         try:
             node_item = doc.get("nodes", node, f"{cptr}/target/node")
