@@ -686,3 +686,33 @@ def test_csv_as_spreadsheets_write_it(tmp_path: Path):
         assert result.exit_code == 1
         assert result.output == f"Error: {path}:1: {expected}\n"
     assert not (tmp_path / "x.glb").exists()
+
+
+def test_a_scaled_4x4_matrix_becomes_rotation_translation_and_scale(tmp_path: Path):
+    """A 4x4 column with scale (R diag(s), as glTF's T·R·S composes a node) was refused as
+    not orthonormal, or with --matrix-tolerance raised lost its scale. It now gives the
+    three channels; composed again (scipy) they are the matrices written."""
+    from quatanim.io.gltf_read import read_clips
+
+    header = "time," + ",".join(f"m{r}{c}" for r in range(4) for c in range(4))
+    mats = []
+    lines = [header]
+    for i, t in enumerate([0.0, 0.5, 1.0]):
+        m = np.eye(4)
+        rot = Rotation.from_euler("xyz", [10 * i, 20 * i, 30 * i], degrees=True).as_matrix()
+        m[:3, :3] = rot @ np.diag([1 + i, 2.0, 0.5])
+        m[:3, 3] = [i, 2 * i, 3]
+        mats.append(m)
+        lines.append(",".join([str(t)] + [repr(float(x)) for x in m.ravel()]))
+    src = tmp_path / "m4.csv"
+    src.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "m4.glb"
+    assert run("convert", str(src), "-o", str(out)).exit_code == 0
+    tracks = {t.path: t for t in read_clips(load_gltf(out))[0].tracks}
+    assert set(tracks) == {"rotation", "translation", "scale"}
+    for k, m in enumerate(mats):
+        composed = np.eye(4)
+        rot = Rotation.from_quat(tracks["rotation"].values[k]).as_matrix()
+        composed[:3, :3] = rot @ np.diag(tracks["scale"].values[k])
+        composed[:3, 3] = tracks["translation"].values[k]
+        np.testing.assert_allclose(composed, m, atol=1e-6)

@@ -374,6 +374,9 @@ class _Builder:
                 # The 4x4's translation is the channel unless tx,ty,tz are given too.
                 assert decoded.translation is not None
                 tracks.append(Track(name, "translation", times, decoded.translation, interpolation))
+            if decoded.scale is not None and not any(g.kind == "scale" for g in target.groups):
+                # (and its scale, likewise)
+                tracks.append(Track(name, "scale", times, decoded.scale, interpolation))
             return tracks
         decoded = angles_to_quaternions(
             group.kind,

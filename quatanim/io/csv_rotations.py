@@ -55,6 +55,7 @@ class Decoded:
     times: np.ndarray
     quats: np.ndarray
     translation: np.ndarray | None = None
+    scale: np.ndarray | None = None
     gimbal: np.ndarray | None = None
     added: int = 0
     notes: tuple[str, ...] = ()
@@ -249,11 +250,15 @@ def matrices_to_quaternions(
     lines: Sequence[int] | None = None,
 ) -> Decoded:
     """Row-major 3×3 (``four`` False: shape (n, 9)) or 4×4 affine (n, 16) matrices →
-    quaternions of their nearest rotations, and for 4×4 the translation column.
+    quaternions of their nearest rotations, and for 4×4 the translation column and the
+    scale: a 4×4 is T·R·S as glTF composes a node, so its 3×3 part's column lengths are the
+    scale (`Decoded.scale`, None when all are 1 within 1e-9) and the columns divided by them
+    the rotation.
 
-    A matrix whose ‖MᵀM − I‖ exceeds `tolerance`, with a determinant <= 0, or a 4×4 whose
-    bottom row is not 0,0,0,1, is an error; a projection beyond 1e-9 is noted (`label`
-    names the channel there, `lines` the CSV line of each key)."""
+    A matrix (its rotation part, for 4×4) whose ‖MᵀM − I‖ exceeds `tolerance`, with a
+    determinant <= 0, or a 4×4 whose bottom row is not 0,0,0,1, is an error; a projection
+    beyond 1e-9 is noted (`label` names the channel there, `lines` the CSV line of each
+    key)."""
     n = flat.shape[0]
     if four:
         m4 = flat.reshape(n, 4, 4)
@@ -265,8 +270,15 @@ def matrices_to_quaternions(
                 int(bad[0]), f"m30..m33 is {row}; expected 0,0,0,1 (an affine transform)"
             )
         m3, trans = m4[:, :3, :3], m4[:, :3, 3].copy()
+        lengths = np.linalg.norm(m3, axis=1)  # (n, 3): of each column
+        if np.any(lengths == 0.0) or not np.all(np.isfinite(lengths)):
+            first = int(np.flatnonzero(~(np.all(lengths > 0, axis=1)))[0])
+            raise RowError(first, "a column of the 3x3 part is zero; expected a scale above 0")
+        scale = lengths if np.max(np.abs(lengths - 1.0)) > 1e-9 else None
+        if scale is not None:
+            m3 = m3 / lengths[:, None, :]
     else:
-        m3, trans = flat.reshape(n, 3, 3), np.zeros((n, 3))
+        m3, trans, scale = flat.reshape(n, 3, 3), np.zeros((n, 3)), None
     try:
         nearest = convert.nearest_rotation(m3)
     except convert.MatrixError as exc:
@@ -289,7 +301,7 @@ def matrices_to_quaternions(
             f"{residual[worst]:.3g} at {where}, largest correction {angle:.3g}°)",
         )
     quats = convert.quat_from_matrix(nearest.matrix)
-    return Decoded(np.empty(0), quats, translation=trans, notes=notes)
+    return Decoded(np.empty(0), quats, translation=trans, scale=scale, notes=notes)
 
 
 def densify_pieces(params: np.ndarray) -> np.ndarray:
