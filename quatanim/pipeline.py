@@ -454,6 +454,7 @@ def _write(
             bvh_write or BvhWriteOptions(),
             seconds,
             exact_frame_time=exact,
+            source_angles=doc.angles if isinstance(doc, BvhDocument) else None,
         )
         if warnings is not None:
             warnings.extend(notes)

@@ -746,3 +746,24 @@ def test_bvh_time_starts_at_zero(tmp_path: Path):
     (a,), _ = read_bvh(bvh)
     (b,), _ = read_bvh(later)
     assert b.duration == pytest.approx(a.duration + 1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (ASSETS / "bvh").glob("*.bvh")))
+def test_bvh_to_bvh_keeps_channel_values(tmp_path: Path, name: str):
+    """`convert a.bvh -o b.bvh` writes each joint's channels as the file has them: the same
+    numbers (an Euler triple has two solutions, and continuity alone picked the other one
+    where a capture jumps, as cmu_01_01 does after its T-pose), up to 360° copies where the
+    file wraps (read unwrapped)."""
+    src = ASSETS / "bvh" / name
+    out = tmp_path / "out.bvh"
+    assert run("convert", src, "-o", out).exit_code == 0
+
+    def frames(path: Path) -> np.ndarray:
+        lines = path.read_text(errors="replace").splitlines()
+        at = next(i for i, s in enumerate(lines) if s.strip().lower().startswith("frame time"))
+        return np.array([[float(x) for x in s.split()] for s in lines[at + 1 :] if s.strip()])
+
+    a, b = frames(src), frames(out)
+    n = min(len(a), len(b))  # (a Frames count that disagrees with the rows: the rows read)
+    diff = np.abs(a[:n] - b[:n]) % 360.0
+    assert np.minimum(diff, 360.0 - diff).max() < 1e-5

@@ -89,6 +89,10 @@ class BvhDocument:
     options: BvhOptions = field(default_factory=BvhOptions)
     #: Problems that do not stop reading (BVH_FRAME_COUNT), each with its line.
     problems: list[tuple[checks.Problem, int]] = field(default_factory=list)
+    #: Per joint name, its rotation channels' angles at every frame, (frames, 3) degrees in
+    #: the joint's channel order padded with the missing axes (zeros), unwrapped: how the
+    #: file writes its rotations (a BVH written back takes the same Euler solutions).
+    angles: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def warnings(self) -> list[str]:
@@ -401,6 +405,7 @@ class _Parser:
             raise self.fail(time_line, message, problem.code)
         skeleton = self._skeleton()
         self.budget.add_input(n * len(skeleton.joints))
+        self.angles: dict[str, np.ndarray] = {}
         clip = self._clip(skeleton, times, values, lines)
         doc = BvhDocument(
             path=self.path,
@@ -413,6 +418,7 @@ class _Parser:
             frame_lines=lines,
             options=self.options,
             problems=problems,
+            angles=self.angles,
         )
         return [clip], doc
 
@@ -533,6 +539,7 @@ class _Parser:
                     angles[:, k] = values[:, cols[f"{axis}rotation"]]
                 # Wrapped angles (179 -> -179) are the same rotation a small step away.
                 angles = np.unwrap(angles, period=360.0, axis=0)
+                self.angles[joint.name] = angles
                 try:
                     decoded = angles_to_quaternions(
                         "euler-seq",

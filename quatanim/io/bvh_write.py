@@ -153,9 +153,13 @@ def bvh_text(
     frame_time: float,
     *,
     exact_frame_time: bool = False,
+    source_angles: dict[str, np.ndarray] | None = None,
 ) -> tuple[str, list[str]]:
-    """The BVH text of `clip` posing `skeleton` (see the module docstring) and warnings."""
+    """The BVH text of `clip` posing `skeleton` (see the module docstring) and warnings.
+    `source_angles`: the source BVH's rotation angles per joint (`BvhDocument.angles`),
+    whose Euler solutions are taken where its frames are the ones written."""
     warnings: list[str] = []
+    seq_given = intrinsic_sequence(options.order) if options.order is not None else None
     weights = [t for t in clip.tracks if t.path == "weights"]
     if weights:
         warnings.append(
@@ -214,7 +218,8 @@ def bvh_text(
                 columns.append((value / scale, "length"))
             else:
                 if angles is None:
-                    angles = np.degrees(_euler(np.asarray(rotation), out))
+                    like = _like(source_angles, joint.name, frames, out, seq_given)
+                    angles = np.degrees(_euler(np.asarray(rotation), out, like))
                 columns.append((angles[:, out.seq.index(name[0])], "angle"))
     lines = ["HIERARCHY"]
     for k, out in enumerate(outs):
@@ -307,21 +312,46 @@ def _outs(
     return outs
 
 
-def _euler(quats: np.ndarray, out: _Out) -> np.ndarray:
-    """Euler angles (radians, `out.seq` order) continuous over the frames. A joint with
+def _euler(quats: np.ndarray, out: _Out, like: np.ndarray | None = None) -> np.ndarray:
+    """Euler angles (radians, `out.seq` order) continuous over the frames; with `like`
+    (the source BVH's own angles at these frames, radians), per frame the solution (and
+    2π copy) nearest them, so a BVH written back keeps its channel values. A joint with
     fewer than three rotation channels writes only the first ones of its padded sequence:
     per frame, the solution whose other angles are nearest 0 (exactly 0 for a rotation the
     channels can hold), then each written angle unwrapped."""
     written = sum(1 for c in out.channels if c.endswith("rotation"))
-    if written == 3:
+    if written == 3 and like is None:
         return continuous_euler(quats, out.seq)
     angles = convert.euler_from_quat(quats, out.seq).angles
     alt = angles + np.array([np.pi, 0.0, np.pi])
     alt[:, 1] = np.pi - angles[:, 1]
+    if like is not None:
+        two_pi = 2 * np.pi
+        cand = np.stack([angles, alt], axis=1)  # (n, 2, 3)
+        cand = cand + two_pi * np.round((like[:, None, :] - cand) / two_pi)
+        cost = np.abs(cand - like[:, None, :])[:, :, :written].sum(axis=2)
+        if written < 3:  # (the axes not written must be 0)
+            cost += 1e3 * np.abs(np.sin(cand[:, :, written:] / 2)).sum(axis=2)
+        return cand[np.arange(len(cand)), np.argmin(cost, axis=1)]
     wrapped = lambda a: np.abs((a + np.pi) % (2 * np.pi) - np.pi)  # noqa: E731
     pick = wrapped(alt[:, written:]).sum(axis=1) < wrapped(angles[:, written:]).sum(axis=1)
     chosen = np.where(pick[:, None], alt, angles)
     return np.unwrap(chosen, axis=0)
+
+
+def _like(
+    source_angles: dict[str, np.ndarray] | None,
+    name: str,
+    frames: int,
+    out: _Out,
+    seq_given: str | None,
+) -> np.ndarray | None:
+    """The source BVH's angles (radians) of joint `name` when they are at the frames being
+    written (the same count, the file's own Frame Time and channels), else None."""
+    if source_angles is None or seq_given is not None or name not in source_angles:
+        return None
+    angles = source_angles[name]
+    return np.radians(angles) if angles.shape == (frames, 3) else None
 
 
 def _identity(joint: Joint) -> bool:
@@ -446,10 +476,11 @@ def write_bvh(
     frame_time: float | None,
     *,
     exact_frame_time: bool = False,
+    source_angles: dict[str, np.ndarray] | None = None,
 ) -> tuple[list[str], list[str]]:
     """Write the chosen clip (`choose_clip`) as BVH at `path` atomically. `skeleton` None:
-    a flat one (`flat_skeleton`); `frame_time` None: the clip's key spacing. Returns the
-    files written and warnings."""
+    a flat one (`flat_skeleton`); `frame_time` None: the clip's key spacing;
+    `source_angles`: see `bvh_text`. Returns the files written and warnings."""
     clip = choose_clip(clips, options.animation, path)
     if skeleton is None:
         skeleton = flat_skeleton(clip)
@@ -458,7 +489,12 @@ def write_bvh(
         exact_frame_time = False
     try:
         text, warnings = bvh_text(
-            clip, skeleton, options, frame_time, exact_frame_time=exact_frame_time
+            clip,
+            skeleton,
+            options,
+            frame_time,
+            exact_frame_time=exact_frame_time,
+            source_angles=source_angles if exact_frame_time else None,
         )
     except QuatanimError as exc:
         raise OutputError(f"{path}: {exc}") from None
