@@ -7,6 +7,7 @@ that calls quatanim (``make -j``, a CI matrix) with identical results.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 import sys
@@ -37,6 +38,8 @@ class Outcome:
     value: Any = None
     error: str | None = None
     exit_code: int = 0
+    #: Folders the job created for its output (innermost first).
+    made: tuple[str, ...] = ()
 
 
 def expand_inputs(
@@ -159,12 +162,28 @@ def plan_outputs(
 
 
 def _run_one(func: Callable[[Job], Any], job: Job) -> Outcome:
+    made: list[str] = []  # folders this job creates (`_remove_empty` after a failure)
     try:
         if job.output and job.make_dirs:
+            folder = os.path.dirname(os.path.abspath(job.output))
+            while not os.path.isdir(folder):
+                made.append(folder)
+                folder = os.path.dirname(folder)
             os.makedirs(os.path.dirname(os.path.abspath(job.output)), exist_ok=True)
         return Outcome(job, True, func(job))
     except QuatanimError as exc:
-        return Outcome(job, False, error=str(exc), exit_code=exc.exit_code)
+        return Outcome(job, False, error=str(exc), exit_code=exc.exit_code, made=tuple(made))
+
+
+def _remove_empty(outcomes: list[Outcome]) -> list[Outcome]:
+    """After every job ran: the folders failed jobs created that stayed empty are removed
+    (a batch leaves no empty output folder behind; one another job wrote into stays)."""
+    for outcome in outcomes:
+        if not outcome.ok:
+            for folder in outcome.made:
+                with contextlib.suppress(OSError):
+                    os.rmdir(folder)
+    return outcomes
 
 
 def run_jobs(
@@ -189,7 +208,7 @@ def run_jobs(
                 results.append(_run_one(func, job))
             _progress(progress, i + 1, len(jobs), job.input)
         _progress_done(progress)
-        return results
+        return _remove_empty(results)
     from concurrent.futures import ProcessPoolExecutor
 
     results_by_index: dict[int, Outcome] = {}
@@ -202,7 +221,7 @@ def run_jobs(
             results_by_index[i] = future.result()
             _progress(progress, done, len(jobs), jobs[i].input)
     _progress_done(progress)
-    return [results_by_index[i] for i in range(len(jobs))]
+    return _remove_empty([results_by_index[i] for i in range(len(jobs))])
 
 
 def _progress(enabled: bool, done: int, total: int, name: str) -> None:

@@ -231,3 +231,17 @@ def test_the_same_file_spelled_twice_is_one_input(tmp_path: Path):
     result = run("convert", walk, again, "--out-dir", tmp_path / "o")
     assert result.exit_code == 0, result.output
     assert [p.name for p in (tmp_path / "o").iterdir()] == ["walk.glb"]
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_a_failed_file_leaves_no_empty_output_folder(tmp_path: Path, jobs: str):
+    src = tmp_path / "in"
+    (src / "bad").mkdir(parents=True)
+    (src / "good").mkdir()
+    (src / "bad" / "broken.csv").write_text("time,qx,qy,qz,qw\n0,0,0,0\n")
+    shutil.copy(SAMPLES / "arm.csv", src / "good" / "arm.csv")
+    out = tmp_path / "out"
+    result = run("convert", src, "--out-dir", out, "--jobs", jobs)
+    assert result.exit_code == 1
+    assert (out / "good" / "arm.glb").exists()
+    assert not (out / "bad").exists()

@@ -398,7 +398,9 @@ class _Builder:
         if decoded.added:
             notes.append(
                 f"{name}: added {decoded.added} keys where consecutive keys were 180° or "
-                "more apart (densified in angle space so the keyed spin is kept)"
+                "more apart (densified in angle space so the keyed spin is kept; angles "
+                "that wrap at 360° rather than spin, as Unity's eulerAngles do, read as "
+                "written with --no-densify)"
             )
         return [Track(name, "rotation", decoded.times, decoded.quats, interpolation)]
 
