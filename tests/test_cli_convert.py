@@ -159,6 +159,12 @@ BAD_INPUTS = [
         "{f}:1: target '{stem}': two rotation representations (euler and quaternion); expected one",
     ),
     (
+        "two representations in the long format",
+        b"time,target,qx,qy,qz,qw,rx,ry,rz\n0,a,0,0,0,1,,,\n",
+        "{f}:1: the columns give two rotation representations (euler and quaternion); expected "
+        "one",
+    ),
+    (
         "float32 collapse",
         b"time,qx,qy,qz,qw\n1,0,0,0,1\n1.00000001,0,0,0,1\n",
         "{f}:3: time 1.00000001 s is the same as the previous key's 1.0 s once rounded to "

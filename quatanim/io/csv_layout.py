@@ -188,7 +188,8 @@ class _LayoutReader:
 
     def _groups_of(self, target: Target) -> list[Group]:
         cols = target.columns
-        label = f"target '{target.name}': "
+        # (with a 'target' column the columns are every target's: no target to name)
+        label = f"target '{target.name}': " if self.target_col is None else ""
         groups: list[Group] = []
         rotation_kind: str | None = None
         plain = {c for c in cols if not c.startswith(("in_", "out_"))}
@@ -209,8 +210,8 @@ class _LayoutReader:
             if rotation_kind is not None:
                 raise self._fail(
                     None,
-                    f"{label}two rotation representations ({rotation_kind} "
-                    f"and {kind}); expected one",
+                    f"{label or 'the columns give '}two rotation representations "
+                    f"({rotation_kind} and {kind}); expected one",
                 )
             rotation_kind = kind
             groups.append(Group(kind, members, [cols[m] for m in members]))
