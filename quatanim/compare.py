@@ -207,7 +207,8 @@ def match_hierarchy(
         if i in taken:
             i = -1
         mapping.append(i)
-        taken.add(i)
+        if i >= 0:
+            taken.add(i)
     _pair_end_sites(ref, oth, mapping, taken)
     ref_kids, oth_kids = reference.children(), other.children()
     passive = (
