@@ -933,9 +933,11 @@ def retime(
     """Retime animations: scale (--speed or --duration), shift (--offset), trim
     (--start/--end, inserting exact boundary keys evaluated on the source curve).
 
-    Every channel of an animation is retimed together; times stay >= 0. With --fps,
-    --tolerance or --max-keys the result is also resampled (as `quatanim resample`). A
-    .bvh output keeps the input's frame rate unless --fps is given.
+    Every channel of an animation is retimed together (KHR_animation_pointer channels
+    included); times stay >= 0. With --fps, --tolerance, --max-keys or
+    --distance-tolerance the result is also resampled (as `quatanim resample`); without,
+    every key is kept, and --compress stores them within the value tolerances. A .bvh
+    output keeps the input's frame rate unless --fps is given.
 
     \b
     Examples:
