@@ -1127,6 +1127,7 @@ def _plot_displacement(
 
     try:
         model = compare.make_model(input_path, clips, doc, shell=shell_distance)
+        compare.check_shell(input_path, model.bodies)
         target = compare.tolerance(distance_tolerance, model) if distance_tolerance else None
     except OptionError as exc:
         raise click.UsageError(str(exc)) from None

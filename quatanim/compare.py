@@ -114,6 +114,20 @@ def shell_distance(text: str | None, size: float) -> float:
     return value * size if relative else value
 
 
+def check_shell(path: str, bodies: posed.Bodies) -> None:
+    """Nodes without geometry are measured at their shell points: at distance 0 (a default
+    share of a model without size) they would measure nothing of a rotation, and every
+    displacement would pass; refused (`InputError`) with what to give instead."""
+    if not bodies.shell > 0 and "shell" in bodies.kind:
+        raise InputError(
+            path,
+            None,
+            "--distance-tolerance measures nodes without geometry at shell points a share of "
+            "the model's size away, and this model has no size (no mesh, joints all at one "
+            "point); expected --shell-distance in scene units",
+        )
+
+
 def make_model(path: str, clips: list[Clip], doc: Any, *, shell: str | None = None) -> Model:
     """The `Model` of clips and document read from `path` (see `model_bodies`); rotation
     keys that are no rotation (zero, not finite) are refused, naming the channel, as every

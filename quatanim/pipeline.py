@@ -771,7 +771,7 @@ def distance_context(
     (shell points only). A hierarchy that is not a tree is an error here (NODE_LOOP)."""
     import numpy as np
 
-    from quatanim import posed
+    from quatanim import compare, posed
     from quatanim.io.bvh_read import BvhDocument
     from quatanim.model import Joint, Skeleton
     from quatanim.options import parse_length
@@ -798,16 +798,8 @@ def distance_context(
             "size, and this file's model has no size (no mesh, joints all at one point); "
             "expected a distance in scene units",
         )
-    shell = options.shell(bodies.size)
-    if not shell > 0 and "shell" in bodies.kind:
-        raise InputError(
-            path,
-            None,
-            "--distance-tolerance measures nodes without geometry at shell points a share of "
-            "the model's size away, and this model has no size (no mesh, joints all at one "
-            "point); expected --shell-distance in scene units",
-        )
-    bodies = bodies.with_shell(shell)
+    bodies = bodies.with_shell(options.shell(bodies.size))
+    compare.check_shell(path, bodies)
     return DistanceContext(path, skeleton, bodies, options.distance(bodies.size) or value, options)
 
 

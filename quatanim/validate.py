@@ -160,6 +160,7 @@ def read_reference(options: ValidateOptions) -> Reference:
     model = compare.read_model(options.reference, csv, bvh, shell=options.shell_distance)
     _, relative = parse_length(options.distance_tolerance, "--distance-tolerance")
     target = compare.tolerance(options.distance_tolerance, model)
+    compare.check_shell(options.reference, model.bodies)
     return Reference(model, target, model.size if relative else None)
 
 

@@ -343,7 +343,15 @@ def test_bvh_and_csv_against_a_reference(tmp_path: Path):
     copy = tmp_path / "walk.csv"
     shutil.copy(csv, copy)
     result = validate_json(
-        copy, "--reference", csv, "--distance-tolerance", "0.01", "--order", "zxy"
+        copy,
+        "--reference",
+        csv,
+        "--distance-tolerance",
+        "0.01",
+        "--order",
+        "zxy",
+        "--shell-distance",
+        "0.1",
     )
     assert result.exit_code == 0, result.output
     assert {f["code"] for f in findings(result) if f["code"].startswith("DIST")} == {
@@ -799,6 +807,19 @@ def test_a_csv_against_the_gltf_made_from_it(tmp_path: Path):
     )
     assert forward.exit_code == 0, forward.output
     assert "DISTANCE_CERTIFIED" in {f["code"] for f in findings(forward)}
-    back = validate_json(glb, "--reference", csv, "--order", "zxy", "--distance-tolerance", "0.001")
+    args = ["--order", "zxy", "--distance-tolerance", "0.001", "--shell-distance", "0.01"]
+    back = validate_json(glb, "--reference", csv, *args)
     assert back.exit_code == 0, back.output
     assert "DISTANCE_CERTIFIED" in {f["code"] for f in findings(back)}
+    # A model without size has no default shell distance: without one a CSV reference
+    # would measure no rotation at all, and anything would pass.
+    bent = tmp_path / "bent.glb"
+    assert run("resample", csv, "-o", bent, "--order", "zxy", "--tolerance", "45").exit_code == 0
+    plain = run(
+        "validate", bent, "--reference", csv, "--order", "zxy", "--distance-tolerance", "0.001"
+    )
+    assert plain.exit_code == 2
+    assert "expected --shell-distance in scene units" in plain.output
+    measured = validate_json(bent, "--reference", csv, *args)
+    assert measured.exit_code == 1
+    assert "DISTANCE_EXCEEDED" in {f["code"] for f in findings(measured)}
