@@ -405,12 +405,14 @@ def _encode_tolerances(func: F) -> F:
 
 
 def _check_compress(compression: Any, options: Any) -> None:
-    """--compress does not combine with --player blender: a usage error."""
-    if compression.enabled and options is not None and options.player == "blender":
-        raise click.UsageError(
-            "--player blender certifies float32 keys as Blender's importer plays them; it "
-            "does not combine with --compress (use --player nlerp for compressed output)"
-        )
+    """`options.check_player_compression`, as a usage error."""
+    from quatanim.errors import OptionError
+    from quatanim.options import check_player_compression
+
+    try:
+        check_player_compression(options, compression)
+    except OptionError as exc:
+        raise click.UsageError(str(exc)) from None
 
 
 def _bytes_text(result: Any) -> str | None:

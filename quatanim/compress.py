@@ -451,20 +451,26 @@ def _alone_cost(
 
 
 # -- precisions tried ------------------------------------------------------------------------
-def _rotation_options(comp: CompressOptions, tol: float) -> list[Encoding]:
+def _rotation_options(comp: CompressOptions, tol: float, nlerp: bool = False) -> list[Encoding]:
+    """The rotation encodings to try. Under meshopt the QUATERNION filter, except for a
+    player that lerps components (`nlerp`): the filter keeps no sign (a decoded key may
+    land on the other hemisphere, and a lerp between it and its neighbour turns the long
+    way), so such a player gets normalized 8- or 16-bit components, which keep the sign."""
     meshopt = comp.compress == "meshopt"
-    if meshopt:
+    if meshopt and not nlerp:
         if comp.rotation_bits is not None:
             return [quat_encoding(comp.rotation_bits)]
         fits = [k for k in range(4, 17) if rotation_rounding_bound(k) <= ROTATION_QUANT_SHARE * tol]
         return [quat_encoding(k) for k in fits[:ROTATION_BITS_TRIED]]
     if comp.rotation_bits is not None:
-        return [snorm_rotation_encoding(comp.rotation_bits, False)]
+        # (8 or 16 here: `options.check_player_compression`; fixed layouts ask for 16)
+        bits = comp.rotation_bits if comp.rotation_bits in (8, 16) else 16
+        return [snorm_rotation_encoding(bits, meshopt)]
     options = []
     if math.radians(1.2) <= tol:
-        options.append(snorm_rotation_encoding(8, False))
+        options.append(snorm_rotation_encoding(8, meshopt))
     if rotation_rounding_bound(16) <= ROTATION_QUANT_SHARE * tol:
-        options.append(snorm_rotation_encoding(16, False))
+        options.append(snorm_rotation_encoding(16, meshopt))
     return options
 
 
@@ -524,20 +530,20 @@ def _vector_options(comp: CompressOptions, track: Track, tol: float) -> list[Enc
     return list(dict.fromkeys(out))
 
 
-def _fixed_options(comp: CompressOptions, track: Track) -> list[Encoding]:
+def _fixed_options(comp: CompressOptions, track: Track, nlerp: bool = False) -> list[Encoding]:
     """The precision --fps and --max-keys output is stored at (no search)."""
     fixed = CompressOptions(
         compress=comp.compress,
         meshopt_extension=comp.meshopt_extension,
         rotation_bits=comp.rotation_bits
-        or (FIXED_ROTATION_BITS if comp.compress == "meshopt" else 16),
+        or (FIXED_ROTATION_BITS if comp.compress == "meshopt" and not nlerp else 16),
         translation_bits=comp.translation_bits
         or (FIXED_VECTOR_BITS if comp.compress == "meshopt" else None),
         scale_bits=comp.scale_bits or (FIXED_VECTOR_BITS if comp.compress == "meshopt" else None),
         weights_bits=comp.weights_bits or FIXED_WEIGHTS_BITS,
     )
     if track.path == "rotation":
-        return _rotation_options(fixed, math.inf)
+        return _rotation_options(fixed, math.inf, nlerp)
     return _vector_options(fixed, track, math.inf)
 
 
@@ -989,7 +995,7 @@ def _plan_channel(
     tol = options.tolerance_for(track.path)
     plain = _plain_plan(baseline, report, meshopt, version)
     if track.path == "rotation":
-        opts = _fixed_options(comp, track) if fixed else _rotation_options(comp, tol)
+        opts = _fixed_options(comp, track, nlerp) if fixed else _rotation_options(comp, tol, nlerp)
     else:
         opts = _fixed_options(comp, track) if fixed else _vector_options(comp, track, tol)
     rotation = track.path == "rotation"

@@ -631,3 +631,24 @@ class BvhOptions:
                 f"--bvh-positions {self.positions!r}: expected one of "
                 f"{', '.join(BVH_POSITION_MODES)}"
             )
+
+
+def check_player_compression(resample: ResampleOptions | None, compression: Any) -> None:
+    """The player and the storage must agree (`OptionError` otherwise): --player blender
+    certifies float32 keys as Blender plays them, so it takes no --compress; under meshopt a
+    player that lerps components (nlerp) gets normalized 8- or 16-bit rotations, which keep
+    their sign (the QUATERNION filter does not), so --rotation-bits is 8 or 16 there."""
+    if resample is None or not compression.enabled:
+        return
+    if resample.player == "blender":
+        raise OptionError(
+            "--player blender certifies float32 keys as Blender's importer plays them; it "
+            "does not combine with --compress (use --player nlerp for compressed output)"
+        )
+    bits = compression.rotation_bits
+    if resample.nlerp and compression.compress == "meshopt" and bits not in (None, 8, 16):
+        raise OptionError(
+            f"--rotation-bits {bits} with --player nlerp: meshopt rotations are then stored "
+            "as 8- or 16-bit normalized components, which keep their sign (the QUATERNION "
+            "filter, which takes other widths, does not); expected 8 or 16"
+        )

@@ -41,6 +41,7 @@ from .test_meshopt import (
     run,
     run_js_codec,
     run_three,
+    sampler_outputs,
 )
 
 FOX = ASSETS / "Fox" / "Fox.glb"
@@ -826,3 +827,43 @@ def test_compressed_keys_keep_the_max_step(tmp_path: Path, src: Path, mode, max_
             dots = np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), 0.0, 1.0)
             steps = np.degrees(2 * np.arccos(dots))
             assert steps.max() <= limit + 1e-6, (track.target, steps.max())
+
+
+@pytest.mark.parametrize("src", [CUBE, FOX, ASSETS / "CesiumMilkTruck" / "CesiumMilkTruck.gltf"])
+def test_meshopt_for_an_nlerp_player_keeps_signs(tmp_path: Path, src: Path):
+    """--compress meshopt --player nlerp: a player that lerps the stored components, with no
+    hemisphere check, plays the decoded keys within the tolerance of the source's slerp.
+    The QUATERNION filter keeps no sign, and turned such players 180° the long way; these
+    rotations are stored as normalized components instead (spec-decoded here)."""
+    out = tmp_path / "out.glb"
+    result = run(
+        "resample",
+        src,
+        "-o",
+        out,
+        "--tolerance",
+        "0.1",
+        "--compress",
+        "meshopt",
+        "--player",
+        "nlerp",
+    )
+    assert result.exit_code == 0, result.output
+    source = {(c.source_index, t.node): t for c in read_clips(load_gltf(src)) for t in c.tracks}
+    worst = 0.0
+    doc = load_gltf(out)
+    for (ai, _), (times, values, kind, path, node) in sampler_outputs(doc).items():
+        if path != "rotation" or len(times) < 2:
+            continue
+        assert kind == "LINEAR"
+        assert np.all(np.sum(values[1:] * values[:-1], axis=1) > 0)  # one hemisphere
+        ref = source[(ai, node)]
+        grid = np.union1d(ref.times, times)
+        u = (np.arange(8) + 0.5) / 8
+        t = np.clip((grid[:-1, None] + np.diff(grid)[:, None] * u).ravel(), times[0], times[-1])
+        lerped = np.stack([np.interp(t, times, values[:, c]) for c in range(4)], axis=1)
+        lerped /= np.linalg.norm(lerped, axis=1, keepdims=True)
+        want = interp.sample_track(ref.times, ref.values, ref.interpolation, t, path="rotation")
+        dots = np.abs(np.sum(lerped * want, axis=1))
+        worst = max(worst, float(np.degrees(2 * np.arccos(np.minimum(dots, 1.0))).max()))
+    assert worst <= 0.1 + 1e-6
