@@ -1045,3 +1045,17 @@ def test_a_squad_bulge_off_the_piece_middles_is_in_the_bound():
     )
     assert measured > 0.1  # the bulge is there
     assert measured <= report.max_error + 2e-4, (measured, report.max_error)
+
+
+def test_max_keys_alone_warns_of_no_tolerance(tmp_path: Path):
+    """--max-keys asks for the fewest-error placement with that many keys: its error is
+    reported (summary, --report), not warned about as above a tolerance nobody gave."""
+    out, rep = tmp_path / "o.glb", tmp_path / "r.json"
+    result = run(
+        "resample", ASSETS / "Fox" / "Fox.glb", "-o", out, "--max-keys", "3", "--report", rep
+    )
+    assert result.exit_code == 0
+    assert "above the tolerance" not in result.output
+    rows = json.loads(rep.read_text())["channels"]
+    assert max(r["max_error"] for r in rows if r["path"] == "rotation") > 1.0
+    assert all(r["warning"] is None for r in rows)
