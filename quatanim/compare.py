@@ -43,7 +43,7 @@ import numpy as np
 
 from quatanim import distance, kinematics, posed, quat
 from quatanim.errors import InputError, QuatanimError
-from quatanim.io.bvh_write import bvh_joint_name
+from quatanim.io.bvh_write import bvh_joint_name, identity_transform
 from quatanim.model import Clip, Joint, Skeleton, Track
 from quatanim.options import DEFAULT_SHELL_PERCENT, parse_length
 
@@ -226,8 +226,8 @@ def match_hierarchy(
     _pair_end_sites(ref, oth, mapping, taken)
     ref_kids, oth_kids = reference.children(), other.children()
     passive = (
-        {k for k, j in enumerate(ref) if _identity(j)} - animated[0],
-        {i for i, j in enumerate(oth) if _identity(j)} - animated[1],
+        {k for k, j in enumerate(ref) if identity_transform(j)} - animated[0],
+        {i for i, j in enumerate(oth) if identity_transform(j)} - animated[1],
     )
     for k, joint in enumerate(ref):
         if mapping[k] < 0 and (ref_kids[k] or k in animated[0]) and k not in passive[0]:
@@ -315,14 +315,6 @@ def _matched_ancestor(joints: list[Joint], parent: int | None, skip: set[int]) -
     while parent is not None and parent in skip:
         parent = joints[parent].parent
     return parent
-
-
-def _identity(joint: Joint) -> bool:
-    return (
-        not np.any(joint.translation)
-        and bool(np.all(joint.scale == 1.0))
-        and abs(float(joint.rotation[3])) == 1.0
-    )
 
 
 def _label(name: str | None) -> str:

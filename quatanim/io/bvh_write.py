@@ -264,7 +264,7 @@ def _select(
     while changed:
         changed = False
         for i in sorted(keep):
-            if kept_parent(i) is None and i not in animated and _identity(joints[i]):
+            if kept_parent(i) is None and i not in animated and identity_transform(joints[i]):
                 kept_children = [c for c in children[i] if c in keep]
                 if kept_children:
                     keep.discard(i)
@@ -354,7 +354,9 @@ def _like(
     return np.radians(angles) if angles.shape == (frames, 3) else None
 
 
-def _identity(joint: Joint) -> bool:
+def identity_transform(joint: Joint) -> bool:
+    """Whether a node's rest transform is the identity (to rounding; a scale within
+    `SCALE_TOLERANCE`): a wrapper node that moves nothing."""
     return (
         bool(np.all(np.abs(joint.translation) <= 1e-12))
         and bool(np.all(np.abs(joint.scale - 1.0) <= SCALE_TOLERANCE))

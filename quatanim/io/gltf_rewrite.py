@@ -225,8 +225,8 @@ def _rebuild(out: GltfDocument, old: dict[str, Any], clip: Clip, writer: BinaryW
 
 def _same_times(doc: GltfDocument, track: Track) -> int | None:
     """The track's original input accessor when its key times are still exactly those."""
-    if track.source is None:
-        return None
+    if track.source is None or _count(doc, track.source.input_accessor) != track.key_count:
+        return None  # (a new count: nothing to decode)
     old = doc.read_accessor(track.source.input_accessor)[:, 0].astype(np.float32)
     new = float32_times(track, track.target)
     return track.source.input_accessor if np.array_equal(old, new) else None
@@ -237,11 +237,22 @@ def _same_values(doc: GltfDocument, track: Track, sampler: dict[str, Any]) -> in
     exactly those (a retime moves times only: quantized keys stay as they were stored)."""
     if track.source is None or sampler.get("interpolation", "LINEAR") != track.interpolation:
         return None
-    old = doc.read_accessor(track.source.output_accessor)
     new = np.asarray(track.values, dtype=np.float64).reshape(-1, track.width)
     if track.path == "weights":
         new = new.reshape(-1, 1)
+    if _count(doc, track.source.output_accessor) != new.shape[0]:
+        return None  # (a new count: nothing to decode)
+    old = doc.read_accessor(track.source.output_accessor)
     return track.source.output_accessor if np.array_equal(old, new) else None
+
+
+def _count(doc: GltfDocument, index: int) -> Any:
+    """Accessor `index`'s count as its JSON gives it (None when it cannot be read)."""
+    accessors = doc.json.get("accessors")
+    if not isinstance(accessors, list) or not 0 <= index < len(accessors):
+        return None
+    accessor = accessors[index]
+    return accessor.get("count") if isinstance(accessor, dict) else None
 
 
 def _modeled_channels(animation: dict[str, Any]) -> set[int]:
