@@ -19,24 +19,29 @@ on that piece
 
 and the segment's certified error is the max over its pieces. The bound is rigorous for a
 piecewise-slerp source and uses the *difference* of angular velocities, so it is tight
-where the output follows the motion well (D small) without any sub-sampling.
+where the output follows the motion well (D small) without any sub-sampling. Where it is
+too loose, branch and bound splits the piece; on a piece both curves are geodesics, so the
+error is also within 0.375 ‖w[k] × Ω‖ L² of its larger end value (``piece_convex``), a
+bound that shrinks with the square of a sub-piece's length L and ends the splitting early.
 A player using nlerp adds at most ``nlerp_deviation(angle(Qa, Qb))``.
 
 Vector channels (translation, scale, weights) are piecewise linear in and out, so their
 error is piecewise linear between breakpoints and its maximum is at a breakpoint: exact.
 
 Search cost. On a dense noisy source (every source key a breakpoint, about 30% of them
-kept) the greedy certifies about 10 trial segments per output key, each a few pieces long:
+kept) the greedy tries about 10 trial segments per output key, each a few pieces long:
 ~3 galloping and bisecting over source keys, ~6.5 continuous-time steps inside the last
-source interval. Most trials only need to know *whether* they certify: a passing trial's
-value is needed only for the last pass before the continuous steps (their first guess) and
-for the key finally kept (a failure's value comes out exact anyway). So trials run in
-"decide mode" (``certify_decide`` in _kernels.c): a
-piece whose Lipschitz bound is too loose is not refined by branch and bound when a convex
-bound shows that branch and bound would accept it (on one piece both curves are geodesics:
-the error is within 0.375 |w × Ω| L² of the larger end value, see ``piece_convex``), and is
-refined only if the trial's value is later needed. Every decision, value and key is the one
-full refinement gives (bit-identical placements).
+source interval. Trials only steer the search; the key finally kept is certified in full.
+- Float32 keys played by slerp: where every rotation of a trial is within 0.05 rad of the
+  source at the segment's start, the trial is measured in rotation vectors relative to it,
+  products by the Baker-Campbell-Hausdorff series to third order (``linear_trial``): no
+  trigonometry, the certificate's values to about 1e-5 of a 0.1° tolerance. The key the
+  search ends on is then certified exactly, and searched for again with exact trials where
+  it does not certify (about 1 key in 500 on the bench's noisy capture).
+- Otherwise trials run in "decide mode" (``certify_decide``): a piece whose Lipschitz bound
+  is too loose is not refined when the convex bound shows that branch and bound would
+  accept it, and is refined only if the trial's value is later needed (the same decisions
+  and values as full refinement).
 """
 
 from __future__ import annotations
@@ -341,6 +346,7 @@ def _greedy(
     mode: int,
     lookahead: bool = False,
     codec: Codec | None = None,
+    linear: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     width = p.shape[1]
     args: list[Any] = [
@@ -358,8 +364,8 @@ def _greedy(
         _codec_table(nlerp, codec),
         lookahead,
     ]
-    if codec is not None and not codec.plain:
-        args.append(codec.arg())
+    args.append(codec.arg() if codec is not None and not codec.plain else None)
+    args.append(linear)
     times, values, worst, where, _ = _kernels.greedy(*args)
     return (*_keys(times, values, width), worst, where)
 
@@ -414,6 +420,7 @@ def greedy_rotation(
     fit: bool,
     lookahead: bool = False,
     codec: Codec | None = None,
+    linear: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Fewest-keys greedy placement of a rotation channel's output keys in continuous time.
 
@@ -432,10 +439,18 @@ def greedy_rotation(
     and keeps the one from which the following plain step reaches furthest: about 20 times
     the work, typically a few percent fewer keys.
     With a `codec`, keys are stored (and certified) as it stores them, at its time lattice.
+    With `linear` (float32 keys played by slerp, no codec or lookahead), the search's trials
+    on short segments (every rotation within 0.05 rad of the source at the segment's start)
+    are measured in rotation vectors by the Baker-Campbell-Hausdorff series to third order,
+    without trigonometry: they only steer the search, whose final key is certified exactly
+    (and searched for again with exact trials when it does not certify). Dense capture then
+    takes about 0.6 times as long.
     Returns (times (m,), values (m, 4) (the codec's codes with one), max certified error
     (rad), where it peaks (s)).
     """
-    return _greedy(ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0, lookahead, codec)
+    return _greedy(
+        ROTATION, s, p, w, tol, nlerp, max_step, bisect_steps, fit, 0, lookahead, codec, linear
+    )
 
 
 def greedy_vector(

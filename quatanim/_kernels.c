@@ -21,6 +21,10 @@ typedef struct {
 } Quat;
 
 typedef struct {
+    double x, y, z;
+} Vec3;
+
+typedef struct {
     const double *s; /* (n,) breakpoint times */
     const double *p; /* (n, width) values */
     const double *w; /* (n-1, 3) rotation rates, or NULL for vectors */
@@ -52,6 +56,7 @@ typedef struct {
     double tsnap; /* > 0: each key time the coarsest dyadic within this share of its segment */
     double *rounding; /* when set, how far storage moved the proposed value (take_rounding) */
     struct Work *work; /* the greedy's scratch (see Work), or NULL */
+    int linear;        /* the greedy's searches try keys by linear_trial (see there) */
 } Config;
 
 /* A piece that a decide-mode certification (certify_decide) accepted by the convex bound,
@@ -70,6 +75,9 @@ typedef struct {
     double worst, where; /* the largest value among the pieces not pending, and where */
     Py_ssize_t worst_index;
 } Trial;
+
+/* Source keys a linearized trial may span (past the segment of its start). */
+#define LINEAR_SPAN 48
 
 /* Scratch of one greedy call (never shared between threads): the two trials (the one being
  * certified, and the last one that passed with pieces pending), the source value at the
@@ -92,6 +100,18 @@ typedef struct Work {
     Quat pre;
     double cos_half_step;  /* cos(max_step / 2) */
     double cos_half_limit; /* cos(max_step / 2 - STEP_MARGIN) */
+    /* linear_trial's frame for the segment from (lin_t, lin_qa): the rotation vectors of
+     * source keys lin_k0 .. lin_k0 + lin_have - 1 and of the key lin_qa, relative to the
+     * source at lin_t (lin_a), and of the key's rotation relative to each source key. */
+    int lin_ok;
+    double lin_t;
+    double lin_qa[4];
+    Quat lin_a;
+    Py_ssize_t lin_k0, lin_have;
+    Vec3 lin_xqa;
+    Vec3 lin_x[LINEAR_SPAN + 1];
+    Vec3 lin_z[LINEAR_SPAN + 1]; /* E(lin_z[i]) = E(lin_xqa) E(-lin_x[i]) */
+    Vec3 lin_value, lin_passed; /* the last trial's value; the last passing trial's */
 } Work;
 
 /* Value codecs: how a key value is stored, and so what a player decodes. Keys of the
@@ -643,12 +663,24 @@ static int grow_pending(Trial *tr) {
 
 #define STACK_DEPTH 50
 
+/* 0.375 |w[k] x Omega| (1 + 1e-9): the error on a piece of source segment k and an output
+ * segment turning at Omega exceeds the larger of its ends by at most this times the piece's
+ * length squared (see piece_convex), while both stay below 3 rad. */
+static inline double convex_bulge(const Source *S, Py_ssize_t k, double ox, double oy,
+                                  double oz) {
+    if (S->n < 2) return 0.0;
+    const double *w = S->w + 3 * k;
+    double cx = w[1] * oz - w[2] * oy, cy = w[2] * ox - w[0] * oz, cz = w[0] * oy - w[1] * ox;
+    return 0.375 * sqrt(cx * cx + cy * cy + cz * cz) * (1.0 + 1e-9);
+}
+
 /* Evaluations one piece may spend on branch and bound; past it the remaining bounds are
  * accepted as they are (still upper bounds, only less tight). */
 #define PIECE_BUDGET 4096
 
 /* Certified max error on one piece [t0, t1] (one source segment k, one output segment) by
- * branch and bound. A sub-piece's Lipschitz bound (e0 + e1 + d h)/2 is accepted when it is
+ * branch and bound. A sub-piece's bound, the smaller of its Lipschitz bound (e0 + e1 + d h)/2
+ * and its convex bound max(e0, e1) + bulge h^2 (see convex_bulge), is accepted when it is
  * within `limit` and at most `slack` above *lower, the largest error evaluated so far on
  * the output segment (so the result is within slack of the true maximum); otherwise the
  * sub-piece is split at its midpoint, where the error is evaluated exactly. Returns the
@@ -666,11 +698,17 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
     double worst = e0 > e1 ? e0 : e1;
     *where = e0 >= e1 ? t0 : t1;
     const int depth_cap = STACK_DEPTH - 2;
+    const double bulge = convex_bulge(S, k, ox, oy, oz);
     while (top >= 0) {
         double a = stack[top][0], ea = stack[top][1], b = stack[top][2], eb = stack[top][3];
         top--;
         double hi = ea > eb ? ea : eb;
         double bound = lipschitz_bound(ea, eb, d, b - a);
+        /* (The convex bound, tighter on short sub-pieces: quadratic in their length.) */
+        if (ea + d * (b - a) < 3.0 && eb < 3.0) {
+            double peak = hi + bulge * (b - a) * (b - a) + 1e-12;
+            if (peak < bound) bound = peak;
+        }
         int stop = b - a <= 1e-12 * at_least_1(fabs(b)) || top >= depth_cap - 1 || budget <= 0;
         if (bound <= limit && (bound - *lower <= slack || stop)) {
             if (bound > worst) {
@@ -1287,10 +1325,193 @@ static double constant_error(const Source *S, const Config *C, const double *q, 
     return worst;
 }
 
+/* -- linearized trials ------------------------------------------------------------------ */
+/* Dense sources (capture at hundreds of keys per second) give output segments that turn by
+ * a few degrees at most, and the search for each segment's end tries ten or so of them.
+ * There every rotation a trial involves is within THETA_LINEAR of the source at the
+ * segment's start a and is written as its rotation vector relative to a: q = E(x) a, with
+ * E(x) = exp(x / 2) the rotation by |x| about x. Products become sums by the
+ * Baker-Campbell-Hausdorff series to third order,
+ *     E(A) E(B) = E(A + B + A x B / 2 + (A x (A x B) + B x (B x A)) / 12 + O(|x|^4)),
+ * whose remainder is below 1e-8 rad at 0.05 rad: a trial measures the errors the
+ * certificate measures to about 1e-5 of a 0.1 degree tolerance, with no quaternion products
+ * and no trigonometry. Its verdict only steers the search: the key the search ends on takes
+ * the value the series gives (E(x) a, stored as float32) and is certified exactly; where it
+ * does not certify, the key is searched for again with exact trials. */
+static const double THETA_LINEAR = 0.05;
+
+static inline Vec3 vec3(double x, double y, double z) {
+    Vec3 v = {x, y, z};
+    return v;
+}
+static inline Vec3 vscale(Vec3 a, double f) { return vec3(a.x * f, a.y * f, a.z * f); }
+static inline Vec3 vcross(Vec3 a, Vec3 b) {
+    return vec3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+}
+static inline double vnorm2(Vec3 a) { return a.x * a.x + a.y * a.y + a.z * a.z; }
+
+/* The rotation vector of E(A) E(B), to third order (see above). */
+static inline Vec3 bch(Vec3 A, Vec3 B) {
+    Vec3 AB = vcross(A, B);
+    Vec3 D = vcross(vec3(A.x - B.x, A.y - B.y, A.z - B.z), AB); /* A x AB + B x (B x A) */
+    return vec3(A.x + B.x + 0.5 * AB.x + D.x * (1.0 / 12),
+                A.y + B.y + 0.5 * AB.y + D.y * (1.0 / 12),
+                A.z + B.z + 0.5 * AB.z + D.z * (1.0 / 12));
+}
+
+/* The rotation vector of a unit quaternion (the shorter arc). */
+static inline Vec3 qlog(Quat r) {
+    if (r.w < 0) {
+        r.x = -r.x;
+        r.y = -r.y;
+        r.z = -r.z;
+        r.w = -r.w;
+    }
+    double vn = sqrt(r.x * r.x + r.y * r.y + r.z * r.z), scale;
+    if (vn < 0.05 * r.w) { /* 2 atan(t) / vn with t = vn / w, as in angle_between */
+        double t = vn / r.w, t2 = t * t;
+        scale = 2.0 / r.w * (1.0 - t2 * (1.0 / 3 - t2 * (0.2 - t2 * (1.0 / 7 - t2 * (1.0 / 9)))));
+    } else {
+        scale = 2.0 * atan2(vn, r.w) / vn;
+    }
+    return vscale(vec3(r.x, r.y, r.z), scale);
+}
+
+/* The source at t (on source segment k >= lin_k0) in the frame of the work area. */
+static inline Vec3 lin_source(const Source *S, const struct Work *W, double t, Py_ssize_t k) {
+    const double *w = S->w + 3 * k;
+    const double dt = t - S->s[k];
+    return bch(vec3(w[0] * dt, w[1] * dt, w[2] * dt), W->lin_x[k - W->lin_k0]);
+}
+
+/* The work area's frame for the segment from (ta, qa), with the source keys up to kb in it;
+ * 0 where a rotation is too far from the base for the series (or kb too far ahead). */
+static int lin_frame(const Source *S, const Config *C, double ta, const double *qa,
+                     Py_ssize_t ka, Py_ssize_t kb) {
+    struct Work *W = C->work;
+    const double th2 = THETA_LINEAR * THETA_LINEAR;
+    if (!W->lin_ok || memcmp(&W->lin_t, &ta, sizeof ta) != 0 ||
+        memcmp(W->lin_qa, qa, sizeof W->lin_qa) != 0) {
+        Py_ssize_t k;
+        W->lin_a = src_at(S, C, ta, ka, &k);
+        W->lin_ok = 1;
+        W->lin_t = ta;
+        memcpy(W->lin_qa, qa, sizeof W->lin_qa);
+        W->lin_k0 = k;
+        W->lin_have = 0;
+        W->lin_xqa = qlog(qmul(load_q(qa), qconj(W->lin_a)));
+        if (!(vnorm2(W->lin_xqa) <= th2)) W->lin_have = -1; /* (NaN too) */
+    }
+    if (W->lin_have < 0 || kb - W->lin_k0 > LINEAR_SPAN) return 0;
+    while (W->lin_k0 + W->lin_have <= kb) {
+        Vec3 x = qlog(qmul(src_q(S, W->lin_k0 + W->lin_have), qconj(W->lin_a)));
+        if (!(vnorm2(x) <= th2)) return 0; /* (measured again by a later call: rare) */
+        W->lin_x[W->lin_have] = x;
+        W->lin_z[W->lin_have++] = bch(W->lin_xqa, vscale(x, -1.0));
+    }
+    return 1;
+}
+
+/* A trial of the key at tb (near source segment `hint`) for the segment from (ta, qa), by
+ * the series: the value `candidate` proposes (before storage), then the certificate's
+ * verdict within tol, each piece judged by its Lipschitz or convex bound (a piece only
+ * branch and bound would accept fails here). Returns the largest piece bound (so a value
+ * above tol for a failure), or NaN where the series does not apply: the trial is then
+ * made exactly. Used only for float32 keys played by slerp. */
+static double linear_trial(const Source *S, const Config *C, double ta, const double *qa,
+                           double tb, Py_ssize_t hint, Py_ssize_t ka, double tol) {
+    const Py_ssize_t n = S->n;
+    const double *s = S->s;
+    if (n < 2 || !(tb > ta)) return NAN;
+    const Py_ssize_t kb = seg_of(S, tb, hint);
+    if (!lin_frame(S, C, ta, qa, ka, kb)) return NAN;
+    const struct Work *W = C->work;
+    const Py_ssize_t k0 = W->lin_k0;
+    const double T = tb - ta;
+    const Vec3 xc = lin_source(S, W, tb, kb);
+    if (!(vnorm2(xc) <= THETA_LINEAR * THETA_LINEAR)) return NAN;
+    Vec3 xe = xc;
+    if (C->fit) {
+        /* candidate's fit: the on-curve chord E(u xc) a misses the source most at the first
+         * key inside with the largest miss (or at the midpoint), and the value moves by
+         * fit_shift times that miss. */
+        Vec3 miss = {0.0, 0.0, 0.0};
+        double best = -1.0;
+        int count = 0;
+        if (kb - k0 <= 8) {
+            for (Py_ssize_t k = k0; k + 1 < n - 1 && s[k + 1] < tb && count < 8; k++) {
+                Vec3 m = bch(W->lin_x[k + 1 - k0], vscale(xc, -(s[k + 1] - ta) / T));
+                double m2 = vnorm2(m);
+                if (m2 > best) {
+                    best = m2;
+                    miss = m;
+                }
+                count++;
+            }
+        }
+        if (count == 0) {
+            double tm = 0.5 * (ta + tb);
+            miss = bch(lin_source(S, W, tm, seg_of(S, tm, k0)), vscale(xc, -0.5));
+        }
+        xe = bch(vscale(miss, C->fit_shift), xc);
+    }
+    C->work->lin_value = xe;
+    /* The output E(u V) E(xqa) a, V the rotation from the key qa to the value. */
+    const Vec3 xqa = W->lin_xqa;
+    const Vec3 V = bch(xe, vscale(xqa, -1.0));
+    const Vec3 om = vscale(V, 1.0 / T);
+    double e_prev = sqrt(vnorm2(xqa));
+    double worst = e_prev;
+    if (!(e_prev <= tol)) return e_prev;
+    Py_ssize_t k = k0;
+    double tau_prev = ta;
+    while (tau_prev < tb) {
+        /* The error rotation at tau: E(u V) E(xqa) E(-x) = E(u V) E(z), x the source. */
+        double tau;
+        Vec3 z;
+        if (k + 1 < n && s[k + 1] < tb && s[k + 1] > tau_prev) {
+            tau = s[k + 1];
+            z = W->lin_z[k + 1 - k0];
+        } else {
+            tau = tb;
+            z = bch(xqa, vscale(xc, -1.0));
+        }
+        double e = sqrt(vnorm2(bch(vscale(V, (tau - ta) / T), z)));
+        const double *w = S->w + 3 * k;
+        Vec3 dw = vec3(w[0] - om.x, w[1] - om.y, w[2] - om.z);
+        double d = sqrt(vnorm2(dw)), L = tau - tau_prev;
+        double hi = e_prev > e ? e_prev : e;
+        double bound = lipschitz_bound(e_prev, e, d, L);
+        if (!(bound <= tol)) {
+            if (!(hi <= tol)) return bound > hi ? bound : hi;
+            double c = sqrt(vnorm2(vcross(vec3(w[0], w[1], w[2]), om)));
+            double peak = hi + 0.375 * L * L * c * (1.0 + 1e-9) + d * L * (1.0 / 8000) + 1e-12;
+            if (!(peak <= tol)) {
+                /* Branch and bound refines such a piece towards its true maximum: here,
+                 * the largest error at its quarters (the error is smooth along it). */
+                for (int q = 1; q <= 3; q++) {
+                    double t = tau_prev + 0.25 * q * L;
+                    Vec3 zq = bch(xqa, vscale(lin_source(S, W, t, k), -1.0));
+                    double eq = sqrt(vnorm2(bch(vscale(V, (t - ta) / T), zq)));
+                    if (eq > hi) hi = eq;
+                }
+                if (!(hi <= tol)) return hi;
+            }
+            bound = hi; /* (the certificate's value lies between hi and peak) */
+        }
+        if (bound > worst) worst = bound;
+        e_prev = e;
+        tau_prev = tau;
+        if (tau < tb && k < n - 2) k++;
+    }
+    return worst;
+}
+
 typedef struct {
     double t, e, where;
     double round; /* how far storage moved the key's value (see propose) */
     int pending;  /* e and where are not known yet: finish_found gives them */
+    int approx;   /* a linearized trial's: value and certificate not computed yet */
 } Found;
 
 /* A Found whose value a decide-mode trial left pending: its certified error and where. */
@@ -1315,6 +1536,7 @@ static double try_key(const Source *S, const Config *C, double ta, const double 
         good->where = where;
         good->round = take_rounding(S, C, qb);
         good->pending = 0;
+        good->approx = 0;
         memcpy(qt, qb, (size_t)S->width * sizeof(double));
     }
     return e;
@@ -1322,12 +1544,28 @@ static double try_key(const Source *S, const Config *C, double ta, const double 
 
 /* try_key for a search that needs only pass or fail (and a failure's value): with a work
  * area, rotations are certified in decide mode, and a pass may leave its value pending
- * (good->pending; finish_found gives it). */
+ * (good->pending; finish_found gives it). With C->linear, by linear_trial where it applies:
+ * a pass then leaves good->approx (finish_approx gives its value and certificate). */
 static double try_decide(const Source *S, const Config *C, double ta, const double *qa,
                          double tb, Py_ssize_t hint, Py_ssize_t ka, double tol, double *qb,
                          double *qt, Found *good) {
     struct Work *W = C->work;
     if (!W || C->kind != ROTATION) return try_key(S, C, ta, qa, tb, hint, ka, tol, qb, qt, good);
+    if (C->linear) {
+        double e = linear_trial(S, C, ta, qa, tb, hint, ka, tol);
+        if (!isnan(e)) {
+            if (e <= tol) {
+                good->t = tb;
+                good->e = e;
+                good->where = tb;
+                good->round = 0.0;
+                good->pending = 0;
+                good->approx = 1;
+                W->lin_passed = W->lin_value;
+            }
+            return e;
+        }
+    }
     double where;
     propose(S, C, ta, tb, C->fit, hint, qa, qb);
     double e = check_trial(S, C, ta, qa, tb, qb, ka, tol, C->max_step, W->cur, &where);
@@ -1337,6 +1575,7 @@ static double try_decide(const Source *S, const Config *C, double ta, const doub
         good->where = where;
         good->round = take_rounding(S, C, qb);
         good->pending = W->cur->count > 0;
+        good->approx = 0;
         if (good->pending) {
             Trial *t = W->kept;
             W->kept = W->cur;
@@ -1394,9 +1633,9 @@ static int continuous_search(const Source *S, const Config *C, double ta, const 
  * segment's length `*span`, galloping up or down, binary search in the bracket, then a few
  * steps in continuous time inside the next source interval. When nothing certifies, the key
  * goes on the source at the next breakpoint. The value goes to qt; *span is updated. */
-static void breakpoint_search(const Source *S, const Config *C, double ta, const double *qa,
-                              Py_ssize_t ka, Py_ssize_t *span, double tol, double *qb,
-                              double *qt, Found *found) {
+static int breakpoint_search(const Source *S, const Config *C, double ta, const double *qa,
+                             Py_ssize_t ka, Py_ssize_t *span, double tol, double *qb,
+                             double *qt, Found *found) {
     const Py_ssize_t n = S->n;
     const double *s = S->s;
     Py_ssize_t j0 = ka + 1; /* the first breakpoint strictly after ta */
@@ -1478,9 +1717,22 @@ static void breakpoint_search(const Source *S, const Config *C, double ta, const
             good.pending = 0;
         }
     }
+    if (good.approx) {
+        /* The key a linearized trial passed: its value stored, and certified exactly. */
+        struct Work *W = C->work;
+        Vec3 x = W->lin_passed;
+        Quat q = exp_apply(x.x, x.y, x.z, 1.0, W->lin_a);
+        encode_rot(C, q, prev_quat(S, C, ta, ka, qa), qa, qt);
+        W->pre = q;
+        good.round = take_rounding(S, C, qt);
+        good.e = check(S, C, ta, qa, good.t, qt, ka, tol, C->max_step, &good.where);
+        good.approx = 0;
+        if (!(good.e <= tol)) return 0;
+    }
     finish_found(S, C, &good);
     *found = good;
     *span = j_ok >= 0 ? (j_ok - j0 + 1 > 1 ? j_ok - j0 + 1 : 1) : 1;
+    return 1;
 }
 
 /* One greedy step from (ta, qa): the farthest certified next key, into qt and *f. */
@@ -1497,7 +1749,13 @@ static void step(const Source *S, const Config *C, double ta, const double *qa, 
         if (*span < 1) *span = 1;
         return;
     }
-    breakpoint_search(S, C, ta, qa, ka, span, tol, qb, qt, f);
+    const Py_ssize_t span0 = *span;
+    if (breakpoint_search(S, C, ta, qa, ka, span, tol, qb, qt, f)) return;
+    /* The linearized search ended on a key that does not certify: search exactly. */
+    Config exact = *C;
+    exact.linear = 0;
+    *span = span0;
+    breakpoint_search(S, &exact, ta, qa, ka, span, tol, qb, qt, f);
 }
 
 typedef struct {
@@ -2554,17 +2812,18 @@ static int parse_codec(PyObject *codec, int kind, Py_ssize_t width, const Source
 }
 
 /* greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, nlerp_table
- *        [, lookahead[, codec]]) -> (times bytes, keys bytes, worst, where); keys are the
- *        codec's codes (float32 values without a codec). */
+ *        [, lookahead[, codec[, linear]]]) -> (times bytes, keys bytes, worst, where,
+ *        rounding); keys are the codec's codes (float32 values without a codec); linear
+ *        (default true): linearized trials where they apply (see linear_trial). */
 static PyObject *py_greedy(PyObject *self, PyObject *args) {
-    int kind, nlerp, bisect_steps, fit, mode, lookahead = 0;
+    int kind, nlerp, bisect_steps, fit, mode, lookahead = 0, linear = 1;
     Py_ssize_t width;
     double tol, max_step;
     PyObject *objs[4]; /* s, p, w, nlerp_table */
     PyObject *codec = NULL;
-    if (!PyArg_ParseTuple(args, "iOOOndpdipiO|pO", &kind, &objs[0], &objs[1], &objs[2], &width,
-                          &tol, &nlerp, &max_step, &bisect_steps, &fit, &mode, &objs[3],
-                          &lookahead, &codec))
+    if (!PyArg_ParseTuple(args, "iOOOndpdipiO|pOp", &kind, &objs[0], &objs[1], &objs[2],
+                          &width, &tol, &nlerp, &max_step, &bisect_steps, &fit, &mode, &objs[3],
+                          &lookahead, &codec, &linear))
         return NULL;
     Buffers B;
     Source S;
@@ -2573,6 +2832,11 @@ static PyObject *py_greedy(PyObject *self, PyObject *args) {
                 bisect_steps, max_step, B.view[3].buf, NULL};
     CodecArg A;
     if (parse_codec(codec, kind, width, &S, &C, &A, "greedy") < 0) return fail(&B, NULL);
+    /* Linearized trials for float32 keys played by slerp (where storage and players are
+     * what linear_trial models), steps long enough that the limit never binds there. */
+    C.linear = linear && kind == ROTATION && !nlerp && C.vcodec == VALUE_FLOAT32 &&
+               C.tstep == 0.0 && C.tsnap == 0.0 && !C.lookahead &&
+               max_step >= 4.0 * THETA_LINEAR;
     if ((nlerp || C.vcodec != VALUE_FLOAT32) && NDOUBLES(B.view[3]) != 181) {
         release_codec(&A);
         return fail(&B, "greedy: nlerp_table needs 181 entries");
@@ -3061,7 +3325,7 @@ static PyMethodDef methods[] = {
      "prepare_rotation(values, out) -> (flips, max |norm-1|, ok): unit sign-continuous keys."},
     {"greedy", py_greedy, METH_VARARGS,
      "greedy(kind, s, p, w, width, tol, nlerp, max_step, bisect_steps, fit, mode, table"
-     "[, lookahead]) -> (times, values, worst, where)."},
+     "[, lookahead[, codec[, linear]]]) -> (times, values, worst, where, rounding)."},
     {"certify_output", py_certify_output, METH_VARARGS,
      "certify_output(kind, s, p, w, width, times, values, nlerp, slack, mode, table)"
      " -> (worst, where)."},

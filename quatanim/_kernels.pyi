@@ -44,7 +44,8 @@ def greedy(
     mode: int,
     nlerp_table: Buffer,
     lookahead: bool = ...,
-    codec: Codec = ...,
+    codec: Codec | None = ...,
+    linear: bool = ...,
 ) -> tuple[bytearray, bytearray, float, float, float]: ...
 def certify_output(
     kind: int,
