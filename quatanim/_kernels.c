@@ -1431,20 +1431,26 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
     const Vec3 xc = lin_source(S, W, tb, kb);
     if (!(vnorm2(xc) <= THETA_LINEAR * THETA_LINEAR)) return NAN;
     Vec3 xe = xc;
+    double e_end = 0.0; /* the error at tb (none on the curve) */
     if (C->fit) {
         /* candidate's fit: the on-curve chord E(u xc) a misses the source most at the first
          * key inside with the largest miss (or at the midpoint), and the value moves by
          * fit_shift times that miss. */
-        Vec3 miss = {0.0, 0.0, 0.0};
-        double best = -1.0;
+        Vec3 miss;
+        double best = -1.0, u_best = 0.0;
+        Py_ssize_t i_best = -1;
         int count = 0;
         if (kb - k0 <= 8) {
+            /* Which miss is largest, to first order (x - u xc: the series' next terms turn
+             * the miss and change its length by a share of order |x|^2 only). */
             for (Py_ssize_t k = k0; k + 1 < n - 1 && s[k + 1] < tb && count < 8; k++) {
-                Vec3 m = bch(W->lin_x[k + 1 - k0], vscale(xc, -(s[k + 1] - ta) / T));
-                double m2 = vnorm2(m);
+                const Vec3 x = W->lin_x[k + 1 - k0];
+                const double u = (s[k + 1] - ta) / T;
+                double m2 = vnorm2(vec3(x.x - u * xc.x, x.y - u * xc.y, x.z - u * xc.z));
                 if (m2 > best) {
                     best = m2;
-                    miss = m;
+                    i_best = k + 1 - k0;
+                    u_best = u;
                 }
                 count++;
             }
@@ -1452,8 +1458,12 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
         if (count == 0) {
             double tm = 0.5 * (ta + tb);
             miss = bch(lin_source(S, W, tm, seg_of(S, tm, k0)), vscale(xc, -0.5));
+        } else {
+            miss = bch(W->lin_x[i_best], vscale(xc, -u_best));
         }
         xe = bch(vscale(miss, C->fit_shift), xc);
+        /* (At tb the value is then E(fit_shift miss) off the source.) */
+        e_end = C->fit_shift * sqrt(vnorm2(miss));
     }
     C->work->lin_value = xe;
     /* The output E(u V) E(xqa) a, V the rotation from the key qa to the value. */
@@ -1466,17 +1476,15 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
     Py_ssize_t k = k0;
     double tau_prev = ta;
     while (tau_prev < tb) {
-        /* The error rotation at tau: E(u V) E(xqa) E(-x) = E(u V) E(z), x the source. */
-        double tau;
-        Vec3 z;
+        /* The error rotation at a source key x: E(u V) E(xqa) E(-x) = E(u V) E(z). */
+        double tau, e;
         if (k + 1 < n && s[k + 1] < tb && s[k + 1] > tau_prev) {
             tau = s[k + 1];
-            z = W->lin_z[k + 1 - k0];
+            e = sqrt(vnorm2(bch(vscale(V, (tau - ta) / T), W->lin_z[k + 1 - k0])));
         } else {
             tau = tb;
-            z = bch(xqa, vscale(xc, -1.0));
+            e = e_end;
         }
-        double e = sqrt(vnorm2(bch(vscale(V, (tau - ta) / T), z)));
         const double *w = S->w + 3 * k;
         Vec3 dw = vec3(w[0] - om.x, w[1] - om.y, w[2] - om.z);
         double d = sqrt(vnorm2(dw)), L = tau - tau_prev;

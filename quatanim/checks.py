@@ -332,6 +332,9 @@ def value_finiteness_problem(values: np.ndarray) -> Problem | None:
     """VALUE_NOT_FINITE for the first key (row of `values`, shape (n, ...)) holding a NaN or
     infinity."""
     flat = np.asarray(values).reshape(len(values), -1)
+    with np.errstate(all="ignore"):
+        if np.isfinite(flat.sum()):  # one pass: a NaN or infinity makes the sum so
+            return None
     bad = np.flatnonzero(~np.all(np.isfinite(flat), axis=1))
     if not bad.size:
         return None
@@ -381,6 +384,10 @@ class RotationMeasures:
 
 def zero_quat_problem(keys: np.ndarray) -> Problem | None:
     """QUAT_ZERO for the first key shorter than `ZERO_QUAT_NORM`."""
+    keys = np.asarray(keys)
+    with np.errstate(all="ignore"):
+        if keys.size and np.einsum("ij,ij->i", keys, keys).min() > (2 * ZERO_QUAT_NORM) ** 2:
+            return None  # (one pass, no square roots; only squares near the limit need them)
     zero = np.flatnonzero(quat.norm(keys) < ZERO_QUAT_NORM)
     if not zero.size:
         return None
