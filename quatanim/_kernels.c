@@ -1414,9 +1414,10 @@ static int lin_frame(const Source *S, const Config *C, double ta, const double *
 
 /* A trial of the key at tb (near source segment `hint`) for the segment from (ta, qa), by
  * the series: the value `candidate` proposes (before storage), then the certificate's
- * verdict within tol, each piece judged by its Lipschitz or convex bound (a piece only
- * branch and bound would accept fails here). Returns the largest piece bound (so a value
- * above tol for a failure), or NaN where the series does not apply: the trial is then
+ * verdict within tol, each piece accepted by its Lipschitz or convex bound, or else by the
+ * errors at its quarters (where branch and bound would look). Returns the largest error
+ * measured (above tol for a failure: the first one found), which guesses the next trial's
+ * length better than a bound, or NaN where the series does not apply: the trial is then
  * made exactly. Used only for float32 keys played by slerp. */
 static double linear_trial(const Source *S, const Config *C, double ta, const double *qa,
                            double tb, Py_ssize_t hint, Py_ssize_t ka, double tol) {
@@ -1486,12 +1487,16 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
             e = e_end;
         }
         const double *w = S->w + 3 * k;
-        Vec3 dw = vec3(w[0] - om.x, w[1] - om.y, w[2] - om.z);
-        double d = sqrt(vnorm2(dw)), L = tau - tau_prev;
+        const double L = tau - tau_prev;
         double hi = e_prev > e ? e_prev : e;
-        double bound = lipschitz_bound(e_prev, e, d, L);
-        if (!(bound <= tol)) {
-            if (!(hi <= tol)) return bound > hi ? bound : hi;
+        if (!(hi <= tol)) return hi;
+        /* The Lipschitz bound (e_prev + e + d L) / 2 accepts the piece when d L is within
+         * 2 tol - e_prev - e (compared squared: no square root in the usual case). */
+        const double room = 2.0 * tol - e_prev - e;
+        Vec3 dw = vec3(w[0] - om.x, w[1] - om.y, w[2] - om.z);
+        const double d2 = vnorm2(dw);
+        if (!(d2 * L * L <= room * room)) {
+            double d = sqrt(d2);
             double c = sqrt(vnorm2(vcross(vec3(w[0], w[1], w[2]), om)));
             double peak = hi + 0.375 * L * L * c * (1.0 + 1e-9) + d * L * (1.0 / 8000) + 1e-12;
             if (!(peak <= tol)) {
@@ -1505,8 +1510,8 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
                 }
                 if (!(hi <= tol)) return hi;
             }
-            bound = hi; /* (the certificate's value lies between hi and peak) */
         }
+        const double bound = hi; /* the value: the largest error measured on the piece */
         if (bound > worst) worst = bound;
         e_prev = e;
         tau_prev = tau;

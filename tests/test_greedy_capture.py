@@ -106,9 +106,9 @@ def test_capture_placements_keep_keys_and_tolerance(clip, options, before):
 
 
 @pytest.mark.parametrize("clip", ["noisy 1 kHz", "smooth 1 kHz", "noisy 120 fps"])
-def test_linearized_trials_place_keys_as_exact_ones_do(clip):
+def test_linearized_trials_keep_no_more_keys_than_exact_ones(clip):
     """The linearized trials only steer the search: the keys it ends on are certified exactly,
-    and about as many as exact trials give."""
+    and no more than exact trials give."""
     tol = math.radians(0.1)
     counts = {True: 0, False: 0}
     for joint in range(2):
@@ -123,5 +123,7 @@ def test_linearized_trials_place_keys_as_exact_ones_do(clip):
             assert worst <= tol and check <= tol * (1 + 1e-9)
             counts[linear] += times.size
     # (One segment ended differently changes the rest of a track: a joint's count may move
-    # either way by about 1%; over joints they even out.)
-    assert abs(counts[True] - counts[False]) <= 0.005 * counts[False] + 1
+    # either way by about 1%, and over joints the linearized trials keep fewer: their value
+    # of a passing trial, the largest error measured rather than a bound, guesses the next
+    # trial's length better.)
+    assert counts[True] <= 1.005 * counts[False] + 1
