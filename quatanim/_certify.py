@@ -32,12 +32,13 @@ Search cost. On a dense noisy source (every source key a breakpoint, about 30% o
 kept) the greedy tries about 10 trial segments per output key, each a few pieces long:
 ~3 galloping and bisecting over source keys, ~6.5 continuous-time steps inside the last
 source interval. Trials only steer the search; the key finally kept is certified in full.
-- Float32 keys played by slerp: where every rotation of a trial is within 0.05 rad of the
-  source at the segment's start, the trial is measured in rotation vectors relative to it,
-  products by the Baker-Campbell-Hausdorff series to third order (``linear_trial``): no
-  trigonometry, the certificate's values to about 1e-5 of a 0.1° tolerance. The key the
-  search ends on is then certified exactly, and searched for again with exact trials where
-  it does not certify (about 1 key in 500 on the bench's noisy capture).
+- Float32 keys played by slerp: where every rotation of a trial is within 0.1 rad (less
+  under a 0.1° tolerance) of the source at the segment's start, the trial is measured in
+  rotation vectors relative to it, products by the Baker-Campbell-Hausdorff series to
+  third order (``linear_trial``): no trigonometry, the certificate's values to within 4e-4
+  of the tolerance. The key the search ends on is then certified exactly, and searched for
+  again with exact trials where it does not certify (1 key in 1,300 on the bench's noisy
+  capture).
 - Otherwise trials run in "decide mode" (``certify_decide``): a piece whose Lipschitz bound
   is too loose is not refined when the convex bound shows that branch and bound would
   accept it, and is refined only if the trial's value is later needed (the same decisions
@@ -440,11 +441,11 @@ def greedy_rotation(
     the work, typically a few percent fewer keys.
     With a `codec`, keys are stored (and certified) as it stores them, at its time lattice.
     With `linear` (float32 keys played by slerp, no codec or lookahead), the search's trials
-    on short segments (every rotation within 0.05 rad of the source at the segment's start)
+    on short segments (every rotation within 0.1 rad of the source at the segment's start)
     are measured in rotation vectors by the Baker-Campbell-Hausdorff series to third order,
     without trigonometry: they only steer the search, whose final key is certified exactly
     (and searched for again with exact trials when it does not certify). Dense capture then
-    takes about 0.6 times as long.
+    takes about 0.4 times as long, with about 1% fewer keys.
     Returns (times (m,), values (m, 4) (the codec's codes with one), max certified error
     (rad), where it peaks (s)).
     """

@@ -103,6 +103,7 @@ typedef struct Work {
     /* linear_trial's frame for the segment from (lin_t, lin_qa): the rotation vectors of
      * source keys lin_k0 .. lin_k0 + lin_have - 1 and of the key lin_qa, relative to the
      * source at lin_t (lin_a), and of the key's rotation relative to each source key. */
+    double lin_reach2; /* the square of linear_reach(tol) */
     int lin_ok;
     double lin_t;
     double lin_qa[4];
@@ -1328,17 +1329,25 @@ static double constant_error(const Source *S, const Config *C, const double *q, 
 /* -- linearized trials ------------------------------------------------------------------ */
 /* Dense sources (capture at hundreds of keys per second) give output segments that turn by
  * a few degrees at most, and the search for each segment's end tries ten or so of them.
- * There every rotation a trial involves is within THETA_LINEAR of the source at the
+ * There every rotation a trial involves is within a reach theta of the source at the
  * segment's start a and is written as its rotation vector relative to a: q = E(x) a, with
  * E(x) = exp(x / 2) the rotation by |x| about x. Products become sums by the
  * Baker-Campbell-Hausdorff series to third order,
  *     E(A) E(B) = E(A + B + A x B / 2 + (A x (A x B) + B x (B x A)) / 12 + O(|x|^4)),
- * whose remainder is below 1e-8 rad at 0.05 rad: a trial measures the errors the
- * certificate measures to about 1e-5 of a 0.1 degree tolerance, with no quaternion products
- * and no trigonometry. Its verdict only steers the search: the key the search ends on takes
- * the value the series gives (E(x) a, stored as float32) and is certified exactly; where it
- * does not certify, the key is searched for again with exact trials. */
-static const double THETA_LINEAR = 0.05;
+ * whose remainder is about 0.0065 theta^4 (measured on random rotations: 7e-7 rad at 0.1
+ * rad); theta = min(0.1, (0.05 tol)^(1/4)) keeps it within 4e-4 of the tolerance (0.097 rad
+ * at 0.1 degree). A trial then measures the errors the certificate measures, with no
+ * quaternion products and no trigonometry. Its verdict only steers the search: the key the
+ * search ends on takes the value the series gives (E(x) a, stored as float32) and is
+ * certified exactly; where it does not certify, the key is searched for again with exact
+ * trials. */
+static const double THETA_LINEAR = 0.1;
+
+/* The reach theta (rad) of linearized trials within tolerance tol (see above). */
+static inline double linear_reach(double tol) {
+    double theta = pow(0.05 * tol, 0.25);
+    return theta < THETA_LINEAR ? theta : THETA_LINEAR;
+}
 
 static inline Vec3 vec3(double x, double y, double z) {
     Vec3 v = {x, y, z};
@@ -1389,7 +1398,7 @@ static inline Vec3 lin_source(const Source *S, const struct Work *W, double t, P
 static int lin_frame(const Source *S, const Config *C, double ta, const double *qa,
                      Py_ssize_t ka, Py_ssize_t kb) {
     struct Work *W = C->work;
-    const double th2 = THETA_LINEAR * THETA_LINEAR;
+    const double th2 = W->lin_reach2;
     if (!W->lin_ok || memcmp(&W->lin_t, &ta, sizeof ta) != 0 ||
         memcmp(W->lin_qa, qa, sizeof W->lin_qa) != 0) {
         Py_ssize_t k;
@@ -1430,7 +1439,7 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
     const Py_ssize_t k0 = W->lin_k0;
     const double T = tb - ta;
     const Vec3 xc = lin_source(S, W, tb, kb);
-    if (!(vnorm2(xc) <= THETA_LINEAR * THETA_LINEAR)) return NAN;
+    if (!(vnorm2(xc) <= W->lin_reach2)) return NAN;
     Vec3 xe = xc;
     double e_end = 0.0; /* the error at tb (none on the curve) */
     if (C->fit) {
@@ -2869,6 +2878,7 @@ static PyObject *py_greedy(PyObject *self, PyObject *args) {
     W.kept = &W.trial[1];
     W.cos_half_step = cos(0.5 * max_step);
     W.cos_half_limit = cos(0.5 * max_step - STEP_MARGIN);
+    W.lin_reach2 = linear_reach(tol) * linear_reach(tol);
     C.work = &W;
     Placement pl;
     int rc;
