@@ -675,6 +675,14 @@ static inline double convex_bulge(const Source *S, Py_ssize_t k, double ox, doub
     return 0.375 * sqrt(cx * cx + cy * cy + cz * cz) * (1.0 + 1e-9);
 }
 
+/* The convex bound on a piece of length L with end errors e0, e1 and Lipschitz constant d:
+ * max(e0, e1) + bulge L^2 (plus a margin for rounding), +inf where it does not hold (an
+ * error that may reach 3 rad on the piece). */
+static inline double convex_peak(double e0, double e1, double d, double L, double bulge) {
+    if (!(e0 + d * L < 3.0) || !(e1 < 3.0)) return INFINITY;
+    return (e0 > e1 ? e0 : e1) + bulge * L * L + 1e-12;
+}
+
 /* Evaluations one piece may spend on branch and bound; past it the remaining bounds are
  * accepted as they are (still upper bounds, only less tight). */
 #define PIECE_BUDGET 4096
@@ -706,10 +714,8 @@ static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, dou
         double hi = ea > eb ? ea : eb;
         double bound = lipschitz_bound(ea, eb, d, b - a);
         /* (The convex bound, tighter on short sub-pieces: quadratic in their length.) */
-        if (ea + d * (b - a) < 3.0 && eb < 3.0) {
-            double peak = hi + bulge * (b - a) * (b - a) + 1e-12;
-            if (peak < bound) bound = peak;
-        }
+        double peak = convex_peak(ea, eb, d, b - a, bulge);
+        if (peak < bound) bound = peak;
         int stop = b - a <= 1e-12 * at_least_1(fabs(b)) || top >= depth_cap - 1 || budget <= 0;
         if (bound <= limit && (bound - *lower <= slack || stop)) {
             if (bound > worst) {
@@ -836,18 +842,9 @@ static inline int piece_convex(const Source *S, Py_ssize_t k, double ox, double 
                                double t0, double e0, double t1, double e1, double d,
                                double limit) {
     double L = t1 - t0;
-    if (!(L > 4.2e-9 * at_least_1(fabs(t1))) || !(e0 + d * L < 3.0) || !(e1 < 3.0))
-        return 0;
-    double cx = 0.0, cy = 0.0, cz = 0.0;
-    if (S->n > 1) {
-        const double *w = S->w + 3 * k;
-        cx = w[1] * oz - w[2] * oy;
-        cy = w[2] * ox - w[0] * oz;
-        cz = w[0] * oy - w[1] * ox;
-    }
-    double c = sqrt(cx * cx + cy * cy + cz * cz);
-    double peak = (e0 > e1 ? e0 : e1) + 0.375 * L * L * c * (1.0 + 1e-9);
-    return peak + d * L * (1.0 / 8000) + 1e-12 <= limit;
+    if (!(L > 4.2e-9 * at_least_1(fabs(t1)))) return 0;
+    double peak = convex_peak(e0, e1, d, L, convex_bulge(S, k, ox, oy, oz));
+    return peak + d * L * (1.0 / 8000) <= limit;
 }
 
 /* certify_rotation with slack +inf for a caller that only needs to know whether the segment
@@ -1504,24 +1501,19 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
         const double room = 2.0 * tol - e_prev - e;
         Vec3 dw = vec3(w[0] - om.x, w[1] - om.y, w[2] - om.z);
         const double d2 = vnorm2(dw);
-        if (!(d2 * L * L <= room * room)) {
-            double d = sqrt(d2);
-            double c = sqrt(vnorm2(vcross(vec3(w[0], w[1], w[2]), om)));
-            double peak = hi + 0.375 * L * L * c * (1.0 + 1e-9) + d * L * (1.0 / 8000) + 1e-12;
-            if (!(peak <= tol)) {
-                /* Branch and bound refines such a piece towards its true maximum: here,
-                 * the largest error at its quarters (the error is smooth along it). */
-                for (int q = 1; q <= 3; q++) {
-                    double t = tau_prev + 0.25 * q * L;
-                    Vec3 zq = bch(xqa, vscale(lin_source(S, W, t, k), -1.0));
-                    double eq = sqrt(vnorm2(bch(vscale(V, (t - ta) / T), zq)));
-                    if (eq > hi) hi = eq;
-                }
-                if (!(hi <= tol)) return hi;
+        if (!(d2 * L * L <= room * room) &&
+            !piece_convex(S, k, om.x, om.y, om.z, tau_prev, e_prev, tau, e, sqrt(d2), tol)) {
+            /* Branch and bound refines such a piece towards its true maximum: here, the
+             * largest error at its quarters (the error is smooth along it). */
+            for (int q = 1; q <= 3; q++) {
+                double t = tau_prev + 0.25 * q * L;
+                Vec3 zq = bch(xqa, vscale(lin_source(S, W, t, k), -1.0));
+                double eq = sqrt(vnorm2(bch(vscale(V, (t - ta) / T), zq)));
+                if (eq > hi) hi = eq;
             }
+            if (!(hi <= tol)) return hi;
         }
-        const double bound = hi; /* the value: the largest error measured on the piece */
-        if (bound > worst) worst = bound;
+        if (hi > worst) worst = hi; /* the value: the largest error measured */
         e_prev = e;
         tau_prev = tau;
         if (tau < tb && k < n - 2) k++;
@@ -1567,7 +1559,8 @@ static double try_key(const Source *S, const Config *C, double ta, const double 
 /* try_key for a search that needs only pass or fail (and a failure's value): with a work
  * area, rotations are certified in decide mode, and a pass may leave its value pending
  * (good->pending; finish_found gives it). With C->linear, by linear_trial where it applies:
- * a pass then leaves good->approx (finish_approx gives its value and certificate). */
+ * a pass then leaves good->approx (its value and certificate are made at the search's end,
+ * by breakpoint_search). */
 static double try_decide(const Source *S, const Config *C, double ta, const double *qa,
                          double tb, Py_ssize_t hint, Py_ssize_t ka, double tol, double *qb,
                          double *qt, Found *good) {
@@ -1654,7 +1647,9 @@ static int continuous_search(const Source *S, const Config *C, double ta, const 
 /* The next key for sparse sources: search the source breakpoints from the previous
  * segment's length `*span`, galloping up or down, binary search in the bracket, then a few
  * steps in continuous time inside the next source interval. When nothing certifies, the key
- * goes on the source at the next breakpoint. The value goes to qt; *span is updated. */
+ * goes on the source at the next breakpoint. The value goes to qt; *span is updated.
+ * Returns 0 where the key a linearized trial chose does not certify exactly (the caller then
+ * searches again with exact trials), else 1. */
 static int breakpoint_search(const Source *S, const Config *C, double ta, const double *qa,
                              Py_ssize_t ka, Py_ssize_t *span, double tol, double *qb,
                              double *qt, Found *found) {

@@ -98,8 +98,7 @@ REGISTRY: dict[str, IssueType] = {
         IssueType(
             "EXTENSION_UNKNOWN",
             WARNING,
-            "A required extension quatanim does not know: data it changes are read as "
-            "plain glTF.",
+            "A required extension quatanim does not know: data it changes are read as plain glTF.",
         ),
         IssueType(
             "TARGET_PATH_INVALID",
@@ -116,8 +115,7 @@ REGISTRY: dict[str, IssueType] = {
         IssueType(
             "WEIGHTS_WITHOUT_MORPHS",
             ERROR,
-            "A weights channel targets a node without a mesh, or whose mesh has no morph "
-            "targets.",
+            "A weights channel targets a node without a mesh, or whose mesh has no morph targets.",
         ),
         IssueType(
             "WEIGHTS_COUNT_MISMATCH",
@@ -386,7 +384,7 @@ def zero_quat_problem(keys: np.ndarray) -> Problem | None:
     """QUAT_ZERO for the first key shorter than `ZERO_QUAT_NORM`."""
     keys = np.asarray(keys)
     with np.errstate(all="ignore"):
-        if keys.size and np.einsum("ij,ij->i", keys, keys).min() > (2 * ZERO_QUAT_NORM) ** 2:
+        if keys.size and np.einsum("...i,...i->...", keys, keys).min() > (2 * ZERO_QUAT_NORM) ** 2:
             return None  # (one pass, no square roots; only squares near the limit need them)
     zero = np.flatnonzero(quat.norm(keys) < ZERO_QUAT_NORM)
     if not zero.size:
@@ -718,8 +716,7 @@ def target_node_problem(node: dict[str, Any], index: Any) -> Problem | None:
         return None
     return Problem(
         "TARGET_NODE_MATRIX",
-        f"node {index} has a matrix; an animated node must use translation, rotation and "
-        "scale",
+        f"node {index} has a matrix; an animated node must use translation, rotation and scale",
     )
 
 
@@ -870,8 +867,7 @@ def node_problems(nodes: Sequence[Any]) -> list[Problem]:
                         "NODE_LOOP",
                         f"node {child} is its own child"
                         if child == node
-                        else f"nodes {' -> '.join(map(str, loop))} form a cycle; "
-                        "expected a tree",
+                        else f"nodes {' -> '.join(map(str, loop))} form a cycle; expected a tree",
                         pointer=f"/nodes/{node}/children/{j}",
                     )
                 )
