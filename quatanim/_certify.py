@@ -445,7 +445,8 @@ def greedy_rotation(
     are measured in rotation vectors by the Baker-Campbell-Hausdorff series to third order,
     without trigonometry: they only steer the search, whose final key is certified exactly
     (and searched for again with exact trials when it does not certify). Dense capture then
-    takes about 0.4 times as long, with about 1% fewer keys.
+    takes about 0.4 times as long, with about as many keys (1% fewer on the bench's noisy
+    capture; 0.002% more over 2,650 varied generated tracks).
     Returns (times (m,), values (m, 4) (the codec's codes with one), max certified error
     (rad), where it peaks (s)).
     """

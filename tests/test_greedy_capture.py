@@ -123,7 +123,7 @@ def test_linearized_trials_keep_no_more_keys_than_exact_ones(clip):
             assert worst <= tol and check <= tol * (1 + 1e-9)
             counts[linear] += times.size
     # (One segment ended differently changes the rest of a track: a joint's count may move
-    # either way by about 1%, and over joints the linearized trials keep fewer: their value
-    # of a passing trial, the largest error measured rather than a bound, guesses the next
-    # trial's length better.)
+    # either way by about 1%. Over joints of capture the linearized trials keep fewer: their
+    # value of a passing trial, the largest error measured rather than a bound, guesses the
+    # next trial's length better.)
     assert counts[True] <= 1.005 * counts[False] + 1
