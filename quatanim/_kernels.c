@@ -112,7 +112,7 @@ typedef struct Work {
     Vec3 lin_xqa;
     Vec3 lin_x[LINEAR_SPAN + 1];
     Vec3 lin_z[LINEAR_SPAN + 1]; /* E(lin_z[i]) = E(lin_xqa) E(-lin_x[i]) */
-    Vec3 lin_value, lin_passed; /* the last trial's value; the last passing trial's */
+    Vec3 lin_passed; /* the value of the last linearized trial that passed */
 } Work;
 
 /* Value codecs: how a key value is stored, and so what a player decodes. Keys of the
@@ -1424,9 +1424,11 @@ static int lin_frame(const Source *S, const Config *C, double ta, const double *
  * errors at its quarters (where branch and bound would look). Returns the largest error
  * measured (above tol for a failure: the first one found), which guesses the next trial's
  * length better than a bound, or NaN where the series does not apply: the trial is then
- * made exactly. Used only for float32 keys played by slerp. */
+ * made exactly. The value's rotation vector relative to the frame goes to *value. Used only
+ * for float32 keys played by slerp. */
 static double linear_trial(const Source *S, const Config *C, double ta, const double *qa,
-                           double tb, Py_ssize_t hint, Py_ssize_t ka, double tol) {
+                           double tb, Py_ssize_t hint, Py_ssize_t ka, double tol,
+                           Vec3 *value) {
     const Py_ssize_t n = S->n;
     const double *s = S->s;
     if (n < 2 || !(tb > ta)) return NAN;
@@ -1472,7 +1474,7 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
         /* (At tb the value is then E(fit_shift miss) off the source.) */
         e_end = C->fit_shift * sqrt(vnorm2(miss));
     }
-    C->work->lin_value = xe;
+    *value = xe;
     /* The output E(u V) E(xqa) a, V the rotation from the key qa to the value. */
     const Vec3 xqa = W->lin_xqa;
     const Vec3 V = bch(xe, vscale(xqa, -1.0));
@@ -1567,7 +1569,8 @@ static double try_decide(const Source *S, const Config *C, double ta, const doub
     struct Work *W = C->work;
     if (!W || C->kind != ROTATION) return try_key(S, C, ta, qa, tb, hint, ka, tol, qb, qt, good);
     if (C->linear) {
-        double e = linear_trial(S, C, ta, qa, tb, hint, ka, tol);
+        Vec3 value;
+        double e = linear_trial(S, C, ta, qa, tb, hint, ka, tol, &value);
         if (!isnan(e)) {
             if (e <= tol) {
                 good->t = tb;
@@ -1576,7 +1579,7 @@ static double try_decide(const Source *S, const Config *C, double ta, const doub
                 good->round = 0.0;
                 good->pending = 0;
                 good->approx = 1;
-                W->lin_passed = W->lin_value;
+                W->lin_passed = value;
             }
             return e;
         }
