@@ -29,9 +29,11 @@ Vector channels (translation, scale, weights) are piecewise linear in and out, s
 error is piecewise linear between breakpoints and its maximum is at a breakpoint: exact.
 
 Search cost. On a dense noisy source (every source key a breakpoint, about 30% of them
-kept) the greedy tries about 10 trial segments per output key, each a few pieces long:
-~3 galloping and bisecting over source keys, ~6.5 continuous-time steps inside the last
-source interval. Trials only steer the search; the key finally kept is certified in full.
+kept) the greedy tries about 8 trial segments per output key, each a few pieces long:
+~3 galloping and bisecting over source keys, ~5 continuous-time steps by regula falsi
+(Illinois rule) on the error across the last one or two source intervals, until the key
+is within 2^-9 of an interval of where the error meets the tolerance. Trials only steer
+the search; the key finally kept is certified in full.
 - Float32 keys played by slerp: where every rotation of a trial is within 0.1 rad (less
   under a 0.1° tolerance) of the source at the segment's start, the trial is measured in
   rotation vectors relative to it, products by the Baker-Campbell-Hausdorff series to
@@ -428,8 +430,9 @@ def greedy_rotation(
     From each placed key the next one goes as far as the certificate allows (error ≤ `tol`
     rad, step ≤ `max_step` rad): on dense sources by root finding in continuous time from
     the previous segment's length; otherwise a search over source breakpoints galloping up
-    or down from that length, a binary search in the bracket, then `bisect_steps` steps in
-    continuous time inside the next source interval. Key values are float32 as stored,
+    or down from that length, a binary search in the bracket down to two intervals, then
+    regula falsi in continuous time there (at most `bisect_steps` + 2 steps; it gets closer
+    than `bisect_steps` steps of bisection). Key values are float32 as stored,
     shifted off the curve when `fit` (towards the side the source bulges to, so that
     consecutive chords use the error band on both sides), and pulled back along the
     source's motion when they would end further than `max_step` from the previous key.

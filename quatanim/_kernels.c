@@ -1661,7 +1661,7 @@ static int breakpoint_search(const Source *S, const Config *C, double ta, const 
     Py_ssize_t j0 = ka + 1; /* the first breakpoint strictly after ta */
     while (j0 < n - 1 && s[j0] <= ta) j0++;
     Found good = {-1.0, 0.0, ta};
-    Py_ssize_t j_ok = -1, j_fail = n;
+    Py_ssize_t j_ok = -1, j_fail = n, j_hi = -1;
     double e_fail = INFINITY;
     Py_ssize_t j = j0 + *span - 1;
     if (j > n - 1) j = n - 1;
@@ -1683,7 +1683,7 @@ static int breakpoint_search(const Source *S, const Config *C, double ta, const 
     }
     if (j_ok >= 0 && j_fail < n) {
         Py_ssize_t lo = j_ok, hi = j_fail;
-        while (hi - lo > 1) {
+        while (hi - lo > 2) { /* (the last two intervals: by regula falsi below) */
             Py_ssize_t mid = (lo + hi) / 2;
             double e = try_decide(S, C, ta, qa, key_time(S, C, ta, s[mid]), mid - 1, ka, tol, qb,
                                   qt, &good);
@@ -1695,27 +1695,31 @@ static int breakpoint_search(const Source *S, const Config *C, double ta, const 
             }
         }
         j_ok = lo;
+        j_hi = hi;
     }
     if (j_ok < n - 1) {
-        /* Continuous time up to the next breakpoint; it gains at most one source interval,
-         * so fewer steps when the segment already spans many. */
+        /* Continuous time up to the failing breakpoint (one or two source intervals on);
+         * it gains at most two, so fewer steps when the segment already spans many. */
         int steps = (j_ok - j0 < 4) ? C->bisect_steps
                                     : (C->bisect_steps < 2 ? C->bisect_steps : 2);
         double lo_t = j_ok >= 0 ? good.t : ta;
-        double hi_t = j_ok >= 0 ? s[j_ok + 1] : s[j0];
-        /* (The first step's guess uses the last pass's error: its value now.) */
+        double hi_t = j_ok >= 0 ? s[j_hi > 0 ? j_hi : j_ok + 1] : s[j0];
+        /* Regula falsi on the error minus tol, with the Illinois rule (an end kept twice
+         * in a row has its distance from tol halved, so that both ends close in), until
+         * the bracket is 2^-(steps + 1) of the interval after the last passing breakpoint,
+         * in at most steps + 2 trials (two more across two intervals). Bisection took all
+         * `steps` to get within 2^-steps; this takes about half as many, and finds keys a
+         * little farther on. (The first guess uses the last pass's error: its value now.) */
         if (steps > 0 && j_ok >= 0 && isfinite(e_fail)) finish_found(S, C, &good);
         double e_lo = good.e, e_hi = e_fail;
-        for (int it = 0; it < steps; it++) {
+        const double close = ldexp(j_ok >= 0 ? s[j_ok + 1] - lo_t : hi_t - lo_t, -steps - 1);
+        const int trials = steps + (j_hi > j_ok + 1 ? 4 : 2);
+        int kept = 0; /* > 0: lo moved that many times in a row; < 0: hi did */
+        for (int it = 0; it < trials && hi_t - lo_t > close; it++) {
             double frac = 0.5;
-            if (it == 0 && j_ok >= 0 && e_hi > e_lo && e_lo > 0.0 && isfinite(e_hi)) {
-                /* First guess from the error's growth with segment length between the
-                 * bracket's ends (a power law e ~ L^k), aiming just under the tolerance. */
-                double l_lo = lo_t - ta, l_hi = hi_t - ta;
-                double k = log(e_hi / e_lo) / log(l_hi / l_lo);
-                k = fmin(fmax(k, 1.0), 4.0);
-                double guess = l_lo * pow(0.98 * tol / e_lo, 1.0 / k);
-                frac = fmin(fmax((guess - l_lo) / (l_hi - l_lo), 0.1), 0.9);
+            if (j_ok >= 0 && e_lo <= tol && e_hi > tol && isfinite(e_hi)) {
+                frac = (tol - e_lo) / (e_hi - e_lo);
+                frac = fmin(fmax(frac, 0.01), 0.99);
             }
             double mid_t = key_time(S, C, ta, lo_t + frac * (hi_t - lo_t));
             if (mid_t >= hi_t || mid_t <= lo_t) break;
@@ -1723,9 +1727,13 @@ static int breakpoint_search(const Source *S, const Config *C, double ta, const 
             if (e <= tol) {
                 lo_t = mid_t;
                 e_lo = e;
+                kept = kept > 0 ? kept + 1 : 1;
+                if (kept >= 2) e_hi = tol + 0.5 * (e_hi - tol);
             } else {
                 hi_t = mid_t;
                 e_hi = e;
+                kept = kept < 0 ? kept - 1 : -1;
+                if (kept <= -2) e_lo = tol - 0.5 * (tol - e_lo);
             }
         }
         if (good.t <= ta) {

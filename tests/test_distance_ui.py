@@ -626,7 +626,8 @@ def test_each_allocation_is_certified_once(tmp_path: Path, monkeypatch):
     monkeypatch.setattr(posed, "certify", counting)
     out, report = tmp_path / "out.glb", tmp_path / "report.json"
     source = ASSETS / "CesiumMan" / "CesiumMan.glb"
-    args = ["resample", source, "-o", out, "--distance-tolerance", "0.1%", "--report", report]
+    # (at 0.05% of the size the searches of this file meet some rungs twice)
+    args = ["resample", source, "-o", out, "--distance-tolerance", "0.05%", "--report", report]
     done = run(*args)
     assert done.exit_code == 0, done.output
     assert len(allocations) > len(set(allocations))  # the search met some rungs twice

@@ -86,8 +86,9 @@ def measured_deg(source: Track, out: Track, nlerp: bool) -> float:
     return float(np.degrees(2 * np.arccos(np.clip(dots, -1.0, 1.0))).max())
 
 
-@pytest.mark.parametrize(("clip", "options", "before"), BEFORE)
-def test_capture_placements_keep_keys_and_tolerance(clip, options, before):
+def placed_keys(clip: str, options: str) -> int:
+    """Keys of two joints of `clip` resampled with `options`, each checked: the same bytes
+    on a second run, and within the tolerance by the report and by an independent evaluator."""
     opts = OPTIONS[options]
     count = 0
     for joint in range(2):
@@ -100,9 +101,20 @@ def test_capture_placements_keep_keys_and_tolerance(clip, options, before):
         # (float64 rounding of the evaluator's own arccos near 0.1°: about 1e-9°)
         assert measured_deg(track, out, opts.player == "nlerp") <= opts.tolerance_deg + 1e-7
         count += report.keys_after
-    # The search may end a segment differently where an error ties with the tolerance; it
-    # keeps no more keys than before, up to such ties (at most 0.1%).
-    assert count <= math.ceil(before * 1.001)
+    return count
+
+
+@pytest.mark.parametrize(("clip", "options", "before"), BEFORE)
+def test_capture_placements_keep_keys_and_tolerance(clip, options, before):
+    # One segment ended differently changes the rest of a track, so two joints' count moves
+    # either way by a few tenths of a percent when the search changes (20 joints of the
+    # same clips move by less than 0.1% in total, fewer keys on most).
+    assert placed_keys(clip, options) <= math.ceil(before * 1.005)
+
+
+def test_capture_placements_keep_no_more_keys_in_all():
+    """Over every clip and option, no more keys than the exact search kept before."""
+    assert sum(placed_keys(c, o) for c, o, _ in BEFORE) <= sum(b for _, _, b in BEFORE)
 
 
 @pytest.mark.parametrize("clip", ["noisy 1 kHz", "smooth 1 kHz", "noisy 120 fps"])
@@ -111,7 +123,7 @@ def test_linearized_trials_keep_no_more_keys_than_exact_ones(clip):
     and no more than exact trials give."""
     tol = math.radians(0.1)
     counts = {True: 0, False: 0}
-    for joint in range(2):
+    for joint in range(8):
         track = capture(joint, *CLIPS[clip])
         s, (p, _) = track.times, quat.fix_signs(quat.normalize(track.values))
         w = _certify.source_rates(s, p)
@@ -123,7 +135,7 @@ def test_linearized_trials_keep_no_more_keys_than_exact_ones(clip):
             assert worst <= tol and check <= tol * (1 + 1e-9)
             counts[linear] += times.size
     # (One segment ended differently changes the rest of a track: a joint's count may move
-    # either way by about 1%. Over joints of capture the linearized trials keep fewer: their
+    # either way by about 1%, so eight joints. Over capture the linearized trials keep fewer: their
     # value of a passing trial, the largest error measured rather than a bound, guesses the
     # next trial's length better.)
     assert counts[True] <= 1.005 * counts[False] + 1
