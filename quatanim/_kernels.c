@@ -16,6 +16,14 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* Inlined even where the compiler would not (the series products of linear_trial: a call
+ * per product cost 7% of the greedy's instructions). */
+#if defined(__GNUC__) || defined(__clang__)
+#define ALWAYS_INLINE __attribute__((always_inline))
+#else
+#define ALWAYS_INLINE
+#endif
+
 typedef struct {
     double x, y, z, w;
 } Quat;
@@ -1357,7 +1365,7 @@ static inline Vec3 vcross(Vec3 a, Vec3 b) {
 static inline double vnorm2(Vec3 a) { return a.x * a.x + a.y * a.y + a.z * a.z; }
 
 /* The rotation vector of E(A) E(B), to third order (see above). */
-static inline Vec3 bch(Vec3 A, Vec3 B) {
+static inline ALWAYS_INLINE Vec3 bch(Vec3 A, Vec3 B) {
     Vec3 AB = vcross(A, B);
     Vec3 D = vcross(vec3(A.x - B.x, A.y - B.y, A.z - B.z), AB); /* A x AB + B x (B x A) */
     return vec3(A.x + B.x + 0.5 * AB.x + D.x * (1.0 / 12),
