@@ -1612,9 +1612,31 @@ static double try_decide(const Source *S, const Config *C, double ta, const doub
     return e;
 }
 
+/* The key a search ended on, settled: where a linearized trial passed it, its value is
+ * stored (E(x) a as float32, into qt) and certified exactly; a value a decide-mode trial
+ * left pending is computed. Returns 0 where the linearized key does not certify (the
+ * caller then searches again with exact trials), else 1. */
+static int settle(const Source *S, const Config *C, double ta, const double *qa, Py_ssize_t ka,
+                  double tol, double *qt, Found *good) {
+    if (good->approx) {
+        struct Work *W = C->work;
+        Vec3 x = W->lin_passed;
+        Quat q = exp_apply(x.x, x.y, x.z, 1.0, W->lin_a);
+        encode_rot(C, q, prev_quat(S, C, ta, ka, qa), qa, qt);
+        W->pre = q;
+        good->round = take_rounding(S, C, qt);
+        good->e = check(S, C, ta, qa, good->t, qt, ka, tol, C->max_step, &good->where);
+        good->approx = 0;
+        if (!(good->e <= tol)) return 0;
+    }
+    finish_found(S, C, good);
+    return 1;
+}
+
 /* Dense sources: find the segment end in continuous time directly, from the previous
  * segment's length `guess`, with the error's power-law growth (e ~ L^k) as the model. At
- * most 4 certifications; returns whether a segment certified, with its value in qt. */
+ * most 4 trials (try_decide); returns whether a segment certified (settled: see settle),
+ * with its value in qt. */
 static int continuous_search(const Source *S, const Config *C, double ta, const double *qa,
                              double guess, double end, double tol, Py_ssize_t ka, double *qb,
                              double *qt, Found *found) {
@@ -1624,7 +1646,7 @@ static int continuous_search(const Source *S, const Config *C, double ta, const 
     for (int it = 0; it < 4; it++) {
         double tb = key_time(S, C, ta, fmin(ta + length, end));
         length = tb - ta;
-        double e = try_key(S, C, ta, qa, tb, ka, ka, tol, qb, qt, found);
+        double e = try_decide(S, C, ta, qa, tb, ka, ka, tol, qb, qt, found);
         if (e <= tol) {
             ok = 1;
             lo_l = length;
@@ -1652,7 +1674,7 @@ static int continuous_search(const Source *S, const Config *C, double ta, const 
         }
         length = nxt;
     }
-    return ok;
+    return ok && settle(S, C, ta, qa, ka, tol, qt, found);
 }
 
 /* The next key for sparse sources: search the source breakpoints from the previous
@@ -1753,19 +1775,7 @@ static int breakpoint_search(const Source *S, const Config *C, double ta, const 
             good.pending = 0;
         }
     }
-    if (good.approx) {
-        /* The key a linearized trial passed: its value stored, and certified exactly. */
-        struct Work *W = C->work;
-        Vec3 x = W->lin_passed;
-        Quat q = exp_apply(x.x, x.y, x.z, 1.0, W->lin_a);
-        encode_rot(C, q, prev_quat(S, C, ta, ka, qa), qa, qt);
-        W->pre = q;
-        good.round = take_rounding(S, C, qt);
-        good.e = check(S, C, ta, qa, good.t, qt, ka, tol, C->max_step, &good.where);
-        good.approx = 0;
-        if (!(good.e <= tol)) return 0;
-    }
-    finish_found(S, C, &good);
+    if (!settle(S, C, ta, qa, ka, tol, qt, &good)) return 0;
     *found = good;
     *span = j_ok >= 0 ? (j_ok - j0 + 1 > 1 ? j_ok - j0 + 1 : 1) : 1;
     return 1;
