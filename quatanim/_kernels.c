@@ -2739,6 +2739,36 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
  * keys into out (both (n, 4)); ok is False when a key is zero-length or not finite (the
  * caller then reports it with its own message). Flips follow quat.fix_signs: a key is negated
  * when its dot with the previous fixed key is < 0 (a dot of exactly 0 never flips). */
+/* rows_finite_min_norm2(values, width) -> (finite, min): whether every value is finite and
+ * the smallest squared norm of its rows of `width` (+inf for none): one pass, for the key
+ * checks' fast path (checks.keys_sound). */
+static PyObject *py_rows_finite_min_norm2(PyObject *self, PyObject *args) {
+    PyObject *objs[1];
+    Py_ssize_t width;
+    if (!PyArg_ParseTuple(args, "On", &objs[0], &width)) return NULL;
+    Buffers B;
+    if (take(&B, 1, objs, "-") < 0) return NULL;
+    Py_ssize_t count = NDOUBLES(B.view[0]);
+    if (width < 1 || count % width != 0)
+        return fail(&B, "rows_finite_min_norm2: size not a multiple of the width");
+    const double *v = B.view[0].buf;
+    int finite = 1;
+    double lowest = INFINITY;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < count; i += width) {
+        double n2 = 0.0, sum = 0.0;
+        for (Py_ssize_t c = 0; c < width; c++) {
+            n2 += v[i + c] * v[i + c];
+            sum += v[i + c];
+        }
+        if (!isfinite(sum) || isnan(n2)) finite = 0; /* (sum: a finite huge value squares to inf) */
+        if (n2 < lowest) lowest = n2;
+    }
+    Py_END_ALLOW_THREADS
+    release(&B);
+    return Py_BuildValue("Od", finite ? Py_True : Py_False, lowest);
+}
+
 static PyObject *py_prepare_rotation(PyObject *self, PyObject *args) {
     PyObject *objs[2];
     if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;
@@ -3368,6 +3398,8 @@ static PyMethodDef methods[] = {
      "sigma_max(m, out): largest singular value of each 3x3 matrix (posed.sigma_max)."},
     {"source_rates", py_source_rates, METH_VARARGS,
      "source_rates(s, p, w_out): per-segment spatial angular velocity (rad/s) into w_out."},
+    {"rows_finite_min_norm2", py_rows_finite_min_norm2, METH_VARARGS,
+     "rows_finite_min_norm2(values, width) -> (finite, min squared row norm)."},
     {"prepare_rotation", py_prepare_rotation, METH_VARARGS,
      "prepare_rotation(values, out) -> (flips, max |norm-1|, ok): unit sign-continuous keys."},
     {"greedy", py_greedy, METH_VARARGS,

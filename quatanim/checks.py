@@ -326,13 +326,26 @@ def time_problems(times: np.ndarray) -> list[Problem]:
     return out
 
 
+def _rows_finite_min_norm2(rows: np.ndarray) -> tuple[bool, float]:
+    """Whether every value of `rows` (n, w) is finite (False also where a row's sum
+    overflows: then look closer) and the smallest squared row norm (NaN where a value is
+    NaN), in one pass: the fast path of the key checks, which every command runs on every
+    key."""
+    if rows.dtype == np.float64 and rows.flags.c_contiguous and rows.shape[1] > 0:
+        from quatanim import _kernels
+
+        return _kernels.rows_finite_min_norm2(rows, rows.shape[1])
+    with np.errstate(all="ignore"):
+        norm2 = np.einsum("ij,ij->i", rows, rows) if rows.size else np.full(0, np.inf)
+        return bool(np.isfinite(rows.sum())), float(norm2.min()) if norm2.size else np.inf
+
+
 def value_finiteness_problem(values: np.ndarray) -> Problem | None:
     """VALUE_NOT_FINITE for the first key (row of `values`, shape (n, ...)) holding a NaN or
     infinity."""
     flat = np.asarray(values).reshape(len(values), -1)
-    with np.errstate(all="ignore"):
-        if np.isfinite(flat.sum()):  # one pass: a NaN or infinity makes the sum so
-            return None
+    if _rows_finite_min_norm2(flat)[0]:
+        return None
     bad = np.flatnonzero(~np.all(np.isfinite(flat), axis=1))
     if not bad.size:
         return None
@@ -383,9 +396,8 @@ class RotationMeasures:
 def zero_quat_problem(keys: np.ndarray) -> Problem | None:
     """QUAT_ZERO for the first key shorter than `ZERO_QUAT_NORM`."""
     keys = np.asarray(keys)
-    with np.errstate(all="ignore"):
-        if keys.size and np.einsum("...i,...i->...", keys, keys).min() > (2 * ZERO_QUAT_NORM) ** 2:
-            return None  # (one pass, no square roots; only squares near the limit need them)
+    if keys.size and _rows_finite_min_norm2(keys.reshape(-1, 4))[1] > (2 * ZERO_QUAT_NORM) ** 2:
+        return None  # (no square roots; only squares near the limit need them)
     zero = np.flatnonzero(quat.norm(keys) < ZERO_QUAT_NORM)
     if not zero.size:
         return None

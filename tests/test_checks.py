@@ -288,3 +288,37 @@ def test_bad_order_is_a_usage_error(tmp_path: Path):
     assert result.exit_code == 2
     assert "--order 'qqq': unknown Euler order" in result.output
     assert not (tmp_path / "k.glb").exists()
+
+
+@given(
+    st.integers(1, 40),
+    st.lists(
+        st.tuples(
+            st.integers(0, 39),
+            st.integers(0, 3),
+            st.sampled_from([np.nan, np.inf, -np.inf, 0.0, 1e-13, 1e200, -1e308]),
+        ),
+        max_size=4,
+    ),
+    st.sampled_from([np.float64, np.float32]),
+)
+def test_key_checks_find_what_a_row_by_row_reading_finds(n, changes, dtype):
+    """The one-pass fast path of the key checks (finite sum, smallest squared norm) never
+    hides a key: the first non-finite and the first zero key are the ones numpy finds row
+    by row, for float64 and float32 keys, huge finite values included."""
+    from quatanim import checks
+
+    keys = np.tile(np.array([0.0, 0.0, 0.6, 0.8]), (n, 1))
+    for row, col, value in changes:
+        if row < n:
+            keys[row, col] = value
+            if value in (0.0, 1e-13):
+                keys[row] = value  # a whole row that small: a zero quaternion
+    with np.errstate(all="ignore"):
+        keys = keys.astype(dtype)  # (1e200 is infinite in float32)
+        bad = np.flatnonzero(~np.isfinite(keys).all(axis=1))
+        zero = np.flatnonzero(np.sqrt((keys.astype(np.float64) ** 2).sum(axis=1)) < 1e-12)
+    finite = checks.value_finiteness_problem(keys)
+    assert (finite.key if finite else None) == (int(bad[0]) if bad.size else None)
+    found = checks.zero_quat_problem(keys)
+    assert (found.key if found else None) == (int(zero[0]) if zero.size else None)
