@@ -2735,13 +2735,11 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* prepare_rotation(values, out) -> (flips, max |norm - 1|, ok): normalized, sign-continuous
- * keys into out (both (n, 4)); ok is False when a key is zero-length or not finite (the
- * caller then reports it with its own message). Flips follow quat.fix_signs: a key is negated
- * when its dot with the previous fixed key is < 0 (a dot of exactly 0 never flips). */
 /* rows_finite_min_norm2(values, width) -> (finite, min): whether every value is finite and
  * the smallest squared norm of its rows of `width` (+inf for none): one pass, for the key
- * checks' fast path (checks.keys_sound). */
+ * checks' fast path (checks._rows_finite_min_norm2). A finite sum proves every value of
+ * its row finite (an infinity or a NaN stays in it); one that overflows is reported as not
+ * finite, and the caller then looks closer. */
 static PyObject *py_rows_finite_min_norm2(PyObject *self, PyObject *args) {
     PyObject *objs[1];
     Py_ssize_t width;
@@ -2761,7 +2759,7 @@ static PyObject *py_rows_finite_min_norm2(PyObject *self, PyObject *args) {
             n2 += v[i + c] * v[i + c];
             sum += v[i + c];
         }
-        if (!isfinite(sum) || isnan(n2)) finite = 0; /* (sum: a finite huge value squares to inf) */
+        if (!isfinite(sum)) finite = 0;
         if (n2 < lowest) lowest = n2;
     }
     Py_END_ALLOW_THREADS
@@ -2769,6 +2767,10 @@ static PyObject *py_rows_finite_min_norm2(PyObject *self, PyObject *args) {
     return Py_BuildValue("Od", finite ? Py_True : Py_False, lowest);
 }
 
+/* prepare_rotation(values, out) -> (flips, max |norm - 1|, ok): normalized, sign-continuous
+ * keys into out (both (n, 4)); ok is False when a key is zero-length or not finite (the
+ * caller then reports it with its own message). Flips follow quat.fix_signs: a key is negated
+ * when its dot with the previous fixed key is < 0 (a dot of exactly 0 never flips). */
 static PyObject *py_prepare_rotation(PyObject *self, PyObject *args) {
     PyObject *objs[2];
     if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;

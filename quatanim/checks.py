@@ -328,9 +328,9 @@ def time_problems(times: np.ndarray) -> list[Problem]:
 
 def _rows_finite_min_norm2(rows: np.ndarray) -> tuple[bool, float]:
     """Whether every value of `rows` (n, w) is finite (False also where a row's sum
-    overflows: then look closer) and the smallest squared row norm (NaN where a value is
-    NaN), in one pass: the fast path of the key checks, which every command runs on every
-    key."""
+    overflows: then look closer) and the smallest squared row norm (a row holding a NaN may
+    be left out or give NaN: it is no zero key either way), in one pass: the fast path of
+    the key checks, which every command runs on every key."""
     if rows.dtype == np.float64 and rows.flags.c_contiguous and rows.shape[1] > 0:
         from quatanim import _kernels
 
