@@ -39,8 +39,8 @@ the search; the key finally kept is certified in full.
   rotation vectors relative to it, products by the Baker-Campbell-Hausdorff series to
   third order (``linear_trial``): no trigonometry, the certificate's values to within 4e-4
   of the tolerance. The key the search ends on is then certified exactly, and searched for
-  again with exact trials where it does not certify (1 key in 1,300 on the bench's noisy
-  capture).
+  again with exact trials where it does not certify (1 key in 190 on the bench's noisy
+  capture: the search ends close to the tolerance).
 - Otherwise trials run in "decide mode" (``certify_decide``): a piece whose Lipschitz bound
   is too loose is not refined when the convex bound shows that branch and bound would
   accept it, and is refined only if the trial's value is later needed (the same decisions

@@ -336,8 +336,8 @@ def _rows_finite_min_norm2(rows: np.ndarray) -> tuple[bool, float]:
 
         return _kernels.rows_finite_min_norm2(rows, rows.shape[1])
     with np.errstate(all="ignore"):
-        norm2 = np.einsum("ij,ij->i", rows, rows) if rows.size else np.full(0, np.inf)
-        return bool(np.isfinite(rows.sum())), float(norm2.min()) if norm2.size else np.inf
+        norm2 = np.einsum("ij,ij->i", rows, rows)
+        return bool(np.isfinite(rows.sum())), float(norm2.min()) if norm2.size else math.inf
 
 
 def value_finiteness_problem(values: np.ndarray) -> Problem | None:
