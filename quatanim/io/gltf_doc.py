@@ -450,13 +450,18 @@ def _merge_buffers(doc: dict[str, Any], buffers: list[bytes | None]) -> bytes:
         doc.pop("buffers", None)
         return b""
     starts: dict[int, int] = {}
-    out = bytearray()
+    parts: list[bytes] = []
+    length = 0
     for i, data in enumerate(buffers):
         if data is not None:
-            out.extend(b"\0" * (-len(out) % 16))
-            starts[i] = len(out)
-            out.extend(data)
-    out.extend(b"\0" * (-len(out) % 4))
+            if length % 16:
+                parts.append(b"\0" * (-length % 16))
+                length += len(parts[-1])
+            starts[i] = length
+            parts.append(data)
+            length += len(data)
+    if length % 4:
+        parts.append(b"\0" * (-length % 4))
     empty = [i for i, data in enumerate(buffers) if data is None]
     first = 1 if starts else 0
     index = {i: 0 for i in starts} | {b: first + k for k, b in enumerate(empty)}
@@ -483,7 +488,8 @@ def _merge_buffers(doc: dict[str, Any], buffers: list[bytes | None]) -> bytes:
     old = doc["buffers"]
     merged = [_not_fallback(old[min(starts)])] if starts else []
     doc["buffers"] = merged + [old[b] for b in empty]
-    return bytes(out)
+    # (one buffer already 4-byte aligned, the usual case, is returned without a copy)
+    return parts[0] if len(parts) == 1 else b"".join(parts)
 
 
 def _not_fallback(buffer: dict[str, Any]) -> dict[str, Any]:
@@ -504,13 +510,17 @@ def _encode_json(doc: dict[str, Any], indent: bool = False) -> bytes:
 
 
 def _glb(json_bytes: bytes, binary: bytes) -> bytes:
-    json_bytes += b" " * (-len(json_bytes) % 4)
-    parts = [struct.pack("<II", len(json_bytes), CHUNK_JSON), json_bytes]
+    json_pad = b" " * (-len(json_bytes) % 4)
+    json_length = len(json_bytes) + len(json_pad)
+    parts = [b"", struct.pack("<II", json_length, CHUNK_JSON), json_bytes, json_pad]
+    length = 12 + 8 + json_length
     if binary:
-        binary += b"\0" * (-len(binary) % 4)
-        parts += [struct.pack("<II", len(binary), CHUNK_BIN), binary]
-    body = b"".join(parts)
-    return struct.pack("<4sII", GLB_MAGIC, 2, 12 + len(body)) + body
+        bin_pad = b"\0" * (-len(binary) % 4)
+        bin_length = len(binary) + len(bin_pad)
+        parts += [struct.pack("<II", bin_length, CHUNK_BIN), binary, bin_pad]
+        length += 8 + bin_length
+    parts[0] = struct.pack("<4sII", GLB_MAGIC, 2, length)
+    return b"".join(parts)  # (one copy of the binary chunk, which may be large)
 
 
 # -- loading ------------------------------------------------------------------------------

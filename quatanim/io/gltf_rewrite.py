@@ -567,17 +567,34 @@ def _pack_buffers(doc: GltfDocument) -> None:
             if not (_has_data(doc, buf) and _is_count(start) and _is_count(length)):
                 return  # a range that was never read and is not sound: leave all as it is
             ranges.append((buf, start, length, holder))
-    new_data: list[bytearray | None] = [
-        None if data is None else bytearray() for data in doc.buffers
+    # Each buffer's parts (padding and ranges) and length, laid out before any byte is
+    # copied: a buffer whose ranges keep their places (one just written) is kept as it is.
+    parts: list[list[bytes | memoryview] | None] = [
+        None if data is None else [] for data in doc.buffers
     ]
+    lengths = [0] * len(doc.buffers)
+    moved = [False] * len(doc.buffers)
     for b, start, length, holder in sorted(ranges, key=lambda r: (r[0], r[1])):
-        source, out = doc.buffers[b], new_data[b]
+        source, out = doc.buffers[b], parts[b]
         assert source is not None and out is not None  # ranges are only in buffers with data
-        chunk = source[start : start + length]
-        out.extend(b"\0" * ((start - len(out)) % 16))
-        if len(out) or "byteOffset" in holder:
-            holder["byteOffset"] = len(out)
-        out.extend(chunk)
+        pad = (start - lengths[b]) % 16
+        if pad:
+            out.append(b"\0" * pad)
+        offset = lengths[b] + pad
+        moved[b] = moved[b] or offset != start
+        if offset or "byteOffset" in holder:
+            holder["byteOffset"] = offset
+        out.append(memoryview(source)[start : start + length])
+        lengths[b] = offset + length
+    new_data: list[bytes | None] = []
+    for b, out in enumerate(parts):
+        source = doc.buffers[b]
+        if out is None or source is None:
+            new_data.append(None)
+        elif not moved[b] and lengths[b] == len(source):
+            new_data.append(source)
+        else:
+            new_data.append(b"".join(out))
     keep = [i for i, data in enumerate(new_data) if data or (data is None and i in referenced)]
     remap = {old: new for new, old in enumerate(keep)}
     for view in views:
@@ -588,7 +605,7 @@ def _pack_buffers(doc: GltfDocument) -> None:
     new_buffers = []
     for i in keep:
         data = new_data[i]
-        doc.buffers.append(None if data is None else bytes(data))
+        doc.buffers.append(data)
         new_buffers.append(
             dict(buffers[i]) if data is None else dict(buffers[i], byteLength=len(data))
         )

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from quatanim import checks
+from quatanim import checks, quat
 from quatanim.errors import QuatanimError
 from quatanim.io.gltf_doc import FLOAT, GltfDocument
 from quatanim.model import Clip, Track
@@ -29,7 +29,7 @@ class BinaryWriter:
         self.buffer_index = len(doc.items("buffers"))
         self.data = bytearray()
         self._views: list[dict[str, Any]] = []
-        self._dedup: dict[bytes, int] = {}
+        self._dedup: dict[tuple[bytes, str, bool], int] = {}
 
     def add_view(self, payload: bytes, *, target: int | None = None) -> int:
         """Append bytes as a new buffer view (4-byte aligned); returns its index."""
@@ -64,7 +64,7 @@ class BinaryWriter:
         accessor from this writer (shared key times).
         """
         payload = np.ascontiguousarray(array).tobytes()
-        key = payload + accessor_type.encode() + bytes([with_bounds])
+        key = (payload, accessor_type, with_bounds)  # (a tuple: no copy of the payload)
         if dedup and key in self._dedup:
             return self._dedup[key]
         width = 1 if array.ndim == 1 else int(array.shape[-1])
@@ -138,9 +138,9 @@ def track_output_array(track: Track) -> tuple[np.ndarray, str]:
         # CUBICSPLINE: the values only (tangents are derivatives, zero ones included).
         if track.interpolation == "CUBICSPLINE":
             values = values.copy()
-            values[:, 1, :] /= np.linalg.norm(values[:, 1, :], axis=-1, keepdims=True)
+            values[:, 1, :] /= quat.norm(values[:, 1, :])[:, None]
         else:
-            values = values / np.linalg.norm(values, axis=-1, keepdims=True)
+            values = values / quat.norm(values)[..., None]
     if track.path == "weights":
         return values.astype(np.float32).reshape(-1), "SCALAR"
     width = values.shape[-1]
