@@ -405,6 +405,17 @@ def zero_quat_problem(keys: np.ndarray) -> Problem | None:
     return Problem("QUAT_ZERO", f"key {k} is the zero quaternion", k, "output")
 
 
+def rotation_key_problem(keys: np.ndarray) -> Problem | None:
+    """`value_finiteness_problem`, else `zero_quat_problem`, of rotation keys (n, 4), with
+    one pass over keys that are all finite and far from zero (the usual case)."""
+    keys = np.asarray(keys)
+    if keys.size:
+        finite, min_norm2 = _rows_finite_min_norm2(keys.reshape(-1, 4))
+        if finite and min_norm2 > (2 * ZERO_QUAT_NORM) ** 2:
+            return None
+    return value_finiteness_problem(keys) or zero_quat_problem(keys)
+
+
 def measure_rotation(track: Track) -> RotationMeasures:
     """`RotationMeasures` of a rotation track whose keys are finite and nonzero."""
     keys = track.key_values

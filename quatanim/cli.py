@@ -268,10 +268,11 @@ def _bvh_write_options(
     planned: list[Any], order: str | None, fps: float | None, animation: str | None, bvh: Any
 ) -> Any:
     """The BVH output options; a usage error for an --order BVH cannot write."""
-    from quatanim.io.bvh_write import BvhWriteOptions, intrinsic_sequence
+    from quatanim.options import BvhWriteOptions
 
     if order is not None and any(job.output.lower().endswith(".bvh") for job in planned):
         from quatanim.errors import QuatanimError
+        from quatanim.io.bvh_write import intrinsic_sequence
 
         try:
             intrinsic_sequence(order)

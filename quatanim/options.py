@@ -633,6 +633,19 @@ class BvhOptions:
             )
 
 
+@dataclass(frozen=True)
+class BvhWriteOptions:
+    """`order`: Euler sequence or preset for the rotation channels (None: each BVH joint's
+    own, else ZXY); `fps`: frames per second (None: the source's); `animation`: which
+    animation to write when there are several; `bvh`: scale and position convention (see
+    `quatanim.io.bvh_write`)."""
+
+    order: str | None = None
+    fps: float | None = None
+    animation: str | None = None
+    bvh: BvhOptions = field(default_factory=BvhOptions)
+
+
 def check_player_compression(resample: ResampleOptions | None, compression: Any) -> None:
     """The player and the storage must agree (`OptionError` otherwise): --player blender
     certifies float32 keys as Blender plays them, so it takes no --compress; under meshopt a

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 from quatanim.errors import InputError, OptionError, OutputError, QuatanimError, UnsupportedError
 from quatanim.io.atomic import same_file
@@ -20,12 +21,12 @@ from quatanim.model import Clip, Track
 if TYPE_CHECKING:
     from quatanim.batch import Job
     from quatanim.compress import AnimationReport, CompressedClip
-    from quatanim.io.bvh_write import BvhWriteOptions
+    from quatanim.io.bvh_read import BvhDocument
     from quatanim.io.csv_read import CsvOptions
     from quatanim.io.csv_write import CsvWriteOptions
     from quatanim.io.gltf_doc import GltfDocument
     from quatanim.limits import KeyBudget
-    from quatanim.options import BvhOptions, CompressOptions, EncodeTolerances
+    from quatanim.options import BvhOptions, BvhWriteOptions, CompressOptions, EncodeTolerances
     from quatanim.resample import ChannelReport, ResampleOptions
     from quatanim.retime import RetimeOptions
 
@@ -168,13 +169,19 @@ def read_clips(
     raise InputError(path, None, f"unsupported input type {kind}; expected {INPUT_TYPES}")
 
 
+def is_bvh_document(doc: object) -> TypeGuard[BvhDocument]:
+    """Whether `doc` is what the BVH reader returns, without importing that reader when no
+    BVH file was read (start-up: most runs read glTF or CSV)."""
+    reader = sys.modules.get("quatanim.io.bvh_read")
+    return reader is not None and isinstance(doc, reader.BvhDocument)
+
+
 def reader_warnings(doc: object) -> list[str]:
     """What the reader warned about without stopping (a BVH file's Frames count, a glTF's
     required extensions quatanim does not know)."""
-    from quatanim.io.bvh_read import BvhDocument
     from quatanim.io.gltf_doc import GltfDocument
 
-    if isinstance(doc, BvhDocument):
+    if is_bvh_document(doc):
         return doc.warnings
     if isinstance(doc, GltfDocument):
         from quatanim.io.gltf_rewrite import UNKNOWN_EXTENSION, unknown_required_extensions
@@ -189,10 +196,9 @@ def reader_warnings(doc: object) -> list[str]:
 def source_frame_time(clip: Clip, doc: object) -> tuple[float, bool]:
     """The source's frame time for a BVH output (seconds, and whether it is exact): a BVH
     file's Frame Time, else the spacing of the clip's densest keys."""
-    from quatanim.io.bvh_read import BvhDocument
     from quatanim.io.bvh_write import key_frame_time
 
-    if isinstance(doc, BvhDocument):
+    if is_bvh_document(doc):
         return doc.frame_time, True
     return key_frame_time(clip), False
 
@@ -201,13 +207,13 @@ def _bvh_clip(
     clips: list[Clip], output_path: str, write: BvhWriteOptions | None, input_path: str
 ) -> list[Clip]:
     """For a BVH output: the one clip to write (a list of it); other outputs: all clips."""
-    from quatanim.io.bvh_write import choose_clip
-
     animation = write.animation if write is not None else None
     if file_kind(output_path) != "bvh":
         if animation is not None:
             raise OptionError(f"{output_path}: --animation chooses the animation of a BVH output")
         return clips
+    from quatanim.io.bvh_write import choose_clip
+
     return [choose_clip(clips, animation, input_path)]
 
 
@@ -431,16 +437,16 @@ def _write(
     """`write_clips`, new glTF animation data written through `factory` (a writer for the
     document; None: float32), and the animation bytes of the glTF written (None for CSV
     and BVH); a glTF's files never replace one of `keep` (`input_files`)."""
-    from quatanim.io.bvh_read import BvhDocument
     from quatanim.io.gltf_doc import GltfDocument
 
     kind = file_kind(output_path)
     if kind == "bvh":
-        from quatanim.io.bvh_write import BvhWriteOptions, write_bvh
+        from quatanim.io.bvh_write import write_bvh
         from quatanim.io.gltf_read import read_skeleton
+        from quatanim.options import BvhWriteOptions
 
         skeleton = None
-        if isinstance(doc, BvhDocument):
+        if is_bvh_document(doc):
             skeleton = doc.skeleton
         elif isinstance(doc, GltfDocument):
             skeleton = read_skeleton(doc)
@@ -454,7 +460,7 @@ def _write(
             bvh_write or BvhWriteOptions(),
             seconds,
             exact_frame_time=exact,
-            source_angles=doc.angles if isinstance(doc, BvhDocument) else None,
+            source_angles=doc.angles if is_bvh_document(doc) else None,
         )
         if warnings is not None:
             warnings.extend(notes)
@@ -467,7 +473,7 @@ def _write(
         )
         return files, None
     extra = {} if factory is None else {"writer_factory": factory}
-    if isinstance(doc, BvhDocument):
+    if is_bvh_document(doc):
         from quatanim.io.scene import build_skeleton_scene
 
         stem = os.path.splitext(os.path.basename(doc.path))[0]
@@ -564,7 +570,7 @@ def resample(
     if file_kind(output_path) == "bvh":
         frame_time = source_frame_time(clips[0], doc)
         if options is not None and options.fps is not None:
-            from quatanim.io.bvh_write import BvhWriteOptions
+            from quatanim.options import BvhWriteOptions
 
             write = bvh_write or BvhWriteOptions()
             if write.fps is None:
@@ -772,11 +778,10 @@ def distance_context(
     import numpy as np
 
     from quatanim import compare, posed
-    from quatanim.io.bvh_read import BvhDocument
     from quatanim.model import Joint, Skeleton
     from quatanim.options import parse_length
 
-    if isinstance(doc, BvhDocument):
+    if is_bvh_document(doc):
         skeleton = doc.skeleton
         bodies = posed.shell_bodies(skeleton, clips[0] if clips else None)
     elif doc is not None:

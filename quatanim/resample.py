@@ -91,7 +91,7 @@ def check_rotation_keys(track: Track) -> None:
     """Refuse rotation keys that are no rotation (`checks`: not finite, or zero):
     `SourceCurveError`."""
     keys = track.key_values
-    problem = checks.value_finiteness_problem(keys) or checks.zero_quat_problem(keys)
+    problem = checks.rotation_key_problem(keys)
     if problem is not None:
         assert problem.key is not None
         i = problem.key

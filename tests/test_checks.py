@@ -322,3 +322,9 @@ def test_key_checks_find_what_a_row_by_row_reading_finds(n, changes, dtype):
     assert (finite.key if finite else None) == (int(bad[0]) if bad.size else None)
     found = checks.zero_quat_problem(keys)
     assert (found.key if found else None) == (int(zero[0]) if zero.size else None)
+    # the one-pass check of both rules: the finiteness problem first, else the zero one
+    either = checks.rotation_key_problem(keys)
+    expected = ("VALUE_NOT_FINITE", int(bad[0])) if bad.size else None
+    if expected is None and zero.size:
+        expected = ("QUAT_ZERO", int(zero[0]))
+    assert ((either.code, either.key) if either else None) == expected

@@ -34,7 +34,7 @@ from quatanim.io.atomic import write_files_atomically
 from quatanim.io.csv_write import continuous_euler
 from quatanim.kinematics import bind_tracks
 from quatanim.model import Clip, Joint, Skeleton, Track
-from quatanim.options import BvhOptions
+from quatanim.options import BvhWriteOptions
 
 #: The Euler order written when none is given and the source has none of its own.
 DEFAULT_ORDER = "ZXY"
@@ -45,18 +45,6 @@ MAX_VALUES = 50_000_000
 SCALE_TOLERANCE = 1e-5
 #: A frame this close to a key (in frames) takes the key's value exactly.
 SNAP_FRAMES = 1e-3
-
-
-@dataclass(frozen=True)
-class BvhWriteOptions:
-    """`order`: Euler sequence or preset for the rotation channels (None: each BVH joint's
-    own, else ZXY); `fps`: frames per second (None: the source's); `animation`: which
-    animation to write when there are several; `bvh`: scale and position convention."""
-
-    order: str | None = None
-    fps: float | None = None
-    animation: str | None = None
-    bvh: BvhOptions = field(default_factory=BvhOptions)
 
 
 def intrinsic_sequence(order: str) -> str:
