@@ -19,7 +19,7 @@ install: $(STAMP_PY) $(STAMP_NPM) $(KERNELS)
 
 $(STAMP_PY): pyproject.toml setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet --upgrade pip "setuptools>=77"
 	$(PY) -m pip install --quiet -e '.[test,plot]'
 	touch $@
 
