@@ -21,8 +21,9 @@ and the segment's certified error is the max over its pieces. The bound is rigor
 piecewise-slerp source and uses the *difference* of angular velocities, so it is tight
 where the output follows the motion well (D small) without any sub-sampling. Where it is
 too loose, branch and bound splits the piece; on a piece both curves are geodesics, so the
-error is also within 0.375 ‖w[k] × Ω‖ L² of its larger end value (``piece_convex``), a
-bound that shrinks with the square of a sub-piece's length L and ends the splitting early.
+error is also at most max(e(τ_i), e(τ_{i+1}), (e(τ_i) + e(τ_{i+1}))/2 + 0.375 ‖w[k] × Ω‖ L²)
+(``piece_convex``), a bound that shrinks with the square of a sub-piece's length L, is the
+larger end value itself where the error changes along the piece, and ends the splitting early.
 A player using nlerp adds at most ``nlerp_deviation(angle(Qa, Qb))``.
 
 Vector channels (translation, scale, weights) are piecewise linear in and out, so their

@@ -120,6 +120,7 @@ typedef struct Work {
     Vec3 lin_xqa;
     Vec3 lin_x[LINEAR_SPAN + 1];
     Vec3 lin_z[LINEAR_SPAN + 1]; /* E(lin_z[i]) = E(lin_xqa) E(-lin_x[i]) */
+    double lin_z2[LINEAR_SPAN + 1]; /* |lin_z[i]|^2 */
     Vec3 lin_passed; /* the value of the last linearized trial that passed */
 } Work;
 
@@ -672,9 +673,10 @@ static int grow_pending(Trial *tr) {
 
 #define STACK_DEPTH 50
 
-/* 0.375 |w[k] x Omega| (1 + 1e-9): the error on a piece of source segment k and an output
- * segment turning at Omega exceeds the larger of its ends by at most this times the piece's
- * length squared (see piece_convex), while both stay below 3 rad. */
+/* 0.375 |w[k] x Omega| (1 + 1e-9): on a piece of source segment k and an output segment
+ * turning at Omega, the error exceeds the mean of its end values by at most this times the
+ * piece's length squared, or else stays below the larger end (see piece_convex), while
+ * both stay below 3 rad. */
 static inline double convex_bulge(const Source *S, Py_ssize_t k, double ox, double oy,
                                   double oz) {
     if (S->n < 2) return 0.0;
@@ -684,11 +686,13 @@ static inline double convex_bulge(const Source *S, Py_ssize_t k, double ox, doub
 }
 
 /* The convex bound on a piece of length L with end errors e0, e1 and Lipschitz constant d:
- * max(e0, e1) + bulge L^2 (plus a margin for rounding), +inf where it does not hold (an
- * error that may reach 3 rad on the piece). */
+ * max(e0, e1, (e0 + e1) / 2 + bulge L^2) (plus a margin for rounding; see piece_convex),
+ * +inf where it does not hold (an error that may reach 3 rad on the piece). Where the
+ * error changes along the piece by 2 bulge L^2 or more it is the larger end itself. */
 static inline double convex_peak(double e0, double e1, double d, double L, double bulge) {
     if (!(e0 + d * L < 3.0) || !(e1 < 3.0)) return INFINITY;
-    return (e0 > e1 ? e0 : e1) + bulge * L * L + 1e-12;
+    const double hi = e0 > e1 ? e0 : e1, mid = 0.5 * (e0 + e1) + bulge * L * L;
+    return (hi > mid ? hi : mid) + 1e-12;
 }
 
 /* Evaluations one piece may spend on branch and bound; past it the remaining bounds are
@@ -697,7 +701,7 @@ static inline double convex_peak(double e0, double e1, double d, double L, doubl
 
 /* Certified max error on one piece [t0, t1] (one source segment k, one output segment) by
  * branch and bound. A sub-piece's bound, the smaller of its Lipschitz bound (e0 + e1 + d h)/2
- * and its convex bound max(e0, e1) + bulge h^2 (see convex_bulge), is accepted when it is
+ * and its convex bound (convex_peak: within bulge h^2 of its ends), is accepted when it is
  * within `limit` and at most `slack` above *lower, the largest error evaluated so far on
  * the output segment (so the result is within slack of the true maximum); otherwise the
  * sub-piece is split at its midpoint, where the error is evaluated exactly. Returns the
@@ -807,8 +811,17 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
         if (bound <= inner && bound - lower <= slack) {
             at = 0.5 * (tau_prev + tau); /* the Lipschitz bound suffices (the usual case) */
         } else {
-            bound = piece_bound(S, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner,
-                                slack, &lower, &at);
+            /* piece_bound's first step, inline (it most often ends there): the convex bound */
+            const double peak = convex_peak(e_prev, e, d, tau - tau_prev,
+                                            convex_bulge(S, k, ox, oy, oz));
+            const double hi = e_prev > e ? e_prev : e;
+            if (peak < bound && peak <= inner && peak - lower <= slack) {
+                bound = peak;
+                at = peak > hi ? 0.5 * (tau_prev + tau) : (e_prev >= e ? tau_prev : tau);
+            } else {
+                bound = piece_bound(S, k, ta, qa, ox, oy, oz, tau_prev, e_prev, tau, e, d, inner,
+                                    slack, &lower, &at);
+            }
         }
         if (isnan(bound)) {
             *where = at;
@@ -838,9 +851,11 @@ static double certify_rotation(const Source *S, double ta, Quat qa, double tb, Q
  * W| <= u |w x W| = u c, so angle(D(u)) <= c u^2 / 2. The angle from the identity along a
  * geodesic (acos of |a sinusoid|) is convex while it stays below pi (e0 + d L < pi), so
  * with s = u / L the error is at most (1 - s) e0 + s (e1 + c L^2 / 2) + c L^2 s^2 / 2; the
- * same from the other end (time reversed) with 1 - s for s; the smaller of the two is at
- * most max(e0, e1) + (c L^2 / 2) min(s + s^2, (1 - s) + (1 - s)^2) <= max(e0, e1) +
- * 0.375 c L^2: a bound on the error's true maximum on the piece.
+ * same from the other end (time reversed) with 1 - s for s; the smaller of the two is
+ * (1 - s) e0 + s e1 + (c L^2 / 2) min(s + s^2, (1 - s) + (1 - s)^2). On each half of the
+ * piece this is convex in s (the min is s + s^2 on s <= 1/2, its mirror beyond), so its
+ * largest value is at s = 0, 1/2 or 1: max(e0, e1, (e0 + e1) / 2 + 0.375 c L^2)
+ * (convex_peak), a bound on the error's true maximum on the piece.
  * Branch and bound accepts every sub-piece of width h once its bound (ea + eb + d h) / 2
  * <= limit, which holds for h <= L / 4096 when max + d L / 8192 is under the limit (with a
  * margin for rounding, far above the evaluations' own): at most 4095 evaluations, 12 levels
@@ -1373,6 +1388,22 @@ static inline ALWAYS_INLINE Vec3 bch(Vec3 A, Vec3 B) {
                 A.z + B.z + 0.5 * AB.z + D.z * (1.0 / 12));
 }
 
+/* |bch(u V, Z)|^2 from |V|^2 = v2, V . Z = vz and |Z|^2 = z2, with no vector products:
+ * with S = A + B, C = A x B and D = (A - B) x C, S and A - B are orthogonal to C, so
+ * S . C = C . D = 0, S . D = -2 |C|^2 and |D|^2 = |A - B|^2 |C|^2; hence |bch(A, B)|^2 =
+ * |S|^2 - |C|^2 / 12 + |A - B|^2 |C|^2 / 144, |C|^2 = |A|^2 |B|^2 - (A . B)^2 (the same
+ * series, only rounded differently). */
+static inline double bch_norm2(double u, double v2, double vz, double z2) {
+    const double a2 = u * u * v2, ab = u * vz;
+    double c2 = a2 * z2 - ab * ab;
+    if (c2 < 0.0) c2 = 0.0;
+    const double n2 =
+        (a2 + 2.0 * ab + z2) - c2 * (1.0 / 12) + (a2 - 2.0 * ab + z2) * c2 * (1.0 / 144);
+    return n2 > 0.0 ? n2 : 0.0;
+}
+
+static inline double vdot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+
 /* The rotation vector of a unit quaternion (the shorter arc). */
 static inline Vec3 qlog(Quat r) {
     if (r.w < 0) {
@@ -1421,7 +1452,9 @@ static int lin_frame(const Source *S, const Config *C, double ta, const double *
         Vec3 x = qlog(qmul(src_q(S, W->lin_k0 + W->lin_have), qconj(W->lin_a)));
         if (!(vnorm2(x) <= th2)) return 0; /* (measured again by a later call: rare) */
         W->lin_x[W->lin_have] = x;
-        W->lin_z[W->lin_have++] = bch(W->lin_xqa, vscale(x, -1.0));
+        W->lin_z[W->lin_have] = bch(W->lin_xqa, vscale(x, -1.0));
+        W->lin_z2[W->lin_have] = vnorm2(W->lin_z[W->lin_have]);
+        W->lin_have++;
     }
     return 1;
 }
@@ -1487,6 +1520,7 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
     const Vec3 xqa = W->lin_xqa;
     const Vec3 V = bch(xe, vscale(xqa, -1.0));
     const Vec3 om = vscale(V, 1.0 / T);
+    const double v2 = vnorm2(V);
     double e_prev = sqrt(vnorm2(xqa));
     double worst = e_prev;
     if (!(e_prev <= tol)) return e_prev;
@@ -1497,7 +1531,8 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
         double tau, e;
         if (k + 1 < n && s[k + 1] < tb && s[k + 1] > tau_prev) {
             tau = s[k + 1];
-            e = sqrt(vnorm2(bch(vscale(V, (tau - ta) / T), W->lin_z[k + 1 - k0])));
+            const Py_ssize_t i = k + 1 - k0;
+            e = sqrt(bch_norm2((tau - ta) / T, v2, vdot(V, W->lin_z[i]), W->lin_z2[i]));
         } else {
             tau = tb;
             e = e_end;
@@ -1518,7 +1553,7 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
             for (int q = 1; q <= 3; q++) {
                 double t = tau_prev + 0.25 * q * L;
                 Vec3 zq = bch(xqa, vscale(lin_source(S, W, t, k), -1.0));
-                double eq = sqrt(vnorm2(bch(vscale(V, (t - ta) / T), zq)));
+                double eq = sqrt(bch_norm2((t - ta) / T, v2, vdot(V, zq), vnorm2(zq)));
                 if (eq > hi) hi = eq;
             }
             if (!(hi <= tol)) return hi;

@@ -141,6 +141,45 @@ def test_tight_report_bounds_terminate_and_bound_the_error():
         assert bound <= measured + max(slack, 1e-6) + 1e-3 * measured
 
 
+@PROPERTY
+@given(
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([0.5, 1.0, 2.0]),
+    st.integers(1, 3),
+    st.sampled_from([0.0, 1e-6, 1e-3, 0.05]),
+)
+def test_convex_bound_holds_on_fast_pieces(seed: int, step: float, stride: int, slack: float):
+    """The convex bound max(e0, e1, (e0 + e1) / 2 + 0.375 |w x Omega| L^2) that ends branch
+    and bound early (and, where the error changes along a piece, is its larger end itself)
+    never falls below the error measured densely by scipy. Sources turn fast (steps of
+    `step` rad) and the output keys sit up to 0.3 rad off them, so that the error often
+    peaks inside a piece, above both its ends; the report's slack from none to 3 deg."""
+    rng = np.random.default_rng(seed)
+    n = 16
+    s = np.cumsum(rng.uniform(0.05, 0.5, n)).astype(np.float32).astype(np.float64)
+    steps = Rotation.from_rotvec(rng.normal(0, step / math.sqrt(3), (n, 3)))
+    rotations = [steps[0]]
+    for i in range(1, n):
+        rotations.append(rotations[-1] * steps[i])
+    p, _ = quat.fix_signs(Rotation.concatenate(rotations).as_quat())
+    w = _certify.source_rates(s, p)
+    times = s[::stride].copy()
+    if times[-1] != s[-1]:
+        times = np.append(times, s[-1])
+    keys = Slerp(s, Rotation.from_quat(p))(times) * Rotation.from_rotvec(
+        rng.normal(0, 0.3 / math.sqrt(3), (len(times), 3))
+    )
+    out, _ = quat.fix_signs(quat.normalize(keys.as_quat().astype(np.float32).astype(np.float64)))
+    bound, _ = _certify.certify_output_rotation(s, p, w, times, out, False, slack)
+    t = np.linspace(s[0], s[-1], 40001)
+    ref = Slerp(s, Rotation.from_quat(p))(t)
+    got = Slerp(times, Rotation.from_quat(out))(t)
+    measured = float((ref.inv() * got).magnitude().max())
+    assert measured <= bound + 1e-9
+    if slack > 0:  # (with none, the per-piece budget of evaluations ends the refinement)
+        assert bound <= measured + slack + 1e-6 + 1e-3 * measured
+
+
 def _curved_tracks():
     rng = np.random.default_rng(5)
     times = np.cumsum(rng.uniform(0.01, 0.3, 25))
