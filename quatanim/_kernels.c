@@ -1485,7 +1485,8 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
     if (C->fit) {
         /* candidate's fit: the on-curve chord E(u xc) a misses the source most at the first
          * key inside with the largest miss (or at the midpoint), and the value moves by
-         * fit_shift times that miss. */
+         * fit_shift times that miss (here to first order: the fit only proposes a value,
+         * which the trial then measures by the series, and settle stores as it is). */
         Vec3 miss;
         double best = -1.0, u_best = 0.0;
         Py_ssize_t i_best = -1;
@@ -1509,11 +1510,14 @@ static double linear_trial(const Source *S, const Config *C, double ta, const do
             double tm = 0.5 * (ta + tb);
             miss = bch(lin_source(S, W, tm, seg_of(S, tm, k0)), vscale(xc, -0.5));
         } else {
-            miss = bch(W->lin_x[i_best], vscale(xc, -u_best));
+            const Vec3 x = W->lin_x[i_best];
+            miss = vec3(x.x - u_best * xc.x, x.y - u_best * xc.y, x.z - u_best * xc.z);
         }
-        xe = bch(vscale(miss, C->fit_shift), xc);
-        /* (At tb the value is then E(fit_shift miss) off the source.) */
-        e_end = C->fit_shift * sqrt(vnorm2(miss));
+        /* The value: fit_shift times the miss (to first order) from the source at tb, and
+         * its error there, by the series. */
+        xe = vec3(xc.x + C->fit_shift * miss.x, xc.y + C->fit_shift * miss.y,
+                  xc.z + C->fit_shift * miss.z);
+        e_end = sqrt(bch_norm2(1.0, vnorm2(xe), -vdot(xe, xc), vnorm2(xc)));
     }
     *value = xe;
     /* The output E(u V) E(xqa) a, V the rotation from the key qa to the value. */

@@ -560,7 +560,14 @@ def resample(
     # One budget for everything that makes keys from this file's values (quatanim.limits).
     budget = KeyBudget(input_path)
     clips, doc = read_clips(input_path, csv_options, bvh_options, budget=budget)
-    refuse_bad_rotations(input_path, clips)
+    if (
+        retime is not None
+        or compressing
+        or options is None
+        or options.distance_tolerance is not None
+    ):
+        refuse_bad_rotations(input_path, clips)
+    # (else resample_clip refuses them itself, on its threads, with the same error)
     clips = _bvh_clip(clips, output_path, bvh_write, input_path)
     result = JobResult(
         notes=[f"{input_path}: {n}" for c in clips for n in c.notes],
