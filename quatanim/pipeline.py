@@ -565,6 +565,7 @@ def resample(
         or compressing
         or options is None
         or options.distance_tolerance is not None
+        or file_kind(output_path) == "bvh"  # (one clip is written: the others are checked here)
     ):
         refuse_bad_rotations(input_path, clips)
     # (else resample_clip refuses them itself, on its threads, with the same error)

@@ -598,3 +598,31 @@ def test_a_shared_animation_view_keeps_only_live_bytes(tmp_path: Path):
         assert after.json[key] == before.json[key]
     a, b = read_clips(before), read_clips(after)
     assert_same_animation(a, b, rotation_deg=2e-4)
+
+
+@pytest.mark.parametrize("gap", [b"\0\0", b"XY"])
+def test_packing_keeps_offsets_and_zeroes_the_gaps_between_ranges(gap: bytes):
+    """A buffer's ranges keep their offsets modulo 16 and nothing but zeros lies between
+    them, whether the buffer is rebuilt or (its ranges already in place, zeros between
+    them: one just written) kept as it is; a range that must move does, and its view
+    follows."""
+    from quatanim.io.gltf_doc import GltfDocument
+    from quatanim.io.gltf_rewrite import _pack_buffers
+
+    data = b"A" * 10 + gap + b"B" * 8
+    doc = GltfDocument(
+        {
+            "buffers": [{"byteLength": len(data)}, {"byteLength": 40}],
+            "bufferViews": [
+                {"buffer": 0, "byteLength": 10},
+                {"buffer": 0, "byteOffset": 12, "byteLength": 8},
+                {"buffer": 1, "byteOffset": 36, "byteLength": 4},
+            ],
+        },
+        [data, b"\1" * 36 + b"CCCC"],
+    )
+    _pack_buffers(doc)
+    assert doc.buffers[0] == b"A" * 10 + b"\0\0" + b"B" * 8
+    assert [v.get("byteOffset", 0) for v in doc.json["bufferViews"]] == [0, 12, 4]
+    assert doc.buffers[1] == b"\0" * 4 + b"CCCC"  # (36 mod 16 kept: offset 4)
+    assert [b["byteLength"] for b in doc.json["buffers"]] == [20, 8]

@@ -568,7 +568,8 @@ def _pack_buffers(doc: GltfDocument) -> None:
                 return  # a range that was never read and is not sound: leave all as it is
             ranges.append((buf, start, length, holder))
     # Each buffer's parts (padding and ranges) and length, laid out before any byte is
-    # copied: a buffer whose ranges keep their places (one just written) is kept as it is.
+    # copied: a buffer whose ranges keep their places, with zeros between them (one just
+    # written), would be rebuilt byte for byte, so it is kept as it is.
     parts: list[list[bytes | memoryview] | None] = [
         None if data is None else [] for data in doc.buffers
     ]
@@ -581,7 +582,7 @@ def _pack_buffers(doc: GltfDocument) -> None:
         if pad:
             out.append(b"\0" * pad)
         offset = lengths[b] + pad
-        moved[b] = moved[b] or offset != start
+        moved[b] = moved[b] or offset != start or source[lengths[b] : start] != bytes(pad)
         if offset or "byteOffset" in holder:
             holder["byteOffset"] = offset
         out.append(memoryview(source)[start : start + length])
