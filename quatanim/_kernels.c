@@ -214,8 +214,19 @@ static inline Quat rate_parts(Quat a, Quat b, double *vn) {
 
 /* rate's result from rate_parts' r and vn. */
 static inline double rate_of(Quat r, double vn, double dt, double *ox, double *oy, double *oz) {
-    double angle = 2.0 * atan2(vn, r.w);
-    double scale = vn > 1e-12 ? angle / vn / dt : 2.0 / dt;
+    double angle, scale;
+    if (vn < 0.05 * r.w) {
+        /* Small steps (dense sources: the usual case): 2 atan(t) / vn, t = vn / w, by its
+         * series as in qlog (relative error below t^10 / 11), no trigonometry. */
+        const double t = vn / r.w, t2 = t * t;
+        const double per_vn =
+            2.0 / r.w * (1.0 - t2 * (1.0 / 3 - t2 * (0.2 - t2 * (1.0 / 7 - t2 * (1.0 / 9)))));
+        angle = per_vn * vn;
+        scale = per_vn / dt;
+    } else {
+        angle = 2.0 * atan2(vn, r.w);
+        scale = vn > 1e-12 ? angle / vn / dt : 2.0 / dt;
+    }
     *ox = r.x * scale;
     *oy = r.y * scale;
     *oz = r.z * scale;

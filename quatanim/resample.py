@@ -771,10 +771,37 @@ def job_mapper(threads: int | None, jobs: int) -> Callable[..., Iterable[Any]]:
         return map
 
     def pooled(fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
-        from concurrent.futures import ThreadPoolExecutor
+        # Threads that take the next job until none is left; results in job order, and the
+        # first job's error (in job order) raised once every job has run, as a pool's map
+        # does (threading, not concurrent.futures: 10 ms less start-up, which logging costs).
+        import threading
 
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            return list(pool.map(fn, items))
+        jobs = list(items)
+        results: list[Any] = [None] * len(jobs)
+        errors: list[BaseException | None] = [None] * len(jobs)
+        taken = iter(range(len(jobs)))
+        lock = threading.Lock()
+
+        def work() -> None:
+            while True:
+                with lock:
+                    i = next(taken, None)
+                if i is None:
+                    return
+                try:
+                    results[i] = fn(jobs[i])
+                except BaseException as exc:  # (re-raised below, in job order)
+                    errors[i] = exc
+
+        threads = [threading.Thread(target=work) for _ in range(min(workers, len(jobs)))]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        for error in errors:
+            if error is not None:
+                raise error
+        return results
 
     return pooled
 

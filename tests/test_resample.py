@@ -1059,3 +1059,28 @@ def test_max_keys_alone_warns_of_no_tolerance(tmp_path: Path):
     rows = json.loads(rep.read_text())["channels"]
     assert max(r["max_error"] for r in rows if r["path"] == "rotation") > 1.0
     assert all(r["warning"] is None for r in rows)
+
+
+def test_the_thread_map_keeps_job_order_and_raises_the_first_error_in_it():
+    """`job_mapper`'s threads: results in job order, every job run, and where jobs fail the
+    error of the first failing job (in job order) raised, as a pool's map does."""
+    import threading
+
+    from quatanim.resample import job_mapper
+
+    run = job_mapper(2, 10)
+    assert run(lambda i: i * i, range(10)) == [i * i for i in range(10)]
+    seen: list[int] = []
+    lock = threading.Lock()
+
+    def job(i: int) -> int:
+        with lock:
+            seen.append(i)
+        if i in (3, 7):
+            raise ValueError(f"job {i}")
+        return i
+
+    with pytest.raises(ValueError, match="job 3"):
+        run(job, range(10))
+    assert sorted(seen) == list(range(10))
+    assert job_mapper(1, 10) is map and job_mapper(4, 1) is map
