@@ -295,7 +295,8 @@ def dense_proxy(
     max_points: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Points on a curved source, dense enough that each chord between consecutive points
-    misses the curve at its middle and quarters by at most `miss` (rad for rotations, else
+    misses the curve at its middle and quarters (and the chords next to the keys also at 2^-k
+    of their length from the key, k = 3..10) by at most `miss` (rad for rotations, else
     units).
 
     The curve is either glTF CUBICSPLINE data `cubic` (n, 3, k) on key `times` (n,)

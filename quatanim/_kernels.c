@@ -2235,9 +2235,20 @@ static int dense_proxy(const Curve *C, double miss, Py_ssize_t max_pieces, Growa
             for (Py_ssize_t j = 0; j + 1 < count; j++) {
                 /* The miss at the middle and the quarters of each piece (a curve that
                  * turns sharply near a key can bulge off the middle: squad after a very
-                 * short key interval). */
-                for (int q = 1; q <= 3; q++) {
-                    const double f = 0.25 * q;
+                 * short key interval), and on the pieces next to the keys also at
+                 * fractions 2^-k of the piece from the key, k = 3..10 (where the next or
+                 * previous interval is short, squad can swing in the last thousandth of
+                 * an interval: a bulge the quarters of even a fine piece miss). */
+                const int first = j == 0, last = j + 2 == count;
+                const int near_first = first ? 8 : 0, near_last = last ? 8 : 0;
+                for (int q = 1; q <= 3 + near_first + near_last; q++) {
+                    double f;
+                    if (q <= 3)
+                        f = 0.25 * q;
+                    else if (q <= 3 + near_first)
+                        f = ldexp(1.0, -(q - 1)); /* 2^-3 .. 2^-10 */
+                    else
+                        f = 1.0 - ldexp(1.0, -(q - near_first - 1)); /* 1 - 2^-3 .. */
                     double tm = f == 0.5 ? 0.5 * (ts[j] + ts[j + 1])
                                          : ts[j] + f * (ts[j + 1] - ts[j]);
                     if (curve_eval(C, i, tm, mid) < 0) {

@@ -11,7 +11,7 @@ player interpolates it* stays within the tolerance of the source at every instan
 `quatanim._certify` for the certificate (rigorous for piecewise-slerp / piecewise-linear
 sources; for CUBICSPLINE and squad sources the source is first replaced by a dense
 piecewise-geodesic proxy whose own deviation, estimated at the middle and quarters of its
-pieces, is added).
+pieces and near the keys at 2^-k of the pieces next to them, is added).
 
 The keys a file's values ask for (``--fps`` grids, proxy points, keys added in steps over
 180°) are bounded by `quatanim.limits`: `resample_clip` takes them from the file's
@@ -263,7 +263,8 @@ def _dense_proxy(
     track: Track, method: str, times: np.ndarray, eps: float, max_points: int
 ) -> Proxy:
     """The curved source (CUBICSPLINE, or squad) sampled per key interval, dense enough that
-    each piece's chord is within `eps`/2 of the curve at its middle and quarters (see
+    each piece's chord is within `eps`/2 of the curve at its middle and quarters, and the
+    pieces next to the keys also at 2^-k of their length from the key, k = 3..10 (see
     `_certify.dense_proxy`); the proxy's error is taken as twice the largest miss."""
     from quatanim import _certify
 

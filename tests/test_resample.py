@@ -1047,6 +1047,34 @@ def test_a_squad_bulge_off_the_piece_middles_is_in_the_bound():
     assert measured <= report.max_error + 2e-4, (measured, report.max_error)
 
 
+def test_a_squad_swing_in_the_last_thousandth_of_an_interval_is_in_the_bound():
+    """A squad curve (found by hypothesis) that swings in the last 0.03% of a 0.47 s key
+    interval, before one of 0.5 ms: the quarters of even 168 pieces missed it, and the
+    reported bound was 0.49999° where the output was 0.547° off the curve. The pieces next
+    to a key are also measured at 2^-k of their length from it, so the proxy's error covers
+    its miss there, and the output stays within what is reported."""
+    from quatanim.resample import build_proxy
+
+    data = np.load(Path(__file__).parent / "regressions" / "squad_end_swing.npz")
+    track = Track("node", "rotation", data["times"], data["values"])
+    proxy = build_proxy(track, "squad", math.radians(0.5))
+    k = 29  # the interval that swings at its end
+    u = 1.0 - np.geomspace(1e-6, 1.0, 4001)
+    tt = track.times[k] + u * (track.times[k + 1] - track.times[k])
+    curve = Rotation.from_quat(interp.sample_squad(track.times, track.values, tt))
+    chords = Rotation.from_quat(interp.sample_linear_quat(proxy.times, proxy.values, tt))
+    miss = float((curve.inv() * chords).magnitude().max())
+    assert miss > math.radians(0.2)  # the swing is there
+    assert miss <= proxy.error
+    out, report = resample_track(track, ResampleOptions(method="squad", tolerance_deg=0.5), "a")
+    t = dense_grid(track.times, out.times, per=60)
+    ref = Rotation.from_quat(interp.sample_squad(track.times, track.values, t))
+    measured = float(
+        np.degrees((ref.inv() * scipy_player(out.times, out.values, t)).magnitude().max())
+    )
+    assert measured <= report.max_error + 2e-4, (measured, report.max_error)
+
+
 def test_max_keys_alone_warns_of_no_tolerance(tmp_path: Path):
     """--max-keys asks for the fewest-error placement with that many keys: its error is
     reported (summary, --report), not warned about as above a tolerance nobody gave."""
