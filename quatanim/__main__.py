@@ -1,5 +1,5 @@
 """`python -m quatanim` is the same as the `quatanim` command."""
 
-from quatanim.cli import main
+from quatanim.cli import entry
 
-main()
+entry()

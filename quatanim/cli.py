@@ -139,6 +139,30 @@ def main() -> None:
     """
 
 
+def entry() -> None:
+    """The console script (and ``python -m quatanim``): `main`, then the process ends
+    without tearing the interpreter down. Every output is written and closed (atomically)
+    by then, so teardown would only free memory and modules: 30-40 ms after a large file,
+    paid by every call of a Makefile that runs quatanim thousands of times. Exit codes and
+    output are those of `main`; an exception `main` does not handle (``--debug``) ends the
+    process as Python does. Tests call `main` itself (click's runner), which returns."""
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        if exc.code is None or isinstance(exc.code, int):
+            code = exc.code or 0
+        else:  # (sys.exit("message"): Python prints it and exits with 1)
+            print(exc.code, file=sys.stderr)
+            code = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: Python's own exit status for it
+            code = code or 120
+    os._exit(code)
+
+
 class _FloatRange(click.FloatRange):
     """click's FloatRange, refusing NaN: it compares false with every bound, so click let
     ``--unit-tolerance nan`` through (validate then checked nothing)."""

@@ -722,3 +722,35 @@ def test_a_scaled_4x4_matrix_becomes_rotation_translation_and_scale(tmp_path: Pa
         composed[:3, :3] = rot @ np.diag(tracks["scale"].values[k])
         composed[:3, 3] = tracks["translation"].values[k]
         np.testing.assert_allclose(composed, m, atol=1e-6)
+
+
+def test_the_console_entry_ends_with_mains_exit_codes_and_whole_output(tmp_path: Path):
+    """`python -m quatanim` (the console script's `entry`) ends the process without
+    teardown: exit codes 0, 1 and 2 as `main` gives them, the error lines, and a large
+    stdout through a pipe byte for byte as `main` prints it in-process."""
+    import subprocess
+    import sys
+
+    def child(*args: object) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "quatanim", *map(str, args)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+
+    version = child("--version")
+    assert (version.returncode, version.stdout) == (0, f"quatanim, version {__version__}\n")
+    missing = child("resample", tmp_path / "none.glb", "-o", tmp_path / "out.glb")
+    assert missing.returncode == 1
+    assert missing.stderr == (
+        f"Error: {tmp_path / 'none.glb'}: cannot read file: No such file or directory\n"
+    )
+    assert child("resample", "--no-such-option").returncode == 2
+    brainstem = ASSETS / "BrainStem" / "BrainStem.threejs-reexport.glb"
+    big = child("info", brainstem, "--json")
+    assert big.returncode == 0 and len(big.stdout) > 50_000  # (many of stdout's buffers)
+    assert big.stdout == run("info", str(brainstem), "--json").output
+    out = tmp_path / "fox.glb"
+    written = child("resample", ASSETS / "Fox" / "Fox.glb", "-o", out)
+    assert written.returncode == 0 and load_gltf(out).json["animations"]
