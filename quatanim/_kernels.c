@@ -712,12 +712,12 @@ static inline double convex_peak(double e0, double e1, double d, double L, doubl
 
 /* Certified max error on one piece [t0, t1] (one source segment k, one output segment) by
  * branch and bound. A sub-piece's bound, the smaller of its Lipschitz bound (e0 + e1 + d h)/2
- * and its convex bound (convex_peak: within bulge h^2 of its ends), is accepted when it is
- * within `limit` and at most `slack` above *lower, the largest error evaluated so far on
- * the output segment (so the result is within slack of the true maximum); otherwise the
- * sub-piece is split at its midpoint, where the error is evaluated exactly. Returns the
- * bound, or a value above `limit` as soon as one is proven or the bound cannot be brought
- * under it. */
+ * and its convex bound (convex_peak: its larger end, or its ends' mean plus bulge h^2), is
+ * accepted when it is within `limit` and at most `slack` above *lower, the largest error
+ * evaluated so far on the output segment (so the result is within slack of the true
+ * maximum); otherwise the sub-piece is split at its midpoint, where the error is evaluated
+ * exactly. Returns the bound, or a value above `limit` as soon as one is proven or the
+ * bound cannot be brought under it. */
 static double piece_bound(const Source *S, Py_ssize_t k, double ta, Quat qa, double ox,
                           double oy, double oz, double t0, double e0, double t1, double e1,
                           double d, double limit, double slack, double *lower, double *where) {

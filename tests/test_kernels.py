@@ -122,21 +122,30 @@ def test_results_do_not_depend_on_threads():
     assert [r.as_dict() for r in rows_one] == [r.as_dict() for r in rows_two]
 
 
+def _certified_and_measured(
+    s: np.ndarray, p: np.ndarray, times: np.ndarray, out: np.ndarray, slack: float, samples: int
+) -> tuple[float, float]:
+    """The certified bound (rad) of the slerp output (times, out) against the slerp source
+    (s, p), with the report's `slack`, and the error scipy measures at `samples` times."""
+    bound, _ = _certify.certify_output_rotation(
+        s, p, _certify.source_rates(s, p), times, out, False, slack
+    )
+    t = np.linspace(s[0], times[-1], samples)
+    ref = Slerp(s, Rotation.from_quat(p))(t)
+    got = Slerp(times, Rotation.from_quat(out))(t)
+    return bound, float((ref.inv() * got).magnitude().max())
+
+
 def test_tight_report_bounds_terminate_and_bound_the_error():
     """Branch and bound with no slack at all on a fast, jerky track: it must stop (a budget
     per piece) and still bound the error measured densely, to within a hair."""
     rng = np.random.default_rng(11)
     s = (np.arange(40) / 30.0).astype(np.float32).astype(np.float64)
     p, _ = quat.fix_signs(Rotation.from_rotvec(rng.normal(0, 1.2, (40, 3))).as_quat())
-    w = _certify.source_rates(s, p)
     times = s[::4].copy()
     out = quat.normalize(p[::4].astype(np.float32).astype(np.float64))
     for slack in (0.0, 1e-9, math.radians(1e-4)):
-        bound, _ = _certify.certify_output_rotation(s, p, w, times, out, False, slack)
-        t = np.linspace(s[0], times[-1], 20001)
-        ref = Slerp(s, Rotation.from_quat(p))(t)
-        got = Slerp(times, Rotation.from_quat(out))(t)
-        measured = float((ref.inv() * got).magnitude().max())
+        bound, measured = _certified_and_measured(s, p, times, out, slack, 20001)
         assert measured <= bound + 1e-9
         assert bound <= measured + max(slack, 1e-6) + 1e-3 * measured
 
@@ -162,7 +171,6 @@ def test_convex_bound_holds_on_fast_pieces(seed: int, step: float, stride: int, 
     for i in range(1, n):
         rotations.append(rotations[-1] * steps[i])
     p, _ = quat.fix_signs(Rotation.concatenate(rotations).as_quat())
-    w = _certify.source_rates(s, p)
     times = s[::stride].copy()
     if times[-1] != s[-1]:
         times = np.append(times, s[-1])
@@ -170,13 +178,12 @@ def test_convex_bound_holds_on_fast_pieces(seed: int, step: float, stride: int, 
         rng.normal(0, 0.3 / math.sqrt(3), (len(times), 3))
     )
     out, _ = quat.fix_signs(quat.normalize(keys.as_quat().astype(np.float32).astype(np.float64)))
-    bound, _ = _certify.certify_output_rotation(s, p, w, times, out, False, slack)
-    t = np.linspace(s[0], s[-1], 40001)
-    ref = Slerp(s, Rotation.from_quat(p))(t)
-    got = Slerp(times, Rotation.from_quat(out))(t)
-    measured = float((ref.inv() * got).magnitude().max())
+    bound, measured = _certified_and_measured(s, p, times, out, slack, 40001)
     assert measured <= bound + 1e-9
-    if slack > 0:  # (with none, the per-piece budget of evaluations ends the refinement)
+    # Tight too, where branch and bound can finish: with some slack (with none, the budget
+    # of evaluations per piece ends it), and away from errors near 180° (the convex bound
+    # needs the error below 3 rad along the piece).
+    if slack > 0 and measured < 2.5:
         assert bound <= measured + slack + 1e-6 + 1e-3 * measured
 
 
