@@ -185,15 +185,20 @@ static inline Quat exp_apply(double vx, double vy, double vz, double dt, Quat q)
     return qmul(e, q);
 }
 
+/* atan(t) / t for t = sqrt(t2) below 0.05 (small rotations, the usual case), by its series:
+ * relative error below t^10 / 11, no trigonometry. */
+static inline double atan_ratio(double t2) {
+    return 1.0 - t2 * (1.0 / 3 - t2 * (0.2 - t2 * (1.0 / 7 - t2 * (1.0 / 9))));
+}
+
 /* Rotation angle between two unit quaternions: 2 atan2(|vec(a* b)|, |w(a* b)|). */
 static inline double angle_between(Quat a, Quat b) {
     Quat r = qmul(qconj(a), b);
     double v = sqrt(r.x * r.x + r.y * r.y + r.z * r.z);
     double w = fabs(r.w);
     if (v < 0.05 * w) {
-        /* Small angles (the usual case): atan series in r = v/w, error below r^11/11. */
-        double t = v / w, t2 = t * t;
-        return 2.0 * t * (1.0 - t2 * (1.0 / 3 - t2 * (0.2 - t2 * (1.0 / 7 - t2 * (1.0 / 9)))));
+        double t = v / w; /* (small angles: atan_ratio) */
+        return 2.0 * t * atan_ratio(t * t);
     }
     return 2.0 * atan2(v, w);
 }
@@ -216,11 +221,9 @@ static inline Quat rate_parts(Quat a, Quat b, double *vn) {
 static inline double rate_of(Quat r, double vn, double dt, double *ox, double *oy, double *oz) {
     double angle, scale;
     if (vn < 0.05 * r.w) {
-        /* Small steps (dense sources: the usual case): 2 atan(t) / vn, t = vn / w, by its
-         * series as in qlog (relative error below t^10 / 11), no trigonometry. */
-        const double t = vn / r.w, t2 = t * t;
-        const double per_vn =
-            2.0 / r.w * (1.0 - t2 * (1.0 / 3 - t2 * (0.2 - t2 * (1.0 / 7 - t2 * (1.0 / 9)))));
+        /* Small steps (dense sources: the usual case): 2 atan(t) / vn, t = vn / w. */
+        const double t = vn / r.w;
+        const double per_vn = 2.0 / r.w * atan_ratio(t * t);
         angle = per_vn * vn;
         scale = per_vn / dt;
     } else {
@@ -1424,9 +1427,9 @@ static inline Vec3 qlog(Quat r) {
         r.w = -r.w;
     }
     double vn = sqrt(r.x * r.x + r.y * r.y + r.z * r.z), scale;
-    if (vn < 0.05 * r.w) { /* 2 atan(t) / vn with t = vn / w, as in angle_between */
-        double t = vn / r.w, t2 = t * t;
-        scale = 2.0 / r.w * (1.0 - t2 * (1.0 / 3 - t2 * (0.2 - t2 * (1.0 / 7 - t2 * (1.0 / 9)))));
+    if (vn < 0.05 * r.w) { /* 2 atan(t) / vn with t = vn / w */
+        double t = vn / r.w;
+        scale = 2.0 / r.w * atan_ratio(t * t);
     } else {
         scale = 2.0 * atan2(vn, r.w) / vn;
     }

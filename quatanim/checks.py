@@ -393,10 +393,14 @@ class RotationMeasures:
     fastest_segment: int
 
 
+#: A squared key norm above which a key is surely no zero key (the fast path of the checks).
+_CLEARLY_NONZERO2 = (2 * ZERO_QUAT_NORM) ** 2
+
+
 def zero_quat_problem(keys: np.ndarray) -> Problem | None:
     """QUAT_ZERO for the first key shorter than `ZERO_QUAT_NORM`."""
     keys = np.asarray(keys)
-    if keys.size and _rows_finite_min_norm2(keys.reshape(-1, 4))[1] > (2 * ZERO_QUAT_NORM) ** 2:
+    if keys.size and _rows_finite_min_norm2(keys.reshape(-1, 4))[1] > _CLEARLY_NONZERO2:
         return None  # (no square roots; only squares near the limit need them)
     zero = np.flatnonzero(quat.norm(keys) < ZERO_QUAT_NORM)
     if not zero.size:
@@ -411,7 +415,7 @@ def rotation_key_problem(keys: np.ndarray) -> Problem | None:
     keys = np.asarray(keys)
     if keys.size:
         finite, min_norm2 = _rows_finite_min_norm2(keys.reshape(-1, 4))
-        if finite and min_norm2 > (2 * ZERO_QUAT_NORM) ** 2:
+        if finite and min_norm2 > _CLEARLY_NONZERO2:
             return None
     return value_finiteness_problem(keys) or zero_quat_problem(keys)
 
