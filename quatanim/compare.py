@@ -691,6 +691,7 @@ def compare_clips(
         bodies.radius,
         target=certify_target(target, prox, moves),
         moves=moves,
+        morph=bodies.morph_gains,
     )
     margin = np.where(moves, prox.margin + _estimate(prox.relative, cert.per_joint), 0.0)
     total = np.where(moves, cert.per_joint + margin, 0.0)
@@ -810,6 +811,8 @@ def displacement_curve(
     moves = bodies.moves
     shells = np.flatnonzero(np.asarray(bodies.kind) == "shell")
     shell_points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * bodies.shell
+    ref_tracks = kinematics.bind_tracks(skeleton, reference)
+    other_tracks = kinematics.bind_tracks(skeleton, other)
     for start in range(0, m, CURVE_CHUNK):
         t = times[start : start + CURVE_CHUNK]
         a = kinematics.world_transforms(skeleton, reference, t)
@@ -821,12 +824,23 @@ def displacement_curve(
         worst = np.zeros(t.size)
         for skin in bodies.skinned:
             moved = posed.skin_displacements(
-                skin, a.world_position, a.world_matrix, b.world_position, b.world_matrix
+                skin,
+                a.world_position,
+                a.world_matrix,
+                b.world_position,
+                b.world_matrix,
+                posed.morphed_points((skin.positions, skin.morph), ref_tracks, t),
+                posed.morphed_points((skin.positions, skin.morph), other_tracks, t),
             )
             worst = np.maximum(worst, moved.max(axis=1))
         for j, verts in bodies.rigid.items():
-            pa = a.world_position[j][:, None] + np.einsum("kij,nj->kni", a.world_matrix[j], verts)
-            pb = b.world_position[j][:, None] + np.einsum("kij,nj->kni", b.world_matrix[j], verts)
+            morph = bodies.rigid_morph.get(j)
+            va = posed.morphed_points((verts, morph), ref_tracks, t)
+            vb = posed.morphed_points((verts, morph), other_tracks, t)
+            va = np.broadcast_to(verts, (t.size, *verts.shape)) if va is None else va
+            vb = np.broadcast_to(verts, (t.size, *verts.shape)) if vb is None else vb
+            pa = a.world_position[j][:, None] + np.einsum("kij,knj->kni", a.world_matrix[j], va)
+            pb = b.world_position[j][:, None] + np.einsum("kij,knj->kni", b.world_matrix[j], vb)
             worst = np.maximum(worst, np.linalg.norm(pa - pb, axis=-1).max(axis=1))
         if shells.size:
             pa = a.world_position[shells][:, :, None] + np.einsum(

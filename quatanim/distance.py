@@ -35,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from quatanim import kinematics, posed
+from quatanim import kinematics, morphs, posed
 from quatanim.model import Clip, Skeleton, Track
+from quatanim.morphs import MorphGain
 from quatanim.options import ResampleOptions
 
 #: Rungs of the tolerance ladder, each a factor of √2 above the previous: from `LOWEST_RUNG`
@@ -78,6 +79,7 @@ class JointReport:
     angle_deg: float | None = None
     translation: float | None = None
     scale: float | None = None
+    weights: float | None = None
     displacement: float = 0.0
 
     def as_dict(self) -> dict[str, object]:
@@ -168,6 +170,13 @@ class _Item:
     outputs: list[tuple[Track, object]]
     #: With compression: the channel's bytes at each rung (what the allocation minimizes).
     stored_bytes: list[int] | None = None
+    #: The joint whose chains it is charged to in the allocation (its own, or for morph
+    #: weights the closest common ancestor of the bodies they move).
+    anchor: int = -1
+
+    def __post_init__(self) -> None:
+        if self.anchor < 0:
+            self.anchor = self.joint
 
     def keys(self, rung: int) -> int:
         return self.outputs[rung][0].key_count
@@ -183,6 +192,8 @@ def _ladder(path: str, distance: float, reach: float, parent_scale: float, cap: 
         full = 2 * math.asin(min(distance / (2 * reach), 1.0)) if reach > 0 else math.pi
     elif path == "translation":
         full = distance / parent_scale
+    elif path == "weights":  # `reach`: how far a unit error of every weight moves a point
+        full = distance / reach
     else:  # scale, relative: σ moves points by σ times their (world) distance
         full = distance / reach if reach > 0 else 1.0
     rungs = [full * LOWEST_RUNG * 2.0 ** (i / 2) for i in range(RUNGS)]
@@ -211,6 +222,7 @@ def resample_within_distance(
     stored_bytes: Callable[..., list[int]] | None = None,
     check: Callable[[Clip, Clip], float] | None = None,
     store_all: Callable[[dict[int, ResampleOptions]], tuple[Clip, list[Any], Any]] | None = None,
+    morph: Sequence[MorphGain] = (),
 ) -> tuple[Clip, list[object], DistanceReport]:
     """Resample `clip` so that the posed `skeleton` stays within `distance` of the source.
 
@@ -229,7 +241,9 @@ def resample_within_distance(
     budget is searched for it too, with the rungs priced in what it stores, and the output
     that stores fewer bytes is kept (on dense sources at tight distances, keys placed per
     channel can cost more bytes than every key quantized, as gltfpack keeps them).
-    Returns the output clip, its channel
+    `morph` (`posed.Bodies.morph_gains`): the morph targets that weights channels drive;
+    those channels then get the tolerance the distance allows them too, and the
+    certificate adds what their errors move. Returns the output clip, its channel
     reports (in track order) and the `DistanceReport`.
     """
     bound = kinematics.bind_tracks(skeleton, clip)
@@ -241,7 +255,10 @@ def resample_within_distance(
         "rotation": math.radians(options.tolerance_deg) if options.tolerance_deg else None,
         "translation": options.translation_tolerance,
         "scale": options.scale_tolerance,
+        "weights": options.weights_tolerance,
     }
+    gains = {g.driver: g for g in morph}
+    world_scale = morphs.world_scale_bound(skeleton, clip) if gains else None
     plain_options = dataclasses.replace(options, distance_tolerance=None, shell_distance=None)
     items: list[_Item] = []
     fixed: dict[int, ResampleOptions] = {}
@@ -250,21 +267,34 @@ def resample_within_distance(
     for i, track in enumerate(clip.tracks):
         j = joint_of.get(id(track))
         plain = plain_options
-        if j is None or track.path == "weights" or track.interpolation == "STEP":
+        cost = np.zeros(len(skeleton.joints))
+        if j is not None and track.path == "weights" and j in gains:
+            # A unit error of every weight moves body b's points by Σ_k gain[b, k] (its
+            # frame) times b's world scale.
+            assert world_scale is not None
+            cost = gains[j].gain.sum(axis=1) * world_scale
+        if (
+            j is None
+            or track.interpolation == "STEP"
+            or (track.path == "weights" and not cost.max(initial=0.0) > 0.0)
+        ):
             fixed[i] = plain
             jobs.append((track, plain))
             owners.append((-1, i))
             continue
         sub = np.asarray(members[j])
-        cost = np.zeros(len(skeleton.joints))
+        anchor = j
         if track.path == "rotation":
             cost[sub] = table[j, sub]
         elif track.path == "translation":
             cost[sub] = parent_scale[j]
-        else:  # a relative scale error σ moves a point by σ times its world distance
+        elif track.path == "scale":  # a relative error σ moves a point by σ times its distance
             cost[sub] = table[j, sub]
-        tolerances = _ladder(track.path, distance, reach[j], parent_scale[j], caps[track.path])
-        item = _Item(i, j, track.path, cost, float(cost.max()), tolerances, [])
+        else:
+            anchor = _common_ancestor(skeleton, np.flatnonzero(cost > 0))
+        moved = float(cost.max()) if track.path == "weights" else reach[j]
+        tolerances = _ladder(track.path, distance, moved, parent_scale[j], caps[track.path])
+        item = _Item(i, j, track.path, cost, float(cost.max()), tolerances, [], anchor=anchor)
         for rung, tol in enumerate(tolerances):
             jobs.append((track, _at(plain, track.path, tol)))
             owners.append((len(items), rung))
@@ -312,7 +342,13 @@ def resample_within_distance(
         certifications += 1
         moves = np.asarray(body_kind) != "none"
         cert = posed.certify(
-            skeleton, reference, as_stored(out), radius, target=distance - margin, moves=moves
+            skeleton,
+            reference,
+            as_stored(out),
+            radius,
+            target=distance - margin,
+            moves=moves,
+            morph=list(morph),
         )
         if margin:
             cert = dataclasses.replace(cert, bound=cert.bound + margin)
@@ -408,6 +444,7 @@ def resample_within_distance(
                 radius,
                 target=distance - margin - extra,
                 moves=moves,
+                morph=list(morph),
             )
             got = dataclasses.replace(got, bound=got.bound + margin + extra)
             if check is not None and got.bound <= distance:
@@ -504,6 +541,7 @@ def resample_within_distance(
                 ),
                 translation=chosen_tol.get("translation"),
                 scale=chosen_tol.get("scale"),
+                weights=chosen_tol.get("weights"),
                 displacement=float(cert.per_joint[j]),
             )
         )
@@ -532,7 +570,29 @@ def _at(options: ResampleOptions, path: str, tolerance: float) -> ResampleOption
         return dataclasses.replace(options, tolerance_deg=math.degrees(tolerance))
     if path == "translation":
         return dataclasses.replace(options, translation_tolerance=tolerance)
+    if path == "weights":
+        return dataclasses.replace(options, weights_tolerance=tolerance)
     return dataclasses.replace(options, scale_tolerance=tolerance)
+
+
+def _common_ancestor(skeleton: Skeleton, joints: np.ndarray) -> int:
+    """The deepest joint whose subtree holds all of `joints` (or, across several roots, the
+    root of the first)."""
+
+    def chain(j: int) -> list[int]:
+        out = [j]
+        while (p := skeleton.joints[out[-1]].parent) is not None:
+            out.append(p)
+        return out[::-1]  # root first
+
+    paths = [chain(int(j)) for j in joints]
+    common = paths[0]
+    for path in paths[1:]:
+        n = 0
+        while n < min(len(common), len(path)) and common[n] == path[n]:
+            n += 1
+        common = common[:n] if n else common[:1]
+    return common[-1]
 
 
 #: Bins of the budget in the allocation's dynamic program.
@@ -568,7 +628,7 @@ def _allocate(items: list[_Item], budget: float, skeleton: Skeleton) -> list[int
     count = len(skeleton.joints)
     by_joint: dict[int, list[int]] = {}
     for n, item in enumerate(items):
-        by_joint.setdefault(item.joint, []).append(n)
+        by_joint.setdefault(item.anchor, []).append(n)
     step = budget / BUDGET_BINS
     bins = BUDGET_BINS + 1
     children = skeleton.children()

@@ -208,13 +208,14 @@ class ResampleOptions:
         minimum_open=True,
         default_text=f"{DEFAULT_SCALE_TOLERANCE:g} unless --distance-tolerance",
     )
-    weights_tolerance: float = option(
+    weights_tolerance: float | None = option(
         "--weights-tolerance",
         "Max morph weight error.",
-        DEFAULT_WEIGHTS_TOLERANCE,
+        None,
         kind=float,
         minimum=0.0,
         minimum_open=True,
+        default_text=f"{DEFAULT_WEIGHTS_TOLERANCE:g} unless --distance-tolerance",
     )
     max_keys: int | None = option(
         "--max-keys",
@@ -337,6 +338,7 @@ class ResampleOptions:
         if self.distance_tolerance is None:
             out["translation_tolerance"] = self.tolerance_for("translation")
             out["scale_tolerance"] = self.tolerance_for("scale")
+            out["weights_tolerance"] = self.tolerance_for("weights")
         return out
 
     @property
@@ -374,7 +376,8 @@ class ResampleOptions:
         if path == "scale":
             given = self.scale_tolerance
             return given if given is not None else DEFAULT_SCALE_TOLERANCE
-        return self.weights_tolerance
+        given = self.weights_tolerance
+        return given if given is not None else DEFAULT_WEIGHTS_TOLERANCE
 
 
 #: The glTF extension names of --meshopt-extension.
@@ -514,7 +517,7 @@ class EncodeTolerances:
     tolerance_deg: float | None = _same_field(ResampleOptions, "tolerance_deg")
     translation_tolerance: float | None = _same_field(ResampleOptions, "translation_tolerance")
     scale_tolerance: float | None = _same_field(ResampleOptions, "scale_tolerance")
-    weights_tolerance: float = _same_field(ResampleOptions, "weights_tolerance")
+    weights_tolerance: float | None = _same_field(ResampleOptions, "weights_tolerance")
 
     def __post_init__(self) -> None:
         check_fields(self)

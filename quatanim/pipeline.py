@@ -766,6 +766,7 @@ class DistanceContext:
             stored_bytes=stored_bytes,
             store_all=store_all,
             check=None if store is None else self._check,
+            morph=self.bodies.morph_gains,
         )
 
     def _check(self, source: Clip, stored: Clip) -> float:

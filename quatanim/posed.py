@@ -52,8 +52,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from quatanim import kinematics, quat
+from quatanim import kinematics, morphs, quat
 from quatanim.model import Clip, Skeleton, Track
+from quatanim.morphs import MorphGain, MorphTargets
 
 #: Relative margin on every computed bound: float64 rounding of the forward kinematics, and
 #: slerp between stored keys a little off unit length (float32: |q| − 1 ~ 1e-7), whose speed
@@ -78,6 +79,8 @@ class SkinnedVertices:
     joints: np.ndarray
     weights: np.ndarray
     inverse_bind: np.ndarray
+    #: Its POSITION morph targets, when it has any.
+    morph: MorphTargets | None = None
 
 
 @dataclass
@@ -94,6 +97,11 @@ class Bodies:
     rigid : dict
         Joint index -> its mesh's vertices (m, 3) in its frame.
     skinned : list of SkinnedVertices
+    rigid_morph : dict
+        Joint index -> the morph targets of its mesh's vertices (as in `rigid`).
+    morph_gains : list of MorphGain
+        Per node whose weights drive morph targets: how far a unit of each weight moves
+        each body's points (`quatanim.morphs`).
     size : float
         The model's size: the diagonal of the meshes' bounding box in the rest pose, or of
         the joints' positions there when there is no mesh.
@@ -107,18 +115,19 @@ class Bodies:
     skinned: list[SkinnedVertices] = field(default_factory=list)
     size: float = 0.0
     shell: float = 0.0
+    rigid_morph: dict[int, MorphTargets] = field(default_factory=dict)
+    morph_gains: list[MorphGain] = field(default_factory=list)
 
     def with_shell(self, shell: float) -> Bodies:
         """The same bodies with shell points at `shell` (scene units) around every joint
         that carries no geometry."""
         radius = np.where(np.asarray(self.kind) == "shell", float(shell), self.radius)
-        return Bodies(radius, list(self.kind), self.rigid, self.skinned, self.size, float(shell))
+        return dataclasses.replace(self, radius=radius, kind=list(self.kind), shell=float(shell))
 
     @property
     def moves(self) -> np.ndarray:
         """Per joint: whether it has a body (the node of a skinned mesh has none)."""
         return np.asarray(self.kind) != "none"
-
 
 
 def skin_positions(skin: SkinnedVertices, position: np.ndarray, linear: np.ndarray) -> np.ndarray:
@@ -133,10 +142,17 @@ SKIN_BLOCK = 1 << 12
 
 
 def skin_positions_over_time(
-    skin: SkinnedVertices, position: np.ndarray, linear: np.ndarray
+    skin: SkinnedVertices,
+    position: np.ndarray,
+    linear: np.ndarray,
+    points: np.ndarray | None = None,
+    *,
+    vectors: bool = False,
 ) -> np.ndarray:
     """Linear blend skinning at m times: joint world positions (J, m, 3) and linear maps
-    (J, m, 3, 3) → vertex positions (m, n, 3).
+    (J, m, 3, 3) → vertex positions (m, n, 3). `points` are the bind-space positions, (n, 3)
+    or per time (m, n, 3) (morphed vertices; default the skin's own); with `vectors` they
+    are displacements (homogeneous coordinate 0: the joints' positions do not apply).
 
     Each vertex v (homogeneous, bind space) goes to ``Σ_k w_k (W_k · IBM_k) v`` (the xyz of
     the product, as three.js computes it), with W_k = [linear | position] of its k-th
@@ -146,6 +162,7 @@ def skin_positions_over_time(
     n, m = skin.positions.shape[0], position.shape[1]
     if n == 0 or m == 0:
         return np.zeros((m, n, 3))
+    base = skin.positions if points is None else np.asarray(points, dtype=np.float64)
     used, column, weights = _skin_weights(skin)
     world = np.concatenate([linear[used], position[used][..., None]], axis=-1)  # (U, m, 3, 4)
     # Per joint, W · IBM with its 4 columns first, over every time: (U, 4 m 3).
@@ -160,10 +177,12 @@ def skin_positions_over_time(
         rows = np.repeat(np.arange(count), column.shape[1])
         np.add.at(dense, (rows, column[i : i + count].reshape(-1)), weights[i : i + count].ravel())
         blended = (dense @ per_joint).reshape(-1, 4, m, 3)
-        v = skin.positions[i : i + step]
-        block = blended[:, 3].copy()  # the homogeneous coordinate is 1
+        # (count, m or 1, 3): each vertex's point at every time.
+        v = base[i : i + step, None] if base.ndim == 2 else base[:, i : i + step].transpose(1, 0, 2)
+        # The homogeneous coordinate is 1 for points, 0 for displacements.
+        block = np.zeros_like(blended[:, 3]) if vectors else blended[:, 3].copy()
         for c in range(3):
-            block += blended[:, c] * v[:, c, None, None]
+            block += blended[:, c] * v[:, :, c, None]
         out[:, i : i + step] = block.transpose(1, 0, 2)
     return out
 
@@ -174,12 +193,33 @@ def skin_displacements(
     linear_a: np.ndarray,
     position_b: np.ndarray,
     linear_b: np.ndarray,
+    points_a: np.ndarray | None = None,
+    points_b: np.ndarray | None = None,
 ) -> np.ndarray:
     """How far each vertex of `skin` is between two poses at m times (m, n): skinning is
     linear in the joints' matrices, so this skins their differences (one pass, and no
-    cancellation between two nearly equal positions)."""
-    moved = skin_positions_over_time(skin, position_b - position_a, linear_b - linear_a)
+    cancellation between two nearly equal positions). With morphed bind-space points
+    (m, n, 3) for each pose, B·p_b − A·p_a = (B − A)·p_a + B·(p_b − p_a)."""
+    moved = skin_positions_over_time(skin, position_b - position_a, linear_b - linear_a, points_a)
+    if points_b is not None:
+        base = skin.positions if points_a is None else points_a
+        moved += skin_positions_over_time(skin, position_b, linear_b, points_b - base, vectors=True)
     return np.sqrt(np.einsum("mni,mni->mn", moved, moved))
+
+
+def morphed_points(
+    skin_or_rigid: tuple[np.ndarray, MorphTargets | None],
+    tracks: dict[tuple[int, str], Track],
+    times: np.ndarray,
+) -> np.ndarray | None:
+    """Bind-space (or mesh-frame) points (m, n, 3) of vertices `base` (n, 3) with their
+    morph targets at `times` as `tracks` (`kinematics.bind_tracks`) weigh them; None
+    without targets (the points do not move)."""
+    base, morph = skin_or_rigid
+    if morph is None:
+        return None
+    weights = morphs.weights_at(tracks, morph.driver, morph.default, times)
+    return morph.positions(base, weights)
 
 
 def _skin_weights(skin: SkinnedVertices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -222,19 +262,37 @@ def measure(
     worst: tuple[float, int, int | None, float] = (0.0, 0, None, float(times[0]))
     src = kinematics.world_transforms(skeleton, source, times)
     out = kinematics.world_transforms(skeleton, output, times)
+    src_tracks = kinematics.bind_tracks(skeleton, source)
+    out_tracks = kinematics.bind_tracks(skeleton, output)
     shell_points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * bodies.shell
     for skin in bodies.skinned:
         d = skin_displacements(
-            skin, src.world_position, src.world_matrix, out.world_position, out.world_matrix
+            skin,
+            src.world_position,
+            src.world_matrix,
+            out.world_position,
+            out.world_matrix,
+            morphed_points((skin.positions, skin.morph), src_tracks, times),
+            morphed_points((skin.positions, skin.morph), out_tracks, times),
         )  # (m, n)
         m, v = (int(x) for x in np.unravel_index(int(np.argmax(d)), d.shape))
         if d[m, v] > worst[0]:
             w = int(np.argmax(skin.weights[v]))
             worst = (float(d[m, v]), int(skin.joints[v, w]), v, float(times[m]))
+    rigid_points = {
+        j: (
+            morphed_points((verts, bodies.rigid_morph.get(j)), src_tracks, times),
+            morphed_points((verts, bodies.rigid_morph.get(j)), out_tracks, times),
+        )
+        for j, verts in bodies.rigid.items()
+    }
     for m, t in enumerate(times):
         for j, verts in bodies.rigid.items():
-            a = src.world_position[j, m] + verts @ src.world_matrix[j, m].T
-            b = out.world_position[j, m] + verts @ out.world_matrix[j, m].T
+            pa, pb = rigid_points[j]
+            va = verts if pa is None else pa[m]
+            vb = verts if pb is None else pb[m]
+            a = src.world_position[j, m] + va @ src.world_matrix[j, m].T
+            b = out.world_position[j, m] + vb @ out.world_matrix[j, m].T
             d = np.linalg.norm(a - b, axis=1)
             v = int(np.argmax(d))
             if d[v] > worst[0]:
@@ -404,9 +462,7 @@ class _Evaluator:
         fields = [
             (x.rotation, x.translation, x.scale, x.position, x.linear) for x in (sa, oa, sb, ob)
         ]
-        return _certify.piece_bounds(
-            self.parent_index, self.radius, b - a, RELATIVE_MARGIN, fields
-        )
+        return _certify.piece_bounds(self.parent_index, self.radius, b - a, RELATIVE_MARGIN, fields)
 
 
 def certify(
@@ -418,6 +474,7 @@ def certify(
     target: float,
     levels: int = MAX_LEVELS,
     moves: np.ndarray | None = None,
+    morph: list[MorphGain] | None = None,
 ) -> Displacement:
     """Bound the displacement of every body point between `source` and `output` posing
     `skeleton` at every instant (see the module docstring).
@@ -426,7 +483,9 @@ def certify(
     bound is the largest piece bound that remains (so it may be above `target`: the caller
     decides). `radius` (J,) is each joint's body radius (0: its origin only); `moves` (J,
     bool) says which joints have a body at all (default all; the node of a skinned mesh
-    moves none of its vertices).
+    moves none of its vertices). `morph` (`Bodies.morph_gains`) adds what the weights'
+    errors move (`quatanim.morphs.morph_offset`) to each body's bound, and widens the
+    radius where source weights leave [−1, 1].
 
     A joint's pose depends only on its ancestors, so each chain from a root to a leaf is
     certified on its own, its pieces cut at the key times of its own tracks only (a joint
@@ -436,10 +495,16 @@ def certify(
     has_body = np.ones(count, bool) if moves is None else np.asarray(moves, bool)
     relevant = _relevant(skeleton, has_body)
     radius = np.asarray(radius, dtype=np.float64)
+    offset = np.zeros(count)
+    peaks: list[np.ndarray] = []
+    if morph:
+        radius = radius + morphs.radius_extra(morph, source, skeleton)
+        found, at = morphs.morph_offset(skeleton, morph, source, output, target)
+        offset = np.where(has_body, found, 0.0)
+        peaks.append(at)
     per_joint = np.zeros(count)
     best: Displacement | None = None
     samples = 0
-    peaks: list[np.ndarray] = []
     bound_tracks = kinematics.bind_tracks(skeleton, source)
     out_tracks = kinematics.bind_tracks(skeleton, output)
     for chain in _groups(skeleton, relevant, bound_tracks, out_tracks):
@@ -447,16 +512,21 @@ def certify(
         sub = _subset(skeleton, np.isin(np.arange(count), chain))
         src = _only(source, [t for (j, _), t in bound_tracks.items() if j in members])
         out = _only(output, [t for (j, _), t in out_tracks.items() if j in members])
-        part = _certify_tree(sub, src, out, radius[np.sort(chain)], target=target, levels=levels)
         index = np.sort(chain)
+        # The weights' share is a constant per body: the chain's pieces need the rest (no
+        # refinement helps where that share alone is above the target).
+        share = float(offset[index].max())
+        chain_target = target - share if share < target else target
+        part = _certify_tree(sub, src, out, radius[index], target=chain_target, levels=levels)
         per_joint[index] = np.maximum(per_joint[index], part.per_joint)
         samples += part.samples
         peaks.append(part.peaks)
         if best is None or part.measured > best.measured:
             best = dataclasses.replace(part, joint=int(index[part.joint]))
-    if best is None:
-        return Displacement(0.0, 0.0, 0, 0.0, per_joint, 0, np.zeros(0))
+    per_joint += offset
     times = np.unique(np.concatenate(peaks))[-PEAKS:] if peaks else np.zeros(0)
+    if best is None:
+        return Displacement(float(per_joint.max(initial=0.0)), 0.0, 0, 0.0, per_joint, 0, times)
     return Displacement(
         float(per_joint.max()), best.measured, best.joint, best.time, per_joint, samples, times
     )
@@ -600,8 +670,7 @@ def _first_level(evaluator: _Evaluator, times: np.ndarray) -> tuple[np.ndarray, 
 def _chunked(evaluator: _Evaluator, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """`_Evaluator.piece_bounds` over pieces in chunks of `CHUNK` (bounded memory)."""
     parts = [
-        evaluator.piece_bounds(a[i : i + CHUNK], b[i : i + CHUNK])
-        for i in range(0, a.size, CHUNK)
+        evaluator.piece_bounds(a[i : i + CHUNK], b[i : i + CHUNK]) for i in range(0, a.size, CHUNK)
     ]
     return np.concatenate([p[0] for p in parts], axis=1), np.concatenate(
         [p[1] for p in parts], axis=1

@@ -25,8 +25,10 @@ import subprocess
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
 from quatanim import compare, kinematics, posed
+from quatanim.cli import main
 
 from . import distance_fixtures
 from .conftest import ROOT
@@ -161,3 +163,37 @@ def test_distance_report_is_strict_json_when_no_budget_certifies():
     assert json.loads(text)["budget"] is None
     finite = DistanceReport("a", 0.1, 100.0, 1.0, 0.25, 0.09, 0.08, "hips", 0.5, None)
     assert finite.as_dict()["budget"] == 0.25
+
+
+@pytest.mark.parametrize("compress", [None, "meshopt"])
+def test_three_shows_morphed_skin_within_the_certified_bound(tmp_path, compress):
+    """A skinned mesh whose animation also drives morph weights: the weights get the
+    tolerance the distance allows them, and what three.js shows (morph targets, then
+    skinning) moves no more than the certified bound, which the weights' error fills."""
+    model = distance_fixtures.skinned_morph_model(tmp_path / "morph.glb")
+    out, report_path = tmp_path / "out.glb", tmp_path / "out.json"
+    args = [model, "-o", out, "--distance-tolerance", "0.1%", "--report", report_path]
+    args += ["--compress", compress] if compress else []
+    result = CliRunner().invoke(main, ["resample", *map(str, args)], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    report = json.loads(report_path.read_text())
+    (row,) = report["distance"]
+    (weights,) = [c for c in report["channels"] if c["path"] == "weights"]
+    assert weights["keys_after"] < weights["keys_before"] // 2  # placed by the distance
+    (driver,) = [j for j in row["joints"] if j["weights"] is not None]
+    assert driver["node"] == 1  # the node whose weights drive the mesh
+    source = compare.read_model(str(model))
+    output = compare.read_model(str(out))
+    times = dense_times(source.clips[0], output.clips[0], row["time"])
+    mesh, three_src, _ = three_poses(model, "Bend", times)
+    assert (mesh["node"], mesh["vertices"]) == (1, 96)
+    _, three_out, _ = three_poses(out, "Bend", times)
+    moved = np.linalg.norm(three_out - three_src, axis=-1)
+    float32 = 4 * float(np.finfo(np.float32).eps) * float(np.abs(three_src).max())
+    assert float(moved.max()) <= row["bound"] + float32
+    assert row["bound"] <= row["tolerance"]
+    # The measurement is real, and most of the budget is spent (on the weights: the
+    # rotations keep their three keys).
+    at = int(np.flatnonzero(times == row["time"])[0])
+    assert moved[at, row["vertex"]] == pytest.approx(row["measured"], abs=float32)
+    assert float(moved.max()) >= 0.5 * row["tolerance"]

@@ -11,7 +11,9 @@ For every joint of a `Skeleton` read from a document (`gltf_read.read_skeleton`)
 
 A body is kept as the radius of the smallest origin-centred ball holding its points (the
 certificate works on that ball) plus the points themselves (for measuring actual vertices).
-Morph targets widen a vertex's reach by the largest displacement any target can add.
+Morph targets widen a vertex's reach by the largest displacement any target can add at a
+weight within [−1, 1], and are kept (`quatanim.morphs.MorphTargets`) so that the weights'
+own errors are certified and measured too.
 """
 
 from __future__ import annotations
@@ -23,11 +25,12 @@ import numpy as np
 from quatanim.errors import InputError
 from quatanim.io.gltf_doc import GltfDocument
 from quatanim.model import Skeleton
+from quatanim.morphs import MorphTargets, gains_of
 from quatanim.posed import Bodies, SkinnedVertices, skin_positions
 
 
 def _vertices(doc: GltfDocument, prim: dict[str, Any], where: str) -> np.ndarray:
-    """A primitive's positions (n, 3), widened by the largest morph target displacement."""
+    """A primitive's positions (n, 3) (none without POSITION)."""
     attrs = prim.get("attributes")
     if not isinstance(attrs, dict) or "POSITION" not in attrs:
         return np.zeros((0, 3))
@@ -37,16 +40,53 @@ def _vertices(doc: GltfDocument, prim: dict[str, Any], where: str) -> np.ndarray
     return pos
 
 
-def _morph_reach(doc: GltfDocument, prim: dict[str, Any], where: str) -> np.ndarray:
-    """Per vertex, the sum of |target displacement| over the morph targets (n,)."""
+def _morph_deltas(
+    doc: GltfDocument, prim: dict[str, Any], where: str, count: int
+) -> np.ndarray | None:
+    """The primitive's POSITION morph targets (K, n, 3) (zeros for a target without
+    POSITION), None without targets."""
     targets = prim.get("targets", [])
-    total = None
-    for k, target in enumerate(targets if isinstance(targets, list) else []):
+    if not isinstance(targets, list) or not targets:
+        return None
+    out = np.zeros((len(targets), count, 3))
+    for k, target in enumerate(targets):
         if isinstance(target, dict) and "POSITION" in target:
             d = doc.read_accessor(target["POSITION"], f"{where}/targets/{k}/POSITION")
-            size = np.linalg.norm(d, axis=1)
-            total = size if total is None else total + size
-    return total if total is not None else np.zeros(0)
+            if d.shape != (count, 3):
+                raise InputError(
+                    doc.path,
+                    f"{where}/targets/{k}/POSITION",
+                    f"expected {count} VEC3 displacements (one per vertex)",
+                )
+            out[k] = d
+    return out
+
+
+def _default_weights(node: dict[str, Any], mesh: dict[str, Any], count: int) -> np.ndarray:
+    """The weights a mesh shows when no animation drives them: the node's, else the
+    mesh's, else zeros (`count` of them)."""
+    out = np.zeros(count)
+    given = node.get("weights", mesh.get("weights"))
+    if isinstance(given, list):
+        values = [float(w) for w in given[:count] if isinstance(w, (int, float))]
+        out[: len(values)] = values
+    return out
+
+
+def _morph_of(deltas: np.ndarray | None, driver: int, default: np.ndarray) -> MorphTargets | None:
+    """Targets driven by joint `driver` (padded to its mesh's target count), None where
+    they move nothing."""
+    if deltas is None or not np.any(deltas):
+        return None
+    padded = np.zeros((default.size, deltas.shape[1], 3))
+    padded[: deltas.shape[0]] = deltas
+    return MorphTargets(driver, padded, default)
+
+
+def _morph_reach(deltas: np.ndarray | None) -> np.ndarray:
+    """Per vertex, the sum of |target displacement| over the morph targets (n,): how far
+    weights within [−1, 1] can move it (empty without targets)."""
+    return np.linalg.norm(deltas, axis=2).sum(axis=0) if deltas is not None else np.zeros(0)
 
 
 def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = None) -> Bodies:
@@ -59,7 +99,9 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
     radius = np.zeros(count)
     kind = ["shell"] * count
     rigid: dict[int, np.ndarray] = {}
+    rigid_morph: dict[int, MorphTargets] = {}
     skinned: list[SkinnedVertices] = []
+    skin_morphs: list[tuple[MorphTargets, np.ndarray, np.ndarray, np.ndarray]] = []
     nodes = doc.items("nodes")
     meshes = doc.items("meshes")
     skins = doc.items("skins")
@@ -70,6 +112,11 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
         mesh = doc.get("meshes", me, f"/nodes/{node_index}/mesh")
         prims = mesh.get("primitives", [])
         owner = joint_of_node[node_index]
+        targets = max(
+            (len(p["targets"]) for p in prims if isinstance(p.get("targets"), list)), default=0
+        )
+        default = _default_weights(node, mesh, targets)
+
         skin_index = node.get("skin")
         if skin_index is not None:
             skin = doc.get("skins", skin_index, f"/nodes/{node_index}/skin")
@@ -77,15 +124,20 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
             skin_joints = [joint_of_node[n] for n in skin.get("joints", []) if n in joint_of_node]
             ibm = np.tile(np.eye(4), (count, 1, 1))
             if "inverseBindMatrices" in skin:
-                mats = doc.read_accessor(
-                    skin["inverseBindMatrices"], f"/skins/{skin_index}/inverseBindMatrices"
-                ).reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major
+                mats = (
+                    doc.read_accessor(
+                        skin["inverseBindMatrices"], f"/skins/{skin_index}/inverseBindMatrices"
+                    )
+                    .reshape(-1, 4, 4)
+                    .transpose(0, 2, 1)
+                )  # column-major
                 for k, j in enumerate(skin_joints[: len(mats)]):
                     ibm[j] = mats[k]
             for p, prim in enumerate(prims):
                 where = f"/meshes/{me}/primitives/{p}"
                 pos = _vertices(doc, prim, where)
-                reach = _morph_reach(doc, prim, where)
+                deltas = _morph_deltas(doc, prim, where, pos.shape[0])
+                reach = _morph_reach(deltas)
                 sets = []
                 for k in range(4):
                     jk, wk = f"JOINTS_{k}", f"WEIGHTS_{k}"
@@ -107,7 +159,10 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
                     )
                 table = np.asarray(skin_joints, dtype=np.intp)
                 joints = table[local_joints]
-                skinned.append(SkinnedVertices(pos, joints, weights, ibm))
+                morph = _morph_of(deltas, owner, default)
+                skinned.append(SkinnedVertices(pos, joints, weights, ibm, morph))
+                if morph is not None:
+                    skin_morphs.append((morph, joints, weights, ibm))
                 homo = np.concatenate([pos, np.ones((pos.shape[0], 1))], axis=1)
                 for col in range(joints.shape[1]):
                     used = weights[:, col] > 0
@@ -123,21 +178,31 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
                         kind[int(j)] = "skin"
         else:
             points = []
+            moved = []
             for p, prim in enumerate(prims):
                 where = f"/meshes/{me}/primitives/{p}"
                 pos = _vertices(doc, prim, where)
                 if pos.shape[0]:
-                    reach = _morph_reach(doc, prim, where)
+                    deltas = _morph_deltas(doc, prim, where, pos.shape[0])
+                    reach = _morph_reach(deltas)
                     dist = np.linalg.norm(pos, axis=1) + (reach if reach.size else 0.0)
                     radius[owner] = max(radius[owner], float(dist.max()))
                     points.append(pos)
+                    padded = np.zeros((targets, pos.shape[0], 3))
+                    if deltas is not None:
+                        padded[: deltas.shape[0]] = deltas
+                    moved.append(padded)
             if points:
                 rigid[owner] = np.concatenate(points)
                 kind[owner] = "mesh"
+                morph = _morph_of(np.concatenate(moved, axis=1), owner, default)
+                if morph is not None:
+                    rigid_morph[owner] = morph
     del meshes, skins
     rest = kinematics.world_transforms(skeleton, None, np.zeros(1))
     size = _rest_size(rest, rigid, skinned)
-    bodies = Bodies(radius, kind, rigid, skinned, size, 0.0)
+    gains = gains_of(count, {j: (rigid[j], m) for j, m in rigid_morph.items()}, skin_morphs)
+    bodies = Bodies(radius, kind, rigid, skinned, size, 0.0, rigid_morph, gains)
     return bodies.with_shell(shell) if shell is not None else bodies
 
 
