@@ -216,18 +216,24 @@ def piece_bounds(
     h: np.ndarray,
     margin: float,
     ends: Sequence[Sequence[np.ndarray]],
+    clusters: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """`quatanim.posed`'s piece bounds compiled: (bound (J, k), displacement at the piece
     starts (J, k)) for k pieces of lengths `h`. `ends`: the source at the pieces' starts,
     the output there, the source at their ends and the output there, each as (local
     rotation (J, k, 4), translation (J, k, 3), scale (J, k, 3), world position (J, k, 3),
     world linear map (J, k, 3, 3)); `parents` (J,) -1 for a root; `radius` (J,) the bodies';
-    every bound times 1 + `margin`."""
+    every bound times 1 + `margin`. `clusters`, (offsets (J + 1,), rows (C, 4)): joint j's
+    points as balls (centre, radius) in its frame, rows offsets[j] .. offsets[j + 1] (none:
+    its ball about the origin), each within `radius` of the origin."""
     count, k = len(parents), h.shape[0]
     bound = np.empty((count, k))
     start = np.empty((count, k))
     arrays = [_f64(a) for end in ends for a in end]
-    _kernels.piece_bounds(_f64(parents), _f64(radius), _f64(h), float(margin), arrays, bound, start)
+    extra = () if clusters is None else (_f64(clusters[0]), _f64(clusters[1]))
+    _kernels.piece_bounds(
+        _f64(parents), _f64(radius), _f64(h), float(margin), arrays, bound, start, *extra
+    )
     return bound, start
 
 

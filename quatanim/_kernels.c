@@ -2291,7 +2291,7 @@ done:
 }
 
 /* -- Python bindings ----------------------------------------------------------------------- */
-#define MAX_BUFFERS 25
+#define MAX_BUFFERS 27
 #define NDOUBLES(view) ((view).len / (Py_ssize_t)sizeof(double))
 
 /* The array arguments of one call, as C-contiguous float64 buffer views. */
@@ -2663,21 +2663,44 @@ static inline double maxabs3(const double *a, const double *b) {
     return m;
 }
 
-/* piece_bounds(parents, radius, h, margin, ends, bound, start): the posed
- * certificate's bound on every joint's displacement over each piece (posed's docstring,
- * steps 3 and 4) and the displacement at each piece's start. parents (J,) as float64 (-1:
- * a root; parents first), radius (J,), h (k,) the pieces' lengths, margin the relative
- * margin (1 + margin on every bound); ends, a sequence of 20 arrays: for the source at the
- * pieces' starts (a), the output at a, the source at their ends (b) and the output at b, in
- * that order, local rotation (J, k, 4), translation (J, k, 3), scale (J, k, 3), world
- * position (J, k, 3) and world linear map (J, k, 3, 3). Out: bound (J, k), start (J, k). */
+/* The displacement bound of one body at one time: |ΔP| + σ_max(ΔA) radius for its ball
+ * about the origin, or with clusters (balls (cx, cy, cz, ρ) in the joint's frame holding
+ * its points) the largest |ΔP + ΔA c| + σ_max(ΔA) ρ. */
+static inline double body_displacement(const double *dp, const double *dm, double sigma,
+                                       double radius, const double *clusters, Py_ssize_t n) {
+    if (n <= 0) return norm3(dp) + sigma * radius;
+    double d = 0.0;
+    for (Py_ssize_t c = 0; c < n; c++) {
+        const double *u = clusters + 4 * c;
+        double v[3];
+        for (int r = 0; r < 3; r++)
+            v[r] = dp[r] + ((dm[3 * r] * u[0] + dm[3 * r + 1] * u[1]) + dm[3 * r + 2] * u[2]);
+        d = maxn(d, norm3(v) + sigma * u[3]);
+    }
+    return d;
+}
+
+/* piece_bounds(parents, radius, h, margin, ends, bound, start[, offsets, clusters]): the
+ * posed certificate's bound on every joint's displacement over each piece (posed's
+ * docstring, steps 3 and 4) and the displacement at each piece's start. parents (J,) as
+ * float64 (-1: a root; parents first), radius (J,), h (k,) the pieces' lengths, margin the
+ * relative margin (1 + margin on every bound); ends, a sequence of 20 arrays: for the
+ * source at the pieces' starts (a), the output at a, the source at their ends (b) and the
+ * output at b, in that order, local rotation (J, k, 4), translation (J, k, 3), scale (J,
+ * k, 3), world position (J, k, 3) and world linear map (J, k, 3, 3). Optionally, joint j's
+ * clusters are rows offsets[j] .. offsets[j + 1] of clusters (C, 4): (centre, radius) in
+ * its frame, each within radius[j] of its origin (none: the ball about the origin). Out:
+ * bound (J, k), start (J, k). */
 static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
-    enum { N_ALL = 25 };
+    enum { N_ALL = 27 };
     PyObject *objs[N_ALL], *ends;
     double margin;
-    if (!PyArg_ParseTuple(args, "OOOdOOO", &objs[0], &objs[1], &objs[2], &margin, &ends,
-                          &objs[N_ALL - 2], &objs[N_ALL - 1]))
+    objs[25] = objs[26] = NULL;
+    if (!PyArg_ParseTuple(args, "OOOdOOO|OO", &objs[0], &objs[1], &objs[2], &margin, &ends,
+                          &objs[23], &objs[24], &objs[25], &objs[26]))
         return NULL;
+    const int has_clusters = objs[25] != NULL && objs[26] != NULL;
+    const int n_taken = has_clusters ? N_ALL : N_ALL - 2;
     PyObject *seq = PySequence_Fast(ends, "piece_bounds: the ends must be a sequence");
     if (!seq) return NULL;
     if (PySequence_Fast_GET_SIZE(seq) != 20) {
@@ -2689,16 +2712,22 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
     Buffers B;
     char writable[N_ALL + 1];
     memset(writable, '-', N_ALL);
-    writable[N_ALL - 2] = writable[N_ALL - 1] = 'w';
+    writable[23] = writable[24] = 'w';
     writable[N_ALL] = 0;
-    int taken = take(&B, N_ALL, objs, writable);
+    int taken = take(&B, n_taken, objs, writable);
     Py_DECREF(seq); /* (the views keep their arrays alive) */
     if (taken < 0) return NULL;
     const Py_ssize_t count = NDOUBLES(B.view[0]), k = NDOUBLES(B.view[2]);
     static const int width[5] = {4, 3, 3, 3, 9};
-    int bad = NDOUBLES(B.view[1]) != count || NDOUBLES(B.view[N_ALL - 2]) != count * k ||
-              NDOUBLES(B.view[N_ALL - 1]) != count * k;
+    int bad = NDOUBLES(B.view[1]) != count || NDOUBLES(B.view[23]) != count * k ||
+              NDOUBLES(B.view[24]) != count * k;
     for (int i = 0; i < 20; i++) bad |= NDOUBLES(B.view[3 + i]) != width[i % 5] * count * k;
+    const double *offsets = NULL, *clusters = NULL;
+    if (has_clusters) {
+        bad |= NDOUBLES(B.view[25]) != count + 1 || NDOUBLES(B.view[26]) % 4 != 0;
+        offsets = B.view[25].buf;
+        clusters = B.view[26].buf;
+    }
     if (bad) return fail(&B, "piece_bounds: inconsistent sizes");
     const double *parents = B.view[0].buf, *radius = B.view[1].buf, *h = B.view[2].buf;
     for (Py_ssize_t i = 0; i < count; i++) {
@@ -2706,11 +2735,19 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
         if (!(pj == -1.0 || (pj >= 0.0 && pj < (double)i && pj == floor(pj))))
             return fail(&B, "piece_bounds: a parent must be -1 or an earlier joint");
     }
+    if (has_clusters) {
+        const double rows = (double)(NDOUBLES(B.view[26]) / 4);
+        for (Py_ssize_t i = 0; i <= count; i++) {
+            const double o = offsets[i];
+            if (!(o >= 0.0 && o <= rows && o == floor(o) && (i == 0 || o >= offsets[i - 1])))
+                return fail(&B, "piece_bounds: offsets must be increasing row indices");
+        }
+    }
     /* [clip-end][field]: 0 source at a, 1 output at a, 2 source at b, 3 output at b. */
     const double *in[4][5];
     for (int c = 0; c < 4; c++)
         for (int f = 0; f < 5; f++) in[c][f] = B.view[3 + 5 * c + f].buf;
-    double *bound = B.view[N_ALL - 2].buf, *start = B.view[N_ALL - 1].buf;
+    double *bound = B.view[23].buf, *start = B.view[24].buf;
     double *scratch = malloc((size_t)(count > 0 ? count : 1) * 5 * sizeof(double));
     if (!scratch) {
         release(&B);
@@ -2732,14 +2769,22 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
             const double *sb_t = in[2][1] + 3 * at, *ob_t = in[3][1] + 3 * at;
             const double *sa_s = in[0][2] + 3 * at, *oa_s = in[1][2] + 3 * at;
             const double *sb_s = in[2][2] + 3 * at, *ob_s = in[3][2] + 3 * at;
-            /* Displacements at both ends: |ΔP| + σ_max(ΔA) radius. */
-            double dm[9];
-            for (int e = 0; e < 9; e++) dm[e] = in[1][4][9 * at + e] - in[0][4][9 * at + e];
-            const double da_a = sigma_max3(dm);
-            for (int e = 0; e < 9; e++) dm[e] = in[3][4][9 * at + e] - in[2][4][9 * at + e];
-            const double da_b = sigma_max3(dm);
-            const double d_a = (dist3(in[1][3] + 3 * at, in[0][3] + 3 * at) + da_a * radius[j]) * up;
-            const double d_b = (dist3(in[3][3] + 3 * at, in[2][3] + 3 * at) + da_b * radius[j]) * up;
+            /* Displacements at both ends: |ΔP| + σ_max(ΔA) radius (or by clusters). */
+            double dm_a[9], dm_b[9], dp_a[3], dp_b[3];
+            for (int e = 0; e < 9; e++) {
+                dm_a[e] = in[1][4][9 * at + e] - in[0][4][9 * at + e];
+                dm_b[e] = in[3][4][9 * at + e] - in[2][4][9 * at + e];
+            }
+            for (int e = 0; e < 3; e++) {
+                dp_a[e] = in[1][3][3 * at + e] - in[0][3][3 * at + e];
+                dp_b[e] = in[3][3][3 * at + e] - in[2][3][3 * at + e];
+            }
+            const double da_a = sigma_max3(dm_a), da_b = sigma_max3(dm_b);
+            const Py_ssize_t c0 = has_clusters ? (Py_ssize_t)offsets[j] : 0;
+            const Py_ssize_t nc = has_clusters ? (Py_ssize_t)offsets[j + 1] - c0 : 0;
+            const double *cl = has_clusters ? clusters + 4 * c0 : NULL;
+            const double d_a = body_displacement(dp_a, dm_a, da_a, radius[j], cl, nc) * up;
+            const double d_b = body_displacement(dp_b, dm_b, da_b, radius[j], cl, nc) * up;
             /* Local angular speeds and the local rotation error's sup (Lipschitz |Δw|). */
             const double w_src = angle_any(sa_r, sb_r) * inv_h;
             const double w_out = angle_any(oa_r, ob_r) * inv_h;
@@ -3458,7 +3503,7 @@ static PyMethodDef methods[] = {
      "world_pose(parents, translation, rotation, scale, position, matrix) -> ok: forward"
      " kinematics (kinematics.world_transforms)."},
     {"piece_bounds", py_piece_bounds, METH_VARARGS,
-     "piece_bounds(parents, radius, h, margin, ends, bound, start): the posed"
+     "piece_bounds(parents, radius, h, margin, ends, bound, start[, offsets, clusters]): the posed"
      " certificate's piece bounds (quatanim.posed)."},
     {"sigma_max", py_sigma_max, METH_VARARGS,
      "sigma_max(m, out): largest singular value of each 3x3 matrix (posed.sigma_max)."},

@@ -692,6 +692,7 @@ def compare_clips(
         target=certify_target(target, prox, moves),
         moves=moves,
         morph=bodies.morph_gains,
+        clusters=bodies.clusters,
     )
     margin = np.where(moves, prox.margin + _estimate(prox.relative, cert.per_joint), 0.0)
     total = np.where(moves, cert.per_joint + margin, 0.0)
@@ -802,8 +803,8 @@ def displacement_curve(
 ) -> tuple[np.ndarray, np.ndarray]:
     """At each of `times`: (the largest displacement of an actual point: skinned and mesh
     vertices by linear blend skinning, shell points, as `posed.measure` evaluates them; the
-    largest per-body ball bound ``d_j(t) = |ΔP_j| + σ_max(ΔA_j)·radius_j`` that the
-    certificate samples, ≥ the former), both (m,)."""
+    largest per-body ball bound that the certificate samples, ``|ΔP_j| + σ_max(ΔA_j)·radius_j``
+    or by the body's balls (`posed.Clusters.displacement`), ≥ the former), both (m,)."""
     times = np.asarray(times, dtype=np.float64)
     m = times.size
     measured = np.zeros(m)
@@ -817,9 +818,11 @@ def displacement_curve(
         t = times[start : start + CURVE_CHUNK]
         a = kinematics.world_transforms(skeleton, reference, t)
         b = kinematics.world_transforms(skeleton, other, t)
-        dp = np.linalg.norm(b.world_position - a.world_position, axis=-1)  # (J, k)
-        da = posed.sigma_max(b.world_matrix - a.world_matrix)
-        d = np.where(moves[:, None], dp + da * bodies.radius[:, None], 0.0)
+        dm = b.world_matrix - a.world_matrix
+        d = bodies.clusters.displacement(
+            b.world_position - a.world_position, dm, posed.sigma_max(dm), bodies.radius
+        )  # (J, k)
+        d = np.where(moves[:, None], d, 0.0)
         ball[start : start + t.size] = d.max(axis=0) if d.size else 0.0
         worst = np.zeros(t.size)
         for skin in bodies.skinned:

@@ -223,6 +223,7 @@ def resample_within_distance(
     check: Callable[[Clip, Clip], float] | None = None,
     store_all: Callable[[dict[int, ResampleOptions]], tuple[Clip, list[Any], Any]] | None = None,
     morph: Sequence[MorphGain] = (),
+    clusters: posed.Clusters | None = None,
 ) -> tuple[Clip, list[object], DistanceReport]:
     """Resample `clip` so that the posed `skeleton` stays within `distance` of the source.
 
@@ -243,7 +244,8 @@ def resample_within_distance(
     channel can cost more bytes than every key quantized, as gltfpack keeps them).
     `morph` (`posed.Bodies.morph_gains`): the morph targets that weights channels drive;
     those channels then get the tolerance the distance allows them too, and the
-    certificate adds what their errors move. Returns the output clip, its channel
+    certificate adds what their errors move. `clusters` (`posed.Bodies.clusters`): the
+    bodies' points as balls, for a tighter certificate. Returns the output clip, its channel
     reports (in track order) and the `DistanceReport`.
     """
     bound = kinematics.bind_tracks(skeleton, clip)
@@ -349,6 +351,7 @@ def resample_within_distance(
             target=distance - margin,
             moves=moves,
             morph=list(morph),
+            clusters=clusters,
         )
         if margin:
             cert = dataclasses.replace(cert, bound=cert.bound + margin)
@@ -445,6 +448,7 @@ def resample_within_distance(
                 target=distance - margin - extra,
                 moves=moves,
                 morph=list(morph),
+                clusters=clusters,
             )
             got = dataclasses.replace(got, bound=got.bound + margin + extra)
             if check is not None and got.bound <= distance:

@@ -767,6 +767,7 @@ class DistanceContext:
             store_all=store_all,
             check=None if store is None else self._check,
             morph=self.bodies.morph_gains,
+            clusters=self.bodies.clusters,
         )
 
     def _check(self, source: Clip, stored: Clip) -> float:

@@ -13,6 +13,8 @@ The displacement of body j at time t is bounded by
 
     d_j(t) = |ΔP_j(t)| + σ_max(ΔA_j(t)) · radius[j]          (Δ = output − source)
 
+or, tighter, where the body's points are held by balls (`Clusters`: centre c, radius ρ,
+each within radius[j] of the origin), by the largest |ΔP_j + ΔA_j c| + σ_max(ΔA_j) ρ;
 and `certify` bounds max_t d_j(t) over the whole animation, rigorously, for sources and
 outputs that play as piecewise slerp / piecewise linear tracks (LINEAR and STEP; curved
 sources are certified through their dense proxies by the caller):
@@ -83,6 +85,127 @@ class SkinnedVertices:
     morph: MorphTargets | None = None
 
 
+#: Balls per body in `Clusters.of_points` (a k-d split in halves: a power of two).
+CLUSTERS = 8
+
+
+@dataclass
+class Clusters:
+    """Each body's points as a few balls in its joint's frame, tighter than one ball about
+    the joint's origin: the displacement of a ball with centre c and radius ρ is at most
+    ``|ΔP + ΔA·c| + σ_max(ΔA)·ρ``, exact for its centre, so where the points lie on one side
+    of the origin (a limb, a mesh off its node) or on several (a shell's seven points) the
+    bound follows them. Rows are grouped by joint, in increasing joint order.
+
+    Attributes
+    ----------
+    joint : ndarray, shape (C,)
+        The joint (skeleton index) of each ball.
+    centre : ndarray, shape (C, 3)
+    radius : ndarray, shape (C,)
+    """
+
+    joint: np.ndarray
+    centre: np.ndarray
+    radius: np.ndarray
+
+    @staticmethod
+    def empty() -> Clusters:
+        return Clusters(np.zeros(0, np.intp), np.zeros((0, 3)), np.zeros(0))
+
+    @staticmethod
+    def of_points(
+        joint: int, points: np.ndarray, extra: np.ndarray | None = None, leaves: int = CLUSTERS
+    ) -> Clusters:
+        """Balls holding `points` (n, 3) of one joint, each point widened by `extra` (n,)
+        (how far morph targets can move it): halves split at the median of the longest
+        side of their bounding box until `leaves` (deterministic), each ball centred on
+        its box."""
+        pad = np.zeros(points.shape[0]) if extra is None else np.asarray(extra, float)
+        parts = [np.arange(points.shape[0])]
+        while len(parts) < leaves:
+            split = []
+            for part in parts:
+                if part.size < 2:
+                    split.append(part)
+                    continue
+                p = points[part]
+                axis = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
+                order = part[np.argsort(p[:, axis], kind="stable")]
+                half = order.size // 2
+                split.extend([order[:half], order[half:]])
+            if len(split) == len(parts):
+                break
+            parts = split
+        centres, radii = [], []
+        for part in parts:
+            if not part.size:
+                continue
+            p = points[part]
+            c = 0.5 * (p.max(axis=0) + p.min(axis=0))
+            centres.append(c)
+            radii.append(float(np.max(np.linalg.norm(p - c, axis=1) + pad[part])))
+        count = len(centres)
+        return Clusters(
+            np.full(count, joint, np.intp), np.reshape(centres, (count, 3)), np.asarray(radii)
+        )
+
+    @staticmethod
+    def join(parts: list[Clusters]) -> Clusters:
+        if not parts:
+            return Clusters.empty()
+        joint = np.concatenate([p.joint for p in parts])
+        order = np.argsort(joint, kind="stable")
+        centre = np.concatenate([p.centre for p in parts])
+        radius = np.concatenate([p.radius for p in parts])
+        return Clusters(joint[order], centre[order], radius[order])
+
+    def without(self, joints: np.ndarray) -> Clusters:
+        """These balls but those of `joints` (J-long bool mask)."""
+        keep = ~np.asarray(joints, bool)[self.joint]
+        return Clusters(self.joint[keep], self.centre[keep], self.radius[keep])
+
+    def widened(self, extra: np.ndarray) -> Clusters:
+        """Every ball of joint j wider by extra[j]."""
+        return Clusters(self.joint, self.centre, self.radius + np.asarray(extra)[self.joint])
+
+    def subset(self, index: np.ndarray) -> Clusters:
+        """The balls of the joints `index` (increasing), renumbered as their positions."""
+        where = np.full(int(max(self.joint.max(initial=-1), index.max(initial=-1))) + 1, -1)
+        where[index] = np.arange(index.size)
+        mine = where[self.joint] >= 0
+        return Clusters(where[self.joint[mine]], self.centre[mine], self.radius[mine])
+
+    def reach(self, count: int) -> np.ndarray:
+        """Per joint (count,): the farthest any of its balls gets from its origin (0: none)."""
+        out = np.zeros(count)
+        np.maximum.at(out, self.joint, np.linalg.norm(self.centre, axis=1) + self.radius)
+        return out
+
+    def packed(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """(offsets (count + 1,), rows (C, 4)) as `quatanim._certify.piece_bounds` takes them."""
+        offsets = np.searchsorted(self.joint, np.arange(count + 1)).astype(np.float64)
+        return offsets, np.concatenate([self.centre, self.radius[:, None]], axis=1)
+
+    def displacement(
+        self, dp: np.ndarray, da: np.ndarray, sigma: np.ndarray, radius: np.ndarray
+    ) -> np.ndarray:
+        """Per joint and time (J, m): ``|ΔP| + σ·radius`` for joints without balls, else
+        the largest ``|ΔP + ΔA·c| + σ·ρ`` over theirs (dp (J, m, 3), da (J, m, 3, 3), sigma
+        (J, m) = σ_max(ΔA))."""
+        out = np.linalg.norm(dp, axis=-1) + sigma * np.asarray(radius)[:, None]
+        if self.joint.size:
+            j = self.joint
+            moved = dp[j] + np.einsum("cmik,ck->cmi", da[j], self.centre)
+            d = np.linalg.norm(moved, axis=-1) + sigma[j] * self.radius[:, None]
+            has = np.zeros(out.shape[0], bool)
+            has[j] = True
+            balls = np.zeros_like(out)
+            np.maximum.at(balls, j, d)
+            out = np.where(has[:, None], balls, out)
+        return out
+
+
 @dataclass
 class Bodies:
     """The bodies of every joint of a skeleton.
@@ -102,6 +225,9 @@ class Bodies:
     morph_gains : list of MorphGain
         Per node whose weights drive morph targets: how far a unit of each weight moves
         each body's points (`quatanim.morphs`).
+    clusters : Clusters
+        The bodies' points as balls (each within the joint's `radius`), which the
+        certificate uses where a joint has them.
     size : float
         The model's size: the diagonal of the meshes' bounding box in the rest pose, or of
         the joints' positions there when there is no mesh.
@@ -117,12 +243,21 @@ class Bodies:
     shell: float = 0.0
     rigid_morph: dict[int, MorphTargets] = field(default_factory=dict)
     morph_gains: list[MorphGain] = field(default_factory=list)
+    clusters: Clusters = field(default_factory=Clusters.empty)
 
     def with_shell(self, shell: float) -> Bodies:
         """The same bodies with shell points at `shell` (scene units) around every joint
-        that carries no geometry."""
-        radius = np.where(np.asarray(self.kind) == "shell", float(shell), self.radius)
-        return dataclasses.replace(self, radius=radius, kind=list(self.kind), shell=float(shell))
+        that carries no geometry (each of the seven points its own ball of radius 0)."""
+        shells = np.asarray(self.kind) == "shell"
+        radius = np.where(shells, float(shell), self.radius)
+        points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * float(shell)
+        balls = [
+            Clusters(np.full(7, j, np.intp), points, np.zeros(7)) for j in np.flatnonzero(shells)
+        ]
+        clusters = Clusters.join([self.clusters.without(shells), *balls])
+        return dataclasses.replace(
+            self, radius=radius, kind=list(self.kind), shell=float(shell), clusters=clusters
+        )
 
     @property
     def moves(self) -> np.ndarray:
@@ -407,11 +542,22 @@ class _Evaluator:
     """Both clips sampled at a set of times: right limits at every time and, when a STEP
     track can jump there, left limits too."""
 
-    def __init__(self, skeleton: Skeleton, source: Clip, output: Clip, radius: np.ndarray):
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        source: Clip,
+        output: Clip,
+        radius: np.ndarray,
+        clusters: Clusters | None = None,
+    ):
         self.skeleton = skeleton
         self.source = source
         self.output = output
-        self.radius = np.asarray(radius, dtype=np.float64)
+        self.clusters = clusters if clusters is not None else Clusters.empty()
+        # The rate bound takes the farthest any ball gets from the origin.
+        count = len(skeleton.joints)
+        self.radius = np.maximum(np.asarray(radius, dtype=np.float64), self.clusters.reach(count))
+        self.packed = self.clusters.packed(count) if self.clusters.joint.size else None
         self.steps = _has_steps([source, output])
         self.parent_index = skeleton.parent_indices()
 
@@ -445,9 +591,9 @@ class _Evaluator:
 
     def displacement(self, s: _Sampled, o: _Sampled) -> np.ndarray:
         """d_j at each sample, shape (J, m)."""
-        dp = np.linalg.norm(o.position - s.position, axis=-1)
-        da = sigma_max(o.linear - s.linear)
-        return (dp + da * self.radius[:, None]) * (1.0 + RELATIVE_MARGIN)
+        dm = o.linear - s.linear
+        d = self.clusters.displacement(o.position - s.position, dm, sigma_max(dm), self.radius)
+        return d * (1.0 + RELATIVE_MARGIN)
 
     def piece_bounds(
         self, a: np.ndarray, b: np.ndarray, ends: tuple[_Sampled, ...] | None = None
@@ -462,7 +608,9 @@ class _Evaluator:
         fields = [
             (x.rotation, x.translation, x.scale, x.position, x.linear) for x in (sa, oa, sb, ob)
         ]
-        return _certify.piece_bounds(self.parent_index, self.radius, b - a, RELATIVE_MARGIN, fields)
+        return _certify.piece_bounds(
+            self.parent_index, self.radius, b - a, RELATIVE_MARGIN, fields, self.packed
+        )
 
 
 def certify(
@@ -475,6 +623,7 @@ def certify(
     levels: int = MAX_LEVELS,
     moves: np.ndarray | None = None,
     morph: list[MorphGain] | None = None,
+    clusters: Clusters | None = None,
 ) -> Displacement:
     """Bound the displacement of every body point between `source` and `output` posing
     `skeleton` at every instant (see the module docstring).
@@ -485,7 +634,9 @@ def certify(
     bool) says which joints have a body at all (default all; the node of a skinned mesh
     moves none of its vertices). `morph` (`Bodies.morph_gains`) adds what the weights'
     errors move (`quatanim.morphs.morph_offset`) to each body's bound, and widens the
-    radius where source weights leave [−1, 1].
+    radius where source weights leave [−1, 1]. `clusters` (`Bodies.clusters`): the
+    bodies' points as balls, used instead of the ball about the origin where a joint has
+    them.
 
     A joint's pose depends only on its ancestors, so each chain from a root to a leaf is
     certified on its own, its pieces cut at the key times of its own tracks only (a joint
@@ -497,8 +648,11 @@ def certify(
     radius = np.asarray(radius, dtype=np.float64)
     offset = np.zeros(count)
     peaks: list[np.ndarray] = []
+    balls = clusters if clusters is not None else Clusters.empty()
     if morph:
-        radius = radius + morphs.radius_extra(morph, source, skeleton)
+        wider = morphs.radius_extra(morph, source, skeleton)
+        radius = radius + wider
+        balls = balls.widened(wider)
         found, at = morphs.morph_offset(skeleton, morph, source, output, target)
         offset = np.where(has_body, found, 0.0)
         peaks.append(at)
@@ -517,7 +671,15 @@ def certify(
         # refinement helps where that share alone is above the target).
         share = float(offset[index].max())
         chain_target = target - share if share < target else target
-        part = _certify_tree(sub, src, out, radius[index], target=chain_target, levels=levels)
+        part = _certify_tree(
+            sub,
+            src,
+            out,
+            radius[index],
+            target=chain_target,
+            levels=levels,
+            clusters=balls.subset(index),
+        )
         per_joint[index] = np.maximum(per_joint[index], part.per_joint)
         samples += part.samples
         peaks.append(part.peaks)
@@ -587,11 +749,12 @@ def _certify_tree(
     *,
     target: float,
     levels: int,
+    clusters: Clusters | None = None,
 ) -> Displacement:
     """`certify` of one chain (every joint of `skeleton` has a body)."""
     full_count = len(skeleton.joints)
     relevant = np.ones(full_count, bool)
-    evaluator = _Evaluator(skeleton, source, output, radius)
+    evaluator = _Evaluator(skeleton, source, output, radius, clusters)
     times = key_times([source, output])
     if times.size < 2:
         times = np.array([times[0], times[0]])

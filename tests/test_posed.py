@@ -461,3 +461,81 @@ def test_sigma_max_bounds_the_operator_norm_tightly(seed: int):
         got = posed.sigma_max(m)
         assert np.all(got >= exact * (1 - 1e-12))
         assert np.all(got <= exact * (1 + 2e-7) + 1e-300)
+
+
+# -- clusters: a body's points as balls ----------------------------------------------------
+@given(st.integers(0, 2**32 - 1), st.integers(1, 300), st.sampled_from([1, 2, 8, 32]))
+@settings(deadline=None, max_examples=50)
+def test_clusters_hold_every_point_and_bound_its_displacement(seed: int, n: int, leaves: int):
+    """`Clusters.of_points`: every point (widened by its extra) lies in one of its joint's
+    balls; `Clusters.displacement` is at least the largest |ΔP + ΔA·u| over the points,
+    and at most the ball about the origin reaching as far as the balls do."""
+    rng = np.random.default_rng(seed)
+    points = rng.normal(0, 1, (n, 3)) * rng.uniform(0.01, 3, 3) + rng.normal(0, 2, 3)
+    extra = rng.uniform(0, 0.1, n) * (seed % 2)
+    balls = posed.Clusters.of_points(1, points, extra, leaves)
+    assert balls.joint.size <= leaves and np.all(balls.joint == 1)
+    gap = np.linalg.norm(points[:, None] - balls.centre[None], axis=2) + extra[:, None]
+    assert np.all((gap - balls.radius[None]).min(axis=1) <= 1e-12)
+    dp = rng.normal(0, 1, (2, 5, 3))
+    da = rng.normal(0, 1, (2, 5, 3, 3))
+    sigma = posed.sigma_max(da)
+    got = balls.displacement(dp, da, sigma, np.array([7.0, 0.0]))
+    exact = np.linalg.norm(dp[1][:, None] + np.einsum("mik,nk->mni", da[1], points), axis=2)
+    assert np.all(got[1] >= exact.max(axis=1) * (1 - 1e-12))
+    reach = balls.reach(2)[1]
+    assert np.all(got[1] <= np.linalg.norm(dp[1], axis=1) + sigma[1] * reach + 1e-12)
+    # A joint without balls keeps its ball about the origin.
+    assert np.allclose(got[0], np.linalg.norm(dp[0], axis=1) + 7.0 * sigma[0])
+
+
+def test_shell_points_are_certified_as_the_seven_points():
+    """A shell body's balls are its origin and six points, of radius 0: the displacement at
+    a time is exactly the largest of theirs (not the ball's |ΔP| + σ·shell)."""
+    bodies = posed.Bodies(np.zeros(2), ["shell", "mesh"]).with_shell(0.5)
+    assert bodies.clusters.joint.tolist() == [0] * 7
+    rng = np.random.default_rng(4)
+    dp, da = rng.normal(0, 1, (2, 3, 3)), rng.normal(0, 1, (2, 3, 3, 3))
+    got = bodies.clusters.displacement(dp, da, posed.sigma_max(da), bodies.radius)
+    points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * 0.5
+    exact = np.linalg.norm(dp[0][:, None] + np.einsum("mik,pk->mpi", da[0], points), axis=2)
+    assert np.allclose(got[0], exact.max(axis=1), rtol=1e-14)
+    assert np.all(got[0] < np.linalg.norm(dp[0], axis=1) + 0.5 * posed.sigma_max(da[0]))
+
+
+def test_the_compiled_piece_starts_are_the_clusters_displacement():
+    """The kernel's displacement at each piece start, with clusters for some joints, is
+    `Clusters.displacement` (times the relative margin), and without them the ball's."""
+    from quatanim import _certify
+
+    rng = np.random.default_rng(9)
+    count, k = 3, 6
+    rot = Rotation.random(count * k, random_state=rng).as_quat().reshape(count, k, 4)
+
+    def end():
+        return (
+            rot,
+            rng.normal(0, 1, (count, k, 3)),
+            rng.uniform(0.5, 2, (count, k, 3)),
+            rng.normal(0, 1, (count, k, 3)),
+            rng.normal(0, 1, (count, k, 3, 3)),
+        )
+
+    ends = [end() for _ in range(4)]
+    balls = posed.Clusters.join(
+        [
+            posed.Clusters.of_points(0, rng.normal(0, 1, (40, 3)), None, 4),
+            posed.Clusters.of_points(2, rng.normal(3, 1, (40, 3)), None, 8),
+        ]
+    )
+    radius = np.maximum(np.array([1.0, 2.0, 1.0]), balls.reach(count))
+    parents = np.array([-1.0, 0.0, 1.0])
+    h = rng.uniform(0.01, 0.1, k)
+    _, start = _certify.piece_bounds(parents, radius, h, 1e-6, ends, balls.packed(count))
+    dm = ends[1][4] - ends[0][4]
+    expected = balls.displacement(ends[1][3] - ends[0][3], dm, posed.sigma_max(dm), radius)
+    assert np.allclose(start, expected * (1 + 1e-6), rtol=1e-12)
+    _, plain = _certify.piece_bounds(parents, radius, h, 1e-6, ends)
+    ball = np.linalg.norm(ends[1][3] - ends[0][3], axis=-1) + posed.sigma_max(dm) * radius[:, None]
+    assert np.allclose(plain, ball * (1 + 1e-6), rtol=1e-12)
+    assert np.all(start[[0, 2]] <= plain[[0, 2]] * (1 + 1e-12))

@@ -26,7 +26,7 @@ from quatanim.errors import InputError
 from quatanim.io.gltf_doc import GltfDocument
 from quatanim.model import Skeleton
 from quatanim.morphs import MorphTargets, gains_of
-from quatanim.posed import Bodies, SkinnedVertices, skin_positions
+from quatanim.posed import Bodies, Clusters, SkinnedVertices, skin_positions
 
 
 def _vertices(doc: GltfDocument, prim: dict[str, Any], where: str) -> np.ndarray:
@@ -102,6 +102,8 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
     rigid_morph: dict[int, MorphTargets] = {}
     skinned: list[SkinnedVertices] = []
     skin_morphs: list[tuple[MorphTargets, np.ndarray, np.ndarray, np.ndarray]] = []
+    # Per joint, its points in its frame and how far morph targets can move each.
+    points_of: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
     nodes = doc.items("nodes")
     meshes = doc.items("meshes")
     skins = doc.items("skins")
@@ -170,12 +172,14 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
                         continue
                     js = joints[used, col]
                     u = np.einsum("nij,nj->ni", ibm[js], homo[used])[:, :3]
-                    dist = np.linalg.norm(u, axis=1)
+                    widen = np.zeros(u.shape[0])
                     if reach.size:
-                        dist = dist + reach[used] * np.linalg.norm(ibm[js, :3, :3], axis=(1, 2))
-                    np.maximum.at(radius, js, dist)
+                        widen = reach[used] * np.linalg.norm(ibm[js, :3, :3], axis=(1, 2))
+                    np.maximum.at(radius, js, np.linalg.norm(u, axis=1) + widen)
                     for j in np.unique(js):
                         kind[int(j)] = "skin"
+                        mine = js == j
+                        points_of.setdefault(int(j), []).append((u[mine], widen[mine]))
         else:
             points = []
             moved = []
@@ -185,9 +189,11 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
                 if pos.shape[0]:
                     deltas = _morph_deltas(doc, prim, where, pos.shape[0])
                     reach = _morph_reach(deltas)
-                    dist = np.linalg.norm(pos, axis=1) + (reach if reach.size else 0.0)
+                    widen = reach if reach.size else np.zeros(pos.shape[0])
+                    dist = np.linalg.norm(pos, axis=1) + widen
                     radius[owner] = max(radius[owner], float(dist.max()))
                     points.append(pos)
+                    points_of.setdefault(owner, []).append((pos, widen))
                     padded = np.zeros((targets, pos.shape[0], 3))
                     if deltas is not None:
                         padded[: deltas.shape[0]] = deltas
@@ -202,7 +208,18 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
     rest = kinematics.world_transforms(skeleton, None, np.zeros(1))
     size = _rest_size(rest, rigid, skinned)
     gains = gains_of(count, {j: (rigid[j], m) for j, m in rigid_morph.items()}, skin_morphs)
-    bodies = Bodies(radius, kind, rigid, skinned, size, 0.0, rigid_morph, gains)
+    clusters = Clusters.join(
+        [
+            Clusters.of_points(
+                j,
+                np.concatenate([p for p, _ in parts]),
+                np.concatenate([w for _, w in parts]),
+            )
+            for j, parts in sorted(points_of.items())
+            if kind[j] != "none"
+        ]
+    )
+    bodies = Bodies(radius, kind, rigid, skinned, size, 0.0, rigid_morph, gains, clusters)
     return bodies.with_shell(shell) if shell is not None else bodies
 
 
