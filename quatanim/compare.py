@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from quatanim import distance, kinematics, posed, quat
+from quatanim import distance, kinematics, morphs, posed, quat
 from quatanim.errors import InputError, QuatanimError
 from quatanim.io.bvh_write import bvh_joint_name, identity_transform
 from quatanim.model import Clip, Joint, Skeleton, Track
@@ -803,8 +803,9 @@ def displacement_curve(
 ) -> tuple[np.ndarray, np.ndarray]:
     """At each of `times`: (the largest displacement of an actual point: skinned and mesh
     vertices by linear blend skinning, shell points, as `posed.measure` evaluates them; the
-    largest per-body ball bound that the certificate samples, ``|ΔP_j| + σ_max(ΔA_j)·radius_j``
-    or by the body's balls (`posed.Clusters.displacement`), ≥ the former), both (m,)."""
+    largest per-body bound that the certificate samples, ``|ΔP_j| + σ_max(ΔA_j)·radius_j``
+    or by the body's balls (`posed.Clusters.displacement`), plus the morph weights' share
+    (`morphs.morph_share`), ≥ the former), both (m,)."""
     times = np.asarray(times, dtype=np.float64)
     m = times.size
     measured = np.zeros(m)
@@ -822,6 +823,7 @@ def displacement_curve(
         d = bodies.clusters.displacement(
             b.world_position - a.world_position, dm, posed.sigma_max(dm), bodies.radius
         )  # (J, k)
+        d = d + morphs.morph_share(skeleton, bodies.morph_gains, reference, other, t)
         d = np.where(moves[:, None], d, 0.0)
         ball[start : start + t.size] = d.max(axis=0) if d.size else 0.0
         worst = np.zeros(t.size)

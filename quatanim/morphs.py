@@ -218,6 +218,26 @@ def morph_offset(
     return total, np.unique(np.concatenate(peaks)) if peaks else np.zeros(0)
 
 
+def morph_share(
+    skeleton: Skeleton, gains: list[MorphGain], source: Clip, output: Clip, times: np.ndarray
+) -> np.ndarray:
+    """``S_j · Σ_k |Δw_k(t)| gain[j, k]`` at `times` (J, m): the weights' share of each
+    body's bound at those instants (what `morph_offset` bounds over all of them)."""
+    out = np.zeros((len(skeleton.joints), np.asarray(times).size))
+    if not gains:
+        return out
+    src_tracks = kinematics.bind_tracks(skeleton, source)
+    out_tracks = kinematics.bind_tracks(skeleton, output)
+    scale = world_scale_bound(skeleton, output)
+    for g in gains:
+        if (g.driver, "weights") not in src_tracks and (g.driver, "weights") not in out_tracks:
+            continue
+        a = weights_at(src_tracks, g.driver, g.default, times)
+        b = weights_at(out_tracks, g.driver, g.default, times)
+        out += scale[:, None] * (g.gain @ np.abs(b - a).T)
+    return out
+
+
 def gains_of(
     count: int,
     rigid: dict[int, tuple[np.ndarray, MorphTargets]],

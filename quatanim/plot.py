@@ -260,7 +260,7 @@ def _displacement_panel(
         color="tab:purple",
         lw=0.8,
         ls="--",
-        label="ball bound per joint, |ΔP_j| + σ_max(ΔA_j)·radius_j (what the certificate samples)",
+        label="ball bound per joint, by balls around its points (what the certificate samples)",
     )
     top = max(float(ball.max()) if ball.size else 0.0, 1e-12)
     if tolerance is not None:

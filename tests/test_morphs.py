@@ -272,3 +272,20 @@ def test_a_given_weights_tolerance_holds_with_a_distance(tmp_path):
     assert run("resample", model, "-o", tmp_path / "o.glb", *args).exit_code == 0
     (weights,) = [c for c in json.loads(report.read_text())["channels"] if c["path"] == "weights"]
     assert weights["max_error"] <= 0.001
+
+
+def test_the_plotted_bound_holds_the_morphed_vertices(tmp_path):
+    """`compare.displacement_curve` (what `plot --compare --displacement` draws): its bound
+    per time includes the weights' share, so it stays above the morphed vertices' measured
+    displacement at every sample, where the skeleton alone hardly moves them."""
+    model = distance_fixtures.skinned_morph_model(tmp_path / "m.glb")
+    out = tmp_path / "o.glb"
+    assert run("resample", model, "-o", out, "--distance-tolerance", "0.5%").exit_code == 0
+    source, output = compare.read_model(str(model)), compare.read_model(str(out))
+    times = np.linspace(0.0, 2.2, 500)
+    measured, bound = compare.displacement_curve(
+        source.skeleton, source.bodies, source.clips[0], output.clips[0], times
+    )
+    assert measured.max() > 0.3 * 0.005 * source.bodies.size
+    assert np.all(bound >= measured * (1 - 1e-9))
+    assert np.all(bound <= 0.005 * source.bodies.size * (1 + 1e-9))
