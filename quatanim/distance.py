@@ -417,6 +417,7 @@ def resample_within_distance(
         moves = np.asarray(body_kind) != "none"
 
         stored_seen: dict[tuple[Any, ...], tuple[list[int], Clip, list[Any], Any, float, Any]] = {}
+        deviations: dict[bytes, float] = {}
 
         def stored_at(
             budget: float, store_fn: Callable[[dict[int, ResampleOptions]], Any]
@@ -438,7 +439,7 @@ def resample_within_distance(
                 for item, rung in zip(items, rungs, strict=True)
             }
             decoded, stored_rows, stored_as = store_fn(per_track)
-            extra = _decoded_margin(decoded, clip, items, len(skeleton.joints))
+            extra = _decoded_margin(decoded, clip, items, len(skeleton.joints), deviations)
             certifications += 1
             got = posed.certify(
                 skeleton,
@@ -714,11 +715,31 @@ def certified_source(
     return Clip(clip.name, tracks, clip.source_index), float(spread.max()) if bodies else 0.0
 
 
-def _decoded_margin(decoded: Clip, source: Clip, items: list[_Item], bodies: int) -> float:
+def _decoded_margin(
+    decoded: Clip,
+    source: Clip,
+    items: list[_Item],
+    bodies: int,
+    seen: dict[bytes, float] | None = None,
+) -> float:
     """What decoded rotation keys off unit length add to the displacement: slerp between
     them strays from slerp between the normalized keys (the certificate's) by at most the
-    channel's `quatanim.resample.non_unit_deviation`, spread over the bodies it moves."""
+    channel's `quatanim.resample.non_unit_deviation`, spread over the bodies it moves.
+    `seen` keeps each channel's deviation by its keys (the budget search stores most
+    channels the same way many times)."""
+    import hashlib
+
     from quatanim.resample import non_unit_deviation
+
+    def deviation(track: Track) -> float:
+        if seen is None:
+            return non_unit_deviation(track.times, track.values)
+        digest = hashlib.blake2b(track.times.tobytes(), digest_size=16)
+        digest.update(np.ascontiguousarray(track.values).tobytes())
+        key = digest.digest()
+        if key not in seen:
+            seen[key] = non_unit_deviation(track.times, track.values)
+        return seen[key]
 
     spread = np.zeros(bodies)
     by_key = {(t.node if t.node is not None else t.target, t.path): t for t in decoded.tracks}
@@ -728,7 +749,7 @@ def _decoded_margin(decoded: Clip, source: Clip, items: list[_Item], bodies: int
         if track is None:
             continue  # left out: players show the node's own value, certified as such
         if item.path == "rotation" and track.interpolation == "LINEAR" and track.key_count > 1:
-            spread += non_unit_deviation(track.times, track.values) * item.cost
+            spread += deviation(track) * item.cost
     return float(spread.max()) if bodies else 0.0
 
 
