@@ -450,13 +450,11 @@ def _chains(skeleton: Skeleton, radius: np.ndarray, source: Clip, output: Clip) 
         times = times[np.linspace(0, times.size - 1, REACH_SAMPLES).astype(int)]
     a = kinematics.world_transforms(skeleton, source, times).world_matrix
     b = kinematics.world_transforms(skeleton, output, times).world_matrix
-    sv = np.concatenate(
-        [np.linalg.svd(a, compute_uv=False), np.linalg.svd(b, compute_uv=False)], axis=1
-    )  # (J, 2m, 3)
-    norm = sv[..., 0].max(axis=1)
-    smallest = sv[..., -1].min(axis=1)
+    top, bottom = posed.singular_range(np.concatenate([a, b], axis=1))  # (J, 2m) each
+    norm = top.max(axis=1)
+    smallest = bottom.min(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        cond = np.where(sv[..., -1] > 0, sv[..., 0] / sv[..., -1], np.inf).max(axis=1)
+        cond = np.where(bottom > 0, top / bottom, np.inf).max(axis=1)
     delta = posed.sigma_max(b - a).max(axis=1)
     count = len(skeleton.joints)
     parent_norm, parent_min = np.ones(count), np.ones(count)

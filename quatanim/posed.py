@@ -501,6 +501,26 @@ def sigma_max(m: np.ndarray) -> np.ndarray:
     return _certify.sigma_max(m)
 
 
+def singular_range(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(largest, smallest) singular value of each 3×3 matrix of `m` (..., 3, 3), without an
+    SVD: σ₁ by `sigma_max`, σ₃ as |det m| / σ₁(adj m) (the adjugate's singular values are
+    |det m| / σᵢ; its rows are cross products of m's columns), both rounded outwards, so
+    their ratio bounds the condition number (a singular matrix gets σ₃ = 0)."""
+    m = np.asarray(m, dtype=np.float64)
+    largest = sigma_max(m)
+    c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]
+    adj = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-2)
+    # Rounding: the triple product and the cross products are off by at most a few ulps
+    # of σ₁³ and σ₁² (every column is at most σ₁ long): |det| rounded down, σ₁(adj) up.
+    det = np.maximum(
+        np.abs(np.einsum("...i,...i->...", c0, adj[..., 0, :])) - 1e-14 * largest**3, 0
+    )
+    inverse_norm = sigma_max(adj) + 1e-14 * largest**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        smallest = np.where(inverse_norm > 0, det / inverse_norm, 0.0)
+    return largest, smallest
+
+
 @dataclass
 class _Sampled:
     """Local and world values of every joint at m times (one clip)."""

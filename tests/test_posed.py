@@ -539,3 +539,28 @@ def test_the_compiled_piece_starts_are_the_clusters_displacement():
     ball = np.linalg.norm(ends[1][3] - ends[0][3], axis=-1) + posed.sigma_max(dm) * radius[:, None]
     assert np.allclose(plain, ball * (1 + 1e-6), rtol=1e-12)
     assert np.all(start[[0, 2]] <= plain[[0, 2]] * (1 + 1e-12))
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(deadline=None)
+def test_singular_range_brackets_the_svd(seed: int):
+    """`posed.singular_range` (the proxies' norms and condition numbers) against numpy's
+    SVD: σ₁ never below, σ₃ never above, each within 2e-7 (relative to σ₁ for σ₃), for
+    rotations times scales (uniform and not), their differences and rank-1 matrices."""
+    rng = np.random.default_rng(seed)
+    rot = Rotation.random(64, random_state=rng).as_matrix()
+    cases = [
+        rot * rng.uniform(0.01, 10.0, (64, 1, 3)),
+        rot * rng.uniform(0.1, 10.0, (64, 1, 1)),
+        rot,
+        rot - Rotation.random(64, random_state=rng).as_matrix(),
+        np.einsum("ni,nj->nij", rng.normal(size=(64, 3)), rng.normal(size=(64, 3))),
+        np.zeros((2, 3, 3)),
+    ]
+    for m in cases:
+        exact = np.linalg.svd(m, compute_uv=False)
+        top, bottom = posed.singular_range(m)
+        assert np.all(top >= exact[:, 0] * (1 - 1e-12))
+        assert np.all(top <= exact[:, 0] * (1 + 2e-7) + 1e-300)
+        assert np.all(bottom <= exact[:, -1] * (1 + 1e-12) + 1e-300)
+        assert np.all(bottom >= exact[:, -1] - 2e-7 * exact[:, 0])
