@@ -23,7 +23,7 @@ No I/O here. Times in seconds, lengths in scene units, weights unitless.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -33,6 +33,8 @@ from quatanim.model import Clip, Skeleton, Track
 #: A CUBICSPLINE weights track is certified through a linear proxy within this share of the
 #: tolerance it is measured against (its deviation is added to the bound).
 PROXY_SHARE = 0.01
+#: Relative margin on the weights' share (float64 rounding; as `posed`'s).
+RELATIVE_MARGIN = 1e-6
 #: Cubic Hermite tangent basis h10, h11 are at most 4/27 in absolute value on [0, 1].
 HERMITE_TANGENT = 4.0 / 27.0
 
@@ -68,11 +70,16 @@ class MorphTargets:
 @dataclass
 class MorphGain:
     """What one node's weights move, per body: ``gain[j, k]`` bounds how far one unit of
-    target k's weight moves any point of body j, in j's own frame (J, K)."""
+    target k's weight moves any point of body j, in j's own frame (J, K). `deltas` (K, n, 3)
+    are every vertex the node's weights move, and `members` says which of them each body
+    holds: (joint, vertex indices, factor), the factor ‖IBM_j‖ for skinned vertices (1 on
+    a rigid mesh), so the weights' share can also be evaluated vertex by vertex."""
 
     driver: int
     gain: np.ndarray
     default: np.ndarray
+    deltas: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    members: list[tuple[int, np.ndarray, float]] = field(default_factory=list)
 
 
 def weights_at(
@@ -157,6 +164,16 @@ def weights_error(
     jump), plus each CUBICSPLINE track's proxy deviation (a linear proxy within
     `tolerance`): on each piece every component is linear, so its absolute value (and any
     positive combination of them) peaks at an end."""
+    times, difference, margin = weights_difference(source, output, default, tolerance)
+    return times, np.abs(difference) + margin
+
+
+def weights_difference(
+    source: Track | None, output: Track | None, default: np.ndarray, tolerance: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """(times (m,), w_out − w_src (m, K), margin): `weights_error`'s piece ends, the signed
+    difference there of the two (linear) curves, and the proxies' deviation per weight
+    that bounds what the CUBICSPLINE curves add to each component."""
     from quatanim.resample import build_proxy
 
     count = default.size
@@ -179,7 +196,7 @@ def weights_error(
         values = kinematics.sample(track, times)
         return _fit(np.asarray(values, float).reshape(times.size, -1), count)
 
-    return times, np.abs(at(output) - at(source)) + margin
+    return times, at(output) - at(source), margin
 
 
 #: Times kept per driver where its weights' share of the displacement is largest.
@@ -211,11 +228,48 @@ def morph_offset(
         if largest <= 0.0:
             continue
         per_weight = max(PROXY_SHARE * tolerance / largest, 1e-9)
-        times, error = weights_error(src, out, g.default, per_weight)  # (m,), (m, K)
-        moved = (error @ g.gain.T) * scale  # (m, J)
-        total += moved.max(axis=0)
+        times, difference, margin = weights_difference(src, out, g.default, per_weight)
+        moved = ((np.abs(difference) + margin) @ g.gain.T) * scale  # (m, J)
+        exact = _vertex_by_vertex(g, difference, margin, scale)
+        if exact is not None:
+            held = np.zeros(count, bool)  # (bodies without vertices here keep 0 anyway)
+            held[[joint for joint, _, _ in g.members]] = True
+            moved = np.where(held, np.minimum(moved, exact), moved)  # the tighter bound
+        # Both are exact where one weight moves a vertex (up to rounding, which the same
+        # relative margin as the posed bounds covers).
+        total += moved.max(axis=0) * (1.0 + RELATIVE_MARGIN)
         peaks.append(times[np.argsort(-moved.max(axis=1), kind="stable")[:PEAK_TIMES]])
     return total, np.unique(np.concatenate(peaks)) if peaks else np.zeros(0)
+
+
+#: Most multiply-adds spent evaluating one driver's weights' share vertex by vertex (times
+#: × targets × vertices × 3); beyond it the per-target bound alone is used.
+VERTEX_WORK = 30_000_000
+
+
+def _vertex_by_vertex(
+    g: MorphGain, difference: np.ndarray, margin: float, scale: np.ndarray
+) -> np.ndarray | None:
+    """The weights' share per time and body (m, J) evaluated vertex by vertex: body j gets
+    S_j · factor · (max over its vertices of |Σ_k Δw_k δ_kv| + margin · Σ_k |δ_kv|), exact
+    at the piece ends (the vector is linear in t on each piece, its length convex); None
+    when that would take more than `VERTEX_WORK`."""
+    m, count = difference.shape[0], scale.size
+    k, n = g.deltas.shape[0], g.deltas.shape[1]
+    if not g.members or m * k * n * 3 > VERTEX_WORK:
+        return None
+    lengths = np.zeros((m, n))
+    step = max(1, 2_000_000 // max(3 * n, 1))
+    for i in range(0, m, step):
+        offsets = np.einsum("mk,kni->mni", difference[i : i + step, :k], g.deltas)
+        lengths[i : i + step] = np.sqrt(np.einsum("mni,mni->mn", offsets, offsets))
+    if margin:
+        lengths += margin * np.linalg.norm(g.deltas, axis=2).sum(axis=0)
+    out = np.full((m, count), 0.0)
+    for joint, vertices, factor in g.members:
+        if vertices.size:
+            out[:, joint] = np.maximum(out[:, joint], lengths[:, vertices].max(axis=1) * factor)
+    return out * scale
 
 
 def morph_share(
@@ -245,33 +299,35 @@ def gains_of(
 ) -> list[MorphGain]:
     """The `MorphGain` of every driver: `rigid` maps a joint to (its mesh's vertices, their
     morph targets); `skinned` holds (morph targets, joints (n, k), weights (n, k), inverse
-    bind matrices (J, 4, 4)) per skinned primitive."""
-    by_driver: dict[int, MorphGain] = {}
-
-    def gain_for(m: MorphTargets) -> np.ndarray:
-        found = by_driver.get(m.driver)
-        if found is None or found.gain.shape[1] < m.default.size:
-            gain = np.zeros((count, m.default.size))
-            if found is not None:
-                gain[:, : found.gain.shape[1]] = found.gain
-            found = MorphGain(m.driver, gain, m.default)
-            by_driver[m.driver] = found
-        return found.gain
-
+    bind matrices (J, 4, 4)) per skinned primitive. One driver's primitives share its
+    target count (`quatanim.io.gltf_bodies` pads them)."""
+    parts: dict[int, list[tuple[MorphTargets, list[tuple[int, np.ndarray, float]]]]] = {}
     for j, (_, m) in rigid.items():
-        gain = gain_for(m)
-        size = np.linalg.norm(m.deltas, axis=2)  # (K, n)
-        if size.shape[1]:
-            gain[j, : size.shape[0]] = np.maximum(gain[j, : size.shape[0]], size.max(axis=1))
+        parts.setdefault(m.driver, []).append((m, [(j, np.arange(m.deltas.shape[1]), 1.0)]))
     for m, joints, weights, ibm in skinned:
-        gain = gain_for(m)
-        size = np.linalg.norm(m.deltas, axis=2)  # (K, n)
-        for col in range(joints.shape[1]):
-            used = weights[:, col] > 0
-            for j in np.unique(joints[used, col]):
-                norm = float(np.linalg.norm(ibm[j, :3, :3], ord=2))
-                mine = used & (joints[:, col] == j)
-                gain[j, : size.shape[0]] = np.maximum(
-                    gain[j, : size.shape[0]], size[:, mine].max(axis=1) * norm
-                )
-    return [by_driver[d] for d in sorted(by_driver)]
+        members = []
+        for j in np.unique(joints[weights > 0]):
+            weighed = np.flatnonzero(np.any((joints == j) & (weights > 0), axis=1))
+            members.append((int(j), weighed, float(np.linalg.norm(ibm[j, :3, :3], ord=2))))
+        parts.setdefault(m.driver, []).append((m, members))
+    out = []
+    for driver in sorted(parts):
+        targets = max(m.deltas.shape[0] for m, _ in parts[driver])
+        deltas, members, at = [], [], 0
+        for m, held in parts[driver]:
+            padded = np.zeros((targets, m.deltas.shape[1], 3))
+            padded[: m.deltas.shape[0]] = m.deltas
+            deltas.append(padded)
+            members.extend((j, at + v, f) for j, v, f in held)
+            at += m.deltas.shape[1]
+        every = np.concatenate(deltas, axis=1)
+        size = np.linalg.norm(every, axis=2)  # (K, n)
+        gain = np.zeros((count, targets))
+        for j, vertices, factor in members:
+            if vertices.size:
+                gain[j] = np.maximum(gain[j], size[:, vertices].max(axis=1) * factor)
+        default = np.zeros(targets)
+        first = parts[driver][0][0].default
+        default[: first.size] = first[:targets]
+        out.append(MorphGain(driver, gain, default, every, members))
+    return out

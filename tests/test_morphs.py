@@ -178,10 +178,16 @@ def _rigid_cube(
 
 
 @pytest.mark.parametrize("scale", [1.0, 3.0])
-def test_certificate_adds_the_weights_share_and_it_bounds_the_vertices(tmp_path, scale):
+@pytest.mark.parametrize("by_vertex", [True, False])
+def test_certificate_adds_the_weights_share_and_it_bounds_the_vertices(
+    tmp_path, monkeypatch, scale, by_vertex
+):
     """The certified bound of a weights-only change is at least every vertex's dense
-    displacement (measured here by hand: node scale times Σ_k Δw_k δ_k), and within a
-    factor of the targets' count of it."""
+    displacement (measured here by hand: node scale times Σ_k Δw_k δ_k): evaluated vertex
+    by vertex it is that displacement (up to the relative margin); per target (where that
+    would take too long) within a factor of the targets' count of it."""
+    if not by_vertex:
+        monkeypatch.setattr(morphs, "VERTEX_WORK", 0)
     rng = np.random.default_rng(11)
     weights = np.clip(np.cumsum(rng.normal(0, 0.2, (9, 2)), axis=0), -1.5, 1.5)
     skeleton, bodies, source = _rigid_cube(tmp_path, weights, scale)
@@ -195,7 +201,7 @@ def test_certificate_adds_the_weights_share_and_it_bounds_the_vertices(tmp_path,
     dw = _dense(output.tracks[0], t) - _dense(source.tracks[0], t)
     moved = scale * np.linalg.norm(np.einsum("mk,kni->mni", dw, morph.deltas), axis=2).max()
     assert moved <= cert.bound
-    assert cert.bound <= 2.0 * moved * 1.01
+    assert cert.bound <= (moved * (1 + 1e-5) if by_vertex else 2.0 * moved * 1.01)
     # posed.measure sees the same vertices at the certificate's peak times.
     measured = posed.measure(skeleton, bodies, source, output, cert.peaks)[0]
     assert measured <= moved * (1 + 1e-12)
