@@ -7,16 +7,18 @@ mesh (its animated track, else ``node.weights``, else ``mesh.weights``, else zer
 a source and an output, with M(t) the output's skinning matrix of v (or its node's world
 linear map):
 
-    |x_out − x_src| ≤ |M_out u_src − M_src u_src| + ‖M_out‖ · Σ_k |Δw_k(t)| |δ_kv|
+    |x_out − x_src| ≤ |M_out u_src − M_src u_src| + ‖M_out‖ · |Σ_k Δw_k(t) δ_kv|
 
 The first term is the skeleton's, on the point u_src (the joint's ball must hold it: the
 bodies' radius adds Σ_k |δ_kv| for weights within [−1, 1], `radius_extra` the rest); the
-second is bounded per body j by ``S_j · max_t Σ_k |Δw_k(t)| g_jk``, with g_jk the largest
-|δ_kv| of j's points in j's frame (times ‖IBM_j‖ for skinned vertices) and S_j a bound on
-j's world scale over the output (`world_scale_bound`). Σ_k |Δw_k| g_k is convex on each
-piece between the two tracks' key times (LINEAR and STEP: each |Δw_k| is the absolute value
-of a linear function there), so its largest value is at a piece end: exact, not sampled.
-CUBICSPLINE weights are replaced by dense linear proxies whose deviation is added.
+second is bounded per body j by ``S_j · f_j · max_t max_v |Σ_k Δw_k(t) δ_kv|`` over j's
+vertices (f_j = ‖IBM_j‖ for skinned vertices, 1 on a rigid mesh) with S_j a bound on j's
+world scale over the output (`world_scale_bound`). Between the two tracks' key times
+(LINEAR and STEP) Δw is linear in t, so that vector's length is convex there and peaks at
+a piece end: exact, not sampled. Where evaluating every vertex would take too long
+(`VERTEX_WORK`) the bound per target, ``S_j · max_t Σ_k |Δw_k(t)| g_jk`` with g_jk the
+largest f_j·|δ_kv| of j's vertices, is used instead. CUBICSPLINE weights are replaced by
+dense linear proxies whose deviation is added.
 
 No I/O here. Times in seconds, lengths in scene units, weights unitless.
 """
