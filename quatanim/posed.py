@@ -884,15 +884,33 @@ def _subset(skeleton: Skeleton, keep: np.ndarray) -> Skeleton:
     return Skeleton(joints)
 
 
+def _largest_key_turn(clip: Clip) -> float:
+    """The largest turn (rad) between consecutive keys of any rotation track of `clip` that
+    slerps between its keys (a piece inside a key interval turns at most that much)."""
+    largest = 0.0
+    for track in clip.tracks:
+        if track.path == "rotation" and track.key_count > 1:
+            if track.interpolation != "LINEAR":
+                return math.inf  # (STEP holds, CUBICSPLINE curves: not judged by keys)
+            values = track.values
+            largest = max(largest, float(quat.angle_between(values[:-1], values[1:]).max()))
+    return largest
+
+
 def _split_turns(evaluator: _Evaluator, times: np.ndarray) -> np.ndarray:
     """`times` with midpoints added in pieces where a local rotation of either clip turns
-    more than `MAX_PIECE_TURN`, so end values determine each piece's arc."""
+    more than `MAX_PIECE_TURN`, so end values determine each piece's arc. (None can where
+    no key interval of either clip turns that much: `times` holds every key time.)"""
+    if max(_largest_key_turn(evaluator.source), _largest_key_turn(evaluator.output)) <= (
+        MAX_PIECE_TURN
+    ):
+        return times
     for _ in range(8):
         turns = []
         for i in range(0, times.size - 1, CHUNK):
             chunk = times[i : i + CHUNK + 1]
-            src = _sample(evaluator.skeleton, evaluator.source, chunk).rotation
-            out = _sample(evaluator.skeleton, evaluator.output, chunk).rotation
+            src = kinematics.local_transforms(evaluator.skeleton, evaluator.source, chunk)[1]
+            out = kinematics.local_transforms(evaluator.skeleton, evaluator.output, chunk)[1]
             turns.append(
                 np.maximum(
                     quat.angle_between(src[:, :-1], src[:, 1:]),
