@@ -16,9 +16,10 @@ vertices (f_j = ‖IBM_j‖ for skinned vertices, 1 on a rigid mesh) with S_j a 
 world scale over the output (`world_scale_bound`). Between the two tracks' key times
 (LINEAR and STEP) Δw is linear in t, so that vector's length is convex there and peaks at
 a piece end: exact, not sampled. Where evaluating every vertex would take too long
-(`VERTEX_WORK`) the bound per target, ``S_j · max_t Σ_k |Δw_k(t)| g_jk`` with g_jk the
-largest f_j·|δ_kv| of j's vertices, is used instead. CUBICSPLINE weights are replaced by
-dense linear proxies whose deviation is added.
+(`VERTEX_WORK`), j's vertices are grouped by the target that moves each most and the
+bound ``S_j · max_t max_g Σ_k |Δw_k(t)| g_gk`` is used instead, g_gk the largest
+f_j·|δ_kv| of group g (targets that move different vertices do not add up). CUBICSPLINE
+weights are replaced by dense linear proxies whose deviation is added.
 
 No I/O here. Times in seconds, lengths in scene units, weights unitless.
 """
@@ -82,6 +83,9 @@ class MorphGain:
     default: np.ndarray
     deltas: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
     members: list[tuple[int, np.ndarray, float]] = field(default_factory=list)
+    #: Per body, its vertices grouped by the target that moves each most: (joint, gains
+    #: (G, K)), each row the largest factor·|δ_kv| of a group (a bound between the two).
+    groups: list[tuple[int, np.ndarray]] = field(default_factory=list)
 
 
 def weights_at(
@@ -231,12 +235,19 @@ def morph_offset(
             continue
         per_weight = max(PROXY_SHARE * tolerance / largest, 1e-9)
         times, difference, margin = weights_difference(src, out, g.default, per_weight)
-        moved = ((np.abs(difference) + margin) @ g.gain.T) * scale  # (m, J)
+        error = np.abs(difference) + margin
+        moved = (error @ g.gain.T) * scale  # (m, J)
         exact = _vertex_by_vertex(g, difference, margin, scale)
         if exact is not None:
             held = np.zeros(count, bool)  # (bodies without vertices here keep 0 anyway)
             held[[joint for joint, _, _ in g.members]] = True
             moved = np.where(held, np.minimum(moved, exact), moved)  # the tighter bound
+        else:
+            # Vertices grouped by their main target: targets that move different vertices
+            # (a blend shape of the eyes, one of the mouth) no longer add up.
+            for joint, rows in g.groups:
+                grouped = (error @ rows.T).max(axis=1) * scale[joint]
+                moved[:, joint] = np.minimum(moved[:, joint], grouped)
         # Both are exact where one weight moves a vertex (up to rounding, which the same
         # relative margin as the posed bounds covers).
         total += moved.max(axis=0) * (1.0 + RELATIVE_MARGIN)
@@ -325,11 +336,17 @@ def gains_of(
         every = np.concatenate(deltas, axis=1)
         size = np.linalg.norm(every, axis=2)  # (K, n)
         gain = np.zeros((count, targets))
+        groups = []
+        main = np.argmax(size, axis=0) if targets else np.zeros(size.shape[1], np.intp)
         for j, vertices, factor in members:
-            if vertices.size:
-                gain[j] = np.maximum(gain[j], size[:, vertices].max(axis=1) * factor)
+            if not vertices.size:
+                continue
+            gain[j] = np.maximum(gain[j], size[:, vertices].max(axis=1) * factor)
+            rows = np.zeros((targets, targets))
+            np.maximum.at(rows, main[vertices], size[:, vertices].T * factor)
+            groups.append((j, rows[np.any(rows > 0, axis=1)]))
         default = np.zeros(targets)
         first = parts[driver][0][0].default
         default[: first.size] = first[:targets]
-        out.append(MorphGain(driver, gain, default, every, members))
+        out.append(MorphGain(driver, gain, default, every, members, groups))
     return out

@@ -295,3 +295,27 @@ def test_the_plotted_bound_holds_the_morphed_vertices(tmp_path):
     assert measured.max() > 0.3 * 0.005 * source.bodies.size
     assert np.all(bound >= measured * (1 - 1e-9))
     assert np.all(bound <= 0.005 * source.bodies.size * (1 + 1e-9))
+
+
+def test_targets_on_different_vertices_do_not_add_up(monkeypatch):
+    """Without the vertex-by-vertex evaluation (a face with many blend shapes), vertices
+    grouped by their main target keep two targets that move different vertices (the eyes,
+    the mouth) from adding up: the bound is the larger of the two, not their sum."""
+    monkeypatch.setattr(morphs, "VERTEX_WORK", 0)
+    verts = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    deltas = np.zeros((2, 8, 3))
+    deltas[0, :4] = [0.5, 0.0, 0.0]  # the first target moves the first four vertices
+    deltas[1, 4:] = [0.0, 0.4, 0.0]  # the second the other four
+    skeleton = Skeleton([Joint("m", None, np.zeros(3), node=0)])
+    morph = morphs.MorphTargets(0, deltas, np.zeros(2))
+    (gain,) = morphs.gains_of(1, {0: (verts, morph)}, [])
+    radius = np.linalg.norm(verts, axis=1) + np.linalg.norm(deltas, axis=2).sum(axis=0)
+    bodies = posed.Bodies(radius, ["mesh"], {0: verts}, [], 4.0, 0.0, {0: morph}, [gain])
+    times = np.array([0.0, 1.0])
+    source = Clip(
+        "c", [Track("m", "weights", times, np.array([[0.0, 0.0], [1.0, 1.0]]), "LINEAR", 0)]
+    )
+    output = Clip("c", [source.tracks[0].with_keys(times, np.array([[0.1, 0.1], [1.0, 1.0]]))])
+    cert = posed.certify(skeleton, source, output, bodies.radius, target=1.0, morph=[gain])
+    exact = max(0.1 * 0.5, 0.1 * 0.4)
+    assert exact <= cert.bound <= exact * (1 + 1e-5)  # the sum would be 0.09
