@@ -778,7 +778,8 @@ def info(
     animation, the bytes of animation data as stored. Then the posed model: its size (what
     --distance-tolerance percentages are of) and per node what it moves (skinned vertices,
     a mesh, shell points) and its reach (the farthest point it moves from its origin, over
-    every animation: a rotation error of θ rad there moves a point by up to θ·reach).
+    every animation: a rotation error of θ rad there moves a point by up to θ·reach);
+    nodes whose weights drive morph targets, with how far a unit of one weight moves a point.
 
     \b
     Examples:

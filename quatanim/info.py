@@ -54,7 +54,12 @@ JSON schema (stable key order; numbers in seconds, degrees, degrees per second, 
                                            # the node of a skinned mesh moves nothing)
            "radius": float,                # ball around the node holding its points
            "reach": float}                 # farthest any point it moves gets from its
-        ]                                  # origin, over every animation
+        ],                                 # origin, over every animation
+        "morphs": [                        # nodes whose weights drive POSITION targets
+          {"joint": int, "node": int | null,
+           "targets": int,                 # how many
+           "moves": float}                 # farthest a unit of one weight moves a point
+        ]
       }
     }
 
@@ -141,7 +146,28 @@ def model_figures(model: Any, max_samples: int = REACH_SAMPLES) -> dict[str, Any
         "size_from": model.size_from,
         "shell": model.shell,
         "joints": joints,
+        "morphs": _morph_figures(model),
     }
+
+
+def _morph_figures(model: Any) -> list[dict[str, Any]]:
+    """Per node whose weights drive POSITION morph targets: its joint, how many targets,
+    and the farthest one unit of a single weight moves a point (scene units, at the
+    largest world scale any animation gives the bodies)."""
+    from quatanim import morphs
+    from quatanim.model import Clip
+
+    skeleton = model.skeleton
+    clips = model.clips or [Clip(None, [])]
+    scale = np.max([morphs.world_scale_bound(skeleton, c) for c in clips], axis=0)
+    out = []
+    for g in model.bodies.morph_gains:
+        joint = skeleton.joints[g.driver]
+        moves = float((g.gain * scale[:, None]).max()) if g.gain.size else 0.0
+        out.append(
+            {"joint": g.driver, "node": joint.node, "targets": int(g.gain.shape[1]), "moves": moves}
+        )
+    return out
 
 
 def _pointer_channels(doc: Any, clip: Clip) -> list[dict[str, Any]]:
@@ -275,7 +301,6 @@ def encoding_text(enc: dict[str, Any] | None) -> str:
     if enc.get("compression"):
         parts.append(enc["compression"].split("_", 1)[0])
     return " ".join(parts)
-
 
 
 def to_json(info: dict[str, Any]) -> str:
@@ -432,4 +457,10 @@ def _model_text(model: dict[str, Any]) -> list[str]:
     out.append(line(headers))
     out.append(line(["-" * w for w in widths]))
     out.extend(line(r) for r in rows)
+    for m in model.get("morphs", []):
+        node = "-" if m["node"] is None else f"#{m['node']}"
+        out.append(
+            f"morph targets: {node} drives {m['targets']} (a unit of one weight moves a point "
+            f"up to {m['moves']:.4g})"
+        )
     return out

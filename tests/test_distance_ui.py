@@ -414,8 +414,8 @@ def test_info_model_json_on_fox():
         "animations",
         "model",
     ]
-    assert list(model) == ["size", "size_from", "shell", "joints"]
-    assert model["size_from"] == "meshes"
+    assert list(model) == ["size", "size_from", "shell", "joints", "morphs"]
+    assert model["size_from"] == "meshes" and model["morphs"] == []
     # Independent: Fox rests in its bind pose, so the skinned vertices are the POSITION
     # accessor's, whose min/max the file states.
     doc = load_gltf(FOX)
@@ -458,6 +458,27 @@ def test_info_model_text_on_fox():
     assert re.fullmatch(r"  #0  root +shell   1\.756  124\.7", lines[start + 3])
     assert re.fullmatch(r"  #2    _rootJoint +shell .*", lines[start + 4])
     assert re.fullmatch(r"  #8 {16}b_Head_05 +skin +31\.27 +31\.27", lines[start + 10])
+
+
+def test_info_shows_what_morph_weights_move():
+    """AnimatedMorphCube's node (scaled by 100) drives two targets: a unit of one weight
+    moves a vertex by the node's scale times the longest displacement of a target."""
+    path = ASSETS / "AnimatedMorphCube" / "glTF" / "AnimatedMorphCube.gltf"
+    model = json.loads(run("info", path, "--json").output)["model"]
+    (morph,) = model["morphs"]
+    doc = load_gltf(path)
+    prim = doc.json["meshes"][0]["primitives"][0]
+    longest = max(
+        float(np.linalg.norm(doc.read_accessor(t["POSITION"]), axis=1).max())
+        for t in prim["targets"]
+    )
+    scale = max(doc.json["nodes"][0].get("scale", [1, 1, 1]))
+    assert (morph["node"], morph["targets"]) == (0, len(prim["targets"]))
+    assert morph["moves"] == pytest.approx(scale * longest, rel=1e-9)
+    text = run("info", path).output.splitlines()
+    moves = f"{scale * longest:.4g}"
+    line = f"morph targets: #0 drives 2 (a unit of one weight moves a point up to {moves})"
+    assert line in text
 
 
 def test_info_model_without_geometry():
