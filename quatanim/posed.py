@@ -66,6 +66,10 @@ RELATIVE_MARGIN = 1e-6
 MAX_LEVELS = 14
 #: Sample times kept as `Displacement.peaks`.
 PEAKS = 64
+#: Joints × pieces from which `certify` runs its groups on threads. Below it, Python's share
+#: of the work makes threads slower (Fox's animations, about 6,000, by a third); above it
+#: they pay (a 31-joint capture, about 230,000: half the time).
+THREADED_WORK = 50_000
 #: A piece in which any local rotation turns more than this (rad) is split first, so the
 #: angular velocity read from its end values is that of the shorter arc players take.
 MAX_PIECE_TURN = math.pi / 2
@@ -681,7 +685,9 @@ def certify(
     samples = 0
     bound_tracks = kinematics.bind_tracks(skeleton, source)
     out_tracks = kinematics.bind_tracks(skeleton, output)
-    for chain in _groups(skeleton, relevant, bound_tracks, out_tracks):
+    groups = _groups(skeleton, relevant, bound_tracks, out_tracks)
+
+    def run(chain: list[int]) -> tuple[np.ndarray, Displacement]:
         members = set(chain)
         sub = _subset(skeleton, np.isin(np.arange(count), chain))
         src = _only(source, [t for (j, _), t in bound_tracks.items() if j in members])
@@ -700,6 +706,15 @@ def certify(
             levels=levels,
             clusters=balls.subset(index),
         )
+        return index, part
+
+    from quatanim.resample import job_mapper
+
+    # The groups are independent (the compiled piece bounds release the GIL): on all cores
+    # where they are big enough to pay for the threads, merged in group order (the result
+    # does not depend on the threads).
+    big = _cost(groups, bound_tracks, out_tracks) >= THREADED_WORK
+    for index, part in job_mapper(None if big else 1, len(groups))(run, groups):
         per_joint[index] = np.maximum(per_joint[index], part.per_joint)
         samples += part.samples
         peaks.append(part.peaks)
@@ -724,12 +739,7 @@ def _groups(
     tree, whichever costs less (joints × pieces, the pieces cut at the group's key times)."""
 
     def cost(groups: list[list[int]]) -> int:
-        total = 0
-        for group in groups:
-            members = set(group)
-            times = [t.times for (j, _), t in (*source.items(), *output.items()) if j in members]
-            total += len(group) * (np.unique(np.concatenate(times)).size if times else 1)
-        return total
+        return _cost(groups, source, output)
 
     chains = _chains(skeleton, relevant)
     trees: dict[int, list[int]] = {}
@@ -737,6 +747,20 @@ def _groups(
         trees.setdefault(chain[0], []).extend(chain)
     whole = [sorted(set(tree)) for tree in trees.values()]
     return chains if cost(chains) < cost(whole) else whole
+
+
+def _cost(
+    groups: list[list[int]],
+    source: dict[tuple[int, str], Track],
+    output: dict[tuple[int, str], Track],
+) -> int:
+    """What certifying `groups` costs: joints × pieces (cut at each group's key times)."""
+    total = 0
+    for group in groups:
+        members = set(group)
+        times = [t.times for (j, _), t in (*source.items(), *output.items()) if j in members]
+        total += len(group) * (np.unique(np.concatenate(times)).size if times else 1)
+    return total
 
 
 def _chains(skeleton: Skeleton, relevant: np.ndarray) -> list[list[int]]:

@@ -564,3 +564,27 @@ def test_singular_range_brackets_the_svd(seed: int):
         assert np.all(top <= exact[:, 0] * (1 + 2e-7) + 1e-300)
         assert np.all(bottom <= exact[:, -1] * (1 + 1e-12) + 1e-300)
         assert np.all(bottom >= exact[:, -1] - 2e-7 * exact[:, 0])
+
+
+@settings(max_examples=20, deadline=None)
+@given(rigs())
+def test_certificate_on_threads_is_the_serial_one(rig):
+    """Chain groups certified on threads (big files) give exactly the serial result."""
+    skeleton, source, output, radius = rig
+    if not source.tracks and not output.tracks:
+        return
+    serial = posed.certify(skeleton, source, output, radius, target=0.01)
+    old = posed.THREADED_WORK
+    posed.THREADED_WORK = 0
+    try:
+        threaded = posed.certify(skeleton, source, output, radius, target=0.01)
+    finally:
+        posed.THREADED_WORK = old
+    assert threaded.bound == serial.bound and threaded.measured == serial.measured
+    assert np.array_equal(threaded.per_joint, serial.per_joint)
+    assert np.array_equal(threaded.peaks, serial.peaks)
+    assert (threaded.joint, threaded.time, threaded.samples) == (
+        serial.joint,
+        serial.time,
+        serial.samples,
+    )
