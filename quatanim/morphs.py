@@ -65,10 +65,6 @@ class MorphTargets:
         """Morphed positions (m, n, 3) of base positions `base` (n, 3) at weights (m, K)."""
         return base[None] + np.einsum("mk,kni->mni", weights, self.deltas)
 
-    def offsets(self, weights: np.ndarray) -> np.ndarray:
-        """Σ_k w_k δ_k (m, n, 3) at weights (m, K): the morph displacement alone."""
-        return np.einsum("mk,kni->mni", weights, self.deltas)
-
 
 @dataclass
 class MorphGain:
@@ -123,23 +119,28 @@ def world_scale_bound(skeleton: Skeleton, clip: Clip) -> np.ndarray:
     out = np.ones(len(skeleton.joints))
     for j, joint in enumerate(skeleton.joints):
         track = tracks.get((j, "scale"))
-        local = _largest_scale(track) if track is not None else float(np.abs(joint.scale).max())
+        local = (
+            float(largest_components(track).max())
+            if track is not None
+            else float(np.abs(joint.scale).max())
+        )
         out[j] = local * (out[joint.parent] if joint.parent is not None else 1.0)
     return out
 
 
-def _largest_scale(track: Track) -> float:
+def largest_components(track: Track) -> np.ndarray:
+    """A bound (width,) on each component's absolute value at every instant the track
+    plays: the largest at its keys (LINEAR, STEP), plus for CUBICSPLINE the tangents' share
+    of a segment (h00 p0 + h01 p1 is a convex combination; |h10|, |h11| ≤ 4/27)."""
     values = np.asarray(track.values, dtype=np.float64)
     if track.interpolation != "CUBICSPLINE":
-        return float(np.abs(values).max())
-    # values (n, 3, 3): in-tangent, value, out-tangent. On a segment of length h the curve
-    # is h00 p0 + h01 p1 (a convex combination) + h h10 m0 + h h11 m1.
-    points = np.abs(values[:, 1]).max()
+        return np.abs(values).max(axis=0)
+    points = np.abs(values[:, 1]).max(axis=0)  # (in-tangent, value, out-tangent) per key
     if track.key_count < 2:
-        return float(points)
+        return points
     h = np.diff(track.times)[:, None]
     tangents = (np.abs(values[:-1, 2]) + np.abs(values[1:, 0])) * h * HERMITE_TANGENT
-    return float(points + tangents.max())
+    return points + tangents.max(axis=0)
 
 
 def radius_extra(gains: list[MorphGain], source: Clip, skeleton: Skeleton) -> np.ndarray:
@@ -149,15 +150,8 @@ def radius_extra(gains: list[MorphGain], source: Clip, skeleton: Skeleton) -> np
     tracks = kinematics.bind_tracks(skeleton, source)
     for g in gains:
         track = tracks.get((g.driver, "weights"))
-        values = track.key_values if track is not None else g.default[None]
-        largest = np.abs(
-            _fit(np.asarray(values, float).reshape(values.shape[0], -1), g.default.size)
-        ).max(axis=0)
-        if track is not None and track.interpolation == "CUBICSPLINE" and track.key_count > 1:
-            cubic = np.asarray(track.values, float)
-            h = np.diff(track.times)[:, None]
-            over = ((np.abs(cubic[:-1, 2]) + np.abs(cubic[1:, 0])) * h).max(axis=0)
-            largest = largest + HERMITE_TANGENT * _fit(over[None], g.default.size)[0]
+        largest = largest_components(track) if track is not None else np.abs(g.default)
+        largest = _fit(largest[None], g.default.size)[0]
         extra += g.gain @ np.maximum(largest - 1.0, 0.0)
     return extra
 
