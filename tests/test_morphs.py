@@ -319,3 +319,26 @@ def test_targets_on_different_vertices_do_not_add_up(monkeypatch):
     cert = posed.certify(skeleton, source, output, bodies.radius, target=1.0, morph=[gain])
     exact = max(0.1 * 0.5, 0.1 * 0.4)
     assert exact <= cert.bound <= exact * (1 + 1e-5)  # the sum would be 0.09
+
+
+@pytest.mark.gltf_invalid_ok  # (the input is broken on purpose)
+def test_a_morph_target_of_the_wrong_shape_is_a_one_line_error(tmp_path):
+    """A POSITION target that is not one VEC3 per vertex: exit code 1, the file and the
+    target's JSON pointer named, nothing written."""
+    import shutil
+
+    folder = tmp_path / "cube"
+    shutil.copytree(MORPH_CUBE.parent, folder)
+    path = folder / MORPH_CUBE.name
+    doc = json.loads(path.read_text())
+    prim = doc["meshes"][0]["primitives"][0]
+    prim["targets"][1]["POSITION"] = prim["attributes"]["TANGENT"]  # VEC4
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "out.glb"
+    result = run("resample", path, "-o", out, "--distance-tolerance", "0.1%")
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines() == [
+        f"Error: {path}: /meshes/0/primitives/0/targets/1/POSITION: expected 24 VEC3 "
+        "displacements (one per vertex)"
+    ]
+    assert not out.exists()
