@@ -137,7 +137,7 @@ def reach_table(
     if times.size > max_samples:
         times = times[np.linspace(0, times.size - 1, max_samples).astype(int)]
     pose = kinematics.world_transforms(skeleton, clip, times)
-    scale = posed.sigma_max(pose.world_matrix)  # (J, m): ‖A‖, rounded up
+    scale = np.linalg.norm(pose.world_matrix, ord=2, axis=(2, 3))  # (J, m)
     world_radius = np.asarray(radius)[:, None] * scale
     count = len(skeleton.joints)
     table = np.zeros((count, count))
