@@ -810,7 +810,7 @@ def displacement_curve(
     ball = np.zeros(m)
     moves = bodies.moves
     shells = np.flatnonzero(np.asarray(bodies.kind) == "shell")
-    shell_points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * bodies.shell
+    shell_points = posed.shell_points(bodies.shell)
     ref_tracks = kinematics.bind_tracks(skeleton, reference)
     other_tracks = kinematics.bind_tracks(skeleton, other)
     for start in range(0, m, CURVE_CHUNK):
@@ -832,14 +832,14 @@ def displacement_curve(
                 a.world_matrix,
                 b.world_position,
                 b.world_matrix,
-                posed.morphed_points((skin.positions, skin.morph), ref_tracks, t),
-                posed.morphed_points((skin.positions, skin.morph), other_tracks, t),
+                posed.morphed_points(skin.positions, skin.morph, ref_tracks, t),
+                posed.morphed_points(skin.positions, skin.morph, other_tracks, t),
             )
             worst = np.maximum(worst, moved.max(axis=1))
         for j, verts in bodies.rigid.items():
             morph = bodies.rigid_morph.get(j)
-            va = posed.morphed_points((verts, morph), ref_tracks, t)
-            vb = posed.morphed_points((verts, morph), other_tracks, t)
+            va = posed.morphed_points(verts, morph, ref_tracks, t)
+            vb = posed.morphed_points(verts, morph, other_tracks, t)
             va = np.broadcast_to(verts, (t.size, *verts.shape)) if va is None else va
             vb = np.broadcast_to(verts, (t.size, *verts.shape)) if vb is None else vb
             pa = a.world_position[j][:, None] + np.einsum("kij,knj->kni", a.world_matrix[j], va)

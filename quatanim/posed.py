@@ -89,6 +89,12 @@ class SkinnedVertices:
     morph: MorphTargets | None = None
 
 
+def shell_points(shell: float) -> np.ndarray:
+    """A shell body's seven points in its joint's frame (7, 3): the origin, then ±`shell`
+    along x, y and z."""
+    return np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * float(shell)
+
+
 #: Balls per body in `Clusters.of_points` (a k-d split in halves: a power of two).
 CLUSTERS = 8
 
@@ -254,7 +260,7 @@ class Bodies:
         that carries no geometry (each of the seven points its own ball of radius 0)."""
         shells = np.asarray(self.kind) == "shell"
         radius = np.where(shells, float(shell), self.radius)
-        points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * float(shell)
+        points = shell_points(shell)
         balls = [
             Clusters(np.full(7, j, np.intp), points, np.zeros(7)) for j in np.flatnonzero(shells)
         ]
@@ -347,14 +353,14 @@ def skin_displacements(
 
 
 def morphed_points(
-    skin_or_rigid: tuple[np.ndarray, MorphTargets | None],
+    base: np.ndarray,
+    morph: MorphTargets | None,
     tracks: dict[tuple[int, str], Track],
     times: np.ndarray,
 ) -> np.ndarray | None:
     """Bind-space (or mesh-frame) points (m, n, 3) of vertices `base` (n, 3) with their
     morph targets at `times` as `tracks` (`kinematics.bind_tracks`) weigh them; None
     without targets (the points do not move)."""
-    base, morph = skin_or_rigid
     if morph is None:
         return None
     weights = morphs.weights_at(tracks, morph.driver, morph.default, times)
@@ -393,7 +399,7 @@ def measure(
     skeleton: Skeleton, bodies: Bodies, source: Clip, output: Clip, times: np.ndarray
 ) -> tuple[float, int, int | None, float]:
     """The largest displacement of actual points at `times` (skinned vertices by linear
-    blend skinning, mesh vertices, the six shell points of shell bodies): (distance, joint,
+    blend skinning, mesh vertices, the seven shell points of shell bodies): (distance, joint,
     vertex (None for shell points), time)."""
     times = np.asarray(times, dtype=np.float64)
     if not times.size:
@@ -403,7 +409,7 @@ def measure(
     out = kinematics.world_transforms(skeleton, output, times)
     src_tracks = kinematics.bind_tracks(skeleton, source)
     out_tracks = kinematics.bind_tracks(skeleton, output)
-    shell_points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * bodies.shell
+    points = shell_points(bodies.shell)
     for skin in bodies.skinned:
         d = skin_displacements(
             skin,
@@ -411,8 +417,8 @@ def measure(
             src.world_matrix,
             out.world_position,
             out.world_matrix,
-            morphed_points((skin.positions, skin.morph), src_tracks, times),
-            morphed_points((skin.positions, skin.morph), out_tracks, times),
+            morphed_points(skin.positions, skin.morph, src_tracks, times),
+            morphed_points(skin.positions, skin.morph, out_tracks, times),
         )  # (m, n)
         m, v = (int(x) for x in np.unravel_index(int(np.argmax(d)), d.shape))
         if d[m, v] > worst[0]:
@@ -420,8 +426,8 @@ def measure(
             worst = (float(d[m, v]), int(skin.joints[v, w]), v, float(times[m]))
     rigid_points = {
         j: (
-            morphed_points((verts, bodies.rigid_morph.get(j)), src_tracks, times),
-            morphed_points((verts, bodies.rigid_morph.get(j)), out_tracks, times),
+            morphed_points(verts, bodies.rigid_morph.get(j), src_tracks, times),
+            morphed_points(verts, bodies.rigid_morph.get(j), out_tracks, times),
         )
         for j, verts in bodies.rigid.items()
     }
@@ -440,10 +446,10 @@ def measure(
         if shells:
             js = np.asarray(shells)
             a = src.world_position[js, m][:, None] + np.einsum(
-                "jik,pk->jpi", src.world_matrix[js, m], shell_points
+                "jik,pk->jpi", src.world_matrix[js, m], points
             )
             b = out.world_position[js, m][:, None] + np.einsum(
-                "jik,pk->jpi", out.world_matrix[js, m], shell_points
+                "jik,pk->jpi", out.world_matrix[js, m], points
             )
             d = np.linalg.norm(a - b, axis=-1).max(axis=1)
             k = int(np.argmax(d))

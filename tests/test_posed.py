@@ -497,7 +497,10 @@ def test_shell_points_are_certified_as_the_seven_points():
     rng = np.random.default_rng(4)
     dp, da = rng.normal(0, 1, (2, 3, 3)), rng.normal(0, 1, (2, 3, 3, 3))
     got = bodies.clusters.displacement(dp, da, posed.sigma_max(da), bodies.radius)
-    points = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * 0.5
+    points = (
+        np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]])
+        * 0.5
+    )
     exact = np.linalg.norm(dp[0][:, None] + np.einsum("mik,pk->mpi", da[0], points), axis=2)
     assert np.allclose(got[0], exact.max(axis=1), rtol=1e-14)
     assert np.all(got[0] < np.linalg.norm(dp[0], axis=1) + 0.5 * posed.sigma_max(da[0]))
