@@ -508,7 +508,12 @@ def proxied(
     )
     if not keys:
         return Proxied(source, output, margin, relative)
-    chains = _chains(skeleton, bodies.radius, source, output)
+    # The points as each clip's morph weights can place them.
+    widened = bodies.radius + np.maximum(
+        morphs.morph_reach(bodies.morph_gains, source, skeleton),
+        morphs.morph_reach(bodies.morph_gains, output, skeleton),
+    )
+    chains = _chains(skeleton, widened, source, output)
     members = distance.subtree_members(skeleton)
     own = np.zeros(count, int)
     for j, _ in keys:

@@ -250,7 +250,9 @@ def resample_within_distance(
     """
     bound = kinematics.bind_tracks(skeleton, clip)
     joint_of = {id(t): j for (j, _), t in bound.items()}
-    table, parent_scale = reach_table(skeleton, clip, radius)
+    # The bodies as far as the clip's morph weights can move their points.
+    widened = np.asarray(radius) + morphs.morph_reach(list(morph), clip, skeleton)
+    table, parent_scale = reach_table(skeleton, clip, widened)
     reach = joint_reach(table)
     members = subtree_members(skeleton)
     caps = {

@@ -9,8 +9,8 @@ linear map):
 
     |x_out − x_src| ≤ |M_out u_src − M_src u_src| + ‖M_out‖ · |Σ_k Δw_k(t) δ_kv|
 
-The first term is the skeleton's, on the point u_src (the joint's ball must hold it: the
-bodies' radius adds Σ_k |δ_kv| for weights within [−1, 1], `radius_extra` the rest); the
+The first term is the skeleton's, on the point u_src (the joint's balls must hold it:
+`morph_reach` widens them by what the source's weights reach); the
 second is bounded per body j by ``S_j · f_j · max_t max_v |Σ_k Δw_k(t) δ_kv|`` over j's
 vertices (f_j = ‖IBM_j‖ for skinned vertices, 1 on a rigid mesh) with S_j a bound on j's
 world scale over the output (`world_scale_bound`). Between the two tracks' key times
@@ -143,17 +143,28 @@ def largest_components(track: Track) -> np.ndarray:
     return points + tangents.max(axis=0)
 
 
-def radius_extra(gains: list[MorphGain], source: Clip, skeleton: Skeleton) -> np.ndarray:
-    """What each body's radius (J,) must add where the source's weights go beyond [−1, 1]
-    (the bodies' radius holds every target at up to unit weight)."""
-    extra = np.zeros(len(skeleton.joints))
+def morph_reach(gains: list[MorphGain], source: Clip, skeleton: Skeleton) -> np.ndarray:
+    """How far (J,) the weights `source` plays can move each body's points from where the
+    mesh stores them, in the body's frame: the largest f_j · Σ_k W_k |δ_kv| over its
+    vertices, W_k the largest |w_k| the animation reaches (its track, or the default
+    weights): the certificate widens each body's balls by it. A clip that leaves the
+    weights at zero widens nothing."""
+    reach = np.zeros(len(skeleton.joints))
     tracks = kinematics.bind_tracks(skeleton, source)
     for g in gains:
         track = tracks.get((g.driver, "weights"))
         largest = largest_components(track) if track is not None else np.abs(g.default)
         largest = _fit(largest[None], g.default.size)[0]
-        extra += g.gain @ np.maximum(largest - 1.0, 0.0)
-    return extra
+        if not np.any(largest):
+            continue
+        if g.members and g.deltas.size:
+            moved = largest[: g.deltas.shape[0]] @ np.linalg.norm(g.deltas, axis=2)  # (n,)
+            for joint, vertices, factor in g.members:
+                if vertices.size:
+                    reach[joint] = max(reach[joint], float(moved[vertices].max()) * factor)
+        else:
+            reach = np.maximum(reach, g.gain @ largest)
+    return reach
 
 
 def weights_error(

@@ -663,10 +663,10 @@ def certify(
     decides). `radius` (J,) is each joint's body radius (0: its origin only); `moves` (J,
     bool) says which joints have a body at all (default all; the node of a skinned mesh
     moves none of its vertices). `morph` (`Bodies.morph_gains`) adds what the weights'
-    errors move (`quatanim.morphs.morph_offset`) to each body's bound, and widens the
-    radius where source weights leave [−1, 1]. `clusters` (`Bodies.clusters`): the
-    bodies' points as balls, used instead of the ball about the origin where a joint has
-    them.
+    errors move (`quatanim.morphs.morph_offset`) to each body's bound, and widens each
+    body by what the source's weights can move its points (`morphs.morph_reach`).
+    `clusters` (`Bodies.clusters`): the bodies' points as balls, used instead of the ball
+    about the origin where a joint has them.
 
     A joint's pose depends only on its ancestors, so each chain from a root to a leaf is
     certified on its own, its pieces cut at the key times of its own tracks only (a joint
@@ -680,7 +680,7 @@ def certify(
     peaks: list[np.ndarray] = []
     balls = clusters if clusters is not None else Clusters.empty()
     if morph:
-        wider = morphs.radius_extra(morph, source, skeleton)
+        wider = morphs.morph_reach(morph, source, skeleton)
         radius = radius + wider
         balls = balls.widened(wider)
         found, at = morphs.morph_offset(skeleton, morph, source, output, target)

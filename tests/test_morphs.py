@@ -53,8 +53,11 @@ def _dense(track: Track, t: np.ndarray) -> np.ndarray:
 
 
 def _grid(*tracks: Track | None) -> np.ndarray:
+    """Dense times over the tracks, with every key time and the instant before it (where
+    a STEP track still holds its previous value)."""
     keys = np.concatenate([t.times for t in tracks if t is not None])
-    return np.unique(np.concatenate([np.linspace(keys.min() - 0.1, keys.max() + 0.1, 4001), keys]))
+    dense = np.linspace(keys.min() - 0.1, keys.max() + 0.1, 4001)
+    return np.unique(np.concatenate([dense, keys, np.nextafter(keys, -np.inf)]))
 
 
 def _track(times, values, interpolation="LINEAR"):
@@ -114,8 +117,9 @@ def test_weights_error_peaks_at_the_piece_ends_it_returns(data, kinds, gain):
     if kinds[0] != "CUBICSPLINE":
         exact = np.abs(_dense(output, times) - _dense(source, times)) @ g
         assert exact.max() <= bound + 1e-12
-        # Left limits are ends too, so dense sampling gets within its spacing of them.
-        assert dense >= bound - 1e-3 * (1 + bound) * float(g.sum()) * 10
+        # The ends are values of the curves (left limits included): the dense times,
+        # which hold every key and the instant before it, reach the bound.
+        assert dense >= bound * (1 - 1e-9) - 1e-9
 
 
 def test_weights_error_against_the_default_weights():
@@ -170,7 +174,7 @@ def _rigid_cube(
     skeleton = Skeleton([Joint("cube", None, np.zeros(3), scale=np.full(3, scale), node=0)])
     morph = morphs.MorphTargets(0, deltas, np.zeros(2))
     (gain,) = morphs.gains_of(1, {0: (verts, morph)}, [])
-    radius = np.linalg.norm(verts, axis=1) + np.linalg.norm(deltas, axis=2).sum(axis=0)
+    radius = np.linalg.norm(verts, axis=1)  # as the mesh stores them: weights at zero
     bodies = posed.Bodies(radius, ["mesh"], {0: verts}, [], 4.0, 0.0, {0: morph}, [gain])
     times = np.linspace(0.0, 2.0, weights.shape[0])
     clip = Clip("c", [Track("cube", "weights", times, weights, "LINEAR", 0)])
@@ -208,13 +212,17 @@ def test_certificate_adds_the_weights_share_and_it_bounds_the_vertices(
     assert measured >= 0.9 * moved
 
 
-def test_weights_beyond_one_widen_the_radius_the_rotations_act_on():
-    """A rotation error acts on morphed points: with source weights up to 1.5 they reach
-    beyond the radius read from the file, and the certificate widens it."""
+def test_the_weights_an_animation_plays_widen_the_bodies_the_rotations_act_on():
+    """A rotation error acts on morphed points: the certificate widens the body by what
+    the source's weights reach (up to 1.5 here: Σ_k 1.5 |δ_kv| at the farthest vertex),
+    so the bound holds the morphed points; weights that stay at zero widen nothing."""
     weights = np.array([[0.0, 0.0], [1.5, 1.5], [0.0, 1.5]])
     skeleton, bodies, clip = _rigid_cube(Path("."), weights, 1.0)
-    extra = morphs.radius_extra(bodies.morph_gains, clip, skeleton)
-    assert extra[0] == pytest.approx(0.5 * (0.3 * math.sqrt(3)) + 0.5 * 0.7)
+    (morph,) = bodies.rigid_morph.values()
+    reach = morphs.morph_reach(bodies.morph_gains, clip, skeleton)
+    assert reach[0] == pytest.approx(1.5 * (0.3 * math.sqrt(3)) + 1.5 * 0.7)
+    still = Clip("c", [clip.tracks[0].with_keys(clip.tracks[0].times, np.zeros((3, 2)))])
+    assert morphs.morph_reach(bodies.morph_gains, still, skeleton)[0] == 0.0
     turn = Track(
         "cube", "rotation", np.array([0.0, 2.0]), np.array([[0, 0, 0, 1.0]] * 2), "LINEAR", 0
     )
@@ -225,12 +233,21 @@ def test_weights_beyond_one_widen_the_radius_the_rotations_act_on():
         skeleton, source, output, bodies.radius, target=1.0, morph=bodies.morph_gains
     )
     t = np.linspace(0.0, 2.0, 2001)
-    w = _dense(clip.tracks[0], t)
-    (morph,) = bodies.rigid_morph.values()
-    points = morph.positions(bodies.rigid[0], w)  # (m, n, 3)
+    points = morph.positions(bodies.rigid[0], _dense(clip.tracks[0], t))  # (m, n, 3)
     far = float(np.linalg.norm(points, axis=2).max())
-    assert far > bodies.radius[0]  # the file's radius alone would not hold them
+    assert far > bodies.radius[0]  # the stored vertices' radius alone would not hold them
     assert cert.bound >= 2 * math.sin(0.005) * far
+    # Without the weights moving, the same rotation error is certified on the stored
+    # vertices alone.
+    plain = posed.certify(
+        skeleton,
+        Clip("c", [still.tracks[0], turn]),
+        Clip("c", [still.tracks[0], tilted]),
+        bodies.radius,
+        target=1.0,
+        morph=bodies.morph_gains,
+    )
+    assert plain.bound <= 2 * math.sin(0.005) * bodies.radius[0] * (1 + 1e-5)
 
 
 def test_reader_keeps_the_morph_targets_and_default_weights():

@@ -11,9 +11,10 @@ For every joint of a `Skeleton` read from a document (`gltf_read.read_skeleton`)
 
 A body is kept as the radius of the smallest origin-centred ball holding its points (the
 certificate works on that ball) plus the points themselves (for measuring actual vertices).
-Morph targets widen a vertex's reach by the largest displacement any target can add at a
-weight within [−1, 1], and are kept (`quatanim.morphs.MorphTargets`) so that the weights'
-own errors are certified and measured too.
+Bodies hold the vertices as the mesh stores them (morph targets at weight 0); the targets
+are kept (`quatanim.morphs`) so that the certificate widens each body by what the weights
+an animation plays can add (`morphs.morph_reach`), and certifies and measures the
+weights' own errors.
 """
 
 from __future__ import annotations
@@ -83,12 +84,6 @@ def _morph_of(deltas: np.ndarray | None, driver: int, default: np.ndarray) -> Mo
     return MorphTargets(driver, padded, default)
 
 
-def _morph_reach(deltas: np.ndarray | None) -> np.ndarray:
-    """Per vertex, the sum of |target displacement| over the morph targets (n,): how far
-    weights within [−1, 1] can move it (empty without targets)."""
-    return np.linalg.norm(deltas, axis=2).sum(axis=0) if deltas is not None else np.zeros(0)
-
-
 def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = None) -> Bodies:
     """The `Bodies` of `skeleton` (read from `doc`) from the document's meshes and skins;
     nodes without geometry get shell points at `shell` (None: see `Bodies.with_shell`)."""
@@ -102,8 +97,8 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
     rigid_morph: dict[int, MorphTargets] = {}
     skinned: list[SkinnedVertices] = []
     skin_morphs: list[tuple[MorphTargets, np.ndarray, np.ndarray, np.ndarray]] = []
-    # Per joint, its points in its frame and how far morph targets can move each.
-    points_of: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    # Per joint, its points in its frame.
+    points_of: dict[int, list[np.ndarray]] = {}
     nodes = doc.items("nodes")
     meshes = doc.items("meshes")
     skins = doc.items("skins")
@@ -139,7 +134,6 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
                 where = f"/meshes/{me}/primitives/{p}"
                 pos = _vertices(doc, prim, where)
                 deltas = _morph_deltas(doc, prim, where, pos.shape[0])
-                reach = _morph_reach(deltas)
                 sets = []
                 for k in range(4):
                     jk, wk = f"JOINTS_{k}", f"WEIGHTS_{k}"
@@ -172,14 +166,10 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
                         continue
                     js = joints[used, col]
                     u = np.einsum("nij,nj->ni", ibm[js], homo[used])[:, :3]
-                    widen = np.zeros(u.shape[0])
-                    if reach.size:
-                        widen = reach[used] * np.linalg.norm(ibm[js, :3, :3], axis=(1, 2))
-                    np.maximum.at(radius, js, np.linalg.norm(u, axis=1) + widen)
+                    np.maximum.at(radius, js, np.linalg.norm(u, axis=1))
                     for j in np.unique(js):
                         kind[int(j)] = "skin"
-                        mine = js == j
-                        points_of.setdefault(int(j), []).append((u[mine], widen[mine]))
+                        points_of.setdefault(int(j), []).append(u[js == j])
         else:
             points = []
             moved = []
@@ -188,12 +178,9 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
                 pos = _vertices(doc, prim, where)
                 if pos.shape[0]:
                     deltas = _morph_deltas(doc, prim, where, pos.shape[0])
-                    reach = _morph_reach(deltas)
-                    widen = reach if reach.size else np.zeros(pos.shape[0])
-                    dist = np.linalg.norm(pos, axis=1) + widen
-                    radius[owner] = max(radius[owner], float(dist.max()))
+                    radius[owner] = max(radius[owner], float(np.linalg.norm(pos, axis=1).max()))
                     points.append(pos)
-                    points_of.setdefault(owner, []).append((pos, widen))
+                    points_of.setdefault(owner, []).append(pos)
                     padded = np.zeros((targets, pos.shape[0], 3))
                     if deltas is not None:
                         padded[: deltas.shape[0]] = deltas
@@ -210,11 +197,7 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
     gains = gains_of(count, {j: (rigid[j], m) for j, m in rigid_morph.items()}, skin_morphs)
     clusters = Clusters.join(
         [
-            Clusters.of_points(
-                j,
-                np.concatenate([p for p, _ in parts]),
-                np.concatenate([w for _, w in parts]),
-            )
+            Clusters.of_points(j, np.concatenate(parts))
             for j, parts in sorted(points_of.items())
             if kind[j] != "none"
         ]
