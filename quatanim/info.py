@@ -52,7 +52,8 @@ JSON schema (stable key order; numbers in seconds, degrees, degrees per second, 
            "parent": int | null,           # index of the parent joint
            "body": "skin" | "mesh" | "shell" | "none",   # what the node moves ("none":
                                            # the node of a skinned mesh moves nothing)
-           "radius": float,                # ball around the node holding its points
+           "radius": float,                # ball around the node holding its points (as
+                                           # stored: morph targets at weight 0)
            "reach": float}                 # farthest any point it moves gets from its
         ],                                 # origin, over every animation
         "morphs": [                        # nodes whose weights drive POSITION targets
