@@ -175,8 +175,10 @@ def reaches(model: Model, max_samples: int = REACH_SAMPLES) -> np.ndarray:
     clips = [c for c in model.clips if c.tracks] or [Clip(None, [])]
     out = np.zeros(len(model.skeleton.joints))
     for clip in clips:
+        # The points as far as the clip's morph weights move them.
+        morphed = morphs.morph_reach(model.bodies.morph_gains, clip, model.skeleton)
         table, _ = distance.reach_table(
-            model.skeleton, clip, model.bodies.radius, max_samples=max_samples
+            model.skeleton, clip, model.bodies.radius + morphed, max_samples=max_samples
         )
         out = np.maximum(out, distance.joint_reach(table))
     return out
