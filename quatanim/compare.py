@@ -820,13 +820,17 @@ def displacement_curve(
     shell_points = posed.shell_points(bodies.shell)
     ref_tracks = kinematics.bind_tracks(skeleton, reference)
     other_tracks = kinematics.bind_tracks(skeleton, other)
+    # The balls as the certificate widens them for the reference's morph weights.
+    radius, balls = posed.morph_widened(
+        bodies.radius, bodies.clusters, bodies.morph_gains, reference, skeleton
+    )
     for start in range(0, m, CURVE_CHUNK):
         t = times[start : start + CURVE_CHUNK]
         a = kinematics.world_transforms(skeleton, reference, t)
         b = kinematics.world_transforms(skeleton, other, t)
         dm = b.world_matrix - a.world_matrix
-        d = bodies.clusters.displacement(
-            b.world_position - a.world_position, dm, posed.sigma_max(dm), bodies.radius
+        d = balls.displacement(
+            b.world_position - a.world_position, dm, posed.sigma_max(dm), radius
         )  # (J, k)
         d = d + morphs.morph_share(skeleton, bodies.morph_gains, reference, other, t)
         d = np.where(moves[:, None], d, 0.0)
@@ -844,14 +848,10 @@ def displacement_curve(
             )
             worst = np.maximum(worst, moved.max(axis=1))
         for j, verts in bodies.rigid.items():
-            morph = bodies.rigid_morph.get(j)
-            va = posed.morphed_points(verts, morph, ref_tracks, t)
-            vb = posed.morphed_points(verts, morph, other_tracks, t)
-            va = np.broadcast_to(verts, (t.size, *verts.shape)) if va is None else va
-            vb = np.broadcast_to(verts, (t.size, *verts.shape)) if vb is None else vb
-            pa = a.world_position[j][:, None] + np.einsum("kij,knj->kni", a.world_matrix[j], va)
-            pb = b.world_position[j][:, None] + np.einsum("kij,knj->kni", b.world_matrix[j], vb)
-            worst = np.maximum(worst, np.linalg.norm(pa - pb, axis=-1).max(axis=1))
+            moved = posed.rigid_displacements(
+                verts, bodies.rigid_morph.get(j), j, (a, b), (ref_tracks, other_tracks), t
+            )
+            worst = np.maximum(worst, moved.max(axis=1))
         if shells.size:
             pa = a.world_position[shells][:, :, None] + np.einsum(
                 "jkil,pl->jkpi", a.world_matrix[shells], shell_points

@@ -167,24 +167,15 @@ def morph_reach(gains: list[MorphGain], source: Clip, skeleton: Skeleton) -> np.
     return reach
 
 
-def weights_error(
-    source: Track | None, output: Track | None, default: np.ndarray, tolerance: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """(times (m,), |w_out − w_src| (m, K)) at every end of the pieces between the two
-    tracks' key times (right values at every time, left limits too where a STEP track can
-    jump), plus each CUBICSPLINE track's proxy deviation (a linear proxy within
-    `tolerance`): on each piece every component is linear, so its absolute value (and any
-    positive combination of them) peaks at an end."""
-    times, difference, margin = weights_difference(source, output, default, tolerance)
-    return times, np.abs(difference) + margin
-
-
 def weights_difference(
     source: Track | None, output: Track | None, default: np.ndarray, tolerance: float
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """(times (m,), w_out − w_src (m, K), margin): `weights_error`'s piece ends, the signed
-    difference there of the two (linear) curves, and the proxies' deviation per weight
-    that bounds what the CUBICSPLINE curves add to each component."""
+    """(times (m,), w_out − w_src (m, K), margin) at every end of the pieces between the two
+    tracks' key times (right values at every time, left limits too where a STEP track can
+    jump): the signed difference there of the two curves, each CUBICSPLINE one replaced by
+    a linear proxy within `tolerance`, and the proxies' deviation per weight (`margin`,
+    what the curves may add to each component). On each piece every component is linear,
+    so its absolute value, and any positive combination of them, peaks at an end."""
     from quatanim.resample import build_proxy
 
     count = default.size

@@ -367,6 +367,44 @@ def morphed_points(
     return morph.positions(base, weights)
 
 
+def rigid_displacements(
+    verts: np.ndarray,
+    morph: MorphTargets | None,
+    joint: int,
+    poses: tuple[kinematics.Pose, kinematics.Pose],
+    tracks: tuple[dict[tuple[int, str], Track], dict[tuple[int, str], Track]],
+    times: np.ndarray,
+) -> np.ndarray:
+    """How far each vertex (n, 3) of a mesh on `joint` is between two poses at m times (m, n):
+    its node's world transform applied to the vertex as each clip's morph weights place it
+    (`poses`, `tracks`: the two clips' `kinematics.Pose` and bound tracks at `times`)."""
+    moved = []
+    for pose, bound in zip(poses, tracks, strict=True):
+        points = morphed_points(verts, morph, bound, times)
+        if points is None:
+            points = np.broadcast_to(verts, (times.size, *verts.shape))
+        linear = pose.world_matrix[joint]  # (m, 3, 3)
+        moved.append(
+            pose.world_position[joint][:, None] + np.einsum("kij,knj->kni", linear, points)
+        )
+    return np.linalg.norm(moved[1] - moved[0], axis=-1)
+
+
+def morph_widened(
+    radius: np.ndarray,
+    clusters: Clusters,
+    morph: list[MorphGain] | None,
+    source: Clip,
+    skeleton: Skeleton,
+) -> tuple[np.ndarray, Clusters]:
+    """The bodies' radius and balls widened by what `source`'s morph weights can move their
+    points (`morphs.morph_reach`): what the certificate's balls hold."""
+    if not morph:
+        return radius, clusters
+    wider = morphs.morph_reach(morph, source, skeleton)
+    return radius + wider, clusters.widened(wider)
+
+
 def _skin_weights(skin: SkinnedVertices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The joints `skin` refers to (U,), each influence's column among them (n, k) and its
     weight (n, k), normalized where a vertex's weights sum to more than zero."""
@@ -424,24 +462,14 @@ def measure(
         if d[m, v] > worst[0]:
             w = int(np.argmax(skin.weights[v]))
             worst = (float(d[m, v]), int(skin.joints[v, w]), v, float(times[m]))
-    rigid_points = {
-        j: (
-            morphed_points(verts, bodies.rigid_morph.get(j), src_tracks, times),
-            morphed_points(verts, bodies.rigid_morph.get(j), out_tracks, times),
-        )
-        for j, verts in bodies.rigid.items()
-    }
+    for j, verts in bodies.rigid.items():
+        d = rigid_displacements(
+            verts, bodies.rigid_morph.get(j), j, (src, out), (src_tracks, out_tracks), times
+        )  # (m, n)
+        m, v = (int(x) for x in np.unravel_index(int(np.argmax(d)), d.shape))
+        if d[m, v] > worst[0]:
+            worst = (float(d[m, v]), j, v, float(times[m]))
     for m, t in enumerate(times):
-        for j, verts in bodies.rigid.items():
-            pa, pb = rigid_points[j]
-            va = verts if pa is None else pa[m]
-            vb = verts if pb is None else pb[m]
-            a = src.world_position[j, m] + va @ src.world_matrix[j, m].T
-            b = out.world_position[j, m] + vb @ out.world_matrix[j, m].T
-            d = np.linalg.norm(a - b, axis=1)
-            v = int(np.argmax(d))
-            if d[v] > worst[0]:
-                worst = (float(d[v]), j, v, float(t))
         shells = [j for j, k in enumerate(bodies.kind) if k == "shell"]
         if shells:
             js = np.asarray(shells)
@@ -678,11 +706,10 @@ def certify(
     radius = np.asarray(radius, dtype=np.float64)
     offset = np.zeros(count)
     peaks: list[np.ndarray] = []
-    balls = clusters if clusters is not None else Clusters.empty()
+    radius, balls = morph_widened(
+        radius, clusters if clusters is not None else Clusters.empty(), morph, source, skeleton
+    )
     if morph:
-        wider = morphs.morph_reach(morph, source, skeleton)
-        radius = radius + wider
-        balls = balls.widened(wider)
         found, at = morphs.morph_offset(skeleton, morph, source, output, target)
         offset = np.where(has_body, found, 0.0)
         peaks.append(at)

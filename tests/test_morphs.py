@@ -102,15 +102,15 @@ def weight_tracks(draw, width: int, interpolation: str):
     ),
     gain=st.lists(st.floats(0.0, 5.0), min_size=3, max_size=3),
 )
-def test_weights_error_peaks_at_the_piece_ends_it_returns(data, kinds, gain):
+def test_weights_difference_peaks_at_the_piece_ends_it_returns(data, kinds, gain):
     """max_t Σ_k |Δw_k(t)| g_k over dense times is at most the largest value at the piece
-    ends `weights_error` returns (its proxy margin included), and at least what those ends
+    ends `weights_difference` returns (its proxy margin included), and at least what those ends
     give without the margin: the ends are exact values of the two curves."""
     source = data.draw(weight_tracks(3, kinds[0]))
     output = data.draw(weight_tracks(3, kinds[1]))
     g = np.asarray(gain)
-    times, error = morphs.weights_error(source, output, np.zeros(3), 1e-4)
-    bound = float((error @ g).max())
+    times, difference, margin = morphs.weights_difference(source, output, np.zeros(3), 1e-4)
+    bound = float(((np.abs(difference) + margin) @ g).max())
     t = _grid(source, output)
     dense = float((np.abs(_dense(output, t) - _dense(source, t)) @ g).max())
     assert dense <= bound + 1e-9 * (1 + bound)
@@ -122,11 +122,11 @@ def test_weights_error_peaks_at_the_piece_ends_it_returns(data, kinds, gain):
         assert dense >= bound * (1 - 1e-9) - 1e-9
 
 
-def test_weights_error_against_the_default_weights():
+def test_weights_difference_against_the_default_weights():
     """A node whose output drops its weights track shows its default weights."""
     source = _track([0.0, 1.0], [[0.0, 0.2], [1.0, 0.2]])
-    times, error = morphs.weights_error(source, None, np.array([0.5, 0.2]), 1e-4)
-    assert error.max(axis=0) == pytest.approx([0.5, 0.0])
+    _, difference, margin = morphs.weights_difference(source, None, np.array([0.5, 0.2]), 1e-4)
+    assert margin == 0.0 and np.abs(difference).max(axis=0) == pytest.approx([0.5, 0.0])
 
 
 def _chain(scales: list[Track | None]) -> tuple[Skeleton, Clip]:
