@@ -9,7 +9,9 @@ asset's folder, or reach the network.
 Buffer views compressed with EXT_meshopt_compression or KHR_meshopt_compression are decoded
 on first use (`quatanim.io.gltf_meshopt`) and read exactly like plain views; a buffer that is
 only their fallback may have no data at all (``buffers[i] is None``). Written back, every
-compressed view keeps its compressed bytes and its extension object.
+compressed view keeps its compressed bytes and its extension object. The attribute
+accessors of KHR_draco_mesh_compression primitives, which have no bufferView, read as their
+Draco attributes decode (`quatanim.io.gltf_draco`).
 """
 
 from __future__ import annotations
@@ -71,11 +73,17 @@ class GltfDocument:
     _cache: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
     #: Decoded bytes of compressed buffer views, by view index.
     _views: dict[int, bytes] = field(default_factory=dict, repr=False)
+    #: Accessors whose data is in a Draco primitive (`gltf_draco.draco_sources`), once read.
+    _draco_sources: dict[int, Any] | None = field(default=None, repr=False)
+    #: Decoded Draco geometry, by the index of the view holding it.
+    _draco: dict[int, Any] = field(default_factory=dict, repr=False)
 
     def clear_caches(self) -> None:
         """Forget decoded accessors and views (after accessor or view indices changed)."""
         self._cache.clear()
         self._views.clear()
+        self._draco_sources = None
+        self._draco.clear()
 
     def share_caches(self, other: GltfDocument) -> None:
         """Reuse `other`'s decoded views: for a copy whose views are still `other`'s."""
@@ -151,7 +159,7 @@ class GltfDocument:
                 acc["bufferView"], acc.get("byteOffset", 0), count, width, dtype, ptr
             )
         else:
-            raw = np.zeros((count, width), dtype=dtype)
+            raw = self._draco_elements(index, count, width, dtype)
         sparse = acc.get("sparse")
         if sparse is None and dtype.kind == "f" and np.isfinite(raw).all():
             # The common case in one pass over the float32 data: every float32 is exactly a
@@ -169,6 +177,27 @@ class GltfDocument:
                 code="VALUE_NOT_FINITE",
             )
         return values
+
+    def _draco_elements(
+        self, index: int, count: int, width: int, dtype: np.dtype[Any]
+    ) -> np.ndarray:
+        """An accessor without a bufferView: its Draco attribute where a KHR_draco_mesh_
+        compression primitive holds it (`quatanim.io.gltf_draco`), else zeros (the spec's
+        reading, before any sparse substitution)."""
+        from quatanim.io import gltf_draco
+
+        if self._draco_sources is None:
+            self._draco_sources = gltf_draco.draco_sources(self.json)
+        source = self._draco_sources.get(index)
+        if source is None:
+            return np.zeros((count, width), dtype=dtype)
+        if source.view not in self._draco:
+            vptr = f"/bufferViews/{source.view}"
+            self.get("bufferViews", source.view, f"{source.extension}/bufferView")
+            data = self.buffer_view_bytes(source.view)
+            self._draco[source.view] = gltf_draco.decode_draco(bytes(data), self.path, vptr)
+        geometry = self._draco[source.view]
+        return gltf_draco.draco_elements(geometry, source, count, width, dtype, self.path)
 
     def _read_view_elements(
         self,
