@@ -4,7 +4,8 @@ For every joint of a `Skeleton` read from a document (`gltf_read.read_skeleton`)
 
 - a **skin joint** moves the vertices it weighs (weight > 0): in the joint's frame a vertex
   is ``u = IBM_j · v`` (its inverse bind matrix applied to the bind-space position);
-- a **node with a mesh and no skin** moves the mesh's vertices, ``u = v`` in its own frame;
+- a **node with a mesh and no skin** moves the mesh's vertices, ``u = v`` in its own frame
+  (with EXT_mesh_gpu_instancing, every instance's: ``u = T_i + R_i (S_i * v)``);
 - any other node moves shell points at `shell` along its three axes (the origin and six
   points ``±shell`` on x, y, z), so a skeleton without geometry (a BVH, a camera rig) is
   still measured where a viewer would see it.
@@ -61,6 +62,62 @@ def _morph_deltas(
                 )
             out[k] = d
     return out
+
+
+def _instances(
+    doc: GltfDocument, node: dict[str, Any], node_index: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """A node's EXT_mesh_gpu_instancing transforms: translations (I, 3), unit rotations
+    (I, 4, x, y, z, w) and scales (I, 3), each instance drawing the mesh at
+    ``T_i + R_i (S_i * v)`` in the node's frame; None for a node without instances."""
+    exts = node.get("extensions")
+    ext = exts.get("EXT_mesh_gpu_instancing") if isinstance(exts, dict) else None
+    if not isinstance(ext, dict):
+        return None
+    where = f"/nodes/{node_index}/extensions/EXT_mesh_gpu_instancing/attributes"
+    attrs = ext.get("attributes")
+    if not isinstance(attrs, dict):
+        raise InputError(doc.path, where, "expected an object")
+    read = {
+        name: doc.read_accessor(attrs[name], f"{where}/{name}")
+        for name in ("TRANSLATION", "ROTATION", "SCALE")
+        if name in attrs
+    }
+    counts = {a.shape[0] for a in read.values()}
+    if not read or len(counts) != 1:
+        raise InputError(doc.path, where, "expected TRANSLATION, ROTATION or SCALE of one count")
+    count = counts.pop()
+    for name, width in (("TRANSLATION", 3), ("ROTATION", 4), ("SCALE", 3)):
+        if name in read and read[name].shape[1] != width:
+            raise InputError(doc.path, f"{where}/{name}", f"expected VEC{width} values")
+    rotation = read.get("ROTATION", np.tile([0.0, 0.0, 0.0, 1.0], (count, 1)))
+    lengths = np.linalg.norm(rotation, axis=1)
+    if not np.all(lengths > 0.5):
+        bad = int(np.flatnonzero(~(lengths > 0.5))[0])
+        raise InputError(
+            doc.path, f"{where}/ROTATION", f"instance {bad}: expected a unit quaternion"
+        )
+    return (
+        read.get("TRANSLATION", np.zeros((count, 3))),
+        rotation / lengths[:, None],
+        read.get("SCALE", np.ones((count, 3))),
+    )
+
+
+def _instanced(
+    pos: np.ndarray, deltas: np.ndarray, instances: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points (I·n, 3) and morph displacements (K, I·n, 3) of every instance of a mesh
+    with positions `pos` (n, 3) and targets `deltas` (K, n, 3), in the node's frame."""
+    from quatanim.quat import rotate_vector
+
+    translation, rotation, scale = instances
+    count, n = translation.shape[0], pos.shape[0]
+    q = np.broadcast_to(rotation[:, None, :], (count, n, 4))
+    points = translation[:, None, :] + rotate_vector(q, scale[:, None, :] * pos[None])
+    moved = [rotate_vector(q, scale[:, None, :] * d[None]).reshape(count * n, 3) for d in deltas]
+    out = np.stack(moved) if moved else np.zeros((0, count * n, 3))
+    return points.reshape(count * n, 3), out
 
 
 def _default_weights(node: dict[str, Any], mesh: dict[str, Any], count: int) -> np.ndarray:
@@ -173,17 +230,20 @@ def read_bodies(doc: GltfDocument, skeleton: Skeleton, *, shell: float | None = 
         else:
             points = []
             moved = []
+            instances = _instances(doc, node, node_index)
             for p, prim in enumerate(prims):
                 where = f"/meshes/{me}/primitives/{p}"
                 pos = _vertices(doc, prim, where)
                 if pos.shape[0]:
                     deltas = _morph_deltas(doc, prim, where, pos.shape[0])
-                    radius[owner] = max(radius[owner], float(np.linalg.norm(pos, axis=1).max()))
-                    points.append(pos)
-                    points_of.setdefault(owner, []).append(pos)
                     padded = np.zeros((targets, pos.shape[0], 3))
                     if deltas is not None:
                         padded[: deltas.shape[0]] = deltas
+                    if instances is not None:
+                        pos, padded = _instanced(pos, padded, instances)
+                    radius[owner] = max(radius[owner], float(np.linalg.norm(pos, axis=1).max()))
+                    points.append(pos)
+                    points_of.setdefault(owner, []).append(pos)
                     moved.append(padded)
             if points:
                 rigid[owner] = np.concatenate(points)
