@@ -53,6 +53,7 @@ from quatanim.resample import (
     Proxy,
     build_proxy,
     job_mapper,
+    proxy_is_exact,
     resample_track,
     steps_over,
 )
@@ -947,6 +948,23 @@ def _prepare(*args: Any, cache: PlanCache | None = None) -> Channel:
     return ch
 
 
+def _proxy(
+    track: Track, method: str, tol: float, max_points: int, cache: PlanCache | None
+) -> Proxy:
+    """`build_proxy`, built once per track where it does not depend on the tolerance (the
+    source's own keys): a channel priced at every rung of --distance-tolerance keeps one
+    proxy, not one per rung (a long capture's channels: a third of the run's memory)."""
+    if cache is None or not proxy_is_exact(track, method):
+        return build_proxy(track, method, tol, max_points=max_points)
+    key = ("proxy", id(track), method)
+    hit = cache.get(key)
+    if hit is not None and hit[0] is track:
+        return hit[1]
+    proxy = build_proxy(track, method, tol, max_points=max_points)
+    cache[key] = (track, proxy)  # the track too: its id is not reused while cached
+    return proxy
+
+
 def _fresh(ch: Channel) -> Channel:
     """A copy of a planned channel that its users may change (their layouts mark channels
     dropped, add all-keys plans and fill the report); plans are not changed once made."""
@@ -1023,7 +1041,7 @@ def _plan_channel(
             ):
                 ch.best = plan
         return ch
-    proxy = build_proxy(track, options.method, tol, max_points=track.key_count + share)
+    proxy = _proxy(track, options.method, tol, track.key_count + share, cache)
     report.generated = max(report.generated, proxy.times.size - track.key_count)
     ch.proxy = proxy
     ch.budget = tol - proxy.error - (FLOAT32_MARGIN_RAD if ch.rotation else 0.0)

@@ -198,6 +198,18 @@ def _f32(t: np.ndarray) -> np.ndarray:
     return np.asarray(t, dtype=np.float32).astype(np.float64)
 
 
+def proxy_is_exact(track: Track, method: str) -> bool:
+    """Whether `build_proxy` takes the source's own keys as the curve (LINEAR slerp, LINEAR
+    weights, one key): such a proxy does not depend on the tolerance, so one serves every
+    tolerance a track is placed at."""
+    return (
+        track.interpolation == "LINEAR"
+        and method == "slerp"
+        or (track.path == "weights" and track.interpolation == "LINEAR")
+        or track.key_count == 1
+    )
+
+
 def build_proxy(
     track: Track, method: str, tolerance: float, *, max_points: int | None = None
 ) -> Proxy:
@@ -209,13 +221,7 @@ def build_proxy(
     if track.path == "rotation":
         check_rotation_keys(track)
     times = _f32(track.times)
-    exact = (
-        track.interpolation == "LINEAR"
-        and method == "slerp"
-        or (track.path == "weights" and track.interpolation == "LINEAR")
-        or track.key_count == 1
-    )
-    if exact:
+    if proxy_is_exact(track, method):
         values = track.key_values
         flips = 0
         error = 0.0

@@ -798,6 +798,34 @@ def test_a_plan_cache_stores_exactly_what_planning_afresh_stores():
         )
 
 
+def test_a_plan_cache_keeps_one_proxy_per_track_where_it_does_not_depend_on_the_tolerance():
+    """Through one cache, a LINEAR slerp channel planned at several tolerances (the rungs
+    of --distance-tolerance) shares one proxy, the source's own keys, equal to the proxy
+    built afresh; a squad channel's dense proxy depends on the tolerance and is built per
+    tolerance."""
+    from quatanim.compress import _prepare
+    from quatanim.resample import build_proxy
+
+    (clip,) = read_clips(load_gltf(CESIUM_MAN))
+    clip = fix_clip_signs(clip)
+    track = next(t for t in clip.tracks if t.path == "rotation" and t.key_count > 10)
+    comp = CompressOptions("meshopt")
+    for method, shared in (("slerp", True), ("squad", False)):
+        cache: dict = {}
+        proxies = []
+        for tol in (0.01, 0.05, 0.2):
+            options = ResampleOptions(tolerance_deg=tol, method=method)
+            args = (track, options, comp, None, 10**6, False, False, True, 0, False, math.pi)
+            ch = _prepare(*args, cache=cache)
+            assert ch.proxy is not None
+            proxies.append(ch.proxy)
+            alone = build_proxy(track, method, math.radians(tol))
+            np.testing.assert_array_equal(ch.proxy.times, alone.times)
+            np.testing.assert_array_equal(ch.proxy.values, alone.values)
+        assert (proxies[0] is proxies[1] is proxies[2]) == shared
+        assert shared or len({id(p) for p in proxies}) == 3
+
+
 @pytest.mark.parametrize("mode", MODES, ids=MODE_IDS)
 @pytest.mark.parametrize("max_step", [None, 90.0])
 @pytest.mark.parametrize(
