@@ -965,6 +965,22 @@ def _proxy(
     return proxy
 
 
+def _plain(
+    track: Track, report: ChannelReport, meshopt: bool, version: int, cache: PlanCache | None
+) -> Plan:
+    """`_plain_plan`, made once per track and figures with `cache` (plans are not changed
+    once made)."""
+    if cache is None:
+        return _plain_plan(track, report, meshopt, version)
+    key = ("plain", id(track), meshopt, version, report.max_error, report.max_error_time)
+    hit = cache.get(key)
+    if hit is not None and hit[0] is track:
+        return hit[1]
+    plan = _plain_plan(track, report, meshopt, version)
+    cache[key] = (track, plan)  # the track too: its id is not reused while cached
+    return plan
+
+
 def _fresh(ch: Channel) -> Channel:
     """A copy of a planned channel that its users may change (their layouts mark channels
     dropped, add all-keys plans and fill the report); plans are not changed once made."""
@@ -1011,7 +1027,8 @@ def _plan_channel(
     else:
         baseline, report = resample_track(track, options, animation, share=share)
     tol = options.tolerance_for(track.path)
-    plain = _plain_plan(baseline, report, meshopt, version)
+    # Kept keys: the same float32 plan at every rung (placed keys differ per rung).
+    plain = _plain(baseline, report, meshopt, version, cache if keep_keys else None)
     if track.path == "rotation":
         opts = _fixed_options(comp, track, nlerp) if fixed else _rotation_options(comp, tol, nlerp)
     else:

@@ -802,7 +802,7 @@ def test_a_plan_cache_keeps_one_proxy_per_track_where_it_does_not_depend_on_the_
     """Through one cache, a LINEAR slerp channel planned at several tolerances (the rungs
     of --distance-tolerance) shares one proxy, the source's own keys, equal to the proxy
     built afresh; a squad channel's dense proxy depends on the tolerance and is built per
-    tolerance."""
+    tolerance. Where keys are kept, the float32 plan is shared too."""
     from quatanim.compress import _prepare
     from quatanim.resample import build_proxy
 
@@ -824,6 +824,15 @@ def test_a_plan_cache_keeps_one_proxy_per_track_where_it_does_not_depend_on_the_
             np.testing.assert_array_equal(ch.proxy.values, alone.values)
         assert (proxies[0] is proxies[1] is proxies[2]) == shared
         assert shared or len({id(p) for p in proxies}) == 3
+    # Keys kept (the every-key layouts): one float32 plan at every tolerance.
+    cache = {}
+    plains = []
+    for tol in (0.01, 0.05, 0.2):
+        options = ResampleOptions(tolerance_deg=tol)
+        args = (track, options, comp, None, 0, True, False, True, 0, False, math.pi)
+        plains.append(_prepare(*args, cache=cache).plain)
+    assert plains[0] is plains[1] is plains[2]
+    np.testing.assert_array_equal(plains[0].times, track.times.astype(np.float32))
 
 
 @pytest.mark.parametrize("mode", MODES, ids=MODE_IDS)
