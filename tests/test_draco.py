@@ -136,14 +136,18 @@ def test_the_bodies_of_a_draco_character_are_its_meshes(made: Path, name: str) -
 
 
 @pytest.mark.gltf_baseline(MADE / "cesium.glb")
-def test_resample_a_draco_character_within_a_distance(made: Path, tmp_path: Path) -> None:
-    """`resample --distance-tolerance` on a Draco character: certified on its meshes, the
-    compressed geometry written back byte for byte, and the output within the distance of
-    the uncompressed original by `validate --reference`."""
+@pytest.mark.parametrize("compress", [[], ["--compress", "meshopt"]], ids=["float", "meshopt"])
+def test_resample_a_draco_character_within_a_distance(
+    made: Path, tmp_path: Path, compress: list[str]
+) -> None:
+    """`resample --distance-tolerance` on a Draco character (with and without meshopt
+    animation data beside the Draco mesh): certified on its meshes, the compressed geometry
+    written back byte for byte, and the output within the distance of the uncompressed
+    original by `validate --reference`."""
     out = tmp_path / "out.glb"
     runner = CliRunner()
     args = ["resample", str(made / "cesium.glb"), "-o", str(out), "--distance-tolerance", "0.1%"]
-    result = runner.invoke(main, [*args, "--report", str(tmp_path / "r.json")])
+    result = runner.invoke(main, [*args, *compress, "--report", str(tmp_path / "r.json")])
     assert result.exit_code == 0, result.output
     report = json.loads((tmp_path / "r.json").read_text())["distance"][0]
     plain = read_bodies(load_gltf(CESIUM), read_skeleton(load_gltf(CESIUM)))
