@@ -55,6 +55,11 @@ def made() -> Path:
     _gltf_transform("draco", str(CESIUM), str(MADE / "cesium_seq.glb"), "--method", "sequential")
     _gltf_transform("copy", str(MADE / "cesium.glb"), str(MADE / "cesium_decoded.glb"))
     _gltf_transform("draco", str(CUBE), str(MADE / "cube.glb"))
+    # KHR_mesh_quantization first: integer positions and normals, which the decoder gives
+    # back as float32 holding the integers.
+    _gltf_transform("quantize", str(CESIUM), str(MADE / "quantized_plain.glb"))
+    _gltf_transform("draco", str(MADE / "quantized_plain.glb"), str(MADE / "quantized.glb"))
+    _gltf_transform("copy", str(MADE / "quantized.glb"), str(MADE / "quantized_decoded.glb"))
     return MADE
 
 
@@ -89,15 +94,16 @@ def _attributes(path: Path) -> dict[tuple[int, int, str], np.ndarray]:
     return out
 
 
-def test_draco_attributes_read_as_googles_decoder_gives_them(made: Path) -> None:
-    """Every attribute of the edgebreaker file equals what gltf-transform's decoder wrote as
-    plain accessors: positions, normals and texture coordinates to the float32, joints and
-    weights exactly."""
-    source = load_gltf(made / "cesium.glb")
+@pytest.mark.parametrize("name", ["cesium", "quantized"])
+def test_draco_attributes_read_as_googles_decoder_gives_them(made: Path, name: str) -> None:
+    """Every attribute of the edgebreaker files (float, and KHR_mesh_quantization integers)
+    equals what gltf-transform's decoder wrote as plain accessors: positions, normals and
+    texture coordinates to the float32, joints and weights exactly."""
+    source = load_gltf(made / f"{name}.glb")
     prim = source.json["meshes"][0]["primitives"][0]
     assert EXTENSION in prim["extensions"]
     assert all("bufferView" not in source.json["accessors"][a] for a in prim["attributes"].values())
-    ours, theirs = _attributes(made / "cesium.glb"), _attributes(made / "cesium_decoded.glb")
+    ours, theirs = _attributes(made / f"{name}.glb"), _attributes(made / f"{name}_decoded.glb")
     assert ours.keys() == theirs.keys()
     for key, values in ours.items():
         np.testing.assert_array_equal(values, theirs[key], err_msg=str(key))

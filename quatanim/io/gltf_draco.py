@@ -102,7 +102,9 @@ def draco_elements(
         )
     if dtype.kind == "f":
         return data.astype(dtype)
-    if data.dtype.kind == "f":
+    # An integer attribute (a KHR_mesh_quantization position, say) may come back from the
+    # decoder as float32 holding its integers: exact, so taken as those integers.
+    if data.dtype.kind == "f" and not np.array_equal(data, np.round(data)):
         raise InputError(
             path, source.pointer, f"expected integer data for the accessor's {dtype.name} type"
         )
