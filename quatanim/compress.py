@@ -34,6 +34,7 @@ certified error includes it. ``convert`` and a plain ``retime`` keep every key.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -956,13 +957,12 @@ def _proxy(
     proxy, not one per rung (a long capture's channels: a third of the run's memory)."""
     if cache is None or not proxy_is_exact(track, method):
         return build_proxy(track, method, tol, max_points=max_points)
-    key = ("proxy", id(track), method)
-    hit = cache.get(key)
-    if hit is not None and hit[0] is track:
-        return hit[1]
-    proxy = build_proxy(track, method, tol, max_points=max_points)
-    cache[key] = (track, proxy)  # the track too: its id is not reused while cached
-    return proxy
+    return _once_per_track(
+        cache,
+        ("proxy", method),
+        track,
+        lambda: build_proxy(track, method, tol, max_points=max_points),
+    )
 
 
 def _plain(
@@ -972,13 +972,24 @@ def _plain(
     once made)."""
     if cache is None:
         return _plain_plan(track, report, meshopt, version)
-    key = ("plain", id(track), meshopt, version, report.max_error, report.max_error_time)
+    figures = ("plain", meshopt, version, report.max_error, report.max_error_time)
+    return _once_per_track(
+        cache, figures, track, lambda: _plain_plan(track, report, meshopt, version)
+    )
+
+
+def _once_per_track(
+    cache: PlanCache, what: tuple[Any, ...], track: Track, make: Callable[[], Any]
+) -> Any:
+    """`make()`, once per (`what`, `track`) in `cache`: the entry keeps the track, so its id
+    is not reused while cached."""
+    key = (*what, id(track))
     hit = cache.get(key)
     if hit is not None and hit[0] is track:
         return hit[1]
-    plan = _plain_plan(track, report, meshopt, version)
-    cache[key] = (track, plan)  # the track too: its id is not reused while cached
-    return plan
+    made = make()
+    cache[key] = (track, made)
+    return made
 
 
 def _fresh(ch: Channel) -> Channel:

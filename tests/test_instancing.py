@@ -43,14 +43,17 @@ def _source_rotations() -> tuple[np.ndarray, np.ndarray]:
     return times, Rotation.from_euler("xyz", angles).as_quat().astype(np.float32)
 
 
-def write_instanced(path: Path, *, extension: dict | None = None) -> None:
-    """A GLB: one node, animated in rotation, drawing a cube at three instances."""
+def write_instanced(
+    path: Path, *, extension: dict | None = None, rotation_length: float = 1.0
+) -> None:
+    """A GLB: one node, animated in rotation, drawing a cube at three instances (their
+    rotations stored at `rotation_length`)."""
     times, quats = _source_rotations()
     arrays = [
         CUBE,
         np.array([0, 1, 2, 1, 3, 2], dtype=np.uint16),
         TRANSLATIONS,
-        ROTATIONS.as_quat().astype(np.float32),
+        (rotation_length * ROTATIONS.as_quat()).astype(np.float32),
         SCALES,
         times,
         quats,
@@ -153,3 +156,18 @@ def test_instances_of_unequal_counts_are_an_error(tmp_path: Path) -> None:
         read_bodies(doc, read_skeleton(doc))
     assert err.value.where == "/nodes/0/extensions/EXT_mesh_gpu_instancing/attributes"
     assert "one count" in err.value.message
+
+
+@pytest.mark.gltf_invalid_ok
+def test_an_instance_rotation_off_unit_length_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "bad.glb"
+    write_instanced(path, rotation_length=0.9)
+    doc = load_gltf(path)
+    with pytest.raises(InputError) as err:
+        read_bodies(doc, read_skeleton(doc))
+    assert err.value.where == "/nodes/0/extensions/EXT_mesh_gpu_instancing/attributes/ROTATION"
+    assert err.value.message == "instance 0: expected a unit quaternion"
+    write_instanced(path, rotation_length=1.0005)  # float noise: read normalized
+    doc = load_gltf(path)
+    (points,) = read_bodies(doc, read_skeleton(doc)).rigid.values()
+    np.testing.assert_allclose(points, _instance_points(), atol=1e-5)

@@ -64,6 +64,10 @@ def _morph_deltas(
     return out
 
 
+#: How far from unit length an instance rotation may be (then read normalized).
+UNIT_SLACK = 1e-3
+
+
 def _instances(
     doc: GltfDocument, node: dict[str, Any], node_index: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -92,8 +96,10 @@ def _instances(
             raise InputError(doc.path, f"{where}/{name}", f"expected VEC{width} values")
     rotation = read.get("ROTATION", np.tile([0.0, 0.0, 0.0, 1.0], (count, 1)))
     lengths = np.linalg.norm(rotation, axis=1)
-    if not np.all(lengths > 0.5):
-        bad = int(np.flatnonzero(~(lengths > 0.5))[0])
+    # Players compose what is stored; within float noise of unit length that is a rotation.
+    unit = np.abs(lengths - 1.0) <= UNIT_SLACK
+    if not np.all(unit):
+        bad = int(np.flatnonzero(~unit)[0])
         raise InputError(
             doc.path, f"{where}/ROTATION", f"instance {bad}: expected a unit quaternion"
         )
