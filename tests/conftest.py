@@ -14,6 +14,7 @@ import json
 import os
 import re
 import shutil
+import struct
 import subprocess
 from collections import Counter
 from pathlib import Path
@@ -46,6 +47,7 @@ GLTF_ASSETS = sorted(ASSETS / p for p in ASSET_MANIFEST if p.endswith((".gltf", 
 def asset_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
+
 settings.register_profile(
     "default", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
@@ -57,6 +59,24 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("ci" if os.environ.get("CI") else "default")
+
+
+def glb_parts(data: bytes) -> tuple[dict, bytes]:
+    """A GLB's JSON (parsed) and its BIN chunk."""
+    json_len = struct.unpack_from("<I", data, 12)[0]
+    bin_start = 20 + json_len + 8
+    bin_len = struct.unpack_from("<I", data, 20 + json_len)[0]
+    return json.loads(data[20 : 20 + json_len]), data[bin_start : bin_start + bin_len]
+
+
+def glb_bytes(doc: dict, binary: bytes) -> bytes:
+    """A GLB of `doc` and `binary` (each chunk padded to 4 bytes)."""
+    body = json.dumps(doc).encode()
+    body += b" " * (-len(body) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    chunks = struct.pack("<II", len(body), 0x4E4F534A) + body
+    chunks += struct.pack("<II", len(binary), 0x004E4942) + binary
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
 
 
 def pytest_configure(config: pytest.Config) -> None:

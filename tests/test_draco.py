@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import struct
 import subprocess
 from pathlib import Path
 
@@ -32,7 +31,7 @@ from quatanim.io.gltf_doc import load_gltf
 from quatanim.io.gltf_draco import EXTENSION
 from quatanim.io.gltf_read import read_skeleton
 
-from .conftest import ASSETS, ROOT
+from .conftest import ASSETS, ROOT, glb_bytes, glb_parts
 
 GLTF_TRANSFORM = ROOT / "node_modules" / ".bin" / "gltf-transform"
 MADE = ROOT / "tests" / "out" / "draco"
@@ -61,22 +60,6 @@ def made() -> Path:
     _gltf_transform("draco", str(MADE / "quantized_plain.glb"), str(MADE / "quantized.glb"))
     _gltf_transform("copy", str(MADE / "quantized.glb"), str(MADE / "quantized_decoded.glb"))
     return MADE
-
-
-def _glb_parts(data: bytes) -> tuple[dict, bytes]:
-    json_len = struct.unpack_from("<I", data, 12)[0]
-    bin_start = 20 + json_len + 8
-    bin_len = struct.unpack_from("<I", data, 20 + json_len)[0]
-    return json.loads(data[20 : 20 + json_len]), data[bin_start : bin_start + bin_len]
-
-
-def _glb(doc: dict, binary: bytes) -> bytes:
-    body = json.dumps(doc).encode()
-    body += b" " * (-len(body) % 4)
-    binary += b"\0" * (-len(binary) % 4)
-    chunks = struct.pack("<II", len(body), 0x4E4F534A) + body
-    chunks += struct.pack("<II", len(binary), 0x004E4942) + binary
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
 
 
 def _attributes(path: Path) -> dict[tuple[int, int, str], np.ndarray]:
@@ -160,8 +143,8 @@ def test_resample_a_draco_character_within_a_distance(
     assert report["size"] == pytest.approx(plain.size, rel=1e-3)
     assert 0.5 * report["tolerance"] < report["measured"] <= report["bound"]
     assert report["bound"] <= report["tolerance"]
-    source_json, source_bin = _glb_parts((made / "cesium.glb").read_bytes())
-    out_json, out_bin = _glb_parts(out.read_bytes())
+    source_json, source_bin = glb_parts((made / "cesium.glb").read_bytes())
+    out_json, out_bin = glb_parts(out.read_bytes())
     assert EXTENSION in out_json["extensionsRequired"]
 
     def draco_bytes(doc: dict, binary: bytes) -> bytes:
@@ -194,10 +177,10 @@ def test_info_gives_a_draco_model_its_size_and_morph_targets(made: Path) -> None
 
 
 def _broken(made: Path, tmp_path: Path, change) -> Path:
-    doc, binary = _glb_parts((made / "cesium.glb").read_bytes())
+    doc, binary = glb_parts((made / "cesium.glb").read_bytes())
     binary = change(doc, bytearray(binary))
     path = tmp_path / "broken.glb"
-    path.write_bytes(_glb(doc, bytes(binary)))
+    path.write_bytes(glb_bytes(doc, bytes(binary)))
     return path
 
 

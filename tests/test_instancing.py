@@ -9,7 +9,6 @@ the instances and let a rotation error move the far ones by several times D).
 from __future__ import annotations
 
 import json
-import struct
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,8 @@ from quatanim.errors import InputError
 from quatanim.io.gltf_bodies import read_bodies
 from quatanim.io.gltf_doc import load_gltf
 from quatanim.io.gltf_read import read_clips, read_skeleton
+
+from .conftest import glb_bytes
 
 CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float32)
 TRANSLATIONS = np.array([[0, 0, 0], [12, 0, 0], [0, 3, -20]], dtype=np.float32)
@@ -99,11 +100,7 @@ def write_instanced(
         "bufferViews": views,
         "buffers": [{"byteLength": len(blob)}],
     }
-    body = json.dumps(doc).encode()
-    body += b" " * (-len(body) % 4)
-    chunks = struct.pack("<II", len(body), 0x4E4F534A) + body
-    chunks += struct.pack("<II", len(blob), 0x004E4942) + blob
-    path.write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks)
+    path.write_bytes(glb_bytes(doc, blob))
 
 
 def test_the_body_of_an_instanced_mesh_is_every_instance(tmp_path: Path) -> None:

@@ -21,7 +21,6 @@ import csv
 import functools
 import json
 import shutil
-import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -39,7 +38,7 @@ from quatanim.io.gltf_doc import COMPRESSION_EXTENSIONS, load_gltf
 from quatanim.io.gltf_meshopt import MAX_RATIO, min_stream_size
 from quatanim.io.gltf_read import read_clips
 
-from .conftest import ASSETS, ROOT
+from .conftest import ASSETS, ROOT, glb_bytes, glb_parts
 
 GLTFPACK = ROOT / "node_modules" / ".bin" / "gltfpack"
 GLTFPACK_VERSION = "gltfpack 1.3"
@@ -106,28 +105,11 @@ def packed() -> Path:
     return PACKED
 
 
-def _glb_parts(data: bytes) -> tuple[dict, bytes]:
-    json_len = struct.unpack_from("<I", data, 12)[0]
-    doc = json.loads(data[20 : 20 + json_len])
-    bin_start = 20 + json_len + 8
-    bin_len = struct.unpack_from("<I", data, 20 + json_len)[0]
-    return doc, data[bin_start : bin_start + bin_len]
-
-
-def _glb(doc: dict, binary: bytes) -> bytes:
-    body = json.dumps(doc).encode()
-    body += b" " * (-len(body) % 4)
-    binary += b"\0" * (-len(binary) % 4)
-    chunks = struct.pack("<II", len(body), 0x4E4F534A) + body
-    chunks += struct.pack("<II", len(binary), 0x004E4942) + binary
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
-
-
 def _write_renamed(src: Path, dst: Path) -> None:
     """The same data under the KHR name (version 0 streams are valid KHR streams)."""
-    doc, binary = _glb_parts(src.read_bytes())
+    doc, binary = glb_parts(src.read_bytes())
     text = json.dumps(doc).replace("EXT_meshopt_compression", "KHR_meshopt_compression")
-    dst.write_bytes(_glb(json.loads(text), binary))
+    dst.write_bytes(glb_bytes(json.loads(text), binary))
 
 
 def _write_khr_v1_color(path: Path) -> None:
