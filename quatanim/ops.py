@@ -8,15 +8,23 @@ from quatanim import interp, quat
 from quatanim.model import Clip, Track
 
 
-def fix_track_signs(track: Track) -> tuple[Track, int]:
+def fix_track_signs(track: Track, *, cubic: bool = False) -> tuple[Track, int]:
     """Shortest-arc sign fixing of a rotation track: negate key i when its dot with the
     already-fixed key i-1 is negative. The first key keeps its sign (w is never forced
-    positive). CUBICSPLINE keys negate their tangents with them.
+    positive).
+
+    A CUBICSPLINE track is left as it is unless `cubic`: its players evaluate the Hermite
+    of the stored components, so negating a key (even with its tangents) changes the curve
+    between it and its neighbours; a glTF's keys play with the signs they have. With
+    `cubic` (keys written with any sign, as in a CSV), CUBICSPLINE keys are negated with
+    their tangents.
 
     Returns the track (the same object when nothing flipped) and the number of keys negated.
     Other paths are returned unchanged.
     """
     if track.path != "rotation" or track.key_count < 2:
+        return track, 0
+    if track.interpolation == "CUBICSPLINE" and not cubic:
         return track, 0
     signs = quat.hemisphere_signs(track.key_values)  # +1 kept, -1 negated, per key
     flipped = int(np.count_nonzero(signs < 0))
@@ -29,12 +37,12 @@ def fix_track_signs(track: Track) -> tuple[Track, int]:
     return track.with_keys(track.times, values), flipped
 
 
-def fix_clip_signs(clip: Clip) -> Clip:
+def fix_clip_signs(clip: Clip, *, cubic: bool = False) -> Clip:
     """`fix_track_signs` on every rotation track; notes how many keys were negated."""
     tracks = []
     notes = list(clip.notes)
     for track in clip.tracks:
-        fixed, flipped = fix_track_signs(track)
+        fixed, flipped = fix_track_signs(track, cubic=cubic)
         if flipped:
             notes.append(f"{clip.label}: {track.target} rotation: fixed {flipped} sign flips")
         tracks.append(fixed)

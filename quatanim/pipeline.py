@@ -156,7 +156,7 @@ def read_clips(
         # CSV rotations are written by people and tools with any norm and sign: unit
         # length and shortest arcs between keys, as glTF expects.
         clips = read_csv(path, csv_options, budget=budget)
-        return [fix_clip_signs(normalize_clip_rotations(c)) for c in clips], None
+        return [fix_clip_signs(normalize_clip_rotations(c), cubic=True) for c in clips], None
     if kind == "gltf":
         from quatanim.io.gltf_doc import load_gltf
         from quatanim.io.gltf_read import read_clips as read_gltf_clips

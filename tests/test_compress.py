@@ -904,3 +904,100 @@ def test_meshopt_for_an_nlerp_player_keeps_signs(tmp_path: Path, src: Path):
         dots = np.abs(np.sum(lerped * want, axis=1))
         worst = max(worst, float(np.degrees(2 * np.arccos(np.minimum(dots, 1.0))).max()))
     assert worst <= 0.1 + 1e-6
+
+
+def _cubic_with_a_sign_flip(folder: Path) -> Path:
+    """InterpolationTest with the values (not the tangents) of keys 2-4 of its CUBICSPLINE
+    rotation negated, as gltf-transform's meshopt QUATERNION filter stores them: players
+    evaluate the Hermite of the stored components, so between keys 1 and 2 the cube spins
+    the long way round."""
+    doc = json.loads(INTERPOLATION.read_text())
+    blob = bytearray((INTERPOLATION.parent / doc["buffers"][0]["uri"]).read_bytes())
+    (anim,) = [a for a in doc["animations"] if a["name"] == "CubicSpline Rotation"]
+    acc = doc["accessors"][anim["samplers"][0]["output"]]
+    view = doc["bufferViews"][acc["bufferView"]]
+    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    keys = np.frombuffer(blob, np.float32, acc["count"] * 4, start).reshape(-1, 3, 4).copy()
+    keys[2:, 1] *= -1
+    blob[start : start + keys.nbytes] = keys.tobytes()
+    doc["buffers"][0]["uri"] = "flip.bin"
+    (folder / "flip.bin").write_bytes(bytes(blob))
+    path = folder / "flip.gltf"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def _played_rotation(path: Path, animation: str, t: np.ndarray) -> np.ndarray:
+    """Where a player puts the animation's one rotation channel at times `t` (x, y, z, w),
+    written here from the spec: CUBICSPLINE as the Hermite of the stored components,
+    normalized; LINEAR as scipy's Slerp."""
+    (clip,) = [c for c in read_clips(load_gltf(path)) if c.name == animation]
+    (track,) = [tr for tr in clip.tracks if tr.path == "rotation"]
+    times = np.asarray(track.times, dtype=np.float64)
+    t = np.clip(t, times[0], times[-1])
+    if track.interpolation == "LINEAR":
+        return Slerp(times, Rotation.from_quat(track.values))(t).as_quat()
+    assert track.interpolation == "CUBICSPLINE"
+    v = np.asarray(track.values, dtype=np.float64)  # (n, 3, 4): in-tangent, value, out
+    k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+    h = times[k + 1] - times[k]
+    s = ((t - times[k]) / h)[:, None]
+    p = (
+        (2 * s**3 - 3 * s**2 + 1) * v[k, 1]
+        + (s**3 - 2 * s**2 + s) * h[:, None] * v[k, 2]
+        + (-2 * s**3 + 3 * s**2) * v[k + 1, 1]
+        + (s**3 - s**2) * h[:, None] * v[k + 1, 0]
+    )
+    return p / np.linalg.norm(p, axis=1, keepdims=True)
+
+
+@pytest.mark.gltf_baseline(INTERPOLATION)
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--compress", "quantize"],
+        ["--compress", "meshopt"],
+        ["--distance-tolerance", "0.1%", "--compress", "meshopt"],
+        ["--tolerance", "0.1"],
+        ["convert"],
+    ],
+    ids=["quantize", "meshopt", "distance-meshopt", "float", "convert"],
+)
+def test_a_cubic_rotation_with_a_sign_flip_plays_as_it_did(tmp_path: Path, args: list[str]):
+    """A CUBICSPLINE rotation plays the signs its keys have: every output follows the long
+    spin of the input within the tolerance (stop 22: the compressed outputs negated keys 2-4
+    with their tangents, a different curve 2.8 units off, reported as exact)."""
+    from click.testing import CliRunner
+
+    from quatanim.cli import main
+
+    src = _cubic_with_a_sign_flip(tmp_path)
+    out = tmp_path / "out.glb"
+    command = ["convert", str(src)] if args == ["convert"] else ["resample", str(src), *args]
+    result = CliRunner().invoke(main, [*command, "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    t = np.linspace(0.0, 1.708, 20_001)
+    a = _played_rotation(src, "CubicSpline Rotation", t)
+    b = _played_rotation(out, "CubicSpline Rotation", t)
+    angle = 2 * np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", a, b)), 0.0, 1.0))
+    spin = 2 * np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", a[1:], a[:-1])), 0.0, 1.0))
+    assert np.degrees(spin).max() / (t[1] - t[0]) > 3000  # the input does spin (deg/s)
+    assert np.degrees(angle).max() <= 0.1 * (1 + 1e-3)
+
+
+def test_sign_fixing_leaves_a_cubic_rotation_as_it_plays():
+    """`fix_track_signs` negates no CUBICSPLINE key (that would change the curve players
+    evaluate) unless asked, for keys written with any sign (CSV): then with its tangents."""
+    from quatanim.ops import fix_track_signs
+
+    times = np.array([0.0, 1.0, 2.0])
+    values = np.zeros((3, 3, 4))
+    values[:, 1] = [[0, 0, 0, 1], [0, 0, 0.1, -0.995], [0, 0, 0.2, -0.98]]
+    values[:, 0] = values[:, 2] = [[0, 0, 0.1, 0], [0, 0, 0.1, 0], [0, 0, 0.1, 0]]
+    track = Track("n", "rotation", times, values, interpolation="CUBICSPLINE")
+    same, flipped = fix_track_signs(track)
+    assert same is track and flipped == 0
+    fixed, flipped = fix_track_signs(track, cubic=True)
+    assert flipped == 2
+    np.testing.assert_array_equal(fixed.values[1:], -values[1:])
+    np.testing.assert_array_equal(fixed.values[0], values[0])
