@@ -397,10 +397,13 @@ def _rest_trs(doc: GltfDocument, node: dict[str, Any], index: int) -> tuple[Any,
         mat = np.asarray(m, dtype=np.float64).reshape(4, 4).T  # column-major
         linear = mat[:3, :3]
         scale = np.linalg.norm(linear, axis=0)
-        if np.any(scale < 1e-12) or np.linalg.det(linear) <= 0:
+        det = np.linalg.det(linear)
+        if np.any(scale < 1e-12) or not abs(det) > 1e-12 * float(np.prod(scale)):
             raise InputError(
-                doc.path, f"{where}/matrix", "is singular or mirrors; expected a rotation and scale"
+                doc.path, f"{where}/matrix", "is singular; expected a rotation and scale"
             )
+        if det < 0:  # a mirror: T·R·S with a negative x scale, as glTF's TRS allows
+            scale[0] = -scale[0]
         rot = linear / scale
         if np.max(np.abs(rot.T @ rot - np.eye(3))) > 1e-5:
             raise InputError(
