@@ -382,9 +382,12 @@ def angular_speed(times: ArrayLike, quats: ArrayLike) -> FloatArray:
 
 def cubic_derivative(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
     """d/dt of the glTF CUBICSPLINE Hermite (before any normalization), shape (m, k); a
-    single key is a constant (derivative 0)."""
+    single key is a constant (derivative 0), and so is the curve before its first key and
+    after its last (players hold the end values there, whatever the outer tangents)."""
     if len(times) < 2:
         return np.zeros((len(t), values.shape[-1]))
+    t = np.asarray(t, dtype=np.float64)
+    held = (t < times[0]) | (t > times[-1])
     i, u = segment_index(times, t)
     td = (times[i + 1] - times[i])[:, None]
     u = u[:, None]
@@ -396,4 +399,4 @@ def cubic_derivative(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np
         + (-6 * u**2 + 6 * u) * vk1
         + td * (3 * u**2 - 2 * u) * ak1
     )
-    return d / td
+    return np.where(held[:, None], 0.0, d / td)

@@ -44,11 +44,25 @@ def trim_track(track: Track, start: float, end: float) -> Track:
         edge = np.stack([slope, raw, slope], axis=1)
         edge[0, 0] = 0.0  # the first in-tangent and the last out-tangent are unused: zero
         edge[-1, 2] = 0.0
-        values = np.concatenate([edge[:1], track.values[inside], edge[1:]])
+        values = np.concatenate([edge[:1], _held_ends(track, cut, inside), edge[1:]])
     else:
         values = np.concatenate([boundary[:1], track.values[inside], boundary[1:]])
     new_times = np.concatenate([cut[:1], times[inside], cut[1:]])
     return track.with_keys(new_times, values)
+
+
+def _held_ends(track: Track, cut: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """The CUBICSPLINE keys kept inside a cut (k, 3, width), with the outer tangent of the
+    source's first (last) key zeroed where the cut lies before (after) it: the source holds
+    its end value there, which a Hermite to the cut's key (its derivative 0) plays only with
+    that tangent, unused at the source's end, at zero."""
+    kept = np.array(track.values[inside])
+    if kept.shape[0]:
+        if cut[0] < track.times[0]:
+            kept[0, 0] = 0.0
+        if cut[-1] > track.times[-1]:
+            kept[-1, 2] = 0.0
+    return kept
 
 
 def _trim_cubic_rotation(track: Track, cut: np.ndarray, inside: np.ndarray) -> Track:
@@ -57,10 +71,10 @@ def _trim_cubic_rotation(track: Track, cut: np.ndarray, inside: np.ndarray) -> T
     length). The cut keys hold the played rotation and its derivative, the kept keys next
     to a cut face it with the played derivative, and the pieces next to a cut are halved
     until they play as the source does (`ops.refine_unit_cubic`)."""
-    times, values = track.times, track.values
+    times = track.times
     new_times = np.concatenate([cut[:1], times[inside], cut[1:]])
     keys = np.concatenate(
-        [ops.played_rotation_keys(track, cut[:1]), values[inside]]
+        [ops.played_rotation_keys(track, cut[:1]), _held_ends(track, cut, inside)]
         + [ops.played_rotation_keys(track, cut[1:])]
     )
     keys[0, 0] = 0.0  # the first in-tangent and the last out-tangent are unused: zero

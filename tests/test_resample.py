@@ -573,6 +573,106 @@ def test_retime_trims_cubic_rotations_as_they_play(tmp_path: Path, cut):
     assert checked
 
 
+def _played_cubic_held(times, values, t, rotation: bool) -> np.ndarray:
+    """The spec's CUBICSPLINE sampler written out, holding its end values outside its keys
+    (whatever its outer tangents): Hermite of (in, value, out) keys, normalized for a
+    rotation."""
+    t = np.clip(t, times[0], times[-1])
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+    td = (times[i + 1] - times[i])[:, None]
+    u = ((t - times[i]) / td[:, 0])[:, None]
+    h = (
+        (2 * u**3 - 3 * u**2 + 1) * values[i, 1]
+        + td * (u**3 - 2 * u**2 + u) * values[i, 2]
+        + (-2 * u**3 + 3 * u**2) * values[i + 1, 1]
+        + td * (u**3 - u**2) * values[i + 1, 0]
+    )
+    return h / np.linalg.norm(h, axis=1, keepdims=True) if rotation else h
+
+
+@pytest.mark.parametrize("cut", [(0.2, 2.3), (0.2, None), (None, 2.3), (2.1, 2.4), (0.1, 0.4)])
+def test_retime_past_a_cubic_channels_keys_holds_its_end_values(tmp_path: Path, cut):
+    """A trim beyond one CUBICSPLINE channel's first or last key (the clip runs longer):
+    the channel holds its end value there, although its outer tangents (unused by players
+    at the ends) are not zero. The cut key copied the end tangent and the end key kept its
+    outer one, so the output moved by 0.36 units where the source held still (stop 22)."""
+    from .conftest import glb_bytes
+
+    rng = np.random.default_rng(5)
+    keys = np.array([0.5, 1.0, 2.0], dtype=np.float32)
+    move = rng.normal(size=(3, 3, 3)).astype(np.float32)  # in, value, out: all nonzero
+    turn = np.stack(
+        [rng.normal(scale=0.5, size=(3, 4)), Rotation.random(3, random_state=7).as_quat()],
+        axis=1,
+    )[:, [0, 1, 0]].astype(np.float32)
+    turn[:, 1] *= np.sign(turn[:, 1, 3:])  # keys on one hemisphere
+    span = np.array([0.0, 2.5], dtype=np.float32)
+    spin = Rotation.from_euler("z", [[0.0], [1.0]]).as_quat().astype(np.float32)
+    arrays = [keys, move.reshape(-1, 3), turn.reshape(-1, 4), span, spin]
+    blob, views = b"", []
+    for a in arrays:
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": a.nbytes})
+        blob += a.tobytes()
+    kinds = ["SCALAR", "VEC3", "VEC4", "SCALAR", "VEC4"]
+    accessors = [
+        {"bufferView": i, "componentType": 5126, "count": int(a.shape[0]), "type": kinds[i]}
+        for i, a in enumerate(arrays)
+    ]
+    accessors[0].update(min=[0.5], max=[2.0])
+    accessors[3].update(min=[0.0], max=[2.5])
+    doc = {
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0, 1, 2]}],
+        "nodes": [{"name": "mover"}, {"name": "turner"}, {"name": "spinner"}],
+        "animations": [
+            {
+                "name": "a",
+                "samplers": [
+                    {"input": 0, "output": 1, "interpolation": "CUBICSPLINE"},
+                    {"input": 0, "output": 2, "interpolation": "CUBICSPLINE"},
+                    {"input": 3, "output": 4},
+                ],
+                "channels": [
+                    {"sampler": 0, "target": {"node": 0, "path": "translation"}},
+                    {"sampler": 1, "target": {"node": 1, "path": "rotation"}},
+                    {"sampler": 2, "target": {"node": 2, "path": "rotation"}},
+                ],
+            }
+        ],
+        "accessors": accessors,
+        "bufferViews": views,
+        "buffers": [{"byteLength": len(blob)}],
+    }
+    src, out = tmp_path / "held.glb", tmp_path / "out.glb"
+    src.write_bytes(glb_bytes(doc, blob))
+    start, end = cut
+    args = [*(["--start", str(start)] if start is not None else [])]
+    args += [*(["--end", str(end)] if end is not None else [])]
+    result = run("retime", src, "-o", out, *args)
+    assert result.exit_code == 0, result.output
+    (clip,) = read_clips(load_gltf(out))
+    lo, hi = start or 0.0, end or 2.5
+    t = np.linspace(lo, hi, 4001)
+    checked = 0
+    for node, values, rotation in ((0, move, False), (1, turn, True)):
+        (track,) = [tr for tr in clip.tracks if tr.node == node]
+        source = _played_cubic_held(keys.astype(np.float64), values.astype(np.float64), t, rotation)
+        if track.interpolation == "CUBICSPLINE":
+            played = _played_cubic_held(track.times, track.values, t - lo, rotation)
+        else:  # a one-instant cut is held as a LINEAR key
+            played = interp.sample_track(
+                track.times, track.values, "LINEAR", t - lo, path=track.path
+            )
+        if rotation:
+            dots = np.abs(np.sum(played * source, axis=1))
+            assert 2 * np.arccos(np.minimum(dots, 1.0)).max() < 1e-5
+        else:
+            assert np.abs(played - source).max() < 1e-5
+        checked += 1
+    assert checked == 2
+
+
 def test_retime_to_one_instant_holds_every_value(tmp_path: Path):
     """--start T --end T keeps one key per channel, the value the source has at T. A
     CUBICSPLINE channel becomes a LINEAR one (glTF's CUBICSPLINE needs two keys: the
