@@ -116,6 +116,27 @@ def _check_times(clip: Clip, track: Track, times: np.ndarray) -> None:
     raise QuatanimError(message)
 
 
+#: A --start or --end within `TYPED_TIME_S` seconds (or this many float32 steps, where those
+#: are larger) of a key is that key's time: a time typed in decimals (0.1, 0.7) misses the
+#: float32 key a file stores for it by one or a few steps (an exporter's frame times
+#: accumulate rounding), and a cut there would leave a second key nanoseconds from it.
+TYPED_TIME_S = 1e-6
+TYPED_TIME_STEPS = 4
+
+
+def _typed_time(t: float, tracks: list[Track]) -> float:
+    """`t`, or the time of the nearest key of `tracks` within `TYPED_TIME_S` (or
+    `TYPED_TIME_STEPS` float32 steps) of it."""
+    radius = max(TYPED_TIME_S, TYPED_TIME_STEPS * float(np.spacing(np.float32(abs(t)))))
+    best, gap = t, radius
+    for track in tracks:
+        k = int(np.argmin(np.abs(track.times - t)))
+        d = abs(float(track.times[k]) - t)
+        if d <= gap:
+            best, gap = float(track.times[k]), d
+    return best
+
+
 def _check_trim(clip: Clip, options: RetimeOptions, first: float, last: float) -> None:
     """A trim must keep part of the animation's keys [first, last]; the message names the
     options the user gave (an option not given stands for the animation's own start or
@@ -165,8 +186,8 @@ def retime_with(
     first = min(float(t.times[0]) for t in every)
     last = max(float(t.times[-1]) for t in every)
     _check_trim(clip, options, first, last)
-    start = first if options.start is None else options.start
-    end = last if options.end is None else options.end
+    start = first if options.start is None else _typed_time(options.start, every)
+    end = last if options.end is None else _typed_time(options.end, every)
     trimming = options.start is not None or options.end is not None
     tracks = [trim_track(t, start, end) for t in every] if trimming else every
     span = end - start if trimming else last - first

@@ -673,6 +673,48 @@ def test_retime_past_a_cubic_channels_keys_holds_its_end_values(tmp_path: Path, 
     assert checked == 2
 
 
+@pytest.mark.parametrize(
+    "asset, args",
+    [
+        ("AnimatedMorphCube/glTF/AnimatedMorphCube.gltf", ["--start", "0.1", "--offset", "0.5"]),
+        ("AnimatedMorphCube/glTF/AnimatedMorphCube.gltf", ["--start", "0.7", "--speed", "0.5"]),
+        ("CesiumMilkTruck/CesiumMilkTruck.gltf", ["--end", "0.20833333"]),
+        ("InterpolationTest/InterpolationTest.noimage.gltf", ["--start", "0.8333333"]),  # STEP
+    ],
+)
+def test_retime_at_a_key_typed_in_decimals_cuts_at_that_key(tmp_path: Path, asset, args):
+    """A --start or --end typed as a decimal (0.1) misses the float32 key the file stores
+    (0.10000000894) by a step or a few: the cut is that key, so no second key lands
+    nanoseconds from it. Before, such trims failed ("keys ... would both land at 0.5 s") or
+    left keys 3e-7 s apart, and a STEP channel showed its old value at the cut instant."""
+    src = ASSETS / asset
+    out = tmp_path / "cut.glb"
+    result = run("retime", src, "-o", out, *args)
+    assert result.exit_code == 0, result.output
+    source_keys = np.unique(
+        np.concatenate([t.times for c in read_clips(load_gltf(src)) for t in c.tracks])
+    )
+    frame = float(np.diff(source_keys).min())
+    for clip in read_clips(load_gltf(out)):
+        for track in clip.tracks:
+            if track.key_count > 1:
+                assert np.diff(track.times).min() > 0.25 * frame, (clip.name, track.target)
+    if "--start" in args:  # the first output key holds the source key's own value
+        start = float(args[args.index("--start") + 1])
+        offset = float(args[args.index("--offset") + 1]) if "--offset" in args else 0.0
+        by_name = {c.name: c for c in read_clips(load_gltf(out))}
+        for clip in read_clips(load_gltf(src)):
+            for ta in clip.tracks:
+                k = int(np.argmin(np.abs(ta.times - start)))
+                if abs(ta.times[k] - start) > 1e-6 or ta.interpolation == "CUBICSPLINE":
+                    continue
+                (tb,) = [
+                    t for t in by_name[clip.name].tracks if t.node == ta.node and t.path == ta.path
+                ]
+                assert tb.times[0] == pytest.approx(offset, abs=1e-9)
+                np.testing.assert_allclose(tb.values[0], ta.values[k], atol=1e-7)
+
+
 def test_retime_to_one_instant_holds_every_value(tmp_path: Path):
     """--start T --end T keeps one key per channel, the value the source has at T. A
     CUBICSPLINE channel becomes a LINEAR one (glTF's CUBICSPLINE needs two keys: the
