@@ -440,6 +440,8 @@ def _write(
     from quatanim.io.gltf_doc import GltfDocument
 
     kind = file_kind(output_path)
+    if kind in ("bvh", "csv") and isinstance(doc, GltfDocument) and warnings is not None:
+        warnings.extend(_unwritten_pointers(doc, kind))
     if kind == "bvh":
         from quatanim.io.bvh_write import write_bvh
         from quatanim.io.gltf_read import read_skeleton
@@ -490,6 +492,27 @@ def _write(
     mesh = load_mesh(mesh_path) if mesh_path else axis_triad()
     scene = build_scene(clips, mesh, **extra)
     return scene.save(output_path, embed=embed, keep=keep), _output_bytes(scene)
+
+
+def _unwritten_pointers(doc: Any, kind: str) -> list[str]:
+    """A warning for the KHR_animation_pointer channels of glTF `doc` that a CSV or BVH
+    output (node channels only) cannot carry."""
+    from quatanim.io.gltf_pointer import pointer_channel_counts
+
+    counts = pointer_channel_counts(doc)
+    if not counts:
+        return []
+    names = doc.items("animations")
+    which = ", ".join(
+        repr(names[a].get("name")) if isinstance(names[a].get("name"), str) else f"#{a}"
+        for a in sorted(counts)
+    )
+    total = sum(counts.values())
+    return [
+        f"{doc.path}: {total} KHR_animation_pointer channel(s) (animation(s) {which}) are not "
+        f"written: a {kind.upper()} holds node channels only; expected a glTF output to keep "
+        "them"
+    ]
 
 
 def _retime(input_path: str, doc: object, clips: list[Clip], options: RetimeOptions) -> list[Clip]:

@@ -214,3 +214,32 @@ def test_info_lists_pointer_channels(pointed: Path):
     text = run("info", pointed).output
     assert "2 channels and 3 KHR_animation_pointer" in text
     assert any(line.split()[:3] == [ROUGH, "pointer", "STEP"] for line in text.splitlines())
+
+
+@pytest.mark.parametrize("command", [["convert"], ["retime", "--speed", "2"]])
+def test_a_csv_output_says_it_leaves_pointer_channels_out(
+    tmp_path: Path, pointed: Path, command: list[str]
+):
+    """A CSV holds node channels only: the pointer channels it cannot carry are named in a
+    warning (they were dropped without a word), and the node channels are written."""
+    out = tmp_path / "out.csv"
+    result = CliRunner().invoke(main, [command[0], str(pointed), "-o", str(out), *command[1:]])
+    assert result.exit_code == 0, result.output
+    doc = load_gltf(pointed)
+    count = sum(
+        1
+        for anim in doc.json["animations"]
+        for ch in anim["channels"]
+        if "node" not in ch["target"]
+    )
+    assert count == 3
+    names = ", ".join(
+        repr(a["name"]) if isinstance(a.get("name"), str) else f"#{n}"
+        for n, a in enumerate(doc.json["animations"])
+        if any("node" not in ch["target"] for ch in a["channels"])
+    )
+    assert (
+        f"warning: {pointed}: {count} KHR_animation_pointer channel(s) (animation(s) {names}) "
+        "are not written: a CSV holds node channels only; expected a glTF output to keep them"
+    ) in result.output
+    assert out.read_text().count("\n") > 1

@@ -51,6 +51,23 @@ def pointer_tracks(doc: GltfDocument, animation: int) -> list[PointerTrack]:
     aptr = f"/animations/{animation}"
     channels = anim.get("channels", [])
     samplers = anim.get("samplers", [])
+    users = _pointer_users(anim)
+    out = []
+    for si, cis in sorted(users.items()):
+        channel = channels[cis[0]]
+        pointer = channel["target"]["extensions"][EXTENSION].get("pointer")
+        sptr = f"{aptr}/samplers/{si}"
+        out.append(
+            PointerTrack(animation, si, cis, _decode(doc, samplers[si], sptr, str(pointer)))
+        )
+    return out
+
+
+def _pointer_users(anim: Any) -> dict[int, list[int]]:
+    """Sampler index -> the KHR_animation_pointer channels (indices) of animation object
+    `anim` that use it (channels without a valid sampler are left out)."""
+    channels = anim.get("channels", []) if isinstance(anim, dict) else []
+    samplers = anim.get("samplers", []) if isinstance(anim, dict) else []
     users: dict[int, list[int]] = {}
     for ci, channel in enumerate(channels if isinstance(channels, list) else []):
         target = channel.get("target") if isinstance(channel, dict) else None
@@ -62,15 +79,18 @@ def pointer_tracks(doc: GltfDocument, animation: int) -> list[PointerTrack]:
         si = channel.get("sampler")
         if isinstance(si, int) and not isinstance(si, bool) and 0 <= si < len(samplers):
             users.setdefault(si, []).append(ci)
-    out = []
-    for si, cis in sorted(users.items()):
-        channel = channels[cis[0]]
-        pointer = channel["target"]["extensions"][EXTENSION].get("pointer")
-        sptr = f"{aptr}/samplers/{si}"
-        out.append(
-            PointerTrack(animation, si, cis, _decode(doc, samplers[si], sptr, str(pointer)))
-        )
-    return out
+    return users
+
+
+def pointer_channel_counts(doc: GltfDocument) -> dict[int, int]:
+    """Animation index -> how many KHR_animation_pointer channels it has (animations with
+    none are left out)."""
+    counts = {}
+    for a, anim in enumerate(doc.items("animations")):
+        n = sum(len(c) for c in _pointer_users(anim).values())
+        if n:
+            counts[a] = n
+    return counts
 
 
 def _decode(doc: GltfDocument, sampler: Any, sptr: str, pointer: str) -> Track:
