@@ -942,6 +942,16 @@ def _prepare(*args: Any, cache: PlanCache | None = None) -> Channel:
             return _fresh(hit)
     ch = _plan_channel(*args, cache=cache)
     plain = ch.plain
+    if ch.best is None and ch.options and ch.report.warning is None:
+        forced = _forced_bits(args[2], ch.track.path)
+        if forced is not None:
+            # The precision asked for cannot hold the tolerance: the tolerance wins, and
+            # the user is told (the channel is stored as float32).
+            ch.report.warning = (
+                f"{ch.track.target} {ch.track.path}: {forced} cannot store it within the "
+                f"tolerance {_tolerance_text(ch)}; stored as float32 (a larger tolerance "
+                "lets it be stored at that precision)"
+            )
     if ch.best is None or (plain.error <= ch.tol and plain.cost < ch.best.cost):
         ch.best = plain
     if key is not None and cache is not None and ch.report.generated == 0:
@@ -990,6 +1000,20 @@ def _once_per_track(
     made = make()
     cache[key] = (track, made)
     return made
+
+
+def _forced_bits(comp: CompressOptions, path: str) -> str | None:
+    """The precision option the user gave for a path (``--rotation-bits 8``), None if none."""
+    name = {"rotation": "rotation", "translation": "translation", "scale": "scale"}.get(
+        path, "weights"
+    )
+    bits = getattr(comp, f"{name}_bits", None)
+    return None if bits is None else f"--{name}-bits {bits}"
+
+
+def _tolerance_text(ch: Channel) -> str:
+    """A channel's tolerance in its units, for messages."""
+    return f"{math.degrees(ch.tol):g}°" if ch.rotation else f"{ch.tol:g}"
 
 
 def _fresh(ch: Channel) -> Channel:

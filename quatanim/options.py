@@ -421,8 +421,9 @@ class CompressOptions:
     )
     rotation_bits: int | None = option(
         "--rotation-bits",
-        "Force the rotation precision: QUATERNION filter bits (4-16) with meshopt; 8 or 16 "
-        "(normalized bytes or shorts) with quantize.",
+        "Store rotations at this precision: QUATERNION filter bits (4-16) with meshopt; 8 or "
+        "16 (normalized bytes or shorts) with quantize. A channel it cannot hold within "
+        "--tolerance stays float32, with a warning.",
         None,
         kind=int,
         minimum=4,
@@ -431,7 +432,9 @@ class CompressOptions:
     )
     translation_bits: int | None = option(
         "--translation-bits",
-        "With meshopt: force the translation precision, EXPONENTIAL filter mantissa bits.",
+        "With meshopt: store translations at this precision, EXPONENTIAL filter mantissa "
+        "bits (a channel it cannot hold within --translation-tolerance stays float32, with "
+        "a warning).",
         None,
         kind=int,
         minimum=1,
@@ -440,7 +443,8 @@ class CompressOptions:
     )
     scale_bits: int | None = option(
         "--scale-bits",
-        "With meshopt: force the scale precision, EXPONENTIAL filter mantissa bits.",
+        "With meshopt: store scales at this precision, EXPONENTIAL filter mantissa bits (a "
+        "channel it cannot hold within --scale-tolerance stays float32, with a warning).",
         None,
         kind=int,
         minimum=1,
@@ -449,7 +453,8 @@ class CompressOptions:
     )
     weights_bits: int | None = option(
         "--weights-bits",
-        "Force the morph weight precision: 8 or 16 (normalized integers).",
+        "Store morph weights at this precision: 8 or 16 (normalized integers); a channel it "
+        "cannot hold within --weights-tolerance stays float32, with a warning.",
         None,
         kind=int,
         minimum=8,

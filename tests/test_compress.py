@@ -1001,3 +1001,32 @@ def test_sign_fixing_leaves_a_cubic_rotation_as_it_plays():
     assert flipped == 2
     np.testing.assert_array_equal(fixed.values[1:], -values[1:])
     np.testing.assert_array_equal(fixed.values[0], values[0])
+
+
+@pytest.mark.gltf_baseline(CESIUM_MAN)
+def test_a_forced_precision_that_cannot_hold_the_tolerance_says_so(tmp_path: Path):
+    """--rotation-bits 4 under --tolerance 0.1: the tolerance wins (float32), and each such
+    channel says so (it was silent); at a tolerance 4 bits can hold, they are stored."""
+    from click.testing import CliRunner
+
+    from quatanim.cli import main
+
+    out, report = tmp_path / "out.glb", tmp_path / "r.json"
+    base = ["resample", str(CESIUM_MAN), "-o", str(out), "--compress", "meshopt"]
+    result = CliRunner().invoke(main, [*base, "--rotation-bits", "4", "--report", str(report)])
+    assert result.exit_code == 0, result.output
+    rows = [r for r in json.loads(report.read_text())["channels"] if r["path"] == "rotation"]
+    floats = [r for r in rows if (r["encoding"] or {}).get("component_type") == "FLOAT"]
+    assert floats
+    for row in floats:
+        assert (
+            f"warning: {CESIUM_MAN}: {row['target']} rotation: --rotation-bits 4 cannot store "
+            "it within the tolerance 0.1°; stored as float32"
+        ) in result.output
+    result = CliRunner().invoke(
+        main, [*base, "--rotation-bits", "4", "--tolerance", "20", "--report", str(report)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "--rotation-bits 4 cannot" not in result.output
+    rows = [r for r in json.loads(report.read_text())["channels"] if r["path"] == "rotation"]
+    assert any((r["encoding"] or {}).get("bits") == 4 for r in rows)
