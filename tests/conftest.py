@@ -79,6 +79,31 @@ def glb_bytes(doc: dict, binary: bytes) -> bytes:
     return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
 
 
+def glb_with_arrays(doc: dict, arrays: list) -> bytes:
+    """A GLB of `doc` whose accessor i is `arrays[i]` (numpy; float32 or uint16; 1-D as
+    SCALAR, (n, k) as VECk), each in a buffer view of its own, with its min and max."""
+    import numpy as np
+
+    blob, views, accessors = b"", [], []
+    for i, a in enumerate(arrays):
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": a.nbytes})
+        blob += a.tobytes() + b"\0" * (-a.nbytes % 4)
+        flat = a.reshape(a.shape[0], -1)
+        accessors.append(
+            {
+                "bufferView": i,
+                "componentType": 5123 if a.dtype == np.uint16 else 5126,
+                "count": int(a.shape[0]),
+                "type": "SCALAR" if a.ndim == 1 else f"VEC{a.shape[1]}",
+                "min": flat.min(axis=0).tolist(),
+                "max": flat.max(axis=0).tolist(),
+            }
+        )
+    whole = {**doc, "accessors": accessors, "bufferViews": views}
+    whole["buffers"] = [{"byteLength": len(blob)}]
+    return glb_bytes(whole, blob)
+
+
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "gltf_invalid_ok: files written may fail validation")
     config.addinivalue_line("markers", "gltf_baseline(path): allow the input asset's own issues")

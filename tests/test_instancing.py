@@ -22,7 +22,7 @@ from quatanim.io.gltf_bodies import read_bodies
 from quatanim.io.gltf_doc import load_gltf
 from quatanim.io.gltf_read import read_clips, read_skeleton
 
-from .conftest import glb_bytes
+from .conftest import glb_with_arrays
 
 CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float32)
 TRANSLATIONS = np.array([[0, 0, 0], [12, 0, 0], [0, 3, -20]], dtype=np.float32)
@@ -59,22 +59,6 @@ def write_instanced(
         times,
         quats,
     ]
-    blob, views = b"", []
-    for a in arrays:
-        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": a.nbytes})
-        blob += a.tobytes() + b"\0" * (-a.nbytes % 4)
-    types = ["VEC3", "SCALAR", "VEC3", "VEC4", "VEC3", "SCALAR", "VEC4"]
-    accessors = [
-        {
-            "bufferView": i,
-            "componentType": 5123 if a.dtype == np.uint16 else 5126,
-            "count": int(a.shape[0]),
-            "type": types[i],
-        }
-        for i, a in enumerate(arrays)
-    ]
-    accessors[0].update(min=CUBE.min(axis=0).tolist(), max=CUBE.max(axis=0).tolist())
-    accessors[5].update(min=[float(times[0])], max=[float(times[-1])])
     attributes = {"TRANSLATION": 2, "ROTATION": 3, "SCALE": 4}
     doc = {
         "asset": {"version": "2.0"},
@@ -96,11 +80,8 @@ def write_instanced(
                 "channels": [{"sampler": 0, "target": {"node": 0, "path": "rotation"}}],
             }
         ],
-        "accessors": accessors,
-        "bufferViews": views,
-        "buffers": [{"byteLength": len(blob)}],
     }
-    path.write_bytes(glb_bytes(doc, blob))
+    path.write_bytes(glb_with_arrays(doc, arrays))
 
 
 def test_the_body_of_an_instanced_mesh_is_every_instance(tmp_path: Path) -> None:

@@ -530,16 +530,7 @@ def test_retime_speed_and_trim(tmp_path: Path):
 def _played_cubic_rotation(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
     """The spec's CUBICSPLINE rotation written out: Hermite of (in, value, out) keys (n, 3,
     4), tangents per second, then normalized."""
-    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
-    td = (times[i + 1] - times[i])[:, None]
-    u = ((t - times[i]) / td[:, 0])[:, None]
-    h = (
-        (2 * u**3 - 3 * u**2 + 1) * values[i, 1]
-        + td * (u**3 - 2 * u**2 + u) * values[i, 2]
-        + (-2 * u**3 + 3 * u**2) * values[i + 1, 1]
-        + td * (u**3 - u**2) * values[i + 1, 0]
-    )
-    return h / np.linalg.norm(h, axis=1, keepdims=True)
+    return _played_cubic_held(times, values, t, rotation=True)
 
 
 @pytest.mark.parametrize("cut", [(0.5, 1.3), (0.5, None), (None, 1.3), (0.61, 0.77)])
@@ -596,7 +587,7 @@ def test_retime_past_a_cubic_channels_keys_holds_its_end_values(tmp_path: Path, 
     the channel holds its end value there, although its outer tangents (unused by players
     at the ends) are not zero. The cut key copied the end tangent and the end key kept its
     outer one, so the output moved by 0.36 units where the source held still (stop 22)."""
-    from .conftest import glb_bytes
+    from .conftest import glb_with_arrays
 
     rng = np.random.default_rng(5)
     keys = np.array([0.5, 1.0, 2.0], dtype=np.float32)
@@ -609,17 +600,6 @@ def test_retime_past_a_cubic_channels_keys_holds_its_end_values(tmp_path: Path, 
     span = np.array([0.0, 2.5], dtype=np.float32)
     spin = Rotation.from_euler("z", [[0.0], [1.0]]).as_quat().astype(np.float32)
     arrays = [keys, move.reshape(-1, 3), turn.reshape(-1, 4), span, spin]
-    blob, views = b"", []
-    for a in arrays:
-        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": a.nbytes})
-        blob += a.tobytes()
-    kinds = ["SCALAR", "VEC3", "VEC4", "SCALAR", "VEC4"]
-    accessors = [
-        {"bufferView": i, "componentType": 5126, "count": int(a.shape[0]), "type": kinds[i]}
-        for i, a in enumerate(arrays)
-    ]
-    accessors[0].update(min=[0.5], max=[2.0])
-    accessors[3].update(min=[0.0], max=[2.5])
     doc = {
         "asset": {"version": "2.0"},
         "scene": 0,
@@ -640,12 +620,9 @@ def test_retime_past_a_cubic_channels_keys_holds_its_end_values(tmp_path: Path, 
                 ],
             }
         ],
-        "accessors": accessors,
-        "bufferViews": views,
-        "buffers": [{"byteLength": len(blob)}],
     }
     src, out = tmp_path / "held.glb", tmp_path / "out.glb"
-    src.write_bytes(glb_bytes(doc, blob))
+    src.write_bytes(glb_with_arrays(doc, arrays))
     start, end = cut
     args = [*(["--start", str(start)] if start is not None else [])]
     args += [*(["--end", str(end)] if end is not None else [])]

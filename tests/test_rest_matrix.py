@@ -21,7 +21,7 @@ from quatanim.errors import InputError
 from quatanim.io.gltf_doc import GltfDocument, load_gltf
 from quatanim.io.gltf_read import read_clips, read_skeleton
 
-from .conftest import glb_bytes
+from .conftest import glb_with_arrays
 
 LINEAR = Rotation.from_euler("xyz", [20, -35, 60], degrees=True).as_matrix() @ np.diag(
     [2.0, -0.5, 1.5]
@@ -71,22 +71,6 @@ def _write_mirrored(path: Path) -> tuple[np.ndarray, np.ndarray]:
     times = np.arange(91, dtype=np.float32) / 30
     quats = Rotation.from_euler("y", (0.4 * times**2)[:, None]).as_quat().astype(np.float32)
     arrays = [CUBE, np.array([0, 1, 2, 1, 3, 2], dtype=np.uint16), times, quats]
-    blob, views = b"", []
-    for a in arrays:
-        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": a.nbytes})
-        blob += a.tobytes() + b"\0" * (-a.nbytes % 4)
-    types = ["VEC3", "SCALAR", "SCALAR", "VEC4"]
-    accessors = [
-        {
-            "bufferView": i,
-            "componentType": 5123 if a.dtype == np.uint16 else 5126,
-            "count": int(a.shape[0]),
-            "type": types[i],
-        }
-        for i, a in enumerate(arrays)
-    ]
-    accessors[0].update(min=[-1.0] * 3, max=[1.0] * 3)
-    accessors[2].update(min=[0.0], max=[float(times[-1])])
     doc = {
         "asset": {"version": "2.0"},
         "scene": 0,
@@ -103,11 +87,8 @@ def _write_mirrored(path: Path) -> tuple[np.ndarray, np.ndarray]:
                 "channels": [{"sampler": 0, "target": {"node": 1, "path": "rotation"}}],
             }
         ],
-        "accessors": accessors,
-        "bufferViews": views,
-        "buffers": [{"byteLength": len(blob)}],
     }
-    path.write_bytes(glb_bytes(doc, blob))
+    path.write_bytes(glb_with_arrays(doc, arrays))
     return times, quats
 
 
