@@ -1004,10 +1004,8 @@ def _once_per_track(
 
 def _forced_bits(comp: CompressOptions, path: str) -> str | None:
     """The precision option the user gave for a path (``--rotation-bits 8``), None if none."""
-    name = {"rotation": "rotation", "translation": "translation", "scale": "scale"}.get(
-        path, "weights"
-    )
-    bits = getattr(comp, f"{name}_bits", None)
+    name = path if path in ("rotation", "translation", "scale") else "weights"
+    bits = getattr(comp, f"{name}_bits")
     return None if bits is None else f"--{name}-bits {bits}"
 
 
