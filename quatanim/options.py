@@ -365,6 +365,17 @@ class ResampleOptions:
         value, relative = parse_length(self.shell_distance, "--shell-distance")
         return value * size if relative else value
 
+    def asks_tolerance(self, path: str) -> bool:
+        """Whether the output must hold `tolerance_for(path)`: keys placed by the tolerance,
+        or that tolerance given. `--fps` and `--max-keys` place keys by rule (the grid, the
+        count); a default tolerance does not apply to them."""
+        given = {
+            "rotation": self.tolerance_deg,
+            "translation": self.translation_tolerance,
+            "scale": self.scale_tolerance,
+        }.get(path, self.weights_tolerance)
+        return (self.fps is None and self.max_keys is None) or given is not None
+
     def tolerance_for(self, path: str) -> float:
         """Tolerance in kernel units: radians for rotations, else the path's own unit."""
         if path == "rotation":

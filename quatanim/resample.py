@@ -390,8 +390,8 @@ def resample_track(
     report.keys_after = int(times.shape[0])
     report.collapsed = times.shape[0] == 1 and track.key_count > 1
     report.max_error = float(math.degrees(err)) if rotation else float(err)
-    # (--max-keys asks for the smallest error its keys allow, not for a tolerance)
-    asked = options.max_keys is None or (rotation and options.tolerance_deg is not None)
+    # (--fps and --max-keys ask for a grid or a count, not for a tolerance)
+    asked = options.asks_tolerance(track.path)
     if report.warning is None and asked and err > tol * (1 + 1e-9) + 1e-15:
         # Never silent: the placement could not reach the tolerance (said, not hidden).
         shown = report.max_error

@@ -1231,3 +1231,21 @@ def test_the_thread_map_keeps_job_order_and_raises_the_first_error_in_it():
         run(job, range(10))
     assert sorted(seen) == list(range(10))
     assert job_mapper(1, 10) is map and job_mapper(4, 1) is map
+
+
+@pytest.mark.parametrize("command", ["resample", "retime"])
+def test_fps_alone_warns_of_no_tolerance(tmp_path: Path, command: str):
+    """--fps asks for a grid: its error is reported, not warned about as above a default
+    tolerance that --fps does not apply (every Fox channel said "above the tolerance 0.1");
+    a tolerance given with it is still held or warned about."""
+    out, rep = tmp_path / "o.glb", tmp_path / "r.json"
+    fox = ASSETS / "Fox" / "Fox.glb"
+    result = run(command, fox, "-o", out, "--fps", "10", "--report", rep)
+    assert result.exit_code == 0, result.output
+    assert "above the tolerance" not in result.output
+    rows = json.loads(rep.read_text())["channels"]
+    assert max(r["max_error"] for r in rows if r["path"] == "rotation") > 1.0
+    assert all(r["warning"] is None for r in rows)
+    given = run(command, fox, "-o", out, "--fps", "10", "--translation-tolerance", "0.01")
+    assert given.exit_code == 0, given.output
+    assert "translation: max error" in given.output and "above the tolerance 0.01" in given.output
