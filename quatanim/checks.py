@@ -494,7 +494,12 @@ def rotation_problems(
     """QUAT_ZERO (then nothing else), QUAT_NON_UNIT, SIGN_FLIP, STEP_180 and, with
     `max_angular_speed_deg` (deg/s) and increasing times (`times_ok`), ANGULAR_SPEED.
     `signless`: the keys are stored in a form that keeps no sign (meshopt's QUATERNION
-    filter), so their flips are SIGN_FLIP_FILTERED instead."""
+    filter), so their flips are SIGN_FLIP_FILTERED instead, for LINEAR keys (slerp takes
+    the shorter arc whatever the signs); a CUBICSPLINE track plays the signs it has (its
+    Hermite is of the stored components), so its flips stay SIGN_FLIP. A STEP track holds
+    each key and blends none: neither its signs nor 180° between keys change what plays."""
+    signless = signless and track.interpolation == "LINEAR"
+    blends = track.interpolation != "STEP"
     zero = zero_quat_problem(track.key_values)
     if zero is not None:
         return [zero]
@@ -511,7 +516,7 @@ def rotation_problems(
                 "output",
             )
         )
-    if m.flips.size:
+    if m.flips.size and blends:
         i = int(m.flips[0])
         out.append(
             Problem(
@@ -523,7 +528,7 @@ def rotation_problems(
                 "output",
             )
         )
-    if m.steps_180.size:
+    if m.steps_180.size and blends:
         i = int(m.steps_180[0])
         out.append(
             Problem(
@@ -688,7 +693,7 @@ class Located:
 OUTPUT_TYPE = {"rotation": "VEC4", "translation": "VEC3", "scale": "VEC3", "weights": "SCALAR"}
 #: Component types allowed for sampler outputs per path (glTF 2.0 + KHR_mesh_quantization).
 OUTPUT_COMPONENT_TYPES = {
-    "rotation": (5126, 5120, 5122),
+    "rotation": (5126, 5120, 5121, 5122, 5123),  # integers normalized (spec 3.11)
     "translation": (5126, 5120, 5121, 5122, 5123),
     "scale": (5126, 5120, 5121, 5122, 5123),
     "weights": (5126, 5120, 5121, 5122, 5123),

@@ -420,3 +420,79 @@ def test_an_unknown_required_extension_is_a_warning(tmp_path: Path):
         name="k.gltf",
     )
     assert "EXTENSION_UNKNOWN" not in codes(run(known, "--format", "json"))
+
+
+@pytest.mark.parametrize(
+    "component, scale, dtype", [(5121, 255, np.uint8), (5123, 65535, np.uint16)]
+)
+def test_unsigned_normalized_rotations_are_valid(tmp_path: Path, component, scale, dtype):
+    """glTF 2.0 (3.11) allows rotations as unsigned byte or short normalized, as the
+    Khronos validator does (run on the file after the test): no OUTPUT_TYPE_INVALID (it
+    said "expected ... normalized integer" of a normalized unsigned byte)."""
+    c = corpus()
+    doc, data = c.base_document()
+    t = np.array([0.0, 0.5, 1.0], dtype=np.float32)
+    q = np.array([[0, 0, 0, 1], [0, 0, 0.38268343, 0.9238795], [0, 0, 0.70710677, 0.70710677]])
+    codes_ = np.round(q * scale).astype(dtype)
+    data = t.tobytes() + codes_.tobytes()
+    data += b"\0" * (-len(data) % 4)
+    doc["buffers"][0]["byteLength"] = len(data)
+    doc["bufferViews"][1].update(byteOffset=12, byteLength=codes_.nbytes)
+    doc["accessors"][1].update(componentType=component, normalized=True)
+    path = tmp_path / "u.gltf"
+    path.write_bytes(c.embedded(doc, data))
+    result = run(path, "--strict")
+    assert result.exit_code == 0, result.output
+    assert result.output == f"{path}: ok\n1 files: 0 errors, 0 warnings, 0 infos\n"
+
+
+@pytest.mark.parametrize(
+    "quats, code",
+    [
+        ([[0, 0, 0, 1], [0, -0.7071068, 0, -0.7071068], [0, 1, 0, 0]], "SIGN_FLIP"),
+        ([[0, 0, 0, 1], [0, 0, 0, 1], [0, 1, 0, 0]], "STEP_180"),
+    ],
+)
+def test_a_step_rotation_is_not_warned_of_signs_or_half_turns(tmp_path: Path, quats, code):
+    """STEP holds each key and blends none: a sign flip or a 180° step between its keys
+    changes nothing a player shows, so --strict passes; the same keys LINEAR still warn."""
+    step = write_gltf(
+        tmp_path,
+        lambda d: d["animations"][0]["samplers"][0].update(interpolation="STEP"),
+        quats=quats,
+        name="step.gltf",
+    )
+    assert run(step, "--strict").exit_code == 0
+    linear = write_gltf(tmp_path, quats=quats, name="linear.gltf")
+    result = run(linear, "--format", "json")
+    assert code in codes(result)
+
+
+@pytest.mark.gltf_baseline(ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf")
+def test_a_filtered_cubic_rotation_flip_is_a_warning(tmp_path: Path):
+    """gltf-transform's meshopt QUATERNION filter drops the signs of a CUBICSPLINE
+    rotation's values (not of its tangents): the Hermite of the stored components turns
+    the long way in every player, so it is SIGN_FLIP, not the info SIGN_FLIP_FILTERED that
+    LINEAR keys get (slerp takes the short arc whatever the signs)."""
+    import subprocess
+
+    from quatanim.io.gltf_doc import load_gltf
+
+    gltf_transform = ROOT / "node_modules" / ".bin" / "gltf-transform"
+    src = ASSETS / "InterpolationTest" / "InterpolationTest.noimage.gltf"
+    path = tmp_path / "filtered.glb"
+    subprocess.run(
+        [str(gltf_transform), "meshopt", str(src), str(path)], check=True, capture_output=True
+    )
+    result = run(path, "--format", "json")
+    findings = json.loads(result.output)["files"][0]["findings"]
+    animations = load_gltf(path).json["animations"]
+    cubic = {
+        f"/animations/{a}/samplers/{i}/output"
+        for a, anim in enumerate(animations)
+        for i, sampler in enumerate(anim["samplers"])
+        if sampler.get("interpolation") == "CUBICSPLINE"
+    }
+    flips = [(f["code"], f["pointer"] in cubic) for f in findings if "SIGN_FLIP" in f["code"]]
+    assert ("SIGN_FLIP", True) in flips
+    assert ("SIGN_FLIP_FILTERED", True) not in flips
