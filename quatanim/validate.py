@@ -400,6 +400,48 @@ def _validate_gltf(path: str, options: ValidateOptions, report: FileReport) -> N
                         time=_key_time(track, problem.key),
                     )
                 )
+    _validate_pointer_rotations(doc, path, options, report)
+
+
+def _validate_pointer_rotations(
+    doc: Any, path: str, options: ValidateOptions, report: FileReport
+) -> None:
+    """The rotation key rules on KHR_animation_pointer channels that animate a node's
+    rotation (``/nodes/N/rotation``), as on node channels; a sampler they cannot read is
+    a finding with the reader's code."""
+    from quatanim.errors import InputError
+    from quatanim.io.gltf_pointer import pointer_tracks
+
+    animations = doc.items("animations")
+    for a in range(len(animations)):
+        try:
+            pointed = pointer_tracks(doc, a)
+        except InputError as exc:
+            where = exc.where if isinstance(exc.where, str) else f"/animations/{a}"
+            report.findings.append(
+                Finding(exc.code or "ACCESSOR_INVALID", exc.message, path, where)
+            )
+            continue
+        for item in pointed:
+            track = item.track
+            if track.path != "rotation":
+                continue
+            sptr = f"/animations/{a}/samplers/{item.sampler}"
+            output = animations[a]["samplers"][item.sampler].get("output")
+            for problem in checks.value_problems(
+                track, options.rules, signless=_quaternion_filtered(doc, output)
+            ):
+                report.findings.append(
+                    Finding(
+                        problem.code,
+                        problem.message,
+                        path,
+                        f"{sptr}/{problem.part or 'output'}",
+                        node=track.target,
+                        path="rotation",
+                        time=_key_time(track, problem.key),
+                    )
+                )
 
 
 def _quaternion_filtered(doc: Any, accessor: int) -> bool:

@@ -496,3 +496,35 @@ def test_a_filtered_cubic_rotation_flip_is_a_warning(tmp_path: Path):
     flips = [(f["code"], f["pointer"] in cubic) for f in findings if "SIGN_FLIP" in f["code"]]
     assert ("SIGN_FLIP", True) in flips
     assert ("SIGN_FLIP_FILTERED", True) not in flips
+
+
+def _as_pointer(doc: dict) -> None:
+    """The corpus file's rotation channel as a KHR_animation_pointer channel to the same
+    node's rotation."""
+    channel = doc["animations"][0]["channels"][0]
+    node = channel["target"]["node"]
+    channel["target"] = {
+        "path": "pointer",
+        "extensions": {"KHR_animation_pointer": {"pointer": f"/nodes/{node}/rotation"}},
+    }
+    doc["extensionsUsed"] = ["KHR_animation_pointer"]
+
+
+@pytest.mark.parametrize(
+    "quats, code",
+    [
+        ([[0, 0, 0, 1], [0, 0.8, 0, 0.7], [0, 1, 0, 0]], "QUAT_NON_UNIT"),
+        ([[0, 0, 0, 1], [0, -0.7071068, 0, -0.7071068], [0, 1, 0, 0]], "SIGN_FLIP"),
+    ],
+)
+def test_a_rotation_animated_through_a_pointer_is_checked(tmp_path: Path, quats, code):
+    """KHR_animation_pointer to /nodes/N/rotation: the rotation key rules hold as on a node
+    channel (a non-unit key or a sign flip there passed unseen), at the sampler's output."""
+    path = write_gltf(tmp_path, _as_pointer, quats=quats)
+    result = run(path, "--format", "json")
+    findings = json.loads(result.output)["files"][0]["findings"]
+    found = [f for f in findings if f["code"] == code]
+    assert found and found[0]["pointer"] == "/animations/0/samplers/0/output"
+    assert found[0]["node"].endswith("/rotation")
+    clean = write_gltf(tmp_path, _as_pointer, name="clean.gltf")
+    assert run(clean, "--strict").exit_code == 0
