@@ -528,3 +528,21 @@ def test_a_rotation_animated_through_a_pointer_is_checked(tmp_path: Path, quats,
     assert found[0]["node"].endswith("/rotation")
     clean = write_gltf(tmp_path, _as_pointer, name="clean.gltf")
     assert run(clean, "--strict").exit_code == 0
+
+
+@pytest.mark.gltf_invalid_ok
+def test_an_unreadable_pointer_sampler_is_one_finding(tmp_path: Path):
+    """A KHR_animation_pointer channel whose sampler output does not exist: one error at
+    that sampler's output, not silence."""
+
+    def broken(doc: dict) -> None:
+        _as_pointer(doc)
+        doc["animations"][0]["samplers"][0]["output"] = 9
+
+    path = write_gltf(tmp_path, broken)
+    result = run(path, "--format", "json")
+    assert result.exit_code == 1
+    findings = json.loads(result.output)["files"][0]["findings"]
+    errors = [f for f in findings if f["severity"] == "error"]
+    assert len(errors) == 1, findings
+    assert errors[0]["pointer"] == "/animations/0/samplers/0/output"
