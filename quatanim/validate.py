@@ -389,18 +389,22 @@ def _validate_gltf(path: str, options: ValidateOptions, report: FileReport) -> N
                 times_ok=times_ok,
                 signless=_quaternion_filtered(doc, src.output_accessor),
             ):
-                report.findings.append(
-                    Finding(
-                        problem.code,
-                        problem.message,
-                        path,
-                        f"{sptr}/{problem.part or 'output'}",
-                        node=track.target,
-                        path=track.path,
-                        time=_key_time(track, problem.key),
-                    )
-                )
+                report.findings.append(_key_finding(problem, path, sptr, track))
     _validate_pointer_rotations(doc, path, options, report)
+
+
+def _key_finding(problem: checks.Problem, path: str, sptr: str, track: Track) -> Finding:
+    """A value rule's finding on a glTF channel's track, at its sampler (`sptr`): the
+    channel named by its target and path, the key by its time."""
+    return Finding(
+        problem.code,
+        problem.message,
+        path,
+        f"{sptr}/{problem.part or 'output'}",
+        node=track.target,
+        path=track.path,
+        time=_key_time(track, problem.key),
+    )
 
 
 def _validate_pointer_rotations(
@@ -409,7 +413,6 @@ def _validate_pointer_rotations(
     """The rotation key rules on KHR_animation_pointer channels that animate a node's
     rotation (``/nodes/N/rotation``), as on node channels; a sampler they cannot read is
     a finding with the reader's code."""
-    from quatanim.errors import InputError
     from quatanim.io.gltf_pointer import pointer_tracks
 
     animations = doc.items("animations")
@@ -431,17 +434,7 @@ def _validate_pointer_rotations(
             for problem in checks.value_problems(
                 track, options.rules, signless=_quaternion_filtered(doc, output)
             ):
-                report.findings.append(
-                    Finding(
-                        problem.code,
-                        problem.message,
-                        path,
-                        f"{sptr}/{problem.part or 'output'}",
-                        node=track.target,
-                        path="rotation",
-                        time=_key_time(track, problem.key),
-                    )
-                )
+                report.findings.append(_key_finding(problem, path, sptr, track))
 
 
 def _quaternion_filtered(doc: Any, accessor: int) -> bool:
