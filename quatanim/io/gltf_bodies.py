@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from quatanim.checks import KHRONOS_UNIT_THRESHOLD
 from quatanim.errors import InputError
 from quatanim.io.gltf_doc import GltfDocument
 from quatanim.model import Skeleton
@@ -64,10 +65,6 @@ def _morph_deltas(
     return out
 
 
-#: How far from unit length an instance rotation may be (then read normalized).
-UNIT_SLACK = 1e-3
-
-
 def _instances(
     doc: GltfDocument, node: dict[str, Any], node_index: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -96,8 +93,9 @@ def _instances(
             raise InputError(doc.path, f"{where}/{name}", f"expected VEC{width} values")
     rotation = read.get("ROTATION", np.tile([0.0, 0.0, 0.0, 1.0], (count, 1)))
     lengths = np.linalg.norm(rotation, axis=1)
-    # Players compose what is stored; within float noise of unit length that is a rotation.
-    unit = np.abs(lengths - 1.0) <= UNIT_SLACK
+    # Players compose what is stored: within the Khronos validator's unit-length threshold
+    # (as `validate` judges rotation keys) that is a rotation, read normalized.
+    unit = np.abs(lengths - 1.0) <= KHRONOS_UNIT_THRESHOLD
     if not np.all(unit):
         bad = int(np.flatnonzero(~unit)[0])
         raise InputError(
