@@ -13,7 +13,9 @@ at distance tolerances of 0.1% and 0.01% of the model's size:
   12/14/16``) at their best settings (fewest rotation keys) within that displacement;
 - compressed: quatanim ``--distance-tolerance --compress meshopt`` against gltfpack ``-kn
   -cc`` (``-af 0/30/60`` × ``-ar 10..16``) at its smallest animation bytes (as stored:
-  compressed views at their compressed length) within the same measured displacement.
+  compressed views at their compressed length) within the same measured displacement; and
+  the same with ``--meshopt-extension khr`` against gltfpack ``-cz`` (KHR_meshopt_compression,
+  the codec's version 1, on both sides).
 
 One evaluator measures every output, independent of the certificate: the source model
 posed by the output's tracks (matched to the source's nodes by name) on a dense grid (every
@@ -209,6 +211,45 @@ def raw_bytes(path: Path) -> int:
     return 40 * joints * frames
 
 
+#: The meshopt extensions compared: (name, gltfpack's flag for it).
+EXTENSIONS = (("EXT", "-cc"), ("KHR", "-cz"))
+
+
+def compressed_row(
+    ev: Evaluator,
+    src: Path,
+    share: float,
+    raw: int,
+    pct: str,
+    out_dir: Path,
+    ext: str,
+    flag: str,
+) -> tuple[int, int | None]:
+    """quatanim --distance-tolerance --compress meshopt with extension `ext`, and gltfpack's
+    smallest `flag` output (-kn, -af 0/30/60 x -ar 10..16) within its measured displacement:
+    (quatanim's animation bytes, gltfpack's or None)."""
+    gp = str(BIN / "gltfpack")
+    out = out_dir / f"{src.stem}.d{share:g}.meshopt-{ext}.glb"
+    cmd = QUATANIM + ["resample", str(src), "-o", str(out), "--distance-tolerance", pct]
+    cmd += ["--compress", "meshopt", "--meshopt-extension", ext.lower()]
+    wall = run(cmd)
+    tool = f"quatanim --distance-tolerance --compress meshopt --meshopt-extension {ext.lower()}"
+    _, c_bytes, c_worst = row(ev, src, share, raw, tool, out, wall)
+    packed = []
+    for af in (0, 30, 60):
+        for ar in range(10, 17):
+            cand = out_dir / f"{src.stem}.gp{flag}{af}.{ar}.glb"
+            run([gp, "-i", str(src), "-o", str(cand), "-kn", flag, "-af", str(af), "-ar", str(ar)])
+            if ev.displacement(cand)[0] <= c_worst:
+                packed.append((animation_bytes(cand), f"gltfpack {flag} -af {af} -ar {ar}"))
+    if packed:
+        b, best = min(packed)
+        print(f"| {src.stem} | {100 * share:g} | {best} (best within) | | {b} | | | | |")
+        return c_bytes, b
+    print(f"| {src.stem} | {100 * share:g} | gltfpack {flag}: no setting within | | | | | | |")
+    return c_bytes, None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="Fox and CesiumMan only")
@@ -228,7 +269,7 @@ def main() -> None:
     )
     print("|---|---:|---|---:|---:|---:|---:|---:|---:|")
     summary = []
-    squeezed: list[tuple[str, float, int, int | None]] = []
+    squeezed: dict[str, list[tuple[str, float, int, int | None]]] = {}
     gt, gp = str(BIN / "gltf-transform"), str(BIN / "gltfpack")
     for src in files:
         ev = Evaluator(src)
@@ -311,34 +352,11 @@ def main() -> None:
                     )
             summary.append((src.stem, share, d_keys, u_keys, d_bytes))
             # Compressed: quatanim --distance-tolerance --compress meshopt against gltfpack's
-            # smallest -cc output within the same measured displacement.
-            out = out_dir / f"{src.stem}.d{share:g}.meshopt.glb"
-            wall = run(
-                QUATANIM
-                + ["resample", str(src), "-o", str(out), "--distance-tolerance", pct]
-                + ["--compress", "meshopt"]
-            )
-            _, c_bytes, c_worst = row(
-                ev, src, share, raw, "quatanim --distance-tolerance --compress meshopt", out, wall
-            )
-            packed = []
-            for af in (0, 30, 60):
-                for ar in range(10, 17):
-                    cand = out_dir / f"{src.stem}.gpcc{af}.{ar}.glb"
-                    run(
-                        [gp, "-i", str(src), "-o", str(cand), "-kn", "-cc", "-af", str(af)]
-                        + ["-ar", str(ar)]
-                    )
-                    if ev.displacement(cand)[0] <= c_worst:
-                        packed.append((animation_bytes(cand), f"gltfpack -cc -af {af} -ar {ar}"))
-            if packed:
-                b, tool = min(packed)
-                print(f"| {src.stem} | {100 * share:g} | {tool} (best within) | | {b} | | | | |")
-                squeezed.append((src.stem, share, c_bytes, b))
-            else:
-                none = "gltfpack -cc: no setting within"
-                print(f"| {src.stem} | {100 * share:g} | {none} | | | | | | |")
-                squeezed.append((src.stem, share, c_bytes, None))
+            # smallest output within the same measured displacement, for each meshopt
+            # extension: EXT (codec version 0; gltfpack -cc) and KHR (version 1; -cz).
+            for ext, flag in EXTENSIONS:
+                got = compressed_row(ev, src, share, raw, pct, out_dir, ext, flag)
+                squeezed.setdefault(ext, []).append((src.stem, share, *got))
     print("\n| file | D | distance keys / uniform-angle keys |")
     print("|---|---:|---:|")
     for stem, share, d, u, _ in summary:
@@ -349,18 +367,22 @@ def main() -> None:
         f"\ntotal rotation keys: distance {total_d}, uniform angle {total_u} "
         f"({total_d / max(total_u, 1):.3f}x)"
     )
-    print("\n| file | D | meshopt bytes: quatanim --distance-tolerance / gltfpack -cc best |")
-    print("|---|---:|---:|")
-    for stem, share, mine, theirs in squeezed:
-        ratio = f"{mine / theirs:.3f}" if theirs else "gltfpack: none within"
-        print(f"| {stem} | {100 * share:g}% | {ratio} |")
-    paired = [(m, t) for _, _, m, t in squeezed if t]
-    if paired:
-        mine_total, theirs_total = sum(m for m, _ in paired), sum(t for _, t in paired)
+    for ext, flag in EXTENSIONS:
         print(
-            f"\ntotal meshopt bytes: quatanim {mine_total}, gltfpack -cc {theirs_total} "
-            f"({mine_total / theirs_total:.3f}x)"
+            f"\n| file | D | {ext}_meshopt_compression bytes: quatanim --distance-tolerance"
+            f" / gltfpack {flag} best |"
         )
+        print("|---|---:|---:|")
+        for stem, share, mine, theirs in squeezed.get(ext, []):
+            ratio = f"{mine / theirs:.3f}" if theirs else "gltfpack: none within"
+            print(f"| {stem} | {100 * share:g}% | {ratio} |")
+        paired = [(m, t) for _, _, m, t in squeezed.get(ext, []) if t]
+        if paired:
+            mine_total, theirs_total = sum(m for m, _ in paired), sum(t for _, t in paired)
+            print(
+                f"\ntotal {ext} meshopt bytes: quatanim {mine_total}, gltfpack {flag} "
+                f"{theirs_total} ({mine_total / theirs_total:.3f}x)"
+            )
 
 
 if __name__ == "__main__":

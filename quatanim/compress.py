@@ -35,8 +35,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
-from typing import Any
+from dataclasses import dataclass, field, fields, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from quatanim.resample import (
     resample_track,
     steps_over,
 )
+
+if TYPE_CHECKING:
+    from quatanim.compensate import Hierarchy
 
 FLOAT, SHORT, BYTE, USHORT, UBYTE = 5126, 5122, 5120, 5123, 5121
 COMPONENT_NAMES = {
@@ -226,6 +229,9 @@ class Plan:
     time_snap: float = 0.0
     cost: int = 0
     layout: str = "per-channel"
+    #: Kept keys that undo their ancestors' rounding (`quatanim.compensate`): the largest
+    #: angle (rad) between a stored key's target and the source key; 0 otherwise.
+    compensation: float = 0.0
 
     @property
     def keys(self) -> int:
@@ -732,6 +738,7 @@ def compress_clip(
     per_track: dict[int, ResampleOptions] | None = None,
     collapse: bool = False,
     cache: PlanCache | None = None,
+    hierarchy: Hierarchy | None = None,
 ) -> CompressedClip:
     """Place and store every track of `clip` (see the module docstring).
 
@@ -746,6 +753,9 @@ def compress_clip(
     key holds within its tolerance is stored as that key (and left out when it is the
     node's rest value), as the other layouts do; every other channel keeps every key.
     `cache`: channels planned before are not planned again (see `_prepare`).
+    `hierarchy` (with `keep_keys`): the joints the rotation tracks drive; each rotation
+    channel that keeps every key then stores them so as to undo its ancestors' rounding
+    (`_compensate`).
     Raises `InputError` (via `limits`) as `resample_clip` does.
     """
     assert comp.enabled
@@ -763,10 +773,10 @@ def compress_clip(
     nlerp = options.nlerp
     max_step = math.radians(min(options.max_step_deg, MAX_STEP_LIMIT_DEG))
 
-    def prepare(i: int, share: int) -> Channel:
+    def prepare(i: int, share: int, track: Track | None = None) -> Channel:
         own = per_track.get(i, options) if per_track else options
         return _prepare(
-            clip.tracks[i],
+            clip.tracks[i] if track is None else track,
             own,
             comp,
             clip.name,
@@ -778,7 +788,7 @@ def compress_clip(
             nlerp,
             max_step,
             collapse,
-            cache=cache,
+            cache=cache if track is None else None,
         )
 
     channels = limits.run_in_shares(
@@ -801,6 +811,8 @@ def compress_clip(
     if keep_keys or fixed:
         layout = "all-keys" if keep_keys else ("fps" if options.fps is not None else "key budget")
         chosen = [c.best or c.plain for c in channels]
+        if hierarchy is not None and keep_keys:
+            _compensate(clip, channels, chosen, hierarchy, lambda i, t: prepare(i, 0, t))
         tried[layout] = size(chosen)
     else:
         per_channel = [c.best or c.plain for c in channels]
@@ -832,6 +844,48 @@ def compress_clip(
         layout = min(tried, key=lambda name: (tried[name], list(tried).index(name)))
         chosen = candidates[layout]
     return _finish(clip, channels, chosen, layout, tried, comp, meshopt)
+
+
+def _compensate(
+    clip: Clip,
+    channels: list[Channel],
+    chosen: list[Plan],
+    hierarchy: Hierarchy,
+    replan: Callable[[int, Track], Channel],
+) -> None:
+    """Re-store, parents first, each rotation channel that keeps every key so that its
+    joint's world rotation is the source's up to its own rounding (`quatanim.compensate`):
+    its target is computed from what its ancestors decode to (their chosen plans; a
+    channel left out plays its node's rest value). `replan(i, track)` plans track i's
+    channel anew for a track of target values; its cheapest quantized plan replaces the
+    one in `channels` and `chosen`."""
+    from quatanim import compensate, quat
+
+    source = {j: clip.tracks[i] for i, j in hierarchy.joint_of.items()}
+    output: dict[int, Track | None] = {}
+    for i in hierarchy.order():
+        c, plan = channels[i], chosen[i]
+        if (
+            not c.dropped
+            and plan is not c.plain
+            and plan.layout == "all-keys"
+            and plan.keys == c.track.key_count
+            and hierarchy.follows(i)
+            and compensate.can_compensate(c.track)
+        ):
+            target = hierarchy.compensated(i, c.track.times, source, output)
+            own = quat.normalize(c.track.values)
+            turned = float(quat.angle_between(target, own).max())
+            if turned > 0.0:
+                new = replan(i, c.track.with_keys(c.track.times, target))
+                best = new.best
+                if best is not None and best is not new.plain and best.keys == plan.keys:
+                    best = replace(best, compensation=turned)
+                    channels[i], chosen[i] = new, best
+        c, plan = channels[i], chosen[i]
+        output[hierarchy.joint_of[i]] = (
+            None if c.dropped else c.track.with_keys(plan.times, decode(plan.encoding, plan.codes))
+        )
 
 
 def channel_bytes(
@@ -1352,6 +1406,8 @@ def _report(
     rotation = c.rotation
     unit = (lambda x: math.degrees(x)) if rotation else (lambda x: x)
     kept_plain = plan is c.plain
+    # A compensated channel is certified against its target: from the source, its error is
+    # at most that plus the largest turn of a target key (see `_compensate`).
     error = base.max_error if kept_plain else unit(plan.error)
     budget = {
         "tolerance": unit(c.tol),
@@ -1359,7 +1415,9 @@ def _report(
         "value_rounding": unit(plan.rounding),
         "key_placement": max(error - unit(plan.rounding), 0.0),
         "time_snap": plan.time_snap,
+        "compensation": unit(plan.compensation),
     }
+    error += unit(plan.compensation)
     shared = uses.get(plan.times.astype(np.float32).tobytes(), 1) > 1
     return _stored_report(
         base,

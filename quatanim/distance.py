@@ -250,6 +250,23 @@ def resample_within_distance(
     """
     bound = kinematics.bind_tracks(skeleton, clip)
     joint_of = {id(t): j for (j, _), t in bound.items()}
+
+    def compensated(clip: Clip, items: list[_Item]) -> list[float]:
+        """The items' weights when kept rotation keys compensate (rotations only)."""
+        from quatanim import compensate
+
+        origins, _ = reach_table(skeleton, clip, np.zeros(len(skeleton.joints)))
+        movers = {
+            item.joint
+            for item in items
+            if item.path == "rotation" and compensate.can_compensate(clip.tracks[item.track])
+        }
+        weights = compensate.compensated_weights(skeleton, table, origins, movers)
+        return [
+            float(weights[item.joint]) if item.path == "rotation" else item.weight
+            for item in items
+        ]
+
     # The bodies as far as the clip's morph weights can move their points.
     widened = np.asarray(radius) + morphs.morph_reach(list(morph), clip, skeleton)
     table, parent_scale = reach_table(skeleton, clip, widened)
@@ -263,7 +280,7 @@ def resample_within_distance(
     }
     gains = {g.driver: g for g in morph}
     world_scale = morphs.world_scale_bound(skeleton, clip) if gains else None
-    plain_options = dataclasses.replace(options, distance_tolerance=None, shell_distance=None)
+    plain_options = options.without_distance()
     items: list[_Item] = []
     fixed: dict[int, ResampleOptions] = {}
     jobs: list[tuple[Track, ResampleOptions]] = []
@@ -515,12 +532,22 @@ def resample_within_distance(
             for item in items:
                 item.stored_bytes = prices[at : at + len(item.tolerances)]
                 at += len(item.tolerances)
+            per_channel_weights = [item.weight for item in items]
+            if options.compensates:
+                # Kept keys undo their ancestors' rounding (`quatanim.compensate`): a
+                # rotation's error moves the bodies below a compensating joint by as much
+                # as that joint's origin only.
+                for item, weight in zip(items, compensated(clip, items), strict=True):
+                    item.weight = weight
             start = budget if math.isfinite(budget) else distance
             kept = search(store_all, start, ALL_KEYS_BRACKET)
             if kept is not None and kept[0][3].animation.bytes < found[3].animation.bytes:
                 found, stored_budget = kept
-            for item, stored in zip(items, per_channel_prices, strict=True):
+            for item, stored, weight in zip(
+                items, per_channel_prices, per_channel_weights, strict=True
+            ):
                 item.stored_bytes = stored
+                item.weight = weight
         rungs, out, rows, stored_as, extra, cert = found
         budget = stored_budget  # the one the stored output's rungs come from
         if extra:

@@ -279,6 +279,18 @@ class ResampleOptions:
         default_text=f"{DEFAULT_SHELL_PERCENT:g}% of the model's size",
     )
 
+    independent_rounding: bool = option(
+        "--independent-rounding",
+        "With --distance-tolerance and --compress: round each joint's keys on their own. "
+        "By default, where every key is kept and only rounded, a joint's keys also undo "
+        "what its ancestors' rounding turned (the posed model moves less for the same "
+        "bytes, while each joint's local rotation moves more: use this when its channels "
+        "are played on another hierarchy or blended with other clips). Off with "
+        "--tolerance.",
+        False,
+        kind=bool,
+    )
+
     #: The fields that say where keys go: a resample is asked for when one of them is set.
     PLACEMENT: ClassVar[tuple[str, ...]] = (
         "tolerance_deg",
@@ -308,6 +320,8 @@ class ResampleOptions:
             if self.distance_tolerance is None:
                 raise OptionError("--shell-distance needs --distance-tolerance")
             parse_length(self.shell_distance, "--shell-distance")
+        if self.independent_rounding and self.distance_tolerance is None:
+            raise OptionError("--independent-rounding needs --distance-tolerance")
 
     @classmethod
     def if_requested(cls, **values: Any) -> tuple[ResampleOptions | None, EncodeTolerances]:
@@ -340,6 +354,24 @@ class ResampleOptions:
             out["scale_tolerance"] = self.tolerance_for("scale")
             out["weights_tolerance"] = self.tolerance_for("weights")
         return out
+
+    def without_distance(self) -> ResampleOptions:
+        """These options with the --distance-tolerance ones cleared: what each channel is
+        resampled or stored with at the tolerances the distance gives it."""
+        return dataclasses.replace(
+            self, distance_tolerance=None, shell_distance=None, independent_rounding=False
+        )
+
+    @property
+    def compensates(self) -> bool:
+        """Whether kept rounded keys undo their ancestors' rounding (`quatanim.compensate`):
+        with --distance-tolerance, unless --independent-rounding or a rotation tolerance
+        (which each joint's own keys must then hold) is given."""
+        return (
+            self.distance_tolerance is not None
+            and not self.independent_rounding
+            and self.tolerance_deg is None
+        )
 
     @property
     def nlerp(self) -> bool:

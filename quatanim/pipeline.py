@@ -7,7 +7,6 @@ Heavy modules (trimesh) are imported only by the jobs that need them.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -732,7 +731,7 @@ class DistanceContext:
             from quatanim.compress import PlanCache, channel_bytes, compress_clip
             from quatanim.ops import fix_clip_signs
 
-            plain = dataclasses.replace(self.options, distance_tolerance=None, shell_distance=None)
+            plain = self.options.without_distance()
             fixed = fix_clip_signs(clip)
             # Channels are planned at their rungs to price them, then again in each stored
             # attempt: each (track, tolerances, layout) once.
@@ -758,6 +757,12 @@ class DistanceContext:
                     fixed, jobs, compression, budget=budget, keep_keys=keep_keys, cache=plans
                 )
 
+            hierarchy = None
+            if self.options.compensates:
+                from quatanim.compensate import Hierarchy
+
+                hierarchy = Hierarchy.of(self.skeleton, fixed)
+
             def store_all(per_track: dict[int, ResampleOptions]) -> tuple[Clip, list[Any], Any]:
                 done = compress_clip(
                     fixed,
@@ -769,6 +774,7 @@ class DistanceContext:
                     per_track=per_track,
                     collapse=True,
                     cache=plans,
+                    hierarchy=hierarchy,
                 )
                 return done.clip, list(done.reports), done
 

@@ -41,13 +41,18 @@ SCRIPT = ROOT / "tools" / "three_skin.mjs"
 RATE = 60
 
 
-def three_poses(path, clip: str, times: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
+def three_poses(
+    path, clip: str | None, times: np.ndarray
+) -> tuple[dict, np.ndarray, np.ndarray]:
     """three.js's skinned mesh, world positions of its vertices (len(times), n, 3) and world
-    matrices of its bones (len(times), bones, 4, 4) at `times`."""
+    matrices of its bones (len(times), bones, 4, 4) at `times`, playing animation `clip`
+    (None: the file's one animation, named or not)."""
     node = shutil.which("node")
     if node is None or not (ROOT / "node_modules" / "three").is_dir():
         pytest.fail("three.js is not installed: run `make install`")
-    request = json.dumps({"times": [float(t) for t in times], "clips": [clip]})
+    request = json.dumps(
+        {"times": [float(t) for t in times], **({"clips": [clip]} if clip is not None else {})}
+    )
     proc = subprocess.run(
         [node, str(SCRIPT), str(path)],
         input=request,
@@ -59,7 +64,7 @@ def three_poses(path, clip: str, times: np.ndarray) -> tuple[dict, np.ndarray, n
     doc = json.loads(proc.stdout)
     (mesh,) = doc["meshes"]
     (played,) = doc["clips"]
-    assert played["name"] == clip
+    assert clip is None or played["name"] == clip
     positions = [
         np.frombuffer(base64.b64decode(p["positions"]), "<f8").reshape(-1, 3)
         for p in played["poses"]

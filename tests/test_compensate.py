@@ -1,0 +1,223 @@
+"""Rounding compensated down the hierarchy (`quatanim.compensate`).
+
+The identity is checked against scipy's rotation composition: a child storing
+W_out(p)⁻¹ · W_src(p) · L_c keeps its source world rotation whatever its ancestors'
+errors, through static nodes between them and ancestors left out. On CesiumMan, the
+compensated `--distance-tolerance --compress meshopt` output stores fewer bytes than
+`--independent-rounding`, and what three.js shows of it stays within the certified bound.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from scipy.spatial.transform import Rotation
+
+from quatanim import compare, compensate
+from quatanim.cli import main
+from quatanim.model import Clip, Joint, Skeleton, Track
+from quatanim.options import ResampleOptions
+
+from .conftest import ASSETS
+from .test_distance import dense_times, three_poses
+
+CESIUM_MAN = ASSETS / "CesiumMan" / "CesiumMan.glb"
+
+
+def _random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    return Rotation.random(n, random_state=rng).as_quat()  # x y z w
+
+
+def _turned(q: np.ndarray, rng: np.random.Generator, angle: float) -> np.ndarray:
+    """`q` each turned by `angle` rad about a random axis (a decoded key's error)."""
+    axes = rng.normal(size=(q.shape[0], 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    return (Rotation.from_quat(q) * Rotation.from_rotvec(axes * angle)).as_quat()
+
+
+def _chain() -> Skeleton:
+    """root (animated) -> mid (static, rotated at rest) -> child (animated) -> tip."""
+    rest = Rotation.from_euler("xyz", [30, -50, 80], degrees=True).as_quat()
+    return Skeleton(
+        [
+            Joint("root", None, np.zeros(3)),
+            Joint("mid", 0, np.array([0.0, 1.0, 0.0]), rotation=rest),
+            Joint("child", 1, np.array([0.0, 1.0, 0.0])),
+            Joint("tip", 2, np.array([0.0, 0.5, 0.0])),
+        ]
+    )
+
+
+@pytest.mark.parametrize("root_left_out", [False, True])
+def test_a_compensated_child_keeps_its_source_world_rotation(root_left_out: bool):
+    rng = np.random.default_rng(7)
+    skeleton = _chain()
+    times = np.linspace(0.0, 1.0, 9)
+    root_src = _random_rotations(rng, times.size)
+    child_src = _random_rotations(rng, times.size)
+    clip = Clip(
+        "a",
+        [
+            Track("root", "rotation", times, root_src, "LINEAR"),
+            Track("child", "rotation", times, child_src, "LINEAR"),
+        ],
+    )
+    hierarchy = compensate.Hierarchy.of(skeleton, clip)
+    assert hierarchy.joint_of == {0: 0, 1: 2}
+    assert hierarchy.order() == [0, 1]
+    source = {0: clip.tracks[0], 2: clip.tracks[1]}
+    root_out = None if root_left_out else _turned(root_src, rng, math.radians(0.7))
+    output = {0: None if root_out is None else clip.tracks[0].with_keys(times, root_out)}
+    stored = hierarchy.compensated(1, times, source, output)
+    mid = Rotation.from_quat(skeleton.joints[1].rotation)
+    played_root = (
+        Rotation.identity(times.size) if root_out is None else Rotation.from_quat(root_out)
+    )
+    played = played_root * mid * Rotation.from_quat(stored)
+    wanted = Rotation.from_quat(root_src) * mid * Rotation.from_quat(child_src)
+    assert (played.inv() * wanted).magnitude().max() < 1e-9
+    # Stored keys are unit and sign-continuous (what slerp between them needs).
+    assert np.allclose(np.linalg.norm(stored, axis=1), 1.0)
+    assert (np.einsum("ij,ij->i", stored[1:], stored[:-1]) >= 0).all()
+
+
+def test_a_root_or_an_exact_parent_stores_its_own_keys():
+    rng = np.random.default_rng(3)
+    skeleton = _chain()
+    times = np.linspace(0.0, 1.0, 5)
+    root, child = _random_rotations(rng, 5), _random_rotations(rng, 5)
+    clip = Clip(
+        "a",
+        [
+            Track("root", "rotation", times, root, "LINEAR"),
+            Track("child", "rotation", times, child, "LINEAR"),
+        ],
+    )
+    hierarchy = compensate.Hierarchy.of(skeleton, clip)
+    assert not hierarchy.follows(0) and hierarchy.follows(1)
+    source = {0: clip.tracks[0], 2: clip.tracks[1]}
+    assert np.allclose(
+        np.abs(np.einsum("ij,ij->i", hierarchy.compensated(0, times, source, {}), root)), 1
+    )
+    exact = hierarchy.compensated(1, times, source, {0: clip.tracks[0]})
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", exact, child)), 1.0)
+
+
+def test_which_tracks_can_compensate():
+    times = np.array([0.0, 1.0, 2.0])
+    still = np.tile([0.0, 0.0, 0.0, 1.0], (3, 1))
+    moving = Rotation.from_euler("z", [[0], [10], [20]], degrees=True).as_quat()
+    assert compensate.can_compensate(Track("a", "rotation", times, moving, "LINEAR"))
+    assert not compensate.can_compensate(Track("a", "rotation", times, still, "LINEAR"))
+    assert not compensate.can_compensate(Track("a", "rotation", times, moving, "STEP"))
+    assert not compensate.can_compensate(Track("a", "rotation", times[:1], moving[:1], "LINEAR"))
+    assert not compensate.can_compensate(Track("a", "translation", times, moving[:, :3], "LINEAR"))
+
+
+def test_compensated_weights_count_bodies_below_a_compensating_joint_by_its_origin():
+    # 0 -> 1 (compensates) -> 2 ; 0 -> 3 (does not) -> 4
+    skeleton = Skeleton(
+        [
+            Joint("0", None, np.zeros(3)),
+            Joint("1", 0, np.zeros(3)),
+            Joint("2", 1, np.zeros(3)),
+            Joint("3", 0, np.zeros(3)),
+            Joint("4", 3, np.zeros(3)),
+        ]
+    )
+    reach = np.zeros((5, 5))
+    reach[0] = [0.2, 0.9, 1.8, 0.7, 1.1]
+    reach[1, [1, 2]] = [0.4, 0.95]
+    reach[3, [3, 4]] = [0.3, 0.5]
+    reach[2, 2], reach[4, 4] = 0.1, 0.2
+    origins = np.zeros((5, 5))
+    origins[0, 1], origins[0, 2], origins[1, 2] = 0.25, 1.3, 0.6
+    weights = compensate.compensated_weights(skeleton, reach, origins, {1, 2})
+    # Joint 0: its own body 0.2, joint 1's origin 0.25 (covers 2 below it), branch 3 -> 4
+    # uncompensated: 1.1.  Joint 1: body 0.4, joint 2's origin 0.6.
+    assert weights.tolist() == pytest.approx([1.1, 0.6, 0.1, 0.5, 0.2])
+    everything = compensate.compensated_weights(skeleton, reach, origins, {1, 2, 3, 4})
+    assert everything.tolist() == pytest.approx([0.25, 0.6, 0.1, 0.3, 0.2])
+    assert compensate.compensated_weights(skeleton, reach, origins, set()).tolist() == (
+        pytest.approx(reach.max(axis=1).tolist())
+    )
+
+
+def test_compensation_is_on_only_where_the_posed_model_is_what_is_bounded():
+    assert ResampleOptions(distance_tolerance="0.1%").compensates
+    assert not ResampleOptions(distance_tolerance="0.1%", independent_rounding=True).compensates
+    # Each joint's own keys must then hold the angle: no compensation.
+    assert not ResampleOptions(distance_tolerance="0.1%", tolerance_deg=1.0).compensates
+    assert not ResampleOptions(tolerance_deg=1.0).compensates
+    assert not ResampleOptions(distance_tolerance="0.1%").without_distance().compensates
+
+
+def test_independent_rounding_needs_a_distance(tmp_path):
+    out = tmp_path / "out.glb"
+    args = ["resample", str(CESIUM_MAN), "-o", str(out), "--independent-rounding"]
+    result = CliRunner().invoke(main, args + ["--tolerance", "1"])
+    assert result.exit_code == 2
+    assert "--independent-rounding needs --distance-tolerance" in result.output
+    assert not out.exists()
+
+
+def _resample(folder, *extra: str) -> tuple[object, dict]:
+    out, report = folder / "out.glb", folder / "out.json"
+    args = ["resample", CESIUM_MAN, "-o", out, "--distance-tolerance", "0.1%"]
+    args += ["--compress", "meshopt", "--report", report, *extra]
+    result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return out, json.loads(report.read_text())
+
+
+@pytest.fixture(scope="module")
+def cesium_outputs(tmp_path_factory):
+    """CesiumMan within 0.1% compressed with meshopt: compensated, and independent."""
+    both = {}
+    for name, extra in (("compensated", ()), ("independent", ("--independent-rounding",))):
+        folder = tmp_path_factory.mktemp(name)
+        both[name] = _resample(folder, *extra)
+    return both
+
+
+def test_compensation_stores_fewer_bytes_within_the_same_distance(cesium_outputs):
+    (_, comp), (_, indep) = cesium_outputs["compensated"], cesium_outputs["independent"]
+    for report in (comp, indep):
+        (row,) = report["distance"]
+        assert row["bound"] <= row["tolerance"]
+        assert report["animations"][0]["layout"] == "all-keys"
+    assert comp["animation_bytes"]["out"] < 0.95 * indep["animation_bytes"]["out"]
+    kept = [c for c in comp["channels"] if c["path"] == "rotation" and c["keys_after"] > 1]
+    turned = {c["target"]: c["budget"]["compensation"] for c in kept}
+    # The root of the chain has nothing above it to undo; the joints below it do.
+    assert turned["Skeleton_torso_joint_1"] == 0.0
+    assert sum(t > 0 for t in turned.values()) >= len(turned) - 1
+    for c in kept:
+        assert c["max_error"] == pytest.approx(
+            c["budget"]["max_error"] + c["budget"]["compensation"]
+        )
+    assert all(
+        c["budget"]["compensation"] == 0.0 for c in indep["channels"] if c["budget"] is not None
+    )
+
+
+def test_three_shows_the_compensated_output_within_the_certified_bound(cesium_outputs):
+    """The real client: three.js's skinned mesh (meshopt decoder, its own slerp and
+    skinning), source and compensated output, at dense times."""
+    out, report = cesium_outputs["compensated"]
+    (row,) = report["distance"]
+    source = compare.read_model(str(CESIUM_MAN))
+    output = compare.read_model(str(out))
+    times = dense_times(source.clips[0], output.clips[0], row["time"])
+    _, three_src, _ = three_poses(CESIUM_MAN, row["animation"], times)
+    _, three_out, _ = three_poses(out, row["animation"], times)
+    moved = float(np.linalg.norm(three_out - three_src, axis=-1).max())
+    float32 = 4 * float(np.finfo(np.float32).eps) * float(np.abs(three_src).max())
+    # three's nlerp for short steps moves CesiumMan's joints by at most ~1e-6 rad each.
+    assert moved <= row["bound"] + float32 + 1e-5 * float(np.abs(three_src).max())
+    # The budget is spent: the compensated output moves the model by most of D.
+    assert moved >= 0.5 * row["tolerance"]
