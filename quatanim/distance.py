@@ -263,8 +263,7 @@ def resample_within_distance(
         }
         weights = compensate.compensated_weights(skeleton, table, origins, movers)
         return [
-            float(weights[item.joint]) if item.path == "rotation" else item.weight
-            for item in items
+            float(weights[item.joint]) if item.path == "rotation" else item.weight for item in items
         ]
 
     # The bodies as far as the clip's morph weights can move their points.

@@ -23,7 +23,7 @@ from quatanim.model import Clip, Joint, Skeleton, Track
 from quatanim.options import ResampleOptions
 
 from .conftest import ASSETS
-from .test_distance import dense_times, three_poses
+from .test_distance import NLERP_RAD, dense_times, three_poses
 
 CESIUM_MAN = ASSETS / "CesiumMan" / "CesiumMan.glb"
 
@@ -217,7 +217,8 @@ def test_three_shows_the_compensated_output_within_the_certified_bound(cesium_ou
     _, three_out, _ = three_poses(out, row["animation"], times)
     moved = float(np.linalg.norm(three_out - three_src, axis=-1).max())
     float32 = 4 * float(np.finfo(np.float32).eps) * float(np.abs(three_src).max())
-    # three's nlerp for short steps moves CesiumMan's joints by at most ~1e-6 rad each.
-    assert moved <= row["bound"] + float32 + 1e-5 * float(np.abs(three_src).max())
+    # three's nlerp for short steps strays from slerp by NLERP_RAD per joint (both files).
+    nlerp = 2 * NLERP_RAD * float(compare.reaches(source).sum())
+    assert moved <= row["bound"] + nlerp + float32
     # The budget is spent: the compensated output moves the model by most of D.
     assert moved >= 0.5 * row["tolerance"]
