@@ -883,9 +883,15 @@ def _compensate(
                     best = replace(best, compensation=turned)
                     channels[i], chosen[i] = new, best
         c, plan = channels[i], chosen[i]
-        output[hierarchy.joint_of[i]] = (
-            None if c.dropped else c.track.with_keys(plan.times, decode(plan.encoding, plan.codes))
-        )
+        output[hierarchy.joint_of[i]] = None if c.dropped else _decoded_track(c, plan)
+
+
+def _decoded_track(c: Channel, plan: Plan) -> Track:
+    """What players decode from channel `c` stored with `plan`."""
+    values = decode(plan.encoding, plan.codes)
+    if plan.interpolation == "CUBICSPLINE":
+        values = values.reshape(-1, 3, c.track.width)
+    return c.track.with_keys(plan.times, values, interpolation=plan.interpolation)
 
 
 def channel_bytes(
@@ -1376,10 +1382,7 @@ def _finish(
         if c.dropped:
             reports.append(_dropped_report(c))
             continue
-        values = decode(plan.encoding, plan.codes)
-        if plan.interpolation == "CUBICSPLINE":
-            values = values.reshape(-1, 3, c.track.width)
-        out = c.track.with_keys(plan.times, values, interpolation=plan.interpolation)
+        out = _decoded_track(c, plan)
         tracks.append(out)
         encoded.append(EncodedTrack(out, plan.times, plan.codes, plan.encoding))
         reports.append(_report(c, plan, uses, extension))
@@ -1406,8 +1409,9 @@ def _report(
     rotation = c.rotation
     unit = (lambda x: math.degrees(x)) if rotation else (lambda x: x)
     kept_plain = plan is c.plain
-    # A compensated channel is certified against its target: from the source, its error is
-    # at most that plus the largest turn of a target key (see `_compensate`).
+    # A compensated channel is certified against its target; from the source it is off by
+    # up to that plus the largest turn of a target key (at the keys; between them, slerp
+    # arcs a few degrees long add a negligible second-order term).
     error = base.max_error if kept_plain else unit(plan.error)
     budget = {
         "tolerance": unit(c.tol),

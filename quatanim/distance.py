@@ -186,6 +186,26 @@ class _Item:
         return self.stored_bytes[rung] if self.stored_bytes is not None else self.keys(rung)
 
 
+def _compensated_weights(
+    skeleton: Skeleton, clip: Clip, table: np.ndarray, items: list[_Item]
+) -> list[float]:
+    """The items' weights where kept rotation keys undo their ancestors' rounding
+    (`quatanim.compensate.compensated_weights`; other paths keep theirs). `table`: the
+    bodies' `reach_table`."""
+    from quatanim import compensate
+
+    origins, _ = reach_table(skeleton, clip, np.zeros(len(skeleton.joints)))
+    movers = {
+        item.joint
+        for item in items
+        if item.path == "rotation" and compensate.can_compensate(clip.tracks[item.track])
+    }
+    weights = compensate.compensated_weights(skeleton, table, origins, movers)
+    return [
+        float(weights[item.joint]) if item.path == "rotation" else item.weight for item in items
+    ]
+
+
 def _ladder(path: str, distance: float, reach: float, parent_scale: float, cap: float | None):
     """Tolerances (kernel units) of a channel's rungs, tightest first; at most `cap`."""
     if path == "rotation":
@@ -250,21 +270,6 @@ def resample_within_distance(
     """
     bound = kinematics.bind_tracks(skeleton, clip)
     joint_of = {id(t): j for (j, _), t in bound.items()}
-
-    def compensated(clip: Clip, items: list[_Item]) -> list[float]:
-        """The items' weights when kept rotation keys compensate (rotations only)."""
-        from quatanim import compensate
-
-        origins, _ = reach_table(skeleton, clip, np.zeros(len(skeleton.joints)))
-        movers = {
-            item.joint
-            for item in items
-            if item.path == "rotation" and compensate.can_compensate(clip.tracks[item.track])
-        }
-        weights = compensate.compensated_weights(skeleton, table, origins, movers)
-        return [
-            float(weights[item.joint]) if item.path == "rotation" else item.weight for item in items
-        ]
 
     # The bodies as far as the clip's morph weights can move their points.
     widened = np.asarray(radius) + morphs.morph_reach(list(morph), clip, skeleton)
@@ -536,7 +541,8 @@ def resample_within_distance(
                 # Kept keys undo their ancestors' rounding (`quatanim.compensate`): a
                 # rotation's error moves the bodies below a compensating joint by as much
                 # as that joint's origin only.
-                for item, weight in zip(items, compensated(clip, items), strict=True):
+                weights = _compensated_weights(skeleton, clip, table, items)
+                for item, weight in zip(items, weights, strict=True):
                     item.weight = weight
             start = budget if math.isfinite(budget) else distance
             kept = search(store_all, start, ALL_KEYS_BRACKET)

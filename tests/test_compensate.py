@@ -222,3 +222,43 @@ def test_three_shows_the_compensated_output_within_the_certified_bound(cesium_ou
     assert moved <= row["bound"] + nlerp + float32
     # The budget is spent: the compensated output moves the model by most of D.
     assert moved >= 0.5 * row["tolerance"]
+
+
+def _cubic_parent_clip() -> tuple[Skeleton, Clip]:
+    """A CUBICSPLINE root (stored as it is) above a LINEAR child with every key moving."""
+    skeleton = Skeleton([Joint("root", None, np.zeros(3)), Joint("child", 0, np.ones(3))])
+    times = np.linspace(0.0, 1.0, 31)
+    root = Rotation.from_euler("xyz", np.c_[times, 2 * times, -times] * 40, degrees=True)
+    child = Rotation.from_euler("zyx", np.c_[3 * times, times, times] * 30, degrees=True)
+    cubic = np.zeros((times.size, 3, 4))
+    cubic[:, 1] = root.as_quat()
+    tracks = [
+        Track("root", "rotation", times, cubic, "CUBICSPLINE"),
+        Track("child", "rotation", times, child.as_quat(), "LINEAR"),
+    ]
+    return skeleton, Clip("a", tracks)
+
+
+def test_a_child_compensates_what_a_cubic_parent_decodes_to():
+    from quatanim.compress import compress_clip
+    from quatanim.ops import fix_clip_signs
+    from quatanim.options import CompressOptions
+
+    skeleton, clip = _cubic_parent_clip()
+    clip = fix_clip_signs(clip)
+    hierarchy = compensate.Hierarchy.of(skeleton, clip)
+    done = compress_clip(
+        clip,
+        ResampleOptions(tolerance_deg=0.05),
+        CompressOptions(compress="meshopt"),
+        keep_keys=True,
+        collapse=True,
+        hierarchy=hierarchy,
+    )
+    root, child = done.reports
+    assert root.encoding["filter"] == "NONE"  # (float32: a kept CUBICSPLINE)
+    # The parent decodes to its float32 keys, so the child turns by float32 rounding only.
+    assert 0.0 <= child.budget["compensation"] < 1e-4
+    assert child.encoding["filter"] == "QUATERNION"
+    (root_out, child_out) = done.clip.tracks
+    assert root_out.interpolation == "CUBICSPLINE" and root_out.values.shape == (31, 3, 4)
