@@ -12,8 +12,8 @@ where p is c's parent node and W(p) the rotation part of p's world transform (co
 first from the local rotations: the output's as players decode them, or the source's), so
 that c's world rotation is the source's up to c's own rounding. An ancestor's error then
 moves c's origin, by 2·|o_c − o_k|·sin(e/2), and not the whole limb below it: at 12 bits
-for every joint, the posed model's largest displacement falls to 0.26–0.39 of plain
-rounding on Fox, CesiumMan, BrainStem and a 31-joint capture, for the same bytes.
+for every joint, the posed model's largest displacement falls to 0.29–0.39 of plain
+rounding on Fox, CesiumMan, BrainStem and a 31-joint capture, for about the same bytes.
 
 World rotations here compose rotations alone: exact where the scales along the chain are
 uniform, a close guess elsewhere. Either way the posed certificate (`quatanim.posed`)
