@@ -83,6 +83,17 @@ REGISTRY: dict[str, IssueType] = {
         ),
         IssueType("INPUT_WITHOUT_BOUNDS", ERROR, "A sampler input accessor has no min/max."),
         IssueType(
+            "INPUT_BOUNDS_MISMATCH",
+            ERROR,
+            "A sampler input accessor's min or max is not its earliest or latest key time "
+            "(compared as float32, the stored values), as the Khronos validator requires.",
+        ),
+        IssueType(
+            "ANIMATION_EMPTY",
+            ERROR,
+            "An animation has no channels or no samplers (glTF requires at least one of each).",
+        ),
+        IssueType(
             "OUTPUT_COUNT_MISMATCH",
             ERROR,
             "A sampler output has the wrong number of values for its keys "
@@ -711,6 +722,32 @@ def input_type_problem(accessor: dict[str, Any], index: Any) -> Problem | None:
         "expected SCALAR float (5126) times",
         part="input",
     )
+
+
+def input_bounds_problem(accessor: dict[str, Any], index: Any, times: np.ndarray) -> Problem | None:
+    """INPUT_BOUNDS_MISMATCH when a sampler input's declared min or max (one number each,
+    where given) is not the least or greatest of its finite key times, both as float32."""
+    finite = np.asarray(times, dtype=np.float64)
+    finite = finite[np.isfinite(finite)]
+    if not finite.size:
+        return None
+    for bound, actual in (("min", finite.min()), ("max", finite.max())):
+        declared = accessor.get(bound)
+        if not (
+            isinstance(declared, list)
+            and len(declared) == 1
+            and isinstance(declared[0], (int, float))
+            and not isinstance(declared[0], bool)
+        ):
+            continue
+        if np.float32(declared[0]) != np.float32(actual):
+            return Problem(
+                "INPUT_BOUNDS_MISMATCH",
+                f"accessor {index} declares {bound} {declared[0]!r}; its keys' {bound} is "
+                f"{float(np.float32(actual))!r}",
+                part="input",
+            )
+    return None
 
 
 def output_type_problem(path: str, accessor: dict[str, Any], index: Any) -> Problem | None:

@@ -546,3 +546,65 @@ def test_an_unreadable_pointer_sampler_is_one_finding(tmp_path: Path):
     errors = [f for f in findings if f["severity"] == "error"]
     assert len(errors) == 1, findings
     assert errors[0]["pointer"] == "/animations/0/samplers/0/output"
+
+
+@pytest.mark.gltf_invalid_ok
+@pytest.mark.parametrize(
+    ("bound", "value", "khronos"),
+    [("max", 1.5, "ACCESSOR_MAX_MISMATCH"), ("min", -0.25, "ACCESSOR_MIN_MISMATCH")],
+)
+def test_input_bounds_that_are_not_the_key_times(tmp_path, gltf_validator, bound, value, khronos):
+    def change(doc):
+        doc["accessors"][0][bound] = [value]
+
+    path = write_gltf(tmp_path, change)
+    result = run(path, "--format", "json")
+    assert result.exit_code == 1
+    (finding,) = json.loads(result.output)["files"][0]["findings"]
+    assert finding["code"] == "INPUT_BOUNDS_MISMATCH"
+    assert finding["severity"] == "error"
+    assert finding["pointer"] == "/animations/0/samplers/0/input"
+    assert f"declares {bound} {value!r}" in finding["message"]
+    # The Khronos validator rejects the same file for the same reason.
+    assert khronos in {m["code"] for m in gltf_validator.report(path)["messages"]}
+
+
+def test_input_bounds_are_compared_as_the_float32_they_store(tmp_path):
+    # 1/3 s stored as float32; the bound written with fewer digits rounds to the same float.
+    t = [0.0, 1 / 3]
+
+    def change(doc):
+        doc["accessors"][0]["max"] = [0.33333334]
+
+    path = write_gltf(tmp_path, change, times=t, quats=[[0, 0, 0, 1], [0, 0.5, 0, 0.8660254]])
+    assert run(path).exit_code == 0
+
+
+@pytest.mark.gltf_invalid_ok
+def test_an_animation_without_channels_or_samplers(tmp_path, gltf_validator):
+    def change(doc):
+        doc["animations"].append({"name": "empty", "channels": [], "samplers": []})
+
+    path = write_gltf(tmp_path, change)
+    result = run(path, "--format", "json")
+    assert result.exit_code == 1
+    found = [(f["code"], f["pointer"]) for f in json.loads(result.output)["files"][0]["findings"]]
+    assert found == [
+        ("ANIMATION_EMPTY", "/animations/1/channels"),
+        ("ANIMATION_EMPTY", "/animations/1/samplers"),
+    ]
+    khronos = [
+        (m["code"], m["pointer"])
+        for m in gltf_validator.report(path)["messages"]
+        if m["severity"] == 0
+    ]
+    assert khronos == [
+        ("EMPTY_ENTITY", "/animations/1/channels"),
+        ("EMPTY_ENTITY", "/animations/1/samplers"),
+    ]
+    # Reading is not stopped by it: the other animation resamples.
+    out = tmp_path / "out.glb"
+    resampled = CliRunner().invoke(
+        main, ["resample", str(path), "-o", str(out), "--tolerance", "1"]
+    )
+    assert resampled.exit_code == 0, resampled.output

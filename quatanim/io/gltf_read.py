@@ -164,6 +164,12 @@ class _Walk:
             if not isinstance(samplers, list) or not isinstance(channels, list):
                 self._structure(aptr, "expected arrays 'channels' and 'samplers'")
                 continue
+            for part, entries in (("channels", channels), ("samplers", samplers)):
+                if not entries:
+                    self.note(
+                        Problem("ANIMATION_EMPTY", f"no {part}; expected at least one"),
+                        f"{aptr}/{part}",
+                    )
             tracks = []
             seen: dict[tuple[int, str], int] = {}
             for ci, channel in enumerate(channels):
@@ -300,6 +306,9 @@ class _Walk:
         except InputError as exc:
             self.failed(exc, "ACCESSOR_INVALID", f"{sptr}/input", where)
         self._check_times(in_index, times, f"{sptr}/input", where)
+        bounds = checks.input_bounds_problem(in_acc, in_index, times)
+        if bounds is not None:
+            self.note(bounds, f"{sptr}/input", where)
         try:
             flat = doc.owned_accessor(out_index, f"{sptr}/output")  # the track keeps it
         except InputError as exc:
