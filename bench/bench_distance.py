@@ -213,6 +213,9 @@ def raw_bytes(path: Path) -> int:
 
 #: The meshopt extensions compared: (name, gltfpack's flag for it).
 EXTENSIONS = (("EXT", "-cc"), ("KHR", "-cz"))
+#: gltfpack's displacement per (file, -af, -ar): its -cc and -cz outputs decode to the same
+#: keys (the codec is lossless), so each setting is measured once.
+_PACKED: dict[tuple[str, int, int], float] = {}
 
 
 def compressed_row(
@@ -240,7 +243,10 @@ def compressed_row(
         for ar in range(10, 17):
             cand = out_dir / f"{src.stem}.gp{flag}{af}.{ar}.glb"
             run([gp, "-i", str(src), "-o", str(cand), "-kn", flag, "-af", str(af), "-ar", str(ar)])
-            if ev.displacement(cand)[0] <= c_worst:
+            key = (str(src), af, ar)
+            if key not in _PACKED:
+                _PACKED[key] = ev.displacement(cand)[0]
+            if _PACKED[key] <= c_worst:
                 packed.append((animation_bytes(cand), f"gltfpack {flag} -af {af} -ar {ar}"))
     if packed:
         b, best = min(packed)

@@ -10,8 +10,8 @@ times t,
 
 where p is c's parent node and W(p) the rotation part of p's world transform (composed root
 first from the local rotations: the output's as players decode them, or the source's), so
-that c's world rotation is the source's up to c's own rounding. An ancestor's error then
-moves c's origin, by 2·|o_c − o_k|·sin(e/2), and not the whole limb below it: at 12 bits
+that c's world rotation is the source's up to c's own rounding. An ancestor k's error e then
+moves c's origin o_c, by up to 2·|o_c − o_k|·sin(e/2), and not the whole limb below it: at 12 bits
 for every joint, the posed model's largest displacement falls to 0.29–0.39 of plain
 rounding on Fox, CesiumMan, BrainStem and a 31-joint capture, for about the same bytes.
 
