@@ -475,27 +475,41 @@ def resample_within_distance(
                 clusters=clusters,
             )
             got = dataclasses.replace(got, bound=got.bound + margin + extra)
-            if check is not None and got.bound <= distance:
-                # What `validate --reference` certifies (its own proxies for decoded keys off
-                # unit length) must accept it too: the stricter of the two is reported.
-                got = dataclasses.replace(
-                    got, bound=max(got.bound, check(clip, as_stored(decoded)))
-                )
             return rungs, decoded, stored_rows, stored_as, extra, got
+
+        checked: dict[int, tuple[list[int], Clip, list[Any], Any, float, Any]] = {}
+
+        def confirmed(
+            stored: tuple[list[int], Clip, list[Any], Any, float, Any],
+        ) -> tuple[list[int], Clip, list[Any], Any, float, Any]:
+            """`stored` with the bound `validate --reference` certifies for it (its own
+            proxies for decoded keys off unit length) where that is stricter: the output
+            must pass both, and the stricter is reported. Once per output (as costly as
+            the certificate: asked only of the output a search settles on)."""
+            if check is None or not stored[5].bound <= distance:
+                return stored
+            if id(stored) not in checked:
+                got = stored[5]
+                bound = max(got.bound, check(clip, as_stored(stored[1])))
+                checked[id(stored)] = (*stored[:5], dataclasses.replace(got, bound=bound))
+            return checked[id(stored)]
 
         def search(
             store_fn: Callable[[dict[int, ResampleOptions]], Any], start: float, bracket: int
         ) -> tuple[tuple[list[int], Clip, list[Any], Any, float, Any], float] | None:
             """The largest budget (bracketed from `start`, then bisected) whose stored
-            output certifies: (that output, the budget)."""
-            found = None
+            output certifies, on the posed certificate and then as `validate --reference`
+            does (`confirmed`; when that refuses it, the next largest that passes both):
+            (that output, the budget)."""
             lo: float | None = None
             hi: float | None = None
+            passed: list[tuple[float, tuple[list[int], Clip, list[Any], Any, float, Any]]] = []
             trial = start
             for _ in range(bracket):
                 stored_try = stored_at(trial, store_fn)
                 if stored_try is not None and stored_try[5].bound <= distance:
-                    found, lo = stored_try, trial
+                    lo = trial
+                    passed.append((trial, stored_try))
                     if hi is not None:
                         break
                     trial *= 2.0
@@ -509,16 +523,21 @@ def resample_within_distance(
                     mid = math.sqrt(lo * hi)
                     stored_try = stored_at(mid, store_fn)
                     if stored_try is not None and stored_try[5].bound <= distance:
-                        found, lo = stored_try, mid
+                        lo = mid
+                        passed.append((mid, stored_try))
                     else:
                         hi = mid
-            return None if found is None or lo is None else (found, lo)
+            for at, candidate in sorted(passed, key=lambda p: -p[0]):
+                final = confirmed(candidate)
+                if final[5].bound <= distance:
+                    return final, at
+            return None
 
         searched = search(store, budget, STORED_BRACKET) if math.isfinite(budget) else None
         if searched is None:
             tightest = stored_at(math.inf, store)  # the tightest rungs: their bound is reported
             assert tightest is not None
-            searched = (tightest, math.inf)
+            searched = (confirmed(tightest), math.inf)
         found, stored_budget = searched
         if store_all is not None and stored_bytes is not None:
             # Every key kept, only quantized: rungs priced in what that layout stores; its

@@ -22,7 +22,7 @@ from quatanim.cli import main
 from quatanim.model import Clip, Joint, Skeleton, Track
 from quatanim.options import ResampleOptions
 
-from .conftest import ASSETS
+from .conftest import ASSETS, assert_valid_gltf, problem_codes
 from .test_distance import NLERP_RAD, dense_times, three_poses
 
 CESIUM_MAN = ASSETS / "CesiumMan" / "CesiumMan.glb"
@@ -184,8 +184,12 @@ def cesium_outputs(tmp_path_factory):
     return both
 
 
-def test_compensation_stores_fewer_bytes_within_the_same_distance(cesium_outputs):
-    (_, comp), (_, indep) = cesium_outputs["compensated"], cesium_outputs["independent"]
+def test_compensation_stores_fewer_bytes_within_the_same_distance(cesium_outputs, gltf_validator):
+    (out, comp), (other, indep) = cesium_outputs["compensated"], cesium_outputs["independent"]
+    # Both pass the Khronos validator (with no issue the source has not).
+    baseline = problem_codes(gltf_validator.report(CESIUM_MAN))
+    for path in (out, other):
+        assert_valid_gltf(gltf_validator, path, baseline)
     for report in (comp, indep):
         (row,) = report["distance"]
         assert row["bound"] <= row["tolerance"]

@@ -845,3 +845,43 @@ def test_a_csv_against_the_gltf_made_from_it(tmp_path: Path):
     measured = validate_json(bent, "--reference", csv, *args)
     assert measured.exit_code == 1
     assert "DISTANCE_EXCEEDED" in {f["code"] for f in findings(measured)}
+
+
+@pytest.mark.gltf_baseline(ASSETS / "CesiumMan" / "CesiumMan.glb")
+def test_validates_bound_is_asked_of_the_settled_output_and_a_refusal_falls_back(
+    tmp_path: Path, monkeypatch
+):
+    """With --compress, the bound `validate --reference` certifies is asked only of the
+    output a budget search settles on (it costs as much as the certificate); where it
+    refuses that one, the search falls back to the next largest budget that passed, and
+    what is written passes both."""
+    from quatanim import pipeline
+
+    check = pipeline.DistanceContext._check
+    calls: list[float] = []
+
+    def refusing_first(self, source, stored):
+        bound = check(self, source, stored)
+        calls.append(bound)
+        return 2 * self.distance if len(calls) == 2 else bound
+
+    source = ASSETS / "CesiumMan" / "CesiumMan.glb"
+    outputs = {}
+    for name in ("plain", "refused"):
+        if name == "refused":
+            monkeypatch.setattr(pipeline.DistanceContext, "_check", refusing_first)
+        out, report = tmp_path / f"{name}.glb", tmp_path / f"{name}.json"
+        args = ["resample", source, "-o", out, "--distance-tolerance", "0.1%"]
+        done = run(*args, "--compress", "meshopt", "--report", report)
+        assert done.exit_code == 0, done.output
+        outputs[name] = json.loads(report.read_text())
+    # Two searches (per channel, then every key), one check each, plus a retry for the
+    # every-key search, whose first is refused.
+    assert len(calls) == 3
+    plain, refused = outputs["plain"], outputs["refused"]
+    for report in (plain, refused):
+        (row,) = report["distance"]
+        assert row["bound"] <= row["tolerance"]
+    # The fallback is a tighter budget, which stores more bytes.
+    assert refused["distance"][0]["budget"] < plain["distance"][0]["budget"]
+    assert refused["animation_bytes"]["out"] > plain["animation_bytes"]["out"]
