@@ -559,10 +559,14 @@ def _resample_summary(input_path: str, result: Any) -> None:
     if sizes:
         parts.append(sizes)
     if rot:
+        # Joints whose keys undo their ancestors' rounding turn locally by more than the
+        # posed model moves (quatanim.compensate): said, so the angle is read as local.
+        compensated = any((getattr(r, "budget", None) or {}).get("compensation") for r in rot)
         parts.append(
             f"rotation keys {sum(r.keys_before for r in rot)} -> "
             f"{sum(r.keys_after for r in rot)}, max error "
             f"{max(r.max_error for r in rot):.4g}°"
+            + (" (local: joints compensate their ancestors' rounding)" if compensated else "")
         )
     for path, unit in (("translation", ""), ("scale", " (relative)"), ("weights", "")):
         errs = [r.max_error for r in rows if r.path == path]

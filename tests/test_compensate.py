@@ -171,6 +171,9 @@ def _resample(folder, *extra: str) -> tuple[object, dict]:
     args += ["--compress", "meshopt", "--report", report, *extra]
     result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
     assert result.exit_code == 0, result.output
+    # The summary's angle is each joint's local one: said so where joints compensate.
+    said = "° (local: joints compensate their ancestors' rounding), translation"
+    assert (said in result.output) == (not extra), result.output
     return out, json.loads(report.read_text())
 
 
