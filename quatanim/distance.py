@@ -56,6 +56,11 @@ STORED_STEPS = 3
 ALL_KEYS_BRACKET = 6
 
 
+#: A stored attempt of the budget search: (rungs, decoded clip, channel reports, what the
+#: writer needs, the decoded-key margin, the posed certificate's `Displacement`).
+_Stored = tuple[list[int], Clip, list[Any], Any, float, Any]
+
+
 @dataclass
 class ChannelChoice:
     """The tolerance one channel ended at."""
@@ -439,12 +444,12 @@ def resample_within_distance(
         # budget is searched again on the stored output (bracketed from the float32 one).
         moves = np.asarray(body_kind) != "none"
 
-        stored_seen: dict[tuple[Any, ...], tuple[list[int], Clip, list[Any], Any, float, Any]] = {}
+        stored_seen: dict[tuple[Any, ...], _Stored] = {}
         deviations: dict[bytes, float] = {}
 
         def stored_at(
             budget: float, store_fn: Callable[[dict[int, ResampleOptions]], Any]
-        ) -> tuple[list[int], Clip, list[Any], Any, float, Any] | None:
+        ) -> _Stored | None:
             built = build(budget)
             if built is None:
                 return None
@@ -455,7 +460,7 @@ def resample_within_distance(
 
         def store_certified(
             rungs: list[int], store_fn: Callable[[dict[int, ResampleOptions]], Any]
-        ) -> tuple[list[int], Clip, list[Any], Any, float, Any]:
+        ) -> _Stored:
             nonlocal certifications
             per_track = {
                 item.track: _at(plain_options, item.path, item.tolerances[rung])
@@ -477,11 +482,11 @@ def resample_within_distance(
             got = dataclasses.replace(got, bound=got.bound + margin + extra)
             return rungs, decoded, stored_rows, stored_as, extra, got
 
-        checked: dict[int, tuple[list[int], Clip, list[Any], Any, float, Any]] = {}
+        checked: dict[int, _Stored] = {}
 
         def confirmed(
-            stored: tuple[list[int], Clip, list[Any], Any, float, Any],
-        ) -> tuple[list[int], Clip, list[Any], Any, float, Any]:
+            stored: _Stored,
+        ) -> _Stored:
             """`stored` with the bound `validate --reference` certifies for it (its own
             proxies for decoded keys off unit length) where that is stricter: the output
             must pass both, and the stricter is reported. Once per output (as costly as
@@ -496,14 +501,14 @@ def resample_within_distance(
 
         def search(
             store_fn: Callable[[dict[int, ResampleOptions]], Any], start: float, bracket: int
-        ) -> tuple[tuple[list[int], Clip, list[Any], Any, float, Any], float] | None:
+        ) -> tuple[_Stored, float] | None:
             """The largest budget (bracketed from `start`, then bisected) whose stored
             output certifies, on the posed certificate and then as `validate --reference`
             does (`confirmed`; when that refuses it, the next largest that passes both):
             (that output, the budget)."""
             lo: float | None = None
             hi: float | None = None
-            passed: list[tuple[float, tuple[list[int], Clip, list[Any], Any, float, Any]]] = []
+            passed: list[tuple[float, _Stored]] = []
             trial = start
             for _ in range(bracket):
                 stored_try = stored_at(trial, store_fn)
