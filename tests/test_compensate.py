@@ -15,6 +15,8 @@ import math
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from quatanim import compare, compensate
@@ -23,6 +25,7 @@ from quatanim.model import Clip, Joint, Skeleton, Track
 from quatanim.options import ResampleOptions
 
 from .conftest import ASSETS, assert_valid_gltf, problem_codes
+from .strategies import PROPERTY
 from .test_distance import NLERP_RAD, dense_times, three_poses
 
 CESIUM_MAN = ASSETS / "CesiumMan" / "CesiumMan.glb"
@@ -269,3 +272,54 @@ def test_a_child_compensates_what_a_cubic_parent_decodes_to():
     assert child.encoding["filter"] == "QUATERNION"
     (root_out, child_out) = done.clip.tracks
     assert root_out.interpolation == "CUBICSPLINE" and root_out.values.shape == (31, 3, 4)
+
+
+@PROPERTY
+@given(
+    depth=st.integers(min_value=1, max_value=5),
+    animated=st.lists(st.booleans(), min_size=5, max_size=5),
+    seed=st.integers(min_value=0, max_value=2**31 - 1),
+    left_out=st.booleans(),
+)
+def test_every_compensated_joint_keeps_its_source_world_rotation(depth, animated, seed, left_out):
+    """A chain of `depth` joints above a leaf, each animated or static (rest rotations at
+    random), their decoded keys off by up to 2° (or left out, at rest): compensating every
+    animated joint in turn, parents first, gives each its source world rotation (scipy)."""
+    rng = np.random.default_rng(seed)
+    count = depth + 1
+    rests = _random_rotations(rng, count)
+    joints = [
+        Joint(str(j), j - 1 if j else None, np.array([0.0, 1.0, 0.0]), rotation=rests[j])
+        for j in range(count)
+    ]
+    skeleton = Skeleton(joints)
+    driven = [j for j in range(count) if j == depth or animated[j]]  # the leaf is animated
+    times = np.linspace(0.0, 1.0, 4)
+    source_keys = {j: _random_rotations(rng, times.size) for j in driven}
+    clip = Clip("a", [Track(str(j), "rotation", times, source_keys[j], "LINEAR") for j in driven])
+    hierarchy = compensate.Hierarchy.of(skeleton, clip)
+    source = {j: clip.tracks[i] for i, j in hierarchy.joint_of.items()}
+    output: dict[int, Track | None] = {}
+    for i in hierarchy.order():
+        j = hierarchy.joint_of[i]
+        stored = hierarchy.compensated(i, times, source, output)
+        if left_out and j == driven[0] and len(driven) > 1:
+            output[j] = None  # (players show its rest rotation)
+        else:
+            decoded = _turned(stored, rng, math.radians(2.0) * rng.random())
+            output[j] = clip.tracks[i].with_keys(times, decoded)
+
+    def world(tracks, j):
+        rotation = Rotation.identity(times.size)
+        for k in range(j + 1):  # (the chain: joint k's parent is k - 1)
+            track = tracks.get(k)
+            local = track.values if track is not None else np.tile(rests[k], (times.size, 1))
+            rotation = rotation * Rotation.from_quat(local)
+        return rotation
+
+    leaf = depth
+    own = world(output, leaf - 1) * Rotation.from_quat(
+        hierarchy.compensated(hierarchy.order()[-1], times, source, output)
+    )
+    wanted = world(source, leaf)
+    assert (own.inv() * wanted).magnitude().max() < 1e-9
