@@ -2748,7 +2748,7 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
     for (int c = 0; c < 4; c++)
         for (int f = 0; f < 5; f++) in[c][f] = B.view[3 + 5 * c + f].buf;
     double *bound = B.view[23].buf, *start = B.view[24].buf;
-    double *scratch = malloc((size_t)(count > 0 ? count : 1) * 5 * sizeof(double));
+    double *scratch = malloc((size_t)(count > 0 ? count : 1) * 11 * sizeof(double));
     if (!scratch) {
         release(&B);
         return PyErr_NoMemory();
@@ -2756,9 +2756,13 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
     const double up = 1.0 + margin;
     Py_BEGIN_ALLOW_THREADS
     /* Per joint, parents first: ‖A_j‖ and ‖Ȧ_j‖ of the source, ‖ΔȦ_j‖, |ΔṖ_j| and the sup
-     * of ‖ΔA_j‖ over the piece. */
+     * of ‖ΔA_j‖ over the piece; for the second-order bounds, ‖A_j‖ and ‖Ȧ_j‖ of the
+     * output and ‖Ä_j‖, |P̈_j| of both. */
     double *norm_a = scratch, *adot = scratch + count, *dadot = scratch + 2 * count;
     double *dpdot = scratch + 3 * count, *da_sup = scratch + 4 * count;
+    double *norm_a_out = scratch + 5 * count, *adot_out = scratch + 6 * count;
+    double *addot = scratch + 7 * count, *addot_out = scratch + 8 * count;
+    double *pddot = scratch + 9 * count, *pddot_out = scratch + 10 * count;
     for (Py_ssize_t i = 0; i < k; i++) {
         const double hi = h[i], inv_h = hi > 0 ? 1.0 / hi : 0.0;
         for (Py_ssize_t j = 0; j < count; j++) {
@@ -2806,6 +2810,8 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
             for (int c = 0; c < 3; c++) dd[c] = (ob_s[c] - oa_s[c]) - (sb_s[c] - sa_s[c]);
             const double dsdot = maxabs3(dd, NULL) * inv_h;
             /* Translations: linear on the piece, so sups are at the ends. */
+            const double tau_src = maxn(norm3(sa_t), norm3(sb_t));
+            const double taudot_src = dist3(sb_t, sa_t) * inv_h;
             const double tau_out = maxn(norm3(oa_t), norm3(ob_t));
             const double dtau = maxn(dist3(oa_t, sa_t), dist3(ob_t, sb_t));
             const double taudot_out = dist3(ob_t, oa_t) * inv_h;
@@ -2818,8 +2824,13 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
             const double ldot_out = w_out * s_out + sdot_out;
             const double dldot =
                 (dw + chord * w_src) * s_out + w_src * ds + chord * sdot_out + dsdot;
+            /* ‖L̈‖: R slerps at a constant angular velocity (‖R̈‖ = w²) and S is linear. */
+            const double lddot_src = w_src * w_src * s_src + 2.0 * w_src * sdot_src;
+            const double lddot_out = w_out * w_out * s_out + 2.0 * w_out * sdot_out;
             /* World quantities from the parent's. */
             double pa = 1.0, padot = 0.0, pdadot = 0.0, pdpdot = 0.0, pda = 0.0;
+            double pa_out = 1.0, padot_out = 0.0, paddot = 0.0, paddot_out = 0.0;
+            double ppddot = 0.0, ppddot_out = 0.0;
             const Py_ssize_t p = (Py_ssize_t)parents[j];
             if (p >= 0) {
                 pa = norm_a[p];
@@ -2827,11 +2838,38 @@ static PyObject *py_piece_bounds(PyObject *self, PyObject *args) {
                 pdadot = dadot[p];
                 pdpdot = dpdot[p];
                 pda = da_sup[p];
+                pa_out = norm_a_out[p];
+                padot_out = adot_out[p];
+                paddot = addot[p];
+                paddot_out = addot_out[p];
+                ppddot = pddot[p];
+                ppddot_out = pddot_out[p];
             }
             norm_a[j] = pa * l_src;
             adot[j] = padot * l_src + pa * ldot_src;
+            norm_a_out[j] = pa_out * l_out;
+            adot_out[j] = padot_out * l_out + pa_out * ldot_out;
+            /* A = A_p L: Ä = Ä_p L + 2 Ȧ_p L̇ + A_p L̈; P = P_p + A_p τ (τ linear):
+             * P̈ = P̈_p + Ä_p τ + 2 Ȧ_p τ̇. */
+            addot[j] = paddot * l_src + 2.0 * padot * ldot_src + pa * lddot_src;
+            addot_out[j] = paddot_out * l_out + 2.0 * padot_out * ldot_out + pa_out * lddot_out;
+            pddot[j] = ppddot + paddot * tau_src + 2.0 * padot * taudot_src;
+            pddot_out[j] = ppddot_out + paddot_out * tau_out + 2.0 * padot_out * taudot_out;
             dadot[j] = pdadot * l_out + padot * dl + pda * ldot_out + pa * dldot;
             dpdot[j] = pdpdot + pdadot * tau_out + padot * dtau + pda * taudot_out + pa * dtaudot;
+            if (hi > 0) {
+                /* The same rates from the ends: for f smooth on [a, b], sup |f'| <=
+                 * |f(b) - f(a)| / h + (h / 2) sup |f''|. The recursion above bounds each
+                 * local difference on its own, so where a joint's keys undo its parent's
+                 * error (quatanim.compensate) it adds what cancels; this one sees the
+                 * world difference itself. Either is a bound: the smaller is kept. */
+                double ddm[9], ddp[3];
+                for (int e = 0; e < 9; e++) ddm[e] = dm_b[e] - dm_a[e];
+                for (int e = 0; e < 3; e++) ddp[e] = dp_b[e] - dp_a[e];
+                const double half = 0.5 * hi;
+                dadot[j] = minn(dadot[j], sigma_max3(ddm) * inv_h + half * (addot[j] + addot_out[j]));
+                dpdot[j] = minn(dpdot[j], norm3(ddp) * inv_h + half * (pddot[j] + pddot_out[j]));
+            }
             da_sup[j] = 0.5 * (da_a + da_b + dadot[j] * hi);
             const double rate = (dpdot[j] + dadot[j] * radius[j]) * up;
             bound[at] = 0.5 * (d_a + d_b + rate * hi);

@@ -19,7 +19,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from quatanim import compare, compensate
+from quatanim import compare, compensate, kinematics
 from quatanim.cli import main
 from quatanim.model import Clip, Joint, Skeleton, Track
 from quatanim.options import ResampleOptions
@@ -323,3 +323,122 @@ def test_every_compensated_joint_keeps_its_source_world_rotation(depth, animated
     )
     wanted = world(source, leaf)
     assert (own.inv() * wanted).magnitude().max() < 1e-9
+
+
+def test_the_certificate_sees_that_a_compensated_world_rotation_follows_the_source():
+    """A parent whose decoded keys are off by up to 10° and a child whose keys undo it
+    (plus 0.05° of its own): the world rotation of the child follows the source, and the
+    certificate's rate bound (second order from the piece ends, beside the recursion over
+    local differences) sees part of it. Without bisection the bound is within 15 times
+    the displacement densely measured (the recursion alone: 30 times, 0.56 against 0.018),
+    and never below it."""
+    from quatanim import posed
+
+    rng = np.random.default_rng(11)
+    skeleton = Skeleton(
+        [
+            Joint("root", None, np.zeros(3)),
+            Joint("child", 0, np.array([0.0, 0.1, 0.0])),
+            Joint("tip", 1, np.array([0.0, 1.0, 0.0])),
+        ]
+    )
+    times = np.linspace(0.0, 1.0, 121)
+    steps = rng.normal(scale=0.03, size=(times.size, 3))
+    root = Rotation.from_rotvec(np.cumsum(steps, axis=0)).as_quat()
+    child = Rotation.from_rotvec(np.cumsum(steps[::-1], axis=0)).as_quat()
+    source = Clip(
+        "a",
+        [
+            Track("root", "rotation", times, root, "LINEAR", node=0),
+            Track("child", "rotation", times, child, "LINEAR", node=1),
+        ],
+    )
+    hierarchy = compensate.Hierarchy.of(skeleton, source)
+    root_out = _turned(root, rng, math.radians(10.0))
+    output_root = source.tracks[0].with_keys(times, root_out)
+    target = hierarchy.compensated(
+        1, times, {0: source.tracks[0], 1: source.tracks[1]}, {0: output_root}
+    )
+    output = Clip("a", [output_root, source.tracks[1].with_keys(times, _turned(target, rng, 1e-3))])
+    radius = np.array([0.0, 0.0, 0.2])
+    dense = np.linspace(0.0, 1.0, 12001)
+    a = kinematics.world_transforms(skeleton, source, dense)
+    b = kinematics.world_transforms(skeleton, output, dense)
+    truth = float(
+        (
+            np.linalg.norm(b.world_position - a.world_position, axis=-1)
+            + 0.2 * np.linalg.norm(b.world_matrix - a.world_matrix, ord=2, axis=(2, 3))
+        )[2].max()
+    )
+    cert = posed.certify(skeleton, source, output, radius, target=0.0, levels=0)
+    assert truth <= cert.bound * (1 + 1e-9)
+    assert cert.bound <= 15 * truth
+
+
+@PROPERTY
+@given(
+    seed=st.integers(min_value=0, max_value=2**31 - 1),
+    count=st.integers(min_value=2, max_value=4),
+    error_deg=st.sampled_from([0.5, 5.0, 20.0]),
+    scaled=st.booleans(),
+    moving=st.booleans(),
+)
+def test_the_certificate_bounds_compensated_chains(seed, count, error_deg, scaled, moving):
+    """Soundness of the posed certificate (with its second-order rate bound) on chains whose
+    output rotations are off by up to `error_deg` and undone by their children, with
+    scales (non-uniform where `scaled`) and moving translations: the displacement densely
+    measured never exceeds the bound, with or without bisection."""
+    from quatanim import posed
+
+    rng = np.random.default_rng(seed)
+    joints = [
+        Joint(
+            str(j),
+            j - 1 if j else None,
+            rng.normal(size=3),
+            Rotation.random(random_state=rng).as_quat(),
+            rng.uniform(0.6, 1.4, 3) if scaled else np.ones(3),
+            node=j,
+        )
+        for j in range(count)
+    ]
+    skeleton = Skeleton(joints)
+    times = np.cumsum(rng.uniform(0.01, 0.2, int(rng.integers(3, 12))))
+    src = [
+        Track(
+            str(j),
+            "rotation",
+            times,
+            Rotation.from_rotvec(
+                np.cumsum(rng.normal(scale=0.3, size=(times.size, 3)), axis=0)
+            ).as_quat(),
+            "LINEAR",
+            node=j,
+        )
+        for j in range(count)
+    ]
+    if moving:
+        path = np.cumsum(rng.normal(scale=0.2, size=(times.size, 3)), axis=0)
+        src.append(Track("1", "translation", times, path, "LINEAR", node=1))
+    source = Clip("a", src)
+    hierarchy = compensate.Hierarchy.of(skeleton, source)
+    by_joint = {hierarchy.joint_of[i]: source.tracks[i] for i in hierarchy.joint_of}
+    output: dict[int, Track | None] = {}
+    for i in hierarchy.order():
+        j = hierarchy.joint_of[i]
+        stored = hierarchy.compensated(i, times, by_joint, output)
+        off = math.radians(error_deg if j < count - 1 else 0.05) * rng.random()
+        output[j] = source.tracks[i].with_keys(times, _turned(stored, rng, off))
+    tracks = [t for t in output.values() if t is not None] + source.tracks[count:]
+    out = Clip("a", tracks)
+    radius = rng.uniform(0.0, 1.0, count)
+    dense = np.linspace(times[0], times[-1], 4001)
+    a = kinematics.world_transforms(skeleton, source, dense)
+    b = kinematics.world_transforms(skeleton, out, dense)
+    moved = np.linalg.norm(b.world_position - a.world_position, axis=-1) + radius[
+        :, None
+    ] * np.linalg.norm(b.world_matrix - a.world_matrix, ord=2, axis=(2, 3))
+    truth = float(moved.max())
+    for levels in (0, posed.MAX_LEVELS):
+        cert = posed.certify(skeleton, source, out, radius, target=0.0, levels=levels)
+        assert truth <= cert.bound * (1 + 1e-6) + 1e-12, (levels, truth, cert.bound)
