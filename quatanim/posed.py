@@ -35,7 +35,12 @@ sources are certified through their dense proxies by the caller):
    velocities, exactly as the per-channel certificate in `quatanim._certify`):
    ‖ΔL_j‖ ≤ 2 sin(e_j/2)‖S'_j‖ + ‖ΔS_j‖, ‖ΔL̇_j‖ ≤ (|Δw_j| + 2 sin(e_j/2)|w_j|)‖S'_j‖ +
    |w_j|‖ΔS_j‖ + 2 sin(e_j/2)‖Ṡ'_j‖ + ‖ΔṠ_j‖, ‖L̇_j‖ ≤ |w_j|‖S_j‖ + ‖Ṡ_j‖. These are
-   *differences*: where the output follows the motion, the rate is small.
+   *differences*: where the output follows the motion, the rate is small. Each joint also
+   gets the second bound sup ‖f'‖ ≤ ‖f(b) − f(a)‖/h + (h/2) sup ‖f''‖ for f = ΔA_j and
+   ΔP_j (smooth on a piece), with ‖Ä_j‖ ≤ ‖Ä_p‖‖L_j‖ + 2‖Ȧ_p‖‖L̇_j‖ + ‖A_p‖‖L̈_j‖,
+   ‖L̈_j‖ ≤ |w_j|²‖S_j‖ + 2|w_j|‖Ṡ_j‖ and |P̈_j| ≤ |P̈_p| + ‖Ä_p‖|τ_j| + 2‖Ȧ_p‖|τ̇_j| for
+   each clip; the smaller is kept. It sees a world difference that stays small while the
+   local ones do not (a child whose keys undo its parent's error, `quatanim.compensate`).
 4. *Per piece*, d_j is Lipschitz with constant r_j = |ΔṖ_j| + ‖ΔȦ_j‖ radius[j], hence
 
        max d_j ≤ (d_j(a) + d_j(b) + r_j (b − a)) / 2
