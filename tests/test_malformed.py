@@ -23,6 +23,7 @@ from quatanim.io.gltf_meshopt import MAX_RATIO
 from quatanim.io.gltf_read import read_clips
 
 from .conftest import ASSETS
+from .glb_files import glb_bytes
 
 HERE = Path(__file__).resolve().parent / "malformed"
 CASES = json.loads((HERE / "cases.json").read_text())
@@ -171,7 +172,7 @@ def test_mutated_compressed_data_loads_or_raises_own_error(data):
         doc["buffers"][0]["byteLength"] = cut
         doc["bufferViews"][1]["extensions"][ext]["byteLength"] = cut - start
     as_glb = data.draw(st.booleans())
-    encoded = corpus.glb(doc, bytes(blob)) if as_glb else corpus.embedded(doc, bytes(blob))
+    encoded = glb_bytes(doc, bytes(blob)) if as_glb else corpus.embedded(doc, bytes(blob))
     with bounded_decoder(), contextlib.suppress(QuatanimError):
         _read_everything(encoded, "fuzz.glb" if as_glb else "fuzz.gltf")
 
@@ -234,7 +235,7 @@ def test_mutated_json_loads_or_raises_own_error(data):
             target[path[-1]] = copy.deepcopy(data.draw(st.sampled_from(WEIRD_VALUES)))
         except (KeyError, IndexError, TypeError):
             continue
-    blob = spec.glb(doc, payload) if as_glb else json.dumps(doc).encode()
+    blob = glb_bytes(doc, payload) if as_glb else json.dumps(doc).encode()
     with bounded_decoder(), contextlib.suppress(QuatanimError):
         _read_everything(blob, "fuzz.gltf")
 

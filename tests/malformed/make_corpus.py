@@ -18,11 +18,15 @@ import base64
 import copy
 import json
 import struct
+import sys
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+if str(HERE.parents[1]) not in sys.path:  # (run as a script: the tests package)
+    sys.path.insert(0, str(HERE.parents[1]))
+from tests.glb_files import glb_bytes  # noqa: E402
 
 
 def base_document() -> tuple[dict, bytes]:
@@ -122,18 +126,9 @@ def embedded(doc: dict, data: bytes) -> bytes:
     return json.dumps(doc, indent=1).encode()
 
 
-def glb(doc: dict, data: bytes) -> bytes:
-    body = json.dumps(doc).encode()
-    body += b" " * (-len(body) % 4)
-    data += b"\0" * (-len(data) % 4)
-    chunks = struct.pack("<II", len(body), 0x4E4F534A) + body
-    chunks += struct.pack("<II", len(data), 0x004E4942) + data
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
-
-
 def cases() -> list[tuple[str, bytes, str, str]]:
     doc, data = base_document()
-    good_glb = glb(doc, data)
+    good_glb = glb_bytes(doc, data)
     out: list[tuple[str, bytes, str, str]] = []
 
     def mutated(name: str, change, error: str, what: str) -> None:
